@@ -1,0 +1,89 @@
+"""The closed loop in process: plant, field, EKF and guidance, seeded and deterministic.
+
+This is the batch simulator's engine; the ROS graph runs the same core objects, one per
+node, with DDS between them.
+"""
+
+from dataclasses import replace
+import math
+import time
+from typing import Optional
+
+import numpy as np
+
+from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.guidance import LoopSwitchingGuidance
+from srcseek_ros.core.metrics import final_metrics, RunRecorder
+from srcseek_ros.core.scenario import Scenario
+from srcseek_ros.core.unicycle import propagate
+
+
+def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] = None,
+        duration: Optional[float] = None, keep_trace: bool = False) -> dict:
+    """One closed-loop run; returns its metrics (and, if asked, its trajectory)."""
+    sc = scenario
+    seed = sc.seed if seed is None else seed
+    gcfg = sc.guidance if strategy is None else replace(sc.guidance, strategy=strategy)
+    duration = sc.duration if duration is None else duration
+    rng = np.random.default_rng(seed)
+    field = sc.field
+    ekf = SourceEstimator(field, sc.ekf)
+    guidance = LoopSwitchingGuidance(field, gcfg)
+    rec = RunRecorder()
+    pose = sc.start
+    dt = sc.control_period
+    meas_dt = sc.measurement_period
+    steps = int(round(duration / dt))
+    next_meas = 0.0
+    last_meas_t = None
+    trace = [] if keep_trace else None
+    truth = sc.source.position(0.0)
+    t = 0.0
+    wall0 = time.perf_counter()
+    for k in range(steps):
+        t = k * dt
+        truth = sc.source.position(t)
+        rec.on_pose(t, pose.xy, truth)
+        command = guidance.step(t, pose, dt)
+        for ev in command.events:
+            rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
+                          sc.source.position(ev.time), ev.trace_p, ev.lam)
+        if guidance.converged:
+            break
+        if t + 1e-9 >= next_meas:
+            z = field.sample(pose.xy, truth, rng)
+            if last_meas_t is not None:
+                ekf.predict(t - last_meas_t)
+            ekf.update(z, pose.xy)
+            last_meas_t = t
+            next_meas += meas_dt
+            guidance.observe(z)
+            guidance.set_estimate(ekf.position, ekf.trace_position_covariance())
+        if keep_trace:
+            trace.append((t, pose.x, pose.y, pose.yaw, truth[0], truth[1],
+                          *ekf.position, ekf.trace_position_covariance()))
+        pose = propagate(pose, command.v, command.omega, dt)
+        t = (k + 1) * dt
+    else:
+        truth = sc.source.position(t)
+        rec.on_pose(t, pose.xy, truth)
+    wall = time.perf_counter() - wall0
+    out = {
+        'seed': seed,
+        'strategy': gcfg.strategy,
+        **final_metrics(rec, pose.xy, ekf.position, truth),
+        'stopped_early': guidance.converged,
+        'stop_reason': guidance.stop_reason,
+        'sim_time_s': t,
+        'wall_time_s': wall,
+        'final_agent': [pose.x, pose.y],
+        'final_estimate': [float(v) for v in ekf.position],
+        'final_truth': [float(truth[0]), float(truth[1])],
+        'final_trace_p': ekf.trace_position_covariance(),
+        'ekf_rejected': ekf.rejected,
+    }
+    out['realtime_factor'] = t / wall if wall > 0 else math.inf
+    out['switches'] = rec.series()
+    if keep_trace:
+        out['trace'] = trace
+    return out

@@ -1,0 +1,239 @@
+"""One parameter schema for both worlds: the nodes declare it, the batch simulator reads it.
+
+Scenario files are ROS 2 params YAML (``/**: ros__parameters:``); nested keys become dotted
+names (``field: {sigma: 14.0}`` -> ``field.sigma``), exactly as the ROS parameter loader
+flattens them.  Every value is checked against its spec: type, range and choices.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Any, Dict, Iterable, Optional, Tuple
+
+import yaml
+
+
+class ParamError(ValueError):
+    """A parameter value that is not allowed, or a params file that cannot be read."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Name, default, meaning and allowed values of one parameter."""
+
+    name: str
+    default: Any
+    description: str
+    minimum: Optional[float] = None
+    maximum: Optional[float] = None
+    choices: Optional[Tuple] = None
+    length: Optional[int] = None
+
+    @property
+    def kind(self) -> str:
+        """``bool``, ``int``, ``float``, ``str`` or ``float_array``."""
+        d = self.default
+        if isinstance(d, bool):
+            return 'bool'
+        if isinstance(d, int):
+            return 'int'
+        if isinstance(d, float):
+            return 'float'
+        if isinstance(d, str):
+            return 'str'
+        return 'float_array'
+
+    def allowed(self) -> str:
+        """Human-readable statement of the allowed values."""
+        if self.choices is not None:
+            return 'one of ' + ', '.join(repr(c) for c in self.choices)
+        parts = []
+        if self.kind == 'float_array':
+            parts.append(f'{self.length} finite numbers')
+        else:
+            parts.append(f'a finite {self.kind}' if self.kind in ('int', 'float')
+                         else f'a {self.kind}')
+        if self.minimum is not None and self.maximum is not None:
+            parts.append(f'in [{self.minimum}, {self.maximum}]')
+        elif self.minimum is not None:
+            parts.append(f'>= {self.minimum}')
+        elif self.maximum is not None:
+            parts.append(f'<= {self.maximum}')
+        return ' '.join(parts)
+
+    def check(self, value: Any) -> Any:
+        """Return ``value`` coerced to this spec's type, or raise :class:`ParamError`."""
+        bad = ParamError(f'parameter {self.name}={value!r} is not allowed: must be '
+                         f'{self.allowed()}')
+        kind = self.kind
+        if kind == 'bool':
+            if not isinstance(value, bool):
+                raise bad
+            return value
+        if kind == 'str':
+            if not isinstance(value, str):
+                raise bad
+            if self.choices is not None and value not in self.choices:
+                raise bad
+            return value
+        if kind == 'float_array':
+            if not isinstance(value, (list, tuple)) or isinstance(value, str):
+                raise bad
+            try:
+                vals = tuple(float(v) for v in value if not isinstance(v, bool))
+            except (TypeError, ValueError):
+                raise bad from None
+            if len(vals) != len(value) or (self.length and len(vals) != self.length):
+                raise bad
+            if not all(math.isfinite(v) for v in vals):
+                raise bad
+            return vals
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        if kind == 'int':
+            if isinstance(value, float):
+                if not value.is_integer():
+                    raise bad
+                value = int(value)
+        else:
+            value = float(value)
+        if not math.isfinite(value):
+            raise bad
+        if self.minimum is not None and value < self.minimum:
+            raise bad
+        if self.maximum is not None and value > self.maximum:
+            raise bad
+        if self.choices is not None and value not in self.choices:
+            raise bad
+        return value
+
+
+def _p(name, default, description, **kw):
+    return ParamSpec(name, default, description, **kw)
+
+
+PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
+    # field and sensor
+    _p('field.amplitude', 12.0, 'Source intensity A of the Gaussian field (field units).',
+       minimum=1e-9, maximum=1e9),
+    _p('field.sigma', 14.0, 'Spatial spread sigma of the Gaussian field (m).',
+       minimum=1e-6, maximum=1e6),
+    _p('field.noise_variance', 0.01, 'Measurement noise variance R (field units^2).',
+       minimum=1e-12, maximum=1e6),
+    _p('field.noise_bias', 0.0, 'Known measurement noise mean mu_v (field units).',
+       minimum=-1e6, maximum=1e6),
+    # true source (simulation and evaluation only)
+    _p('source.motion', 'stationary', 'True source motion.',
+       choices=('stationary', 'straight', 'circular')),
+    _p('source.start', [23.0, 23.0], 'True source position at t = 0 (m).', length=2),
+    _p('source.speed', 0.0, 'True source speed (m/s).', minimum=0.0, maximum=100.0),
+    _p('source.heading', 0.0, 'True source initial heading (rad, 0 = +x).',
+       minimum=-10.0, maximum=10.0),
+    _p('source.turn_rate', 0.0, 'Circular motion turn rate (rad/s, > 0 counter-clockwise).',
+       minimum=-10.0, maximum=10.0),
+    # agent
+    _p('agent.start', [0.0, 0.0, 0.0], 'Agent start pose x (m), y (m), yaw (rad).', length=3),
+    _p('agent.speed', 0.6, 'Forward speed u on the loops (m/s).', minimum=1e-3, maximum=10.0),
+    _p('agent.turn_rate', 0.6, 'Turn rate omega on the loops (rad/s).',
+       minimum=1e-3, maximum=10.0),
+    _p('agent.initial_turn', 1, 'Initial loop turn sense: 1 = left (CCW), -1 = right.',
+       choices=(1, -1)),
+    # estimator
+    _p('ekf.model', 'random_walk', 'EKF process model of the source.',
+       choices=('random_walk', 'constant_velocity')),
+    _p('ekf.initial_estimate', [15.0, 15.0], 'EKF initial source estimate (m).', length=2),
+    _p('ekf.initial_variance', 30.0, 'EKF initial position variance per axis, P0 = v I (m^2).',
+       minimum=1e-9, maximum=1e9),
+    _p('ekf.initial_velocity_variance', 0.04,
+       'EKF initial velocity variance per axis, constant_velocity model ((m/s)^2).',
+       minimum=1e-9, maximum=1e6),
+    _p('ekf.process_noise', 0.01,
+       'Process noise intensity q: Q = q dt I (m^2/s) for random_walk; white acceleration '
+       'density (m^2/s^3) for constant_velocity.', minimum=0.0, maximum=1e6),
+    _p('ekf.max_step_m', 0.0,
+       'Largest change of the position estimate one measurement may make (m); 0 = off.',
+       minimum=0.0, maximum=1e6),
+    _p('ekf.gate_sigma', 0.0,
+       'Innovation gate: reject a measurement whose innovation exceeds this many standard '
+       'deviations; 0 = off.', minimum=0.0, maximum=1e6),
+    # guidance
+    _p('guidance.strategy', 'joint', 'Switching direction: est, info or joint.',
+       choices=('est', 'info', 'joint')),
+    _p('guidance.lambda_mode', 'paper',
+       'Joint weight: paper = tr(P)/(tr(P)+c) as printed, text = c/(tr(P)+c) as described.',
+       choices=('paper', 'text')),
+    _p('guidance.lambda_c', 1.0, 'The constant c in lambda (m^2).', minimum=1e-12, maximum=1e12),
+    _p('guidance.switching', 'literal',
+       'literal = always reverse at the ray crossing (paper); zigzag = bounded zigzag.',
+       choices=('literal', 'zigzag')),
+    _p('guidance.min_turn_deg', 0.0, 'literal: smallest planned turn of a loop (deg); 0 = off.',
+       minimum=0.0, maximum=359.0),
+    _p('guidance.zigzag_angle_deg', 60.0, 'zigzag: overshoot of the heading past d (deg).',
+       minimum=1.0, maximum=179.0),
+    _p('guidance.stop_rule', 'paper',
+       'paper = stop when z at a switching point falls; robust = loop means; never = track.',
+       choices=('paper', 'robust', 'never')),
+    _p('guidance.stop_patience', 5, 'robust: loops without a new best loop mean before stop.',
+       minimum=1, maximum=1000),
+    _p('guidance.control_period', 0.1, 'Period of the guidance command ticks (s).',
+       minimum=1e-3, maximum=10.0),
+    # simulation
+    _p('sim.measurement_period', 0.1, 'Sensor sampling period (s).', minimum=1e-3, maximum=10.0),
+    _p('sim.duration', 600.0, 'Simulated run length (s).', minimum=0.1, maximum=1e6),
+    _p('sim.seed', 0, 'Seed of the measurement noise.', minimum=0, maximum=2 ** 31 - 1),
+]}
+
+
+def flatten(tree: Dict[str, Any], prefix: str = '') -> Dict[str, Any]:
+    """Flatten nested dicts into dotted names, as the ROS parameter loader does."""
+    out = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            out.update(flatten(value, name + '.'))
+        else:
+            out[name] = value
+    return out
+
+
+def read_params_file(path: str, node_name: str = '/**') -> Dict[str, Any]:
+    """Parameters from a ROS 2 params YAML: the ``/**`` section merged with ``node_name``'s."""
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            doc = yaml.safe_load(f)
+    except OSError as e:
+        raise ParamError(f'cannot read params file {path}: {e.strerror}') from None
+    except yaml.YAMLError as e:
+        raise ParamError(f'params file {path} is not valid YAML: {e}') from None
+    if not isinstance(doc, dict):
+        raise ParamError(f'params file {path} must map node names to ros__parameters')
+    values: Dict[str, Any] = {}
+    for section in ('/**', node_name):
+        body = doc.get(section)
+        if body is None:
+            continue
+        if not isinstance(body, dict) or not isinstance(body.get('ros__parameters'), dict):
+            raise ParamError(f'params file {path}: section {section!r} needs ros__parameters')
+        values.update(flatten(body['ros__parameters']))
+    if not values:
+        raise ParamError(f'params file {path} has no /** ros__parameters section')
+    return values
+
+
+def resolve(values: Dict[str, Any], names: Optional[Iterable[str]] = None,
+            strict: bool = True) -> Dict[str, Any]:
+    """Defaults overlaid with ``values``, each checked; unknown names are an error if strict."""
+    names = list(PARAMS) if names is None else list(names)
+    if strict:
+        unknown = sorted(set(values) - set(PARAMS) - {'use_sim_time'})
+        if unknown:
+            raise ParamError(f'unknown parameter(s): {", ".join(unknown)}')
+    out = {}
+    for name in names:
+        spec = PARAMS[name]
+        out[name] = spec.check(values[name]) if name in values else spec.check(spec.default)
+    return out
+
+
+def load(path: str) -> Dict[str, Any]:
+    """All core parameters from a params file, checked."""
+    return resolve(read_params_file(path), strict=False)

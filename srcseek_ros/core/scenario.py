@@ -1,0 +1,68 @@
+"""Build the core's model and config objects from resolved parameters (see ``params``)."""
+
+from dataclasses import dataclass
+from typing import Any, Dict
+
+from srcseek_ros.core.ekf import EkfConfig
+from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.guidance import GuidanceConfig
+from srcseek_ros.core.source_motion import SourceMotion
+from srcseek_ros.core.unicycle import Pose2D
+
+
+def field_from(p: Dict[str, Any]) -> GaussianField:
+    """The field and sensor model."""
+    return GaussianField(p['field.amplitude'], p['field.sigma'], p['field.noise_variance'],
+                         p['field.noise_bias'])
+
+
+def source_from(p: Dict[str, Any]) -> SourceMotion:
+    """The true source trajectory."""
+    return SourceMotion(p['source.motion'], tuple(p['source.start']), p['source.speed'],
+                        p['source.heading'], p['source.turn_rate'])
+
+
+def start_pose_from(p: Dict[str, Any]) -> Pose2D:
+    """The agent's start pose."""
+    x, y, yaw = p['agent.start']
+    return Pose2D(x, y, yaw)
+
+
+def ekf_from(p: Dict[str, Any]) -> EkfConfig:
+    """Estimator settings."""
+    return EkfConfig(p['ekf.model'], tuple(p['ekf.initial_estimate']), p['ekf.initial_variance'],
+                     p['ekf.initial_velocity_variance'], p['ekf.process_noise'],
+                     p['ekf.max_step_m'], p['ekf.gate_sigma'])
+
+
+def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
+    """Guidance settings."""
+    return GuidanceConfig(
+        strategy=p['guidance.strategy'], lambda_mode=p['guidance.lambda_mode'],
+        lambda_c=p['guidance.lambda_c'], speed=p['agent.speed'],
+        turn_rate=p['agent.turn_rate'], initial_turn=p['agent.initial_turn'],
+        switching=p['guidance.switching'], min_turn_deg=p['guidance.min_turn_deg'],
+        zigzag_angle_deg=p['guidance.zigzag_angle_deg'], stop_rule=p['guidance.stop_rule'],
+        stop_patience=p['guidance.stop_patience'])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one closed-loop run needs."""
+
+    field: GaussianField
+    source: SourceMotion
+    start: Pose2D
+    ekf: EkfConfig
+    guidance: GuidanceConfig
+    measurement_period: float
+    control_period: float
+    duration: float
+    seed: int
+
+
+def scenario_from(p: Dict[str, Any]) -> Scenario:
+    """A full scenario from resolved parameters."""
+    return Scenario(field_from(p), source_from(p), start_pose_from(p), ekf_from(p),
+                    guidance_from(p), p['sim.measurement_period'],
+                    p['guidance.control_period'], p['sim.duration'], p['sim.seed'])

@@ -1,0 +1,55 @@
+"""Source motions of the paper's scenarios (eq. 1): stationary, straight line, circular."""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+MOTIONS = ('stationary', 'straight', 'circular')
+
+
+@dataclass(frozen=True)
+class SourceMotion:
+    """Deterministic source trajectory ``s(t)``.
+
+    ``circular``: the source starts at ``start`` moving along ``heading`` at ``speed`` and
+    turns at ``turn_rate`` (positive = counter-clockwise), so the circle has radius
+    ``speed / |turn_rate|`` and its centre lies to the left of the initial heading for a
+    counter-clockwise turn.  The paper states neither centre nor sense; these are our
+    documented parameters.
+    """
+
+    motion: str = 'stationary'
+    start: tuple = (23.0, 23.0)
+    speed: float = 0.0
+    heading: float = 0.0
+    turn_rate: float = 0.0
+
+    def __post_init__(self):
+        if self.motion not in MOTIONS:
+            raise ValueError(f'source motion must be one of {MOTIONS}, got {self.motion!r}')
+        if self.speed < 0.0 or not math.isfinite(self.speed):
+            raise ValueError(f'source speed must be finite and >= 0, got {self.speed}')
+        if self.motion == 'circular' and self.turn_rate == 0.0:
+            raise ValueError('circular source motion needs a non-zero turn_rate')
+
+    def position(self, t: float) -> np.ndarray:
+        """Source position at time ``t`` (s)."""
+        x0, y0 = self.start
+        if self.motion == 'stationary' or self.speed == 0.0:
+            return np.array([x0, y0], dtype=float)
+        if self.motion == 'straight':
+            return np.array([x0 + self.speed * math.cos(self.heading) * t,
+                             y0 + self.speed * math.sin(self.heading) * t])
+        w = self.turn_rate
+        r = self.speed / w
+        th = self.heading + w * t
+        return np.array([x0 + r * (math.sin(th) - math.sin(self.heading)),
+                         y0 - r * (math.cos(th) - math.cos(self.heading))])
+
+    def velocity(self, t: float) -> np.ndarray:
+        """Source velocity at time ``t`` (m/s)."""
+        if self.motion == 'stationary':
+            return np.zeros(2)
+        th = self.heading + (self.turn_rate * t if self.motion == 'circular' else 0.0)
+        return np.array([self.speed * math.cos(th), self.speed * math.sin(th)])
