@@ -1,0 +1,1 @@
+"""Thin rclpy nodes over the core: field, plant, estimator, guidance, recorder."""

@@ -1,0 +1,133 @@
+"""What every node shares: parameters from the core schema, and a Jazzy-style ``main``."""
+
+import signal
+import sys
+from typing import Dict, Iterable, List, Optional, Sequence
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from srcseek_ros.core.params import ParamError, PARAMS, ParamSpec
+
+
+class StartupError(RuntimeError):
+    """A node cannot start (bad parameter, unusable output path): one line, exit code 2."""
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """A ROS parameter descriptor carrying the spec's description and range."""
+    d = ParameterDescriptor(description=spec.description,
+                            additional_constraints=spec.allowed())
+    if spec.kind == 'float' and (spec.minimum is not None or spec.maximum is not None):
+        d.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum if spec.minimum is not None else -sys.float_info.max),
+            to_value=float(spec.maximum if spec.maximum is not None else sys.float_info.max),
+            step=0.0)]
+    elif spec.kind == 'int' and spec.choices is None and (
+            spec.minimum is not None or spec.maximum is not None):
+        d.integer_range = [IntegerRange(
+            from_value=int(spec.minimum if spec.minimum is not None else -2 ** 63),
+            to_value=int(spec.maximum if spec.maximum is not None else 2 ** 63 - 1), step=1)]
+    return d
+
+
+class ValidatedParams:
+    """Declares parameters with descriptors and validates every set against its spec.
+
+    The on-set callback is registered before the parameters are declared, so values from
+    a params file are checked too.  ``on_change`` (optional) receives ``{name: value}`` of
+    accepted run-time changes.
+    """
+
+    def __init__(self, node: Node, names: Iterable[str] = (),
+                 extra: Sequence[ParamSpec] = (), on_change=None):
+        self._node = node
+        self.specs: Dict[str, ParamSpec] = {n: PARAMS[n] for n in names}
+        self.specs.update({s.name: s for s in extra})
+        self._on_change = on_change
+        self._declared = False
+        self.values: Dict[str, object] = {}
+        node.add_on_set_parameters_callback(self._validate)
+        for name, spec in self.specs.items():
+            default = list(spec.default) if spec.kind == 'float_array' else spec.default
+            try:
+                param = node.declare_parameter(name, default, descriptor(spec))
+            except InvalidParameterTypeException as e:
+                raise StartupError(f'parameter {name}: wrong type ({e}); must be '
+                                   f'{spec.allowed()}') from None
+            except (InvalidParameterValueException, ParameterException) as e:
+                raise StartupError(f'{e}') from None
+            self.values[name] = spec.check(_plain(param.value))
+        self._declared = True
+
+    def __getitem__(self, name: str):
+        return self.values[name]
+
+    def _validate(self, params: List[rclpy.parameter.Parameter]) -> SetParametersResult:
+        changed = {}
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            try:
+                changed[p.name] = spec.check(_plain(p.value))
+            except ParamError as e:
+                return SetParametersResult(successful=False, reason=str(e))
+        if self._declared and changed:
+            if self._on_change is not None:
+                reason = self._on_change(changed)
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+            self.values.update(changed)
+        return SetParametersResult(successful=True)
+
+
+def _plain(value):
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return list(value)
+    return value
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
+    """Jazzy-style main: init, spin, handle interrupts, destroy, try_shutdown.
+
+    A :class:`StartupError` (or a rejected parameter) prints one line and returns 2.
+    SIGINT and SIGTERM both end the spin with the context still valid, so the node's
+    ``on_shutdown`` (if it has one) can still publish, e.g. a zero Twist.
+    """
+    args = None if argv is None else ['srcseek_ros'] + list(argv)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (StartupError, ParamError) as e:
+        print(f'error: {e}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            on_exit = getattr(node, 'on_shutdown', None)
+            if on_exit is not None:
+                try:
+                    on_exit()
+                except Exception:  # noqa: BLE001 - shutdown must not mask the exit code
+                    pass
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,30 @@
+"""The graph's QoS profiles, chosen per kind of traffic (documented in msg_docs/)."""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Streams we publish (odom, measurement, estimate, truth, switching points): reliable, so a
+# recorder or estimator on this host loses nothing; a short queue bounds latency.
+STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+
+# Subscriptions to sensor streams that may come from a real driver (odom, measurement):
+# best effort matches both reliable and best-effort publishers (SensorDataQoS drivers).
+SENSOR_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+
+# Velocity commands: reliable, depth 1 - only the newest command matters.
+COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+
+# State that late joiners need (guidance state, markers): latched.
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# /clock: as rclpy's TimeSource subscribes (best effort, depth 1); published reliable.
+CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.VOLATILE)
