@@ -1,0 +1,29 @@
+"""Shared fixtures: every ROS test runs on localhost discovery in a domain of its own."""
+
+import os
+
+import pytest
+
+from srcseek_ros.ros_env import claim_domain, graph_env
+
+
+@pytest.fixture
+def ros_domain():
+    """A claimed domain id, released after the test."""
+    with claim_domain() as claim:
+        yield claim.domain_id
+
+
+@pytest.fixture
+def ros_env(ros_domain):
+    """Environment for node processes started by a test (localhost, own domain)."""
+    return graph_env(ros_domain)
+
+
+@pytest.fixture
+def in_process_ros(ros_domain, monkeypatch):
+    """Confine rclpy used inside the test process itself to this test's domain."""
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_domain))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
+    yield ros_domain
