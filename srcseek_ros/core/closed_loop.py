@@ -34,6 +34,10 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     dt = sc.control_period
     meas_dt = sc.measurement_period
     steps = int(round(duration / dt))
+    # One standard-normal draw per measurement, drawn up front (same stream as one
+    # draw per call, several times faster).
+    noise = rng.standard_normal(int(duration / meas_dt) + 2).tolist()
+    n_meas = 0
     next_meas = 0.0
     last_meas_t = None
     trace = [] if keep_trace else None
@@ -51,14 +55,15 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         if guidance.converged:
             break
         if t + 1e-9 >= next_meas:
-            z = field.sample(pose.xy, truth, rng)
+            z = field.measure(pose.xy, truth, noise[n_meas])
+            n_meas += 1
             if last_meas_t is not None:
                 ekf.predict(t - last_meas_t)
             ekf.update(z, pose.xy)
             last_meas_t = t
             next_meas += meas_dt
             guidance.observe(z)
-            guidance.set_estimate(ekf.position, ekf.trace_position_covariance())
+            guidance.set_estimate(ekf.position_xy(), ekf.trace_position_covariance())
         if keep_trace:
             trace.append((t, pose.x, pose.y, pose.yaw, truth[0], truth[1],
                           *ekf.position, ekf.trace_position_covariance()))

@@ -13,8 +13,10 @@ filterpy's update is the Joseph form; the covariance is re-symmetrised after eve
 from dataclasses import dataclass
 import math
 
+import filterpy.kalman.EKF as _filterpy_ekf
 from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
+import scipy.linalg
 
 from srcseek_ros.core.field import GaussianField
 
@@ -60,6 +62,34 @@ class UpdateResult:
     clipped: bool = False
 
 
+class _SmallMatrixLinalg:
+    """``scipy.linalg`` as filterpy's EKF module sees it, with a fast 1x1 ``inv``.
+
+    filterpy's update inverts the innovation covariance ``S`` with ``scipy.linalg.inv``;
+    for our scalar measurement ``S`` is 1x1 and scipy's input validation costs more than
+    the whole rest of the update.  Same result (``1 / S``), a fifth of the time; every
+    other name is scipy's own.
+    """
+
+    @staticmethod
+    def inv(a):
+        a = np.asarray(a)
+        if a.shape == (1, 1):
+            return 1.0 / a
+        return scipy.linalg.inv(a)
+
+    def __getattr__(self, name):
+        return getattr(scipy.linalg, name)
+
+
+if getattr(_filterpy_ekf, 'linalg', None) is scipy.linalg:
+    _filterpy_ekf.linalg = _SmallMatrixLinalg()
+
+
+def _constant(_x, value):
+    return value
+
+
 class SourceEstimator:
     """EKF of the source position from scalar field measurements at known agent positions."""
 
@@ -71,6 +101,8 @@ class SourceEstimator:
         self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
         self._kf.R = np.array([[field.noise_variance]])
         self._r = field.noise_variance
+        self._sigma2 = field.sigma ** 2
+        self._bias = field.noise_bias
         self._cache_dt = None
         self.reset()
 
@@ -92,6 +124,11 @@ class SourceEstimator:
     def position(self) -> np.ndarray:
         """Estimated source position (m)."""
         return self._kf.x[:2, 0].copy()
+
+    def position_xy(self) -> tuple:
+        """Estimated source position as a plain ``(x, y)`` tuple (cheap, for hot loops)."""
+        x = self._kf.x
+        return (float(x[0, 0]), float(x[1, 0]))
 
     @property
     def velocity(self) -> np.ndarray:
@@ -117,7 +154,7 @@ class SourceEstimator:
 
     # -- steps ---------------------------------------------------------------------------
     def _set_dt(self, dt: float) -> None:
-        if dt == self._cache_dt:
+        if self._cache_dt is not None and abs(dt - self._cache_dt) < 1e-12:
             return
         q = self.config.process_noise
         if self._n == 2:
@@ -141,36 +178,46 @@ class SourceEstimator:
         if dt == 0.0:
             return
         self._set_dt(dt)
-        self._kf.predict()
-        self._symmetrize()
-
-    def _hjacobian(self, x, agent):
-        h = self.field.jacobian_s(agent, (x[0, 0], x[1, 0]))
         if self._n == 2:
-            return h
-        return np.hstack([h, np.zeros((1, 2))])
-
-    def _hx(self, x, agent):
-        return np.array([[self.field.expected_measurement(agent, (x[0, 0], x[1, 0]))]])
+            # F = I: filterpy's predict would compute I x and I P I^T + Q at ten times
+            # the cost of the one addition it amounts to.
+            self._kf.P = self._kf.P + self._kf.Q
+        else:
+            self._kf.predict()
 
     def update(self, z: float, agent_xy) -> UpdateResult:
         """Fuse measurement ``z`` taken at agent position ``agent_xy``."""
         if not math.isfinite(z):
             raise ValueError(f'measurement must be finite, got {z}')
-        agent = (float(agent_xy[0]), float(agent_xy[1]))
-        if not all(math.isfinite(v) for v in agent):
+        ax = float(agent_xy[0])
+        ay = float(agent_xy[1])
+        if not (math.isfinite(ax) and math.isfinite(ay)):
             raise ValueError(f'agent position must be finite, got {agent_xy!r}')
         kf = self._kf
-        h = self._hjacobian(kf.x, agent)
-        innovation = z - self._hx(kf.x, agent)[0, 0]
-        s = float((h @ kf.P @ h.T)[0, 0]) + self._r
+        p = kf.P
+        # H and h(x, s_hat) are computed once (from one field evaluation) and handed to
+        # filterpy's update, which would otherwise evaluate them again.
+        sx = kf.x[0, 0]
+        sy = kf.x[1, 0]
+        value = self.field.value((ax, ay), (sx, sy))
+        k = value / self._sigma2
+        h0 = k * (ax - sx)
+        h1 = k * (ay - sy)
+        h = np.zeros((1, self._n))
+        h[0, 0] = h0
+        h[0, 1] = h1
+        expected = value + self._bias
+        hx = np.array([[expected]])
+        innovation = z - expected
+        # H is zero outside the position block, so S needs only P[:2, :2].
+        s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + self._r
         nis = innovation * innovation / s
         gate = self.config.gate_sigma
         if gate > 0.0 and nis > gate * gate:
             self.rejected += 1
             return UpdateResult(False, innovation, nis)
-        prior = kf.x.copy()
-        kf.update(np.array([[z]]), self._hjacobian, self._hx, args=(agent,), hx_args=(agent,))
+        prior = kf.x
+        kf.update(np.array([[z]]), _constant, _constant, args=(h,), hx_args=(hx,))
         clipped = False
         step = self.config.max_step_m
         if step > 0.0:
@@ -185,4 +232,7 @@ class SourceEstimator:
 
     def _symmetrize(self) -> None:
         p = self._kf.P
-        self._kf.P = 0.5 * (p + p.T)
+        n = self._n
+        for i in range(n):
+            for j in range(i + 1, n):
+                p[i, j] = p[j, i] = 0.5 * (p[i, j] + p[j, i])

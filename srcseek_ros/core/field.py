@@ -38,8 +38,11 @@ class GaussianField:
 
     def sample(self, x, s, rng: np.random.Generator) -> float:
         """One noisy measurement ``z = h(x, s) + v``."""
-        return (self.value(x, s) + self.noise_bias
-                + math.sqrt(self.noise_variance) * float(rng.standard_normal()))
+        return self.measure(x, s, float(rng.standard_normal()))
+
+    def measure(self, x, s, unit_noise: float) -> float:
+        """The measurement for a given standard-normal draw ``unit_noise``."""
+        return self.value(x, s) + self.noise_bias + math.sqrt(self.noise_variance) * unit_noise
 
     def jacobian_s(self, x, s) -> np.ndarray:
         """``H = dh/ds = h(x, s) (x - s)^T / sigma^2`` as a 1x2 row."""

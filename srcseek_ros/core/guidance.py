@@ -21,9 +21,9 @@ the previous one), ``robust`` (stop when the loop-mean measurement has not set a
 for ``stop_patience`` loops) and ``never`` (tracking).
 """
 
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
 import math
-from typing import List, Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -103,7 +103,7 @@ class Command:
 
     v: float
     omega: float
-    events: List[SwitchEvent] = dc_field(default_factory=list)
+    events: Sequence[SwitchEvent] = ()
 
 
 class LoopSwitchingGuidance:
@@ -139,10 +139,10 @@ class LoopSwitchingGuidance:
         self._prev_switch_z = None
 
     # -- inputs --------------------------------------------------------------------------
-    def set_estimate(self, position, trace_p: float) -> None:
-        """Latest source estimate and ``tr(P)`` of its position block."""
-        self.estimate = (float(position[0]), float(position[1]))
-        self.trace_p = float(trace_p)
+    def set_estimate(self, position: tuple, trace_p: float) -> None:
+        """Latest source estimate ``(x, y)`` and ``tr(P)`` of its position block."""
+        self.estimate = position
+        self.trace_p = trace_p
 
     def observe(self, z: float) -> None:
         """A measurement taken at the latest pose given to :meth:`step`."""
@@ -186,7 +186,7 @@ class LoopSwitchingGuidance:
                 self.planned_turn = TWO_PI
         cfg = self.config
         w = cfg.turn_rate
-        events = []
+        events: list = []
         left = dt
         turn_integral = 0.0
         virtual = pose
