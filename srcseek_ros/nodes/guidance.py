@@ -1,0 +1,417 @@
+"""The ``guidance`` node: the switched-turn state machine driving ``cmd_vel``.
+
+A thin wrapper over :class:`~srcseek_ros.core.guidance.LoopSwitchingGuidance`, driven the
+way the batch simulator drives it (``core/closed_loop.py``): every control tick
+(``guidance.control_period``, on the node clock, so sim time under ``use_sim_time``) calls
+``step(t, pose, dt)`` with the latest odometry pose, each measurement is passed to
+``observe(z)`` and each estimate to ``set_estimate(position, tr P)``.
+
+Odometry lags the tick by up to one odometry period plus transport.  The pose handed to
+the core is therefore the latest odometry pose carried forward to the tick time along the
+commands this node has sent since (exact unicycle arcs; ``guidance.extrapolate_pose``),
+which keeps the geometric switching of the core exact to within the plant's own delay.
+
+Safety: ``agent.speed`` / ``agent.turn_rate`` must be within ``guidance.max_speed`` /
+``guidance.max_turn_rate`` (checked at start, and every command is clamped to them); a
+zero Twist is sent when odometry goes stale (``guidance.pose_timeout``), on convergence and
+on shutdown.  Bad input (non-finite values, a bad quaternion, out-of-order odometry) is
+rejected, counted and logged, never fatal.
+
+Run-time ``set_parameters`` of the strategy settings (``guidance.strategy``,
+``lambda_mode``, ``lambda_c``, ``switching``, ``min_turn_deg``, ``zigzag_angle_deg``,
+``stop_rule``, ``stop_patience``) are validated and take effect at the next switching
+point: the loop in progress keeps its planned turn; nothing else of the state is lost.
+"""
+
+from dataclasses import replace
+import math
+from typing import Dict, List, Optional, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import (Point, PoseStamped, PoseWithCovarianceStamped, Twist,
+                               Vector3Stamped)
+from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import Temperature
+from std_msgs.msg import ColorRGBA, Float64, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from srcseek_ros.core.guidance import LoopSwitchingGuidance, SwitchEvent
+from srcseek_ros.core.params import ParamSpec
+from srcseek_ros.core.scenario import field_from, guidance_from
+from srcseek_ros.core.unicycle import Pose2D, propagate
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+
+WAITING = 'waiting'
+NODE_NAME = 'guidance'
+
+CORE_PARAMS = (
+    'guidance.strategy', 'guidance.lambda_mode', 'guidance.lambda_c', 'guidance.switching',
+    'guidance.min_turn_deg', 'guidance.zigzag_angle_deg', 'guidance.stop_rule',
+    'guidance.stop_patience', 'guidance.control_period',
+    'agent.speed', 'agent.turn_rate', 'agent.initial_turn',
+    'field.amplitude', 'field.sigma', 'field.noise_variance', 'field.noise_bias',
+)
+
+NODE_PARAMS = (
+    ParamSpec('guidance.max_speed', 1.0,
+              'Safety limit on |linear.x| (m/s); agent.speed above it refuses to start.',
+              minimum=1e-3, maximum=100.0),
+    ParamSpec('guidance.max_turn_rate', 1.0,
+              'Safety limit on |angular.z| (rad/s); agent.turn_rate above it refuses to start.',
+              minimum=1e-3, maximum=100.0),
+    ParamSpec('guidance.stop_on_converged', True,
+              'When the stopping rule fires: true = hold still (zero Twist every tick); '
+              'false = start a new initial loop where the agent is and keep seeking.'),
+    ParamSpec('guidance.pose_timeout', 1.0,
+              'Odometry older than this (s, node clock) is stale: command zero until fresh.',
+              minimum=1e-3, maximum=1e6),
+    ParamSpec('guidance.extrapolate_pose', True,
+              'Carry the latest odometry pose forward to the tick time along the commands '
+              'sent since (true), or use it as it is (false).'),
+    ParamSpec('guidance.marker_history', 200,
+              'Switching points (and direction arrows) kept in guidance/markers.',
+              minimum=1, maximum=100000),
+    ParamSpec('guidance.frame_id', '',
+              'Frame of switching points and markers; empty = the odometry header frame.'),
+)
+
+# Changes of these take effect at the next switching point (core config field names).
+STRATEGY_FIELDS = {
+    'guidance.strategy': 'strategy', 'guidance.lambda_mode': 'lambda_mode',
+    'guidance.lambda_c': 'lambda_c', 'guidance.switching': 'switching',
+    'guidance.min_turn_deg': 'min_turn_deg', 'guidance.zigzag_angle_deg': 'zigzag_angle_deg',
+    'guidance.stop_rule': 'stop_rule', 'guidance.stop_patience': 'stop_patience',
+}
+# Node settings that may change at any time.
+LIVE_PARAMS = ('guidance.stop_on_converged', 'guidance.pose_timeout',
+               'guidance.extrapolate_pose', 'guidance.marker_history', 'guidance.frame_id')
+
+_QUAT_TOLERANCE = 0.1   # |q| outside [0.9, 1.1] is not a rotation: reject
+_HISTORY_S = 5.0        # commands kept beyond pose_timeout, for pose extrapolation
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> Optional[float]:
+    """Yaw (rad) of a quaternion, or None if it is not (close to) a unit quaternion."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(n) or abs(n - 1.0) > _QUAT_TOLERANCE:
+        return None
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_from_yaw(yaw: float) -> Tuple[float, float, float, float]:
+    """Quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about +z."""
+    return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def stamp_seconds(stamp) -> float:
+    """Convert a ``builtin_interfaces/Time`` to float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_from_seconds(t: float):
+    """Convert float seconds to a ``builtin_interfaces/Time``."""
+    return Time(nanoseconds=int(round(t * 1e9))).to_msg()
+
+
+class CommandHistory:
+    """The commands sent, so a stamped pose can be carried forward to a later time."""
+
+    def __init__(self):
+        """Start with no commands."""
+        self._cmds: List[Tuple[float, float, float]] = []
+
+    def clear(self) -> None:
+        """Forget every command (e.g. after a time jump)."""
+        self._cmds.clear()
+
+    def add(self, t: float, v: float, omega: float, keep_s: float) -> None:
+        """Record that ``(v, omega)`` was commanded from time ``t`` on."""
+        if self._cmds and t < self._cmds[-1][0]:
+            self._cmds.clear()
+        self._cmds.append((t, v, omega))
+        while len(self._cmds) > 1 and self._cmds[1][0] < t - keep_s:
+            del self._cmds[0]
+
+    def carry(self, pose: Pose2D, t_pose: float, t: float) -> Pose2D:
+        """``pose`` (true at ``t_pose``) moved to time ``t`` along the commanded arcs."""
+        if t <= t_pose or not self._cmds:
+            return pose
+        cmds = self._cmds
+        for i, (t0, v, w) in enumerate(cmds):
+            t1 = cmds[i + 1][0] if i + 1 < len(cmds) else math.inf
+            a, b = max(t0, t_pose), min(t1, t)
+            if b > a:
+                pose = propagate(pose, v, w, b - a)
+        return pose
+
+
+class GuidanceNode(Node):
+    """Loop-switching guidance: odometry, measurements and estimates in, ``cmd_vel`` out."""
+
+    def __init__(self, **kwargs):
+        """Declare parameters, check limits, build the core; ``kwargs`` go to ``Node``."""
+        super().__init__(NODE_NAME, **kwargs)
+        self.params = ValidatedParams(self, CORE_PARAMS, NODE_PARAMS, on_change=self._on_change)
+        p = self.params
+        for value, limit, unit in (('agent.speed', 'guidance.max_speed', 'm/s'),
+                                   ('agent.turn_rate', 'guidance.max_turn_rate', 'rad/s')):
+            if p[value] > p[limit]:
+                raise StartupError(f'{value}={p[value]} {unit} exceeds {limit}={p[limit]} '
+                                   f'{unit}: lower {value} or raise the limit')
+        try:
+            self.core = LoopSwitchingGuidance(field_from(p.values), guidance_from(p.values))
+        except ValueError as e:
+            raise StartupError(str(e)) from None
+        self.dt = p['guidance.control_period']
+        self.counters: Dict[str, int] = dict.fromkeys(
+            ('rejected_odom', 'rejected_measurement', 'rejected_estimate', 'stale_ticks',
+             'clamped_commands', 'switches', 'restarts', 'commands'), 0)
+        self.state = ''
+        self._pose: Optional[Pose2D] = None
+        self._pose_t = -math.inf
+        self._odom_frame = topics.ODOM_FRAME
+        self._have_estimate = False
+        self._estimate: Optional[Tuple[float, float, float]] = None
+        self._history = CommandHistory()
+        self._last_tick: Optional[float] = None
+        self._events: List[SwitchEvent] = []
+
+        self.cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, qos.COMMAND)
+        self.switch_pub = self.create_publisher(PoseStamped, topics.SWITCH_POINT, qos.STREAM)
+        self.direction_pub = self.create_publisher(Vector3Stamped, topics.DIRECTION, qos.STREAM)
+        self.lambda_pub = self.create_publisher(Float64, topics.LAMBDA, qos.STREAM)
+        self.state_pub = self.create_publisher(String, topics.STATE, qos.LATCHED)
+        self.marker_pub = self.create_publisher(MarkerArray, topics.GUIDANCE_MARKERS,
+                                                qos.LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
+        self.create_subscription(Temperature, topics.MEASUREMENT, self._on_measurement,
+                                 qos.SENSOR_IN)
+        self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
+                                 self._on_estimate, qos.STREAM)
+        self._set_state(WAITING)
+        self.timer = self.create_timer(self.dt, self._tick)
+        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        cfg = self.core.config
+        self.get_logger().info(
+            f'guidance: strategy={cfg.strategy} switching={cfg.switching} '
+            f'stop_rule={cfg.stop_rule} u={cfg.speed} m/s omega={cfg.turn_rate} rad/s '
+            f'every {self.dt} s; waiting for odometry and an estimate')
+
+    # -- inputs --------------------------------------------------------------------------
+    def _reject(self, counter: str, why: str) -> None:
+        self.counters[counter] += 1
+        self.get_logger().warning(f'{why} (rejected, {self.counters[counter]} so far)',
+                                  throttle_duration_sec=5.0)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        pos = msg.pose.pose.position
+        q = msg.pose.pose.orientation
+        yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+        if yaw is None or not (math.isfinite(pos.x) and math.isfinite(pos.y)):
+            self._reject('rejected_odom', 'odometry with a non-finite position or a '
+                         'non-unit quaternion')
+            return
+        t = stamp_seconds(msg.header.stamp)
+        if t == 0.0:
+            t = self._now()
+        if t < self._pose_t:
+            self._reject('rejected_odom', f'odometry out of order ({t:.3f} s after '
+                         f'{self._pose_t:.3f} s)')
+            return
+        self._pose = Pose2D(pos.x, pos.y, yaw)
+        self._pose_t = t
+        if msg.header.frame_id:
+            self._odom_frame = msg.header.frame_id
+
+    def _on_measurement(self, msg: Temperature) -> None:
+        z = msg.temperature
+        if not math.isfinite(z):
+            self._reject('rejected_measurement', f'measurement {z!r} is not finite')
+            return
+        self.core.observe(z)
+
+    def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        pos = msg.pose.pose.position
+        cov = msg.pose.covariance
+        trace_p = cov[0] + cov[7]
+        if not (math.isfinite(pos.x) and math.isfinite(pos.y) and math.isfinite(trace_p)
+                and trace_p >= 0.0):
+            self._reject('rejected_estimate', 'estimate with a non-finite position or an '
+                         'invalid covariance')
+            return
+        self._estimate = (pos.x, pos.y, trace_p)
+        self.core.set_estimate((pos.x, pos.y), trace_p)
+
+    # -- the tick ------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _tick(self) -> None:
+        now = self._now()
+        if self._last_tick is not None and now < self._last_tick:
+            self.get_logger().warning(f'time jumped back ({self._last_tick:.3f} -> {now:.3f} '
+                                      's): dropping odometry and command history')
+            self._history.clear()
+            self._pose, self._pose_t = None, -math.inf
+        self._last_tick = now
+        if self._pose is None or self._estimate is None:
+            self._set_state(WAITING)
+            return
+        if self.core.converged:
+            if self.params['guidance.stop_on_converged']:
+                self._command(now, 0.0, 0.0)
+                return
+            self._restart()
+        age = now - self._pose_t
+        if age > self.params['guidance.pose_timeout']:
+            self.counters['stale_ticks'] += 1
+            self.get_logger().warning(f'odometry is {age:.2f} s old: commanding zero',
+                                      throttle_duration_sec=5.0)
+            self._command(now, 0.0, 0.0)
+            return
+        pose = self._pose
+        if self.params['guidance.extrapolate_pose']:
+            pose = self._history.carry(pose, self._pose_t, now)
+        command = self.core.step(now, pose, self.dt)
+        for event in command.events:
+            self._publish_event(event)
+        self._command(now, command.v, command.omega)
+        self._set_state(self.core.state)
+        if self.core.converged:
+            self.get_logger().info(f'converged after {self.core.loop} loops: '
+                                   f'{self.core.stop_reason}')
+
+    def _restart(self) -> None:
+        """Start a new initial loop where the agent is, keeping the estimate."""
+        self.counters['restarts'] += 1
+        self.core.reset()
+        if self._estimate is not None:
+            self.core.set_estimate(self._estimate[:2], self._estimate[2])
+        self.get_logger().info('converged, guidance.stop_on_converged is false: '
+                               'starting a new initial loop')
+
+    def _command(self, now: float, v: float, omega: float) -> None:
+        p = self.params
+        vmax, wmax = p['guidance.max_speed'], p['guidance.max_turn_rate']
+        cv, cw = min(max(v, -vmax), vmax), min(max(omega, -wmax), wmax)
+        if (cv, cw) != (v, omega) or not (math.isfinite(v) and math.isfinite(omega)):
+            self.counters['clamped_commands'] += 1
+            if not (math.isfinite(v) and math.isfinite(omega)):
+                cv = cw = 0.0
+            self.get_logger().warning(f'command ({v}, {omega}) clamped to ({cv}, {cw})',
+                                      throttle_duration_sec=5.0)
+        msg = Twist()
+        msg.linear.x = float(cv)
+        msg.angular.z = float(cw)
+        self.cmd_pub.publish(msg)
+        self.counters['commands'] += 1
+        self._history.add(now, cv, cw, p['guidance.pose_timeout'] + _HISTORY_S)
+
+    def _set_state(self, state: str) -> None:
+        if state != self.state:
+            self.state = state
+            self.state_pub.publish(String(data=state))
+            self.get_logger().info(f'state: {state}')
+
+    # -- switching points ----------------------------------------------------------------
+    def _frame(self) -> str:
+        return self.params['guidance.frame_id'] or self._odom_frame
+
+    def _publish_event(self, ev: SwitchEvent) -> None:
+        self.counters['switches'] += 1
+        stamp = stamp_from_seconds(ev.time)
+        frame = self._frame()
+        sp = PoseStamped()
+        sp.header.stamp = stamp
+        sp.header.frame_id = frame
+        sp.pose.position.x, sp.pose.position.y = float(ev.position[0]), float(ev.position[1])
+        qx, qy, qz, qw = quaternion_from_yaw(math.atan2(ev.direction[1], ev.direction[0]))
+        o = sp.pose.orientation
+        o.x, o.y, o.z, o.w = qx, qy, qz, qw
+        self.switch_pub.publish(sp)
+        d = Vector3Stamped()
+        d.header = sp.header
+        d.vector.x, d.vector.y = float(ev.direction[0]), float(ev.direction[1])
+        self.direction_pub.publish(d)
+        self.lambda_pub.publish(Float64(data=float(ev.lam)))
+        self._events.append(ev)
+        del self._events[:-self.params['guidance.marker_history']]
+        self.marker_pub.publish(self._markers(stamp, frame))
+
+    def _markers(self, stamp, frame: str) -> MarkerArray:
+        """Every kept switching point (a sphere list) and its direction (an arrow)."""
+        clear = Marker(action=Marker.DELETEALL)
+        clear.header.frame_id = frame
+        points = Marker(ns='switch_points', id=0, type=Marker.SPHERE_LIST, action=Marker.ADD)
+        points.header.stamp, points.header.frame_id = stamp, frame
+        points.pose.orientation.w = 1.0
+        points.scale.x = points.scale.y = points.scale.z = 0.3
+        points.color = ColorRGBA(r=1.0, g=0.6, b=0.0, a=1.0)
+        length = 2.0 * self.core.config.speed / self.core.config.turn_rate
+        out = [clear, points]
+        for i, ev in enumerate(self._events):
+            start = Point(x=float(ev.position[0]), y=float(ev.position[1]))
+            points.points.append(start)
+            arrow = Marker(ns='directions', id=i, type=Marker.ARROW, action=Marker.ADD)
+            arrow.header.stamp, arrow.header.frame_id = stamp, frame
+            arrow.pose.orientation.w = 1.0
+            arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.08, 0.2, 0.25
+            arrow.color = ColorRGBA(r=0.1, g=0.5, b=1.0, a=0.9)
+            arrow.points = [start, Point(x=start.x + length * ev.direction[0],
+                                         y=start.y + length * ev.direction[1])]
+            out.append(arrow)
+        return MarkerArray(markers=out)
+
+    # -- parameters, diagnostics, shutdown -----------------------------------------------
+    def _on_change(self, changed: Dict[str, object]) -> Optional[str]:
+        """Accept strategy and live settings at run time; refuse the rest with a reason."""
+        fixed = sorted(n for n in changed if n not in STRATEGY_FIELDS and n not in LIVE_PARAMS)
+        if fixed:
+            return (f'{", ".join(fixed)} cannot change while guidance runs '
+                    f'(restart the node with the new value)')
+        strategy = {STRATEGY_FIELDS[n]: v for n, v in changed.items() if n in STRATEGY_FIELDS}
+        if strategy:
+            try:
+                config = replace(self.core.config, **strategy)
+            except ValueError as e:
+                return str(e)
+            # The core reads its config only at switching points (direction, planned turn,
+            # stopping rule) and for u and omega, which cannot change here: the new values
+            # take effect at the next switching point, the loop in progress is kept.
+            self.core.config = config
+            self.get_logger().info(f'from the next switching point: {strategy}')
+        return None
+
+    def _publish_diagnostics(self) -> None:
+        c = self.counters
+        bad = c['rejected_odom'] + c['rejected_measurement'] + c['rejected_estimate']
+        status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: guidance',
+                                  hardware_id='srcseek_ros')
+        status.level = DiagnosticStatus.WARN if (bad or c['stale_ticks']) else DiagnosticStatus.OK
+        status.message = self.state if status.level == DiagnosticStatus.OK else (
+            f'{self.state}; {bad} inputs rejected, {c["stale_ticks"]} stale ticks')
+        status.values = [KeyValue(key='state', value=self.state),
+                         KeyValue(key='loop', value=str(self.core.loop)),
+                         KeyValue(key='strategy', value=self.core.config.strategy)]
+        status.values += [KeyValue(key=k, value=str(v)) for k, v in c.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def on_shutdown(self) -> None:
+        """Send a zero Twist (the context is still valid here) and wait for it to arrive."""
+        self.timer.cancel()
+        self.cmd_pub.publish(Twist())
+        self.cmd_pub.wait_for_all_acked(Duration(seconds=1.0))
+        self.get_logger().info('shutdown: zero Twist sent')
+
+
+def main(argv=None) -> int:
+    """Run the guidance node."""
+    return run_node(GuidanceNode, argv)
