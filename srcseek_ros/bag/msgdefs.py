@@ -49,7 +49,7 @@ def split_type_name(type_name: str) -> Tuple[str, str, str]:
 
 
 def normalize_type_name(type_name: str) -> str:
-    """The canonical ``pkg/msg/Type`` spelling of a type name."""
+    """Return the canonical ``pkg/msg/Type`` spelling of a type name."""
     package, interface, name = split_type_name(type_name)
     return f'{package}/{interface}/{name}'
 
@@ -62,7 +62,7 @@ def _venv_share(package: str) -> Optional[Path]:
 
 @functools.lru_cache(maxsize=None)
 def package_share(package: str) -> Path:
-    """The share directory of an installed ROS package."""
+    """Return the share directory of an installed ROS package."""
     if os.environ.get('AMENT_PREFIX_PATH'):
         try:
             return Path(get_package_share_directory(package))
@@ -93,7 +93,7 @@ def _msg_text(type_name: str) -> str:
 
 
 def dependencies(text: str, package: str) -> List[str]:
-    """Non-primitive field types of a ``.msg`` text, as written, sorted (rosbag2's rule)."""
+    """Return the non-primitive field types of a ``.msg`` text, sorted (rosbag2's rule)."""
     deps = set()
     for m in _FIELD_TYPE.finditer(text):
         field_type = m.group(1)
@@ -105,7 +105,7 @@ def dependencies(text: str, package: str) -> List[str]:
 
 @functools.lru_cache(maxsize=None)
 def full_definition(type_name: str) -> str:
-    """The complete ``ros2msg`` definition text of ``type_name``, as rosbag2 writes it."""
+    """Return the complete ``ros2msg`` definition of ``type_name``, as rosbag2 writes it."""
     split_type_name(type_name)
     seen = set()
 
@@ -126,7 +126,7 @@ def full_definition(type_name: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """The type's ``RIHS01_...`` description hash from its generated ``.json``, or ''."""
+    """Return the type's ``RIHS01_...`` description hash (from its ``.json``), or ''."""
     try:
         path = _interface_file(type_name, '.json')
         hashes: List[Dict[str, str]] = json.loads(path.read_text(encoding='utf-8'))[
