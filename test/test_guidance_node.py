@@ -1,0 +1,269 @@
+"""The guidance node over real DDS, with the test as its plant, sensor, estimator and clock.
+
+The test publishes ``/clock`` itself and advances it only once the node has answered the
+previous tick, so the closed loop is deterministic however slow the machine is.
+"""
+
+import math
+import subprocess
+import sys
+
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, Vector3Stamped
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Temperature
+from std_msgs.msg import Float64, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.unicycle import Pose2D, propagate
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._common import StartupError
+from srcseek_ros.nodes.guidance import (CommandHistory, GuidanceNode, quaternion_from_yaw,
+                                        stamp_from_seconds, yaw_from_quaternion)
+
+CLOCK_STEP = 0.05
+SPEED, TURN_RATE = 1.0, 2.0
+MAX_SPEED, MAX_TURN = 1.2, 2.5
+ESTIMATE = (10.0, 5.0)
+
+
+def test_yaw_quaternion_round_trip_and_rejection():
+    """Yaw survives the round trip; a zero or non-finite quaternion is refused."""
+    for yaw in (-3.0, -1.0, 0.0, 0.5, 3.1):
+        assert yaw_from_quaternion(*quaternion_from_yaw(yaw)) == pytest.approx(yaw, abs=1e-12)
+    assert yaw_from_quaternion(0.0, 0.0, 0.0, 0.0) is None
+    assert yaw_from_quaternion(0.0, 0.0, math.nan, 1.0) is None
+    assert yaw_from_quaternion(0.0, 0.0, 0.0, 1.05) == pytest.approx(0.0)
+
+
+def test_command_history_carries_pose_along_the_commanded_arcs():
+    """A pose stamped mid-command is moved along that command, then the next one."""
+    h = CommandHistory()
+    h.add(0.0, 1.0, 0.5, 10.0)
+    h.add(1.0, 0.5, -1.0, 10.0)
+    p0 = Pose2D(1.0, 2.0, 0.3)
+    got = h.carry(p0, 0.4, 1.7)
+    want = propagate(propagate(p0, 1.0, 0.5, 0.6), 0.5, -1.0, 0.7)
+    assert (got.x, got.y, got.yaw) == pytest.approx((want.x, want.y, want.yaw), abs=1e-12)
+    assert h.carry(p0, 2.0, 1.0) == p0
+
+
+@pytest.fixture
+def ros_context(in_process_ros):
+    """Give the test an rclpy context of its own, in its own domain."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _guidance(ctx, **overrides):
+    values = {'use_sim_time': True, 'agent.speed': SPEED, 'agent.turn_rate': TURN_RATE,
+              'guidance.max_speed': MAX_SPEED, 'guidance.max_turn_rate': MAX_TURN,
+              'guidance.strategy': 'est', 'guidance.switching': 'zigzag',
+              'guidance.stop_rule': 'never'}
+    values.update(overrides)
+    return GuidanceNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in values.items()])
+
+
+@pytest.mark.ros
+def test_refuses_to_start_above_limits(ros_context):
+    """agent.speed or agent.turn_rate above the node's limits: a clear StartupError."""
+    with pytest.raises(StartupError, match=r'agent\.speed=1\.5 m/s exceeds guidance\.max_speed'):
+        _guidance(ros_context, **{'agent.speed': 1.5})
+    with pytest.raises(StartupError, match=r'agent\.turn_rate=.*exceeds guidance\.max_turn'):
+        _guidance(ros_context, **{'agent.turn_rate': 3.0})
+    with pytest.raises(StartupError, match='guidance.strategy'):
+        _guidance(ros_context, **{'guidance.strategy': 'nearest'})
+
+
+@pytest.mark.ros
+def test_main_exits_2_with_a_message_on_a_bad_limit(ros_env):
+    """The executable refuses to start, one line on stderr, exit code 2."""
+    out = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'guidance', '--ros-args',
+                          '-p', 'agent.speed:=2.0', '-p', 'guidance.max_speed:=1.0'],
+                         env=ros_env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert 'agent.speed=2.0 m/s exceeds guidance.max_speed=1.0 m/s' in out.stderr
+
+
+class Driver:
+    """The test side: clock, unicycle plant, noise-free sensor, fixed estimate."""
+
+    def __init__(self, ctx):
+        """Create the driver node with its publishers and recording subscriptions."""
+        self.node = rclpy.create_node('guidance_test_driver', context=ctx)
+        n = self.node
+        self.clock_pub = n.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+        self.odom_pub = n.create_publisher(Odometry, topics.ODOM, qos.STREAM)
+        self.meas_pub = n.create_publisher(Temperature, topics.MEASUREMENT, qos.STREAM)
+        self.est_pub = n.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE,
+                                          qos.STREAM)
+        self.cmds, self.states, self.switches, self.dirs, self.lams = [], [], [], [], []
+        self.markers = None
+        n.create_subscription(Twist, topics.CMD_VEL, self.cmds.append, qos.COMMAND)
+        n.create_subscription(String, topics.STATE, lambda m: self.states.append(m.data),
+                              qos.LATCHED)
+        n.create_subscription(PoseStamped, topics.SWITCH_POINT, self.switches.append,
+                              qos.STREAM)
+        n.create_subscription(Vector3Stamped, topics.DIRECTION, self.dirs.append, qos.STREAM)
+        n.create_subscription(Float64, topics.LAMBDA, lambda m: self.lams.append(m.data),
+                              qos.STREAM)
+        n.create_subscription(MarkerArray, topics.GUIDANCE_MARKERS, self._on_markers,
+                              qos.LATCHED)
+        self.pose = Pose2D(0.0, 0.0, 0.0)
+        self.t = 0.0
+        self.field = GaussianField()
+
+    def _on_markers(self, msg):
+        self.markers = msg
+
+    def odom(self, pose=None, quat=None):
+        """Publish odometry of the plant (or of ``pose``/``quat``) at the current time."""
+        msg = Odometry()
+        msg.header.stamp = stamp_from_seconds(self.t)
+        msg.header.frame_id, msg.child_frame_id = topics.ODOM_FRAME, topics.BASE_FRAME
+        pose = self.pose if pose is None else pose
+        msg.pose.pose.position.x, msg.pose.pose.position.y = pose.x, pose.y
+        q = msg.pose.pose.orientation
+        q.x, q.y, q.z, q.w = quaternion_from_yaw(pose.yaw) if quat is None else quat
+        self.odom_pub.publish(msg)
+
+    def measurement(self, z=None):
+        """Publish the noise-free field at the plant (or ``z``)."""
+        msg = Temperature()
+        msg.header.stamp = stamp_from_seconds(self.t)
+        msg.temperature = self.field.value(self.pose.xy, (23.0, 23.0)) if z is None else z
+        msg.variance = 0.01
+        self.meas_pub.publish(msg)
+
+    def estimate(self, xy=ESTIMATE, trace=2.0):
+        """Publish a fixed estimate with ``tr P = trace``."""
+        msg = PoseWithCovarianceStamped()
+        msg.header.stamp = stamp_from_seconds(self.t)
+        msg.header.frame_id = topics.ODOM_FRAME
+        msg.pose.pose.position.x, msg.pose.pose.position.y = xy
+        msg.pose.pose.orientation.w = 1.0
+        msg.pose.covariance[0] = msg.pose.covariance[7] = trace / 2.0
+        self.est_pub.publish(msg)
+
+    def clock(self):
+        """Publish the current sim time on /clock."""
+        self.clock_pub.publish(Clock(clock=stamp_from_seconds(self.t)))
+
+
+def _spin_until(executor, cond, limit=400):
+    for _ in range(limit):
+        if cond():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+@pytest.mark.ros
+def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context):
+    """Against a unicycle plant: states, switching points, limits, rejections, zero stop.
+
+    With ``est`` towards a fixed estimate the node must turn one full initial loop, then
+    zigzag towards the estimate; every command stays within the limits; bad inputs are
+    counted, not fatal; a strategy change takes effect at the next switching point;
+    shutdown sends a zero Twist.
+    """
+    g = _guidance(ros_context)
+    d = Driver(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
+                           and d.clock_pub.get_subscription_count() > 0
+                           and d.odom_pub.get_subscription_count() > 0
+                           and d.est_pub.get_subscription_count() > 0
+                           and d.states == ['waiting'])
+        d.clock()
+        # no odometry / estimate yet: no command, state stays waiting
+        for _ in range(3):
+            d.t += CLOCK_STEP
+            d.clock()
+            _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1)
+        assert d.cmds == [] and g.state == 'waiting'
+
+        # bad inputs are rejected and counted
+        d.odom(pose=Pose2D(math.nan, 0.0, 0.0))
+        d.odom(quat=(0.0, 0.0, 0.0, 0.0))
+        d.measurement(z=math.inf)
+        d.estimate(xy=(math.nan, 1.0))
+        assert _spin_until(ex, lambda: (g.counters['rejected_odom'], g.counters[
+            'rejected_measurement'], g.counters['rejected_estimate']) == (2, 1, 1))
+
+        strategy_changed_at = None
+        for k in range(int(16.0 / CLOCK_STEP)):
+            d.odom()
+            d.measurement()
+            d.estimate()
+            d.t += CLOCK_STEP
+            n_sent = g.counters['commands']
+            d.clock()
+            tick_due = g._last_tick is None or d.t - g._last_tick >= g.dt - 1e-6
+            assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1
+                               and (not tick_due or g.counters['commands'] > n_sent)
+                               and len(d.cmds) == g.counters['commands'])
+            cmd = d.cmds[-1] if d.cmds else Twist()
+            d.pose = propagate(d.pose, cmd.linear.x, cmd.angular.z, CLOCK_STEP)
+            if strategy_changed_at is None and len(d.switches) >= 3:
+                loop = g.core.loop
+                ok = g.set_parameters([Parameter('guidance.strategy', value='info')])[0]
+                assert ok.successful
+                assert g.core.loop == loop and g.core.config.strategy == 'info'
+                strategy_changed_at = len(d.lams)
+        assert _spin_until(ex, lambda: len(d.lams) == len(d.switches) == len(d.dirs)
+                           == g.counters['switches'])
+        assert d.states[:3] == ['waiting', 'initial_loop', 'seeking']
+        assert all(abs(c.linear.x) <= MAX_SPEED + 1e-9 and abs(c.angular.z) <= MAX_TURN + 1e-9
+                   for c in d.cmds)
+        assert all(c.linear.x == pytest.approx(SPEED) for c in d.cmds)
+        first = d.switches[0].header.stamp
+        t_first = first.sec + first.nanosec * 1e-9
+        assert 2.0 * math.pi / TURN_RATE <= t_first + 0.15 <= 4.0 * math.pi / TURN_RATE + 1.0
+        assert len(d.switches) >= 5
+        for sp, dv in zip(d.switches, d.dirs):
+            assert sp.header.stamp == dv.header.stamp
+            assert math.hypot(dv.vector.x, dv.vector.y) == pytest.approx(1.0)
+            q = sp.pose.orientation
+            assert yaw_from_quaternion(q.x, q.y, q.z, q.w) == pytest.approx(
+                math.atan2(dv.vector.y, dv.vector.x), abs=1e-9)
+        # est uses lambda = 1; after the change to info every new switch has lambda = 0
+        assert all(lam == 1.0 for lam in d.lams[:strategy_changed_at])
+        assert d.lams[strategy_changed_at:] and all(
+            lam == 0.0 for lam in d.lams[strategy_changed_at:])
+        # est steered the agent towards the estimate before the change
+        k = strategy_changed_at - 1
+        sp = d.switches[k].pose.position
+        assert math.hypot(sp.x - ESTIMATE[0], sp.y - ESTIMATE[1]) < math.hypot(*ESTIMATE) - 2.0
+        spheres = [m for m in d.markers.markers if m.type == Marker.SPHERE_LIST]
+        assert len(spheres) == 1 and len(spheres[0].points) == len(d.switches)
+        assert sum(m.type == Marker.ARROW and m.action == Marker.ADD
+                   for m in d.markers.markers) == len(d.switches)
+
+        # run-time changes: invalid values and fixed parameters are refused with a reason
+        bad = g.set_parameters([Parameter('guidance.lambda_c', value=-1.0)])[0]
+        assert not bad.successful and 'lambda_c' in bad.reason
+        fixed = g.set_parameters([Parameter('agent.speed', value=0.5)])[0]
+        assert not fixed.successful and 'cannot change while guidance runs' in fixed.reason
+        assert g.core.config.speed == SPEED
+
+        # shutdown: a zero Twist reaches the subscriber
+        n = len(d.cmds)
+        g.on_shutdown()
+        assert _spin_until(ex, lambda: len(d.cmds) > n)
+        assert d.cmds[-1].linear.x == 0.0 and d.cmds[-1].angular.z == 0.0
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.node.destroy_node()
