@@ -8,4 +8,10 @@ reads this file before the package's dependencies are installed.
 EXECUTABLES = {
     'batch': 'srcseek_ros.batch',
     'demo': 'srcseek_ros.demo',
+    'guidance': 'srcseek_ros.nodes.guidance',
+    'robot': 'srcseek_ros.bringup.robot',
+    'sim': 'srcseek_ros.bringup.sim',
+    'estimator': 'srcseek_ros.nodes.estimator',
+    'field': 'srcseek_ros.nodes.field',
+    'plant': 'srcseek_ros.nodes.plant',
 }

@@ -1,0 +1,121 @@
+"""``batch``: seeded Monte Carlo runs of the closed loop, in process, to a JSON report.
+
+    python -m srcseek_ros batch --params config/paper_stationary.yaml --strategy est \\
+        --seeds 20 --json out.json
+"""
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from typing import Dict, List, Optional, Sequence
+
+import yaml
+
+from srcseek_ros.core import closed_loop
+from srcseek_ros.core.directions import STRATEGIES
+from srcseek_ros.core.metrics import summarize_runs
+from srcseek_ros.core.params import ParamError, PARAMS, read_params_file, resolve
+from srcseek_ros.core.scenario import scenario_from
+
+
+def parse_overrides(items: Sequence[str]) -> Dict[str, object]:
+    """``NAME=VALUE`` pairs (VALUE parsed as YAML) into a dict; unknown names are errors."""
+    out = {}
+    for item in items:
+        name, sep, raw = item.partition('=')
+        if not sep:
+            raise ParamError(f'--set expects NAME=VALUE, got {item!r}')
+        if name not in PARAMS:
+            raise ParamError(f'--set: unknown parameter {name!r}')
+        out[name] = yaml.safe_load(raw)
+    return out
+
+
+def load_scenario_params(path: str, overrides: Dict[str, object]) -> Dict[str, object]:
+    """Params file plus overrides, every value checked against the schema."""
+    values = read_params_file(path)
+    values.update(overrides)
+    return resolve(values, strict=False)
+
+
+def run_batch(p: Dict[str, object], seeds: List[int], progress=None) -> dict:
+    """Run the closed loop once per seed; the runs and their summary."""
+    sc = scenario_from(p)
+    runs = []
+    wall0 = time.perf_counter()
+    for i, seed in enumerate(seeds):
+        run = closed_loop.run(sc, seed=seed)
+        runs.append(run)
+        if progress is not None:
+            progress(i + 1, len(seeds), run)
+    wall = time.perf_counter() - wall0
+    sim = sum(r['sim_time_s'] for r in runs)
+    summary = summarize_runs(runs)
+    summary['sim_time_total_s'] = sim
+    summary['wall_time_total_s'] = wall
+    summary['realtime_factor'] = sim / wall if wall > 0 else None
+    return {'runs': runs, 'summary': summary}
+
+
+def _progress(done: int, total: int, run: dict) -> None:
+    err = run['terminal_error_m']
+    dist = run['final_distance_m']
+    print(f'\r[{done}/{total}] seed {run["seed"]}: error {err:.2f} m, distance {dist:.2f} m, '
+          f'{run["loops"]} loops, {run["realtime_factor"]:.0f}x real time   ',
+          end='' if done < total else '\n', file=sys.stderr, flush=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line."""
+    ap = argparse.ArgumentParser(prog='srcseek_ros batch', description=__doc__.splitlines()[0])
+    ap.add_argument('--params', required=True, help='ROS 2 params YAML (config/paper_*.yaml)')
+    ap.add_argument('--strategy', choices=STRATEGIES, help='override guidance.strategy')
+    ap.add_argument('--seeds', type=int, default=1, help='number of seeded runs (default 1)')
+    ap.add_argument('--seed-start', type=int, default=0, help='first seed (default 0)')
+    ap.add_argument('--duration', type=float, help='override sim.duration (s)')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                    help='override any parameter, e.g. --set guidance.switching=literal')
+    ap.add_argument('--json', help='write runs and summary to this JSON file')
+    ap.add_argument('--quiet', action='store_true', help='no progress output')
+    return ap
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``batch``."""
+    args = build_parser().parse_args(argv)
+    if args.seeds < 1:
+        print('error: --seeds must be >= 1', file=sys.stderr)
+        return 2
+    try:
+        overrides = parse_overrides(args.set)
+        if args.strategy:
+            overrides['guidance.strategy'] = args.strategy
+        if args.duration is not None:
+            overrides['sim.duration'] = args.duration
+        p = load_scenario_params(args.params, overrides)
+        seeds = list(range(args.seed_start, args.seed_start + args.seeds))
+        result = run_batch(p, seeds, None if args.quiet else _progress)
+    except (ParamError, ValueError) as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2
+    result['params_file'] = os.path.abspath(args.params)
+    result['parameters'] = p
+    result['machine'] = {'python': platform.python_version(), 'platform': platform.platform(),
+                         'processor': platform.processor() or platform.machine()}
+    s = result['summary']
+    print(f'{args.params}: strategy {p["guidance.strategy"]}, {s["runs"]} run(s): median '
+          f'terminal error {s["terminal_error_m"]["median"]:.3f} m, median final distance '
+          f'{s["final_distance_m"]["median"]:.2f} m, success {100 * s["success_rate"]:.0f}% '
+          f'(final distance <= 3 m), {s["realtime_factor"]:.0f}x real time')
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as f:
+            json.dump(result, f, indent=1)
+        print(f'wrote {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,328 @@
+"""``estimator``: the EKF of the source position (core :class:`SourceEstimator`).
+
+Odometry goes into a :class:`PoseBuffer`; each ``measurement`` is paired with the agent
+pose *at the measurement's stamp* (interpolated between the neighbouring odometry
+samples), the filter predicts by the stamp difference to the previous fused measurement
+and then updates, exactly as the batch loop does.  Every accepted update publishes
+``estimate`` (PoseWithCovarianceStamped, stamp = measurement stamp) and, at most every
+``estimator.marker_period``, ``estimate/markers``.
+
+Pairing.  A measurement newer than the newest odometry waits in a small FIFO until
+odometry passes its stamp.  It stops waiting when a message ``estimator.pair_timeout``
+newer (in stamp time, measurement or odometry) has arrived, or when the queue holds more
+than ``estimator.pending_depth``; it is then paired by extrapolating the last odometry
+motion at most ``estimator.max_extrapolation`` seconds, or dropped as unpaired.  A
+measurement older than the whole buffer is dropped too.
+
+Rejections (each counted, warned at most every 2 s per reason, reported on
+``/diagnostics``): non-finite value, bad variance, stamp not newer than the previous
+measurement (duplicate or out of order), unpairable, bad or out-of-order odometry, and
+innovations outside the core's gate (``ekf.gate_sigma``).
+
+Variance.  By default the filter uses the configured ``field.noise_variance`` (the
+paper's known R), and a message variance is only checked for sanity (finite, >= 0; 0 is
+"unknown" in sensor_msgs).  With ``estimator.use_message_variance`` each update uses the
+message's own variance instead, which must then be > 0 - the choice for a real sensor
+driver that reports its noise per sample.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+import inspect
+import math
+from typing import Deque, Dict, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import Temperature
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from srcseek_ros.core import pose_buffer as pb
+from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.params import ParamSpec
+from srcseek_ros.core.scenario import ekf_from, field_from
+from srcseek_ros.core.unicycle import Pose2D
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnostic_array,
+                                            estimate_msg, marker, ns_from_sec, ns_from_stamp,
+                                            pose2d_from_odometry, Rejections, stamp_from_ns)
+
+NODE_NAME = 'estimator'
+CORE_PARAMS = ('field.amplitude', 'field.sigma', 'field.noise_variance', 'field.noise_bias',
+               'ekf.model', 'ekf.initial_estimate', 'ekf.initial_variance',
+               'ekf.initial_velocity_variance', 'ekf.process_noise', 'ekf.max_step_m',
+               'ekf.gate_sigma')
+PARAMS = (
+    ParamSpec('estimator.use_message_variance', False,
+              'Use the variance of each measurement as R (must be > 0) instead of the '
+              'configured field.noise_variance.'),
+    ParamSpec('estimator.pose_buffer_length', 400,
+              'Odometry samples kept for pairing (at 20 Hz, 400 = 20 s).',
+              minimum=2, maximum=1000000),
+    ParamSpec('estimator.pair_timeout', 0.25,
+              'How long (s, stamp time) a measurement newer than the newest odometry waits '
+              'for odometry to pass its stamp.', minimum=0.0, maximum=60.0),
+    ParamSpec('estimator.max_extrapolation', 0.1,
+              'After the wait, largest extrapolation (s) of the last odometry motion to '
+              'pair a measurement; beyond it the measurement is dropped.',
+              minimum=0.0, maximum=10.0),
+    ParamSpec('estimator.pending_depth', 20,
+              'Most measurements waiting for odometry; the oldest is resolved when full.',
+              minimum=1, maximum=100000),
+    ParamSpec('estimator.marker_period', 0.5,
+              'Least stamp time (s) between estimate/markers; 0 = with every estimate.',
+              minimum=0.0, maximum=3600.0),
+    ParamSpec('estimator.marker_sigma', 2.0,
+              'Size of the covariance ellipse marker in standard deviations.',
+              minimum=0.1, maximum=10.0),
+    ParamSpec('estimator.diagnostics_period', 1.0,
+              'Wall seconds between /diagnostics reports; 0 = none.',
+              minimum=0.0, maximum=3600.0),
+)
+LIVE = ('estimator.use_message_variance', 'estimator.pair_timeout',
+        'estimator.max_extrapolation', 'estimator.pending_depth', 'estimator.marker_period',
+        'estimator.marker_sigma', 'estimator.diagnostics_period')
+
+
+@dataclass(frozen=True)
+class _Pending:
+    ns: int
+    z: float
+    variance: float
+
+
+class EstimatorNode(Node):
+    """EKF node: odom and measurement in, estimate and markers out."""
+
+    def __init__(self):
+        """Build the core estimator and the pose buffer, then subscribe."""
+        super().__init__(NODE_NAME)
+        self._p = ValidatedParams(self, CORE_PARAMS, extra=PARAMS, on_change=self._on_change)
+        p = self._p.values
+        try:
+            self._field = field_from(p)
+            self._ekf = SourceEstimator(self._field, ekf_from(p))
+        except ValueError as e:
+            raise StartupError(str(e)) from None
+        self._update_takes_variance = 'variance' in inspect.signature(
+            self._ekf.update).parameters
+        self._poses = pb.PoseBuffer(p['estimator.pose_buffer_length'])
+        self._reject = Rejections(self.get_logger())
+        self._pending: Deque[_Pending] = deque()
+        self._frame = topics.ODOM_FRAME
+        self._counts: Dict[str, int] = {}
+        self.reset()
+        self._est_pub = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE,
+                                              qos.STREAM)
+        self._marker_pub = self.create_publisher(MarkerArray, topics.ESTIMATE_MARKERS,
+                                                 qos.LATCHED)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
+        self.create_subscription(Temperature, topics.MEASUREMENT, self._on_measurement,
+                                 qos.SENSOR_IN)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._diag_timer = None
+        self._make_diag_timer()
+        self.get_logger().info(
+            f'EKF {self._ekf.config.model} from {tuple(self._ekf.config.initial_estimate)}, '
+            f'P0={self._ekf.config.initial_variance} I; R from '
+            + ('each message' if p['estimator.use_message_variance']
+               else f'field.noise_variance={self._field.noise_variance}'))
+
+    # -- state ---------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Return the filter to its prior and forget odometry, queue and stamps."""
+        self._ekf.reset()
+        self._poses.clear()
+        self._pending.clear()
+        self._last_meas_ns: Optional[int] = None
+        self._last_fused_ns: Optional[int] = None
+        self._newest_ns = -1
+        self._last_marker_ns: Optional[int] = None
+        self._counts.update(odom=0, measurements=0, estimates=0, interpolated=0,
+                            exact=0, extrapolated=0)
+        self._reject.counts.clear()
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        self.reset()
+        self.get_logger().info('reset to the prior')
+        response.success = True
+        response.message = 'estimator reset to the prior'
+        return response
+
+    def _on_change(self, changed: Dict[str, object]) -> Optional[str]:
+        fixed = sorted(set(changed) - set(LIVE))
+        if fixed:
+            return f'{", ".join(fixed)} read at start-up only; restart the node to change'
+        self._p.values.update(changed)
+        if 'estimator.diagnostics_period' in changed:
+            self._make_diag_timer()
+        return None
+
+    # -- inputs --------------------------------------------------------------------------
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            pose = pose2d_from_odometry(msg)
+        except ValueError as e:
+            self._reject('bad_odometry', f'odom rejected: {e}')
+            return
+        ns = ns_from_stamp(msg.header.stamp)
+        result = self._poses.add(ns * 1e-9, pose)
+        if result == pb.OUT_OF_ORDER:
+            self._reject('odom_out_of_order', f'odom rejected: stamp {ns * 1e-9:.3f} s is '
+                         f'older than the newest {self._poses.newest_time:.3f} s')
+            return
+        if msg.header.frame_id:
+            self._frame = msg.header.frame_id
+        self._counts['odom'] += 1
+        self._newest_ns = max(self._newest_ns, ns)
+        self._drain()
+
+    def _on_measurement(self, msg: Temperature) -> None:
+        z, var = float(msg.temperature), float(msg.variance)
+        ns = ns_from_stamp(msg.header.stamp)
+        t = ns * 1e-9
+        if not math.isfinite(z):
+            self._reject('non_finite', f'measurement at {t:.3f} s rejected: value {z}')
+            return
+        use_var = self._p['estimator.use_message_variance']
+        if not math.isfinite(var) or var < 0.0 or (use_var and var <= 0.0):
+            self._reject('bad_variance', f'measurement at {t:.3f} s rejected: variance {var}'
+                         + (' (must be > 0 with estimator.use_message_variance)'
+                            if use_var else ''))
+            return
+        last = self._last_meas_ns
+        if last is not None and ns <= last:
+            reason = 'duplicate_stamp' if ns == last else 'out_of_order'
+            self._reject(reason, f'measurement at {t:.3f} s rejected: not newer than the '
+                         f'previous one at {last * 1e-9:.3f} s')
+            return
+        self._last_meas_ns = ns
+        self._counts['measurements'] += 1
+        self._newest_ns = max(self._newest_ns, ns)
+        self._pending.append(_Pending(ns, z, var))
+        self._drain()
+
+    # -- pairing and fusion --------------------------------------------------------------
+    def _drain(self) -> None:
+        """Fuse waiting measurements, oldest first, as far as odometry allows."""
+        p = self._p
+        wait_ns = ns_from_sec(p['estimator.pair_timeout'])
+        while self._pending:
+            m = self._pending[0]
+            t = m.ns * 1e-9
+            found = self._poses.lookup(t)
+            if found.ok:
+                self._pending.popleft()
+                self._fuse(m, found.pose, found.status)
+                continue
+            if found.status == pb.TOO_OLD:
+                self._pending.popleft()
+                self._reject('unpaired', f'measurement at {t:.3f} s dropped: older than the '
+                             f'oldest odometry ({self._poses.oldest_time:.3f} s)')
+                continue
+            full = len(self._pending) > p['estimator.pending_depth']
+            if not full and self._newest_ns - m.ns < wait_ns:
+                return  # wait for odometry to pass its stamp
+            self._pending.popleft()
+            found = self._poses.lookup(t, p['estimator.max_extrapolation'])
+            if found.ok:
+                self._fuse(m, found.pose, found.status)
+            else:
+                newest = self._poses.newest_time
+                self._reject('unpaired', f'measurement at {t:.3f} s dropped: no odometry '
+                             + ('yet' if newest is None else
+                                f'within {p["estimator.max_extrapolation"]} s (newest '
+                                f'{newest:.3f} s)'))
+
+    def _fuse(self, m: _Pending, pose: Pose2D, how: str) -> None:
+        self._counts[how] += 1
+        ekf = self._ekf
+        if self._last_fused_ns is not None:
+            ekf.predict((m.ns - self._last_fused_ns) * 1e-9)
+        self._last_fused_ns = m.ns
+        r = m.variance if self._p['estimator.use_message_variance'] else None
+        try:
+            result = self._update(m.z, pose.xy, r)
+        except ValueError as e:
+            self._reject('ekf_error', f'measurement at {m.ns * 1e-9:.3f} s not fused: {e}')
+            return
+        if not result.accepted:
+            self._reject('gated', f'measurement at {m.ns * 1e-9:.3f} s outside the '
+                         f'innovation gate (NIS {result.nis:.1f})')
+            return
+        self._counts['estimates'] += 1
+        stamp = stamp_from_ns(m.ns)
+        position = ekf.position
+        cov = ekf.position_covariance
+        self._est_pub.publish(estimate_msg(stamp, position, cov, self._frame))
+        period = ns_from_sec(self._p['estimator.marker_period'])
+        if self._last_marker_ns is None or m.ns - self._last_marker_ns >= period:
+            self._last_marker_ns = m.ns
+            self._marker_pub.publish(self._markers(stamp, position, cov))
+
+    def _update(self, z: float, xy, variance: Optional[float]):
+        """Core update, with this measurement's variance as R when one is given."""
+        ekf = self._ekf
+        if variance is None or variance == ekf.field.noise_variance:
+            return ekf.update(z, xy)
+        if self._update_takes_variance:
+            return ekf.update(z, xy, variance=variance)
+        # The core estimator fixes R at construction; until it takes a per-update variance,
+        # swap its R for this one update (filterpy's R and the gate's copy) and restore it.
+        kf, saved = ekf._kf, (ekf._kf.R, ekf._r)
+        kf.R, ekf._r = np.array([[variance]]), variance
+        try:
+            return ekf.update(z, xy)
+        finally:
+            kf.R, ekf._r = saved
+
+    def _markers(self, stamp, position, cov) -> MarkerArray:
+        frame = self._frame
+        out = [
+            marker(stamp, frame, 'estimate', 0, Marker.SPHERE, color(1.0, 0.5, 0.0),
+                   (0.6, 0.6, 0.6), position=position),
+            marker(stamp, frame, 'estimate', 1, Marker.LINE_STRIP, color(1.0, 0.5, 0.0, 0.8),
+                   (0.05, 0.0, 0.0), points=covariance_ellipse(
+                       position, cov, self._p['estimator.marker_sigma'])),
+        ]
+        velocity = self._ekf.velocity
+        if self._ekf.config.model != 'random_walk':
+            tip = position + velocity * 10.0
+            out.append(marker(stamp, frame, 'estimate', 2, Marker.ARROW,
+                              color(1.0, 0.5, 0.0), (0.08, 0.2, 0.2),
+                              points=[position, tip]))
+        return MarkerArray(markers=out)
+
+    # -- diagnostics ---------------------------------------------------------------------
+    def _make_diag_timer(self) -> None:
+        if self._diag_timer is not None:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = None
+        period = self._p['estimator.diagnostics_period']
+        if period > 0.0:
+            self._diag_timer = self.create_timer(
+                period, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _publish_diagnostics(self) -> None:
+        level, message = DiagnosticStatus.OK, 'estimating'
+        if self._counts['estimates'] == 0:
+            level, message = DiagnosticStatus.WARN, 'no estimate yet'
+        x, y = self._ekf.position
+        values = {**self._counts, **self._reject.counts, 'pending': len(self._pending),
+                  'pose_buffer': len(self._poses), 'x': f'{x:.4f}', 'y': f'{y:.4f}',
+                  'trace_p': f'{self._ekf.trace_position_covariance():.6g}'}
+        self._diag_pub.publish(diagnostic_array(
+            self.get_clock().now().to_msg(), f'{self.get_fully_qualified_name()}: estimator',
+            self._frame, level, message, values))
+
+
+def main(argv=None) -> int:
+    """Run the estimator node until interrupted."""
+    return run_node(EstimatorNode, argv)
