@@ -1,0 +1,209 @@
+"""The plant node as a real process over DDS: start gating, exact unicycle, limits, timeout."""
+
+from contextlib import contextmanager
+import math
+import signal
+import subprocess
+import sys
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rosgraph_msgs.msg import Clock
+import yaml
+
+from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._conversions import (ns_from_stamp, pose2d_from_odometry, twist_msg,
+                                            unicycle_command)
+
+ROOT = '/work/main'
+pytestmark = pytest.mark.ros
+
+
+def _nested(flat):
+    out = {}
+    for name, value in flat.items():
+        *parents, leaf = name.split('.')
+        d = out
+        for p in parents:
+            d = d.setdefault(p, {})
+        d[leaf] = value
+    return out
+
+
+@contextmanager
+def node_process(name, env, params, tmp_path):
+    """Run ``python -m srcseek_ros NAME`` with ``params`` in a params file; SIGINT at exit."""
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': _nested(params)}}))
+    log = open(tmp_path / f'{name}.log', 'w+')
+    proc = subprocess.Popen([sys.executable, '-m', 'srcseek_ros', name, '--ros-args',
+                             '--params-file', str(path)], env=env, cwd=ROOT,
+                            stdout=log, stderr=subprocess.STDOUT)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        log.close()
+
+
+@pytest.fixture
+def driver(in_process_ros):
+    """A test-side rclpy node and executor in this test's domain."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('plant_test_driver', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    yield node, ex
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def spin_until(ex, cond, timeout, proc=None):
+    """Spin ``ex`` until ``cond()`` holds or ``timeout`` wall s pass; return ``cond()``."""
+    import time
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not cond():
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f'node exited with {proc.returncode}')
+        ex.spin_once(timeout_sec=0.02)
+    return cond()
+
+
+def spin_for(ex, seconds):
+    """Spin ``ex`` for ``seconds`` wall s."""
+    spin_until(ex, lambda: False, seconds)
+
+
+PLANT = {'agent.start': [1.0, 2.0, 0.5], 'plant.real_time_factor': 5.0,
+         'plant.cmd_timeout': 0.5, 'plant.max_speed': 1.0, 'plant.max_turn_rate': 1.0,
+         'plant.wait_for_subscribers': 2}
+
+
+def test_plant_gates_start_integrates_exactly_limits_and_stops(driver, ros_env, tmp_path):
+    """Time waits for subscribers; constant Twist gives the exact circle; limits; timeout."""
+    node, ex = driver
+    odoms, clocks = [], []
+    node.create_subscription(Odometry, topics.ODOM, odoms.append, qos.SENSOR_IN)
+    node.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK)
+    cmd = node.create_publisher(Twist, topics.CMD_VEL, qos.COMMAND)
+    with node_process('plant', ros_env, PLANT, tmp_path) as proc:
+        # One odom subscriber of the two required: time must stay at 0, pose at the start.
+        assert spin_until(ex, lambda: len(odoms) >= 5, 20.0, proc), 'no time-0 odometry'
+        spin_for(ex, 0.5)
+        assert all(ns_from_stamp(m.header.stamp) == 0 for m in odoms)
+        assert all(ns_from_stamp(c.clock) == 0 for c in clocks)
+        start = pose2d_from_odometry(odoms[0])
+        assert (start.x, start.y, start.yaw) == pytest.approx((1.0, 2.0, 0.5), abs=1e-12)
+        assert odoms[0].header.frame_id == 'odom' and odoms[0].child_frame_id == 'base_link'
+
+        # A second subscriber starts time; drive a constant command (fresh every odom).
+        node.create_subscription(Odometry, topics.ODOM, lambda m: None, qos.SENSOR_IN)
+        v, w = 0.5, 0.4
+        moving = []
+
+        def on_odom(m):
+            moving.append(m)
+            cmd.publish(twist_msg(v, w))
+        node.create_subscription(Odometry, topics.ODOM, on_odom, qos.SENSOR_IN)
+        assert spin_until(ex, lambda: len(moving) > 10 and ns_from_stamp(
+            moving[-1].header.stamp) > 4_000_000_000, 30.0, proc)
+        steps = 0
+        for a, b in zip(moving, moving[1:]):
+            if unicycle_command(a.twist.twist) != (v, w) or \
+                    unicycle_command(b.twist.twist) != (v, w):
+                continue
+            dt = (ns_from_stamp(b.header.stamp) - ns_from_stamp(a.header.stamp)) * 1e-9
+            if dt <= 0.0:
+                continue
+            want = propagate(pose2d_from_odometry(a), v, w, dt)
+            got = pose2d_from_odometry(b)
+            assert math.hypot(got.x - want.x, got.y - want.y) < 1e-9
+            assert abs(wrap_angle(got.yaw - want.yaw)) < 1e-9
+            steps += 1
+        assert steps > 40
+        # All moving poses lie on the circle of radius v / w.
+        p0 = next(pose2d_from_odometry(m) for m in moving
+                  if unicycle_command(m.twist.twist) == (v, w))
+        r = v / w
+        cx, cy = p0.x - r * math.sin(p0.yaw), p0.y + r * math.cos(p0.yaw)
+        for m in moving[-20:]:
+            p = pose2d_from_odometry(m)
+            assert math.hypot(p.x - cx, p.y - cy) == pytest.approx(r, abs=1e-9)
+        # /clock advances in whole clock periods; odometry in whole odom periods.
+        ticks = [ns_from_stamp(c.clock) for c in clocks]
+        assert max(ticks) > 4_000_000_000
+        assert all(t % 50_000_000 == 0 for t in ticks)
+        assert all(b >= a for a, b in zip(ticks, ticks[1:]))
+        assert all(ns_from_stamp(m.header.stamp) % 50_000_000 == 0 for m in moving)
+
+        # Bad commands: non-finite rejected (motion continues), excessive clipped.
+        bad = Twist()
+        bad.linear.x = math.nan
+        bad.angular.z = 0.4
+        v, w = 3.0, 0.4  # clipped to max_speed 1.0
+        for _ in range(3):
+            cmd.publish(bad)
+        n = len(moving)
+        assert spin_until(ex, lambda: len(moving) > n + 10, 20.0, proc)
+        assert unicycle_command(moving[-1].twist.twist) == (1.0, 0.4)
+        assert all(math.isfinite(pose2d_from_odometry(m).x) for m in moving)
+
+        # Live parameter change: reject mode ignores excessive commands (last valid holds
+        # only until the timeout, so the plant comes to rest); a bad value is refused.
+        client = AsyncParameterClient(node, 'plant')
+        assert client.wait_for_services(10.0)
+        fut = client.set_parameters([Parameter('plant.limit_mode', value='reject'),
+                                     Parameter('plant.max_speed', value=-1.0)])
+        assert spin_until(ex, fut.done, 10.0, proc)
+        ok, refused = fut.result().results
+        assert ok.successful and not refused.successful and 'plant.max_speed' in refused.reason
+
+        # Stop commanding: after cmd_timeout the plant stops and stays put.
+        v, w = 3.0, 0.4  # now rejected: the last valid command ages out
+        last_clock = ns_from_stamp(clocks[-1].clock)
+
+        def stopped():
+            tail = moving[-5:]
+            return len(tail) == 5 and all(unicycle_command(m.twist.twist) == (0.0, 0.0)
+                                          for m in tail)
+        assert spin_until(ex, stopped, 20.0, proc)
+        rest = pose2d_from_odometry(moving[-1])
+        n = len(moving)
+        assert spin_until(ex, lambda: len(moving) > n + 10, 20.0, proc)
+        for m in moving[n:]:
+            assert pose2d_from_odometry(m) == rest
+        first_still = next(m for m in moving if ns_from_stamp(m.header.stamp) > last_clock
+                           and unicycle_command(m.twist.twist) == (0.0, 0.0))
+        assert ns_from_stamp(first_still.header.stamp) >= last_clock + 500_000_000 - 50_000_000
+        assert proc.poll() is None
+    assert proc.returncode == 0
+    logtext = (tmp_path / 'plant.log').read_text()
+    assert 'non_finite' in logtext and 'clipped' in logtext and 'excessive' in logtext
+
+
+def test_plant_refuses_a_bad_parameter_file(ros_env, tmp_path):
+    """An out-of-range parameter ends the node at start-up with exit code 2 and one line."""
+    with node_process('plant', ros_env, {'plant.clock_period': -1.0}, tmp_path) as proc:
+        assert proc.wait(30) == 2
+    assert 'plant.clock_period' in (tmp_path / 'plant.log').read_text()
+
+
+def test_pose2d_type_is_the_core_one():
+    """The conversions return the core Pose2D (what propagate takes)."""
+    msg = Odometry()
+    msg.pose.pose.orientation.w = 1.0
+    assert isinstance(pose2d_from_odometry(msg), Pose2D)
