@@ -37,7 +37,7 @@ def node_command(executable: str, params_file: Optional[str] = None,
 
 
 def ros_value(value) -> str:
-    """A value as ``-p name:=VALUE`` reads it (YAML): bools lower case, lists in brackets."""
+    """Format a value as ``-p name:=VALUE`` reads it (YAML): lower-case bools, [lists]."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
@@ -108,7 +108,7 @@ class ProcessGroup:
         return '; '.join(parts)
 
     def log_tail(self, name: str, lines: int = 15) -> str:
-        """The last lines of a child's log (for error reports)."""
+        """Return the last lines of a child's log (for error reports)."""
         child = self.children.get(name)
         if child is None or child.log_path is None or not child.log_path.exists():
             return ''
@@ -167,9 +167,11 @@ class ProcessGroup:
         return {n: list(c.signals) for n, c in self.children.items()}
 
     def __enter__(self) -> 'ProcessGroup':
+        """Use the group as a context."""
         return self
 
     def __exit__(self, *exc) -> None:
+        """Stop every child on leaving the context."""
         self.stop_all()
 
 

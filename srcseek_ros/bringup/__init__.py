@@ -1,0 +1,1 @@
+"""Bring-ups: the simulated graph (``sim``) and the onboard nodes on a robot (``robot``)."""
