@@ -5,6 +5,7 @@ import math
 import signal
 import subprocess
 import sys
+import time
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -60,7 +61,7 @@ def node_process(name, env, params, tmp_path):
 
 @pytest.fixture
 def driver(in_process_ros):
-    """A test-side rclpy node and executor in this test's domain."""
+    """Provide a test-side rclpy node and executor in this test's domain."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node('plant_test_driver', context=ctx)
@@ -74,7 +75,6 @@ def driver(in_process_ros):
 
 def spin_until(ex, cond, timeout, proc=None):
     """Spin ``ex`` until ``cond()`` holds or ``timeout`` wall s pass; return ``cond()``."""
-    import time
     end = time.monotonic() + timeout
     while time.monotonic() < end and not cond():
         if proc is not None and proc.poll() is not None:

@@ -1,0 +1,90 @@
+"""The field node as a real process over DDS, on simulated time driven by the test."""
+
+import math
+
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Temperature
+from test_plant_node import driver, node_process, spin_for, spin_until  # noqa: F401
+
+from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.source_motion import SourceMotion
+from srcseek_ros.core.unicycle import Pose2D
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._conversions import (clock_msg, ns_from_sec, ns_from_stamp,
+                                            odometry_msg, stamp_from_ns)
+
+pytestmark = pytest.mark.ros
+
+FIELD = {'use_sim_time': True, 'field.amplitude': 12.0, 'field.sigma': 14.0,
+         'field.noise_variance': 0.01, 'field.noise_bias': 0.2,
+         'source.motion': 'straight', 'source.start': [5.0, -3.0], 'source.speed': 0.1,
+         'source.heading': 0.3, 'sim.measurement_period': 0.1, 'sim.seed': 7}
+
+
+def _pose(t):
+    """Agent on a circle of radius 6 about (4, -2), 0.3 rad/s."""
+    a = 0.3 * t
+    return Pose2D(4.0 + 6.0 * math.cos(a), -2.0 + 6.0 * math.sin(a), a + math.pi / 2)
+
+
+def test_field_samples_the_core_field_at_odometry_stamps(driver, ros_env, tmp_path):  # noqa: F811
+    """Measurements replay the seeded core field exactly; truth follows the source motion."""
+    node, ex = driver
+    meas, truth = [], []
+    node.create_subscription(Temperature, topics.MEASUREMENT, meas.append, qos.STREAM)
+    node.create_subscription(PointStamped, topics.TRUTH, truth.append, qos.STREAM)
+    clock = node.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+    odom = node.create_publisher(Odometry, topics.ODOM, qos.STREAM)
+    sent = {}
+    with node_process('field', ros_env, FIELD, tmp_path) as proc:
+        assert spin_until(ex, lambda: odom.get_subscription_count() > 0
+                          and node.count_publishers(topics.MEASUREMENT) > 0, 20.0, proc)
+        # Time runs but there is no odometry: no measurement.
+        for k in range(1, 11):
+            clock.publish(clock_msg(ns_from_sec(0.05 * k)))
+            spin_for(ex, 0.02)
+        assert meas == []
+        # Odometry then clock, every 0.05 s of simulated time.
+        for k in range(11, 131):
+            ns = ns_from_sec(0.05 * k)
+            pose = _pose(ns * 1e-9)
+            sent[ns] = pose
+            odom.publish(odometry_msg(stamp_from_ns(ns), pose, 1.8, 0.3, 'odom', 'base_link'))
+            clock.publish(clock_msg(ns))
+            spin_for(ex, 0.01)
+        assert spin_until(ex, lambda: len(meas) >= 40 and len(truth) == len(meas), 10.0, proc)
+        # Clock keeps running without odometry: no new stamps, so no duplicates.
+        n = len(meas)
+        last_ns = max(sent)
+        for k in range(131, 151):
+            clock.publish(clock_msg(ns_from_sec(0.05 * k)))
+            spin_for(ex, 0.01)
+        spin_for(ex, 0.3)
+        assert all(ns_from_stamp(m.header.stamp) <= last_ns for m in meas[n:])
+        assert proc.poll() is None
+
+    field = GaussianField(12.0, 14.0, 0.01, 0.2)
+    source = SourceMotion('straight', (5.0, -3.0), 0.1, 0.3, 0.0)
+    rng = np.random.default_rng(7)
+    stamps = [ns_from_stamp(m.header.stamp) for m in meas]
+    assert stamps == sorted(set(stamps)), 'stamps must be unique and increasing'
+    residuals = []
+    for m, p in zip(meas, truth):
+        ns = ns_from_stamp(m.header.stamp)
+        assert ns in sent, 'a measurement must carry the stamp of an odometry pose'
+        assert ns_from_stamp(p.header.stamp) == ns
+        s = source.position(ns * 1e-9)
+        assert (p.point.x, p.point.y) == pytest.approx((s[0], s[1]), abs=1e-12)
+        assert p.header.frame_id == 'odom' and m.header.frame_id == 'base_link'
+        assert m.variance == pytest.approx(0.01)
+        pose = sent[ns]
+        assert m.temperature == pytest.approx(field.sample(pose.xy, s, rng), abs=1e-9)
+        residuals.append(m.temperature - field.expected_measurement(pose.xy, s))
+    # The noise is what it claims to be (loose bounds; n >= 40).
+    r = np.array(residuals)
+    assert abs(r.mean()) < 5 * 0.1 / math.sqrt(len(r))
+    assert 0.3 * 0.01 < r.var() < 3.0 * 0.01
