@@ -14,4 +14,5 @@ EXECUTABLES = {
     'estimator': 'srcseek_ros.nodes.estimator',
     'field': 'srcseek_ros.nodes.field',
     'plant': 'srcseek_ros.nodes.plant',
+    'recorder': 'srcseek_ros.nodes.recorder',
 }
