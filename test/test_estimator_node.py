@@ -1,0 +1,210 @@
+"""The estimator node as a real process over DDS, fed a synthetic stream from the core."""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from sensor_msgs.msg import Temperature
+from std_srvs.srv import Trigger
+from test_plant_node import driver, node_process, spin_for, spin_until  # noqa: F401
+
+from srcseek_ros.core.ekf import EkfConfig, SourceEstimator
+from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.pose_buffer import interpolate
+from srcseek_ros.core.unicycle import Pose2D
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._conversions import (estimate_from_msg, ns_from_sec, ns_from_stamp,
+                                            odometry_msg, stamp_from_ns, temperature_msg)
+
+pytestmark = pytest.mark.ros
+SOURCE = (23.0, 23.0)
+
+
+def _circle(t):
+    """Agent on a circle of radius 8 about the source, 0.25 rad/s (2 m/s)."""
+    a = 0.25 * t
+    return Pose2D(SOURCE[0] + 8.0 * math.cos(a), SOURCE[1] + 8.0 * math.sin(a),
+                  a + math.pi / 2)
+
+
+class Harness:
+    """Publishers and collectors of one estimator test."""
+
+    def __init__(self, node, ex):
+        """Create the test side of the estimator's topics."""
+        self.node, self.ex = node, ex
+        self.estimates = {}
+        self.diag = {}
+        node.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self._on_est,
+                                 qos.STREAM)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, 10)
+        self.odom_pub = node.create_publisher(Odometry, topics.ODOM, qos.STREAM)
+        self.meas_pub = node.create_publisher(Temperature, topics.MEASUREMENT, qos.STREAM)
+
+    def _on_est(self, msg):
+        self.estimates[ns_from_stamp(msg.header.stamp)] = msg
+
+    def _on_diag(self, msg):
+        for s in msg.status:
+            if s.name.endswith('estimator'):
+                self.diag = {kv.key: kv.value for kv in s.values}
+
+    def ready(self, proc):
+        """Wait until the estimator's subscriptions and publisher are matched."""
+        return spin_until(self.ex, lambda: self.odom_pub.get_subscription_count() > 0
+                          and self.meas_pub.get_subscription_count() > 0
+                          and self.node.count_publishers(topics.ESTIMATE) > 0, 20.0, proc)
+
+    def odom(self, ns, pose):
+        """Publish one odometry sample."""
+        self.odom_pub.publish(odometry_msg(stamp_from_ns(ns), pose, 2.0, 0.25, 'odom',
+                                           'base_link'))
+
+    def meas(self, ns, z, variance=0.01):
+        """Publish one measurement."""
+        self.meas_pub.publish(temperature_msg(stamp_from_ns(ns), z, variance, 'base_link'))
+
+    def wait_estimate(self, ns, proc, timeout=3.0):
+        """Spin until the estimate stamped ``ns`` arrives."""
+        return spin_until(self.ex, lambda: ns in self.estimates, timeout, proc)
+
+    def wait_diag(self, want, proc, timeout=10.0):
+        """Spin until the diagnostics report at least the counts in ``want``."""
+        def ok():
+            return all(int(self.diag.get(k, -1)) >= v for k, v in want.items())
+        return spin_until(self.ex, ok, timeout, proc)
+
+
+def _stream(h, proc, field, rng, n, variance=0.01, t0=0.0):
+    """Odometry every 0.1 s, a measurement midway between two samples (lockstep)."""
+    sent = []
+    h.odom(ns_from_sec(t0), _circle(t0))
+    for k in range(n):
+        ta, tb = t0 + 0.1 * k, t0 + 0.1 * (k + 1)
+        mid_ns = ns_from_sec(ta + 0.05)
+        mid = interpolate(_circle(ta), _circle(tb), 0.5)
+        z = field.sample(mid.xy, SOURCE, rng)
+        h.meas(mid_ns, z, variance)  # newer than the newest odometry: must wait for it
+        h.odom(ns_from_sec(tb), _circle(tb))
+        h.wait_estimate(mid_ns, proc)
+        sent.append((mid_ns, z, mid))
+    return sent
+
+
+def _replay(sent, stamps, field, config=EkfConfig()):
+    """Run the core estimator over the measurements the node fused, in order."""
+    ekf = SourceEstimator(field, config)
+    out, last = {}, None
+    for ns, z, pose in sent:
+        if ns not in stamps:
+            continue
+        if last is not None:
+            ekf.predict((ns - last) * 1e-9)
+        ekf.update(z, pose.xy)
+        last = ns
+        out[ns] = (ekf.position, ekf.position_covariance)
+    return out
+
+
+PARAMS = {'estimator.pose_buffer_length': 50, 'estimator.diagnostics_period': 0.2,
+          'estimator.pair_timeout': 0.25, 'estimator.max_extrapolation': 0.1}
+
+
+def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,  # noqa: F811
+                                                                tmp_path):
+    """Estimates equal the core EKF on interpolated poses; bad input is counted, not fatal."""
+    node, ex = driver
+    h = Harness(node, ex)
+    field = GaussianField()
+    with node_process('estimator', ros_env, PARAMS, tmp_path) as proc:
+        assert h.ready(proc)
+        sent = _stream(h, proc, field, np.random.default_rng(3), 250)
+        assert len(h.estimates) >= 240, 'almost every measurement gives an estimate'
+        want = _replay(sent, h.estimates, field)
+        assert set(want) == set(h.estimates)
+        for ns, (xy, cov) in want.items():
+            got_xy, got_cov = estimate_from_msg(h.estimates[ns])
+            assert got_xy == pytest.approx(xy, abs=1e-6)
+            assert got_cov == pytest.approx(cov, abs=1e-9)
+            msg = h.estimates[ns]
+            assert msg.header.frame_id == 'odom'
+            assert msg.pose.covariance[14] == 0.0 and msg.pose.covariance[35] == 0.0
+        final = estimate_from_msg(h.estimates[max(h.estimates)])
+        assert math.dist(final[0], SOURCE) < 0.5
+        assert np.trace(final[1]) < 0.1
+        assert h.wait_diag({'interpolated': len(want)}, proc)
+
+        # Bad input, each counted; the node stays alive.
+        T = 25.0
+        last = max(h.estimates)
+        h.meas(ns_from_sec(T + 0.01), math.nan)
+        h.meas(ns_from_sec(T + 0.02), 1.0, variance=-1.0)
+        h.meas(last, 1.0)
+        h.meas(last - ns_from_sec(0.5), 1.0)
+        bad = Odometry()
+        bad.header.stamp = stamp_from_ns(ns_from_sec(T + 0.1))
+        bad.pose.pose.position.x = math.nan
+        bad.pose.pose.orientation.w = 1.0
+        h.odom_pub.publish(bad)
+        h.odom(ns_from_sec(T - 1.0), _circle(T - 1.0))
+        # Newer than the newest odometry (T): waits, then is extrapolated 0.05 s.
+        ext_ns = ns_from_sec(T + 0.05)
+        h.meas(ext_ns, field.value(_circle(T + 0.05).xy, SOURCE))
+        spin_for(ex, 0.2)
+        assert ext_ns not in h.estimates, 'must wait for odometry first'
+        h.meas(ns_from_sec(T + 0.4), 1.0)
+        assert h.wait_estimate(ext_ns, proc)
+        # T + 0.4 cannot be paired within 0.1 s of extrapolation once T + 1.0 ages it out.
+        h.meas(ns_from_sec(T + 1.0), 1.0)
+        for k in range(1, 61):
+            h.odom(ns_from_sec(T + 0.1 * k), _circle(T + 0.1 * k))
+            spin_for(ex, 0.005)
+        # Older than the 50-sample buffer now holds: unpaired.
+        h.meas(ns_from_sec(T + 1.05), 1.0)
+        alive_ns = ns_from_sec(T + 5.95)
+        h.meas(alive_ns, field.value(_circle(T + 5.95).xy, SOURCE))
+        assert h.wait_estimate(alive_ns, proc)
+        assert h.wait_diag({'non_finite': 1, 'bad_variance': 1, 'duplicate_stamp': 1,
+                            'out_of_order': 1, 'bad_odometry': 1, 'odom_out_of_order': 1,
+                            'unpaired': 2, 'extrapolated': 1}, proc), h.diag
+        assert proc.poll() is None
+    assert proc.returncode == 0
+
+
+def test_estimator_message_variance_and_reset(driver, ros_env, tmp_path):  # noqa: F811
+    """With use_message_variance each update uses the message's R; reset restores the prior."""
+    node, ex = driver
+    h = Harness(node, ex)
+    params = dict(PARAMS, **{'estimator.use_message_variance': True})
+    noisy = GaussianField(noise_variance=1.0)
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        sent = _stream(h, proc, noisy, np.random.default_rng(5), 20, variance=1.0)
+        want = _replay(sent, h.estimates, noisy)
+        assert len(want) >= 18
+        for ns, (xy, cov) in want.items():
+            got_xy, got_cov = estimate_from_msg(h.estimates[ns])
+            assert got_xy == pytest.approx(xy, abs=1e-6)
+            assert got_cov == pytest.approx(cov, abs=1e-9)
+        # With R = 1 the covariance shrinks far less than the configured R = 0.01 would give.
+        strict = _replay(sent, h.estimates, GaussianField())
+        last = max(want)
+        assert np.trace(want[last][1]) > 5 * np.trace(strict[last][1])
+        h.meas(ns_from_sec(2.5), 1.0, variance=0.0)
+        assert h.wait_diag({'bad_variance': 1}, proc), h.diag
+
+        client = node.create_client(Trigger, '/estimator/reset')
+        assert client.wait_for_service(10.0)
+        fut = client.call_async(Trigger.Request())
+        assert spin_until(ex, fut.done, 10.0, proc) and fut.result().success
+        h.estimates.clear()
+        again = _stream(h, proc, noisy, np.random.default_rng(6), 3, variance=1.0)
+        first = again[0][0]
+        assert first in h.estimates, 'time restarting at 0 is accepted after a reset'
+        want = _replay(again[:1], {first}, noisy)
+        assert estimate_from_msg(h.estimates[first])[0] == pytest.approx(want[first][0],
+                                                                         abs=1e-6)
+    assert proc.returncode == 0
