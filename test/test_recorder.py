@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 import yaml
 
@@ -270,3 +271,42 @@ def test_bad_output_exits_2_with_one_line(ros_env, tmp_path, case):
     assert lines[0].startswith('error: ') and expected in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ['old_bag']
     assert list(existing.iterdir()) == []
+
+
+def test_sim_time_stamps_and_clock_recording(ros_env, ros_node, recorders, tmp_path):
+    """Under use_sim_time, log times come from /clock, and /clock is recorded when listed."""
+    out = tmp_path / 'sim_bag'
+    rec = _Recorder(ros_env, tmp_path, '-p', f'recorder.output:={out}',
+                    '-p', 'use_sim_time:=true', '-p', 'recorder.flush_period:=0.1',
+                    '-p', "recorder.topics:=['/clock', 'cmd_vel']")
+    recorders.append(rec)
+    clock_pub = ros_node.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+    cmd_pub = ros_node.create_publisher(Twist, topics.CMD_VEL, DEEP)
+    _wait_for(lambda: is_recording(ros_node, ['/clock', '/cmd_vel']), 'the recorder')
+    _wait_for(lambda: cmd_pub.get_subscription_count() >= 1
+              and clock_pub.get_subscription_count() >= 2, 'matching publishers')
+    sim_ns = 50 * 10 ** 9
+    tick = Clock()
+    tick.clock.sec = 50
+
+    def clock_count() -> int:
+        try:
+            info = yaml.safe_load((out / 'metadata.yaml').read_text())
+        except (OSError, yaml.YAMLError):
+            return 0
+        return sum(t['message_count'] for t in
+                   info['rosbag2_bagfile_information']['topics_with_message_count']
+                   if t['topic_metadata']['name'] == '/clock')
+
+    def clock_seen() -> bool:
+        clock_pub.publish(tick)
+        return clock_count() >= 5
+
+    _wait_for(clock_seen, 'the recorder to record /clock')
+    _publish_acked(cmd_pub, [Twist() for _ in range(6)])
+    assert rec.stop() == 0, rec.log()
+    msgs = _messages(out)
+    assert len(msgs['/cmd_vel']) == 6
+    assert {s for s, _ in msgs['/cmd_vel']} == {sim_ns}
+    assert all(m.clock.sec == 50 for _, m in msgs['/clock'])
+    assert _topics(out)['/clock'][0] == 'rosgraph_msgs/msg/Clock'
