@@ -34,6 +34,7 @@ class EkfConfig:
     process_noise: float = 0.01
     max_step_m: float = 0.0
     gate_sigma: float = 0.0
+    weak_signal_sigma: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -46,7 +47,7 @@ class EkfConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'ekf {name} must be finite and > 0, got {value}')
-        for name in ('process_noise', 'max_step_m', 'gate_sigma'):
+        for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'ekf {name} must be finite and >= 0, got {value}')
@@ -60,6 +61,7 @@ class UpdateResult:
     innovation: float
     nis: float
     clipped: bool = False
+    uninformative: bool = False
 
 
 class _SmallMatrixLinalg:
@@ -103,6 +105,7 @@ class SourceEstimator:
         self._r = field.noise_variance
         self._sigma2 = field.sigma ** 2
         self._bias = field.noise_bias
+        self._noise_std = math.sqrt(field.noise_variance)
         self._cache_dt = None
         self.reset()
 
@@ -118,6 +121,7 @@ class SourceEstimator:
         self._kf.P = p
         self.updates = 0
         self.rejected = 0
+        self.skipped_weak = 0
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -212,6 +216,15 @@ class SourceEstimator:
         # H is zero outside the position block, so S needs only P[:2, :2].
         s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + self._r
         nis = innovation * innovation / s
+        weak = self.config.weak_signal_sigma
+        if weak > 0.0:
+            floor = weak * self._noise_std
+            if value < floor and z - self._bias < floor:
+                # Neither the measurement nor the prediction rises above the noise: the
+                # sample carries no usable information, and fusing it only lets the
+                # linearised filter drift away (the weak-field runaway).
+                self.skipped_weak += 1
+                return UpdateResult(False, innovation, nis, uninformative=True)
         gate = self.config.gate_sigma
         if gate > 0.0 and nis > gate * gate:
             self.rejected += 1

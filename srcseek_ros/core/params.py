@@ -155,6 +155,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('ekf.gate_sigma', 0.0,
        'Innovation gate: reject a measurement whose innovation exceeds this many standard '
        'deviations; 0 = off.', minimum=0.0, maximum=1e6),
+    _p('ekf.weak_signal_sigma', 0.0,
+       'Skip a measurement when both it and its prediction lie below this many noise '
+       'standard deviations (no information; stops the weak-field runaway); 0 = off.',
+       minimum=0.0, maximum=1e6),
     # guidance
     _p('guidance.strategy', 'joint', 'Switching direction: est, info or joint.',
        choices=('est', 'info', 'joint')),
