@@ -174,10 +174,11 @@ def resolve_domain(domain_id: Optional[int]):
 
 
 def start_monitor(domain_id: int, namespace: str, use_sim_time: bool,
-                  remaps: List[str], watch_truth: bool = True):
-    """Create an rclpy context confined to ``domain_id`` on localhost, and the monitor."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+                  remaps: List[str], watch_truth: bool = True, confine: bool = True):
+    """Create an rclpy context in ``domain_id`` (on localhost if ``confine``), and the monitor."""
+    if confine:
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        os.environ.pop('ROS_LOCALHOST_ONLY', None)
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id,

@@ -39,7 +39,7 @@ from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core.guidance import LoopSwitchingGuidance, SwitchEvent
-from srcseek_ros.core.params import ParamSpec
+from srcseek_ros.core.params import PARAMS, ParamSpec
 from srcseek_ros.core.scenario import field_from, guidance_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
@@ -48,13 +48,10 @@ from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
 WAITING = 'waiting'
 NODE_NAME = 'guidance'
 
-CORE_PARAMS = (
-    'guidance.strategy', 'guidance.lambda_mode', 'guidance.lambda_c', 'guidance.switching',
-    'guidance.min_turn_deg', 'guidance.zigzag_angle_deg', 'guidance.stop_rule',
-    'guidance.stop_patience', 'guidance.control_period',
-    'agent.speed', 'agent.turn_rate', 'agent.initial_turn',
-    'field.amplitude', 'field.sigma', 'field.noise_variance', 'field.noise_bias',
-)
+# Every guidance.* and field.* name of the core schema (so options the core gains are
+# declared too), and the agent's loop speed, turn rate and initial turn.
+CORE_PARAMS = tuple(n for n in PARAMS if n.startswith(('guidance.', 'field.'))) + (
+    'agent.speed', 'agent.turn_rate', 'agent.initial_turn')
 
 NODE_PARAMS = (
     ParamSpec('guidance.max_speed', 1.0,

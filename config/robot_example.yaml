@@ -1,0 +1,64 @@
+# Onboard nodes on a real robot: python -m srcseek_ros robot --params config/robot_example.yaml
+# (or, after colcon build: ros2 run srcseek_ros robot --params ...).
+# The bring-up starts estimator, guidance and recorder; the robot's own drivers provide
+# odometry, the sensor reading and take velocity commands.  The /** section is the same
+# core schema as config/paper_*.yaml (field model known to the estimator, agent loop speed
+# and turn rate, EKF start, guidance strategy); the robot_bringup section maps the graph's
+# topic names to the robot's.
+/**:
+  ros__parameters:
+    field:
+      amplitude: 12.0          # paper: A
+      sigma: 14.0              # paper: sigma (m)
+      noise_variance: 0.01     # paper: R
+      noise_bias: 0.0          # paper: mu_v = 0 in the runs
+    source:
+      motion: stationary       # paper: case (1)
+      start: [23.0, 23.0]      # paper: s0 (m)
+      speed: 0.0
+      heading: 0.0
+      turn_rate: 0.0
+    agent:
+      start: [0.0, 0.0, 0.0]   # ours: x0 = (0, 0) m, heading +x (paper: unstated)
+      speed: 0.6               # paper: u (m/s)
+      turn_rate: 0.6           # paper: omega (rad/s), loop radius 1 m
+      initial_turn: 1          # ours: initial loop turns left (paper: unstated)
+    ekf:
+      model: random_walk       # paper: 2-D source-position state
+      initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
+      initial_variance: 30.0   # paper: P0 = 30 I
+      initial_velocity_variance: 0.04  # constant_velocity model only
+      process_noise: 0.01      # ours: q (m^2/s), Q = 1e-3 I per 0.1 s step (paper: unstated)
+      max_step_m: 0.0          # ours: off
+      gate_sigma: 0.0          # ours: no innovation gate in the paper scenario
+    guidance:
+      strategy: joint          # paper: d_joint (the paper's proposal); est / info also
+      lambda_mode: text        # ours: c / (tr(P) + c), the reading that matches the text;
+                               # "paper" is the formula as printed (see ALGORITHM.md)
+      lambda_c: 1.0            # ours: c (m^2) (paper: unstated)
+      switching: zigzag        # ours: bounded zigzag; "literal" is the paper's rule
+      zigzag_angle_deg: 60.0   # ours: heading passes d by 60 deg before switching
+      min_turn_deg: 0.0        # literal rule only
+      stop_rule: robust        # ours: loop-mean rule; "paper" stops when z falls once
+      stop_patience: 5         # ours: loops without a new best loop mean
+      control_period: 0.1      # ours: guidance tick (s)
+    sim:
+      measurement_period: 0.1  # ours: sensor period (s) (paper: unstated)
+      duration: 600.0          # batch simulator only
+      seed: 0
+guidance:
+  ros__parameters:
+    guidance:
+      max_speed: 0.8           # the base's safe limits: agent.speed above refuses to start
+      max_turn_rate: 1.0
+      pose_timeout: 0.5        # s without odometry -> zero Twist
+robot_bringup:
+  ros__parameters:
+    robot:
+      # ROS remap rules FROM:=TO given to estimator, guidance and recorder.
+      remaps:
+        - odom:=/wheel/odometry              # nav_msgs/Odometry from the base driver
+        - cmd_vel:=/base/cmd_vel             # geometry_msgs/Twist to the base driver
+        - measurement:=/gas_sensor/reading   # sensor_msgs/Temperature from the sensor
+      namespace: ''            # namespace of the three nodes ('' = none)
+      exit_on_converged: true  # stop everything once guidance reports converged
