@@ -1,0 +1,94 @@
+"""``python -m srcseek_ros robot`` against stand-in drivers under a robot's topic names.
+
+``plant`` and ``field``, started on their own with remaps, stand in for a robot's base and
+gas-sensor drivers (``/wheel/odometry``, ``/base/cmd_vel``, ``/gas_sensor/reading``); the
+robot bring-up must find them through ``robot.remaps`` alone and converge as the sim does.
+"""
+
+import math
+from pathlib import Path
+import signal
+import subprocess
+import sys
+
+import pytest
+from rosbags.highlevel import AnyReader
+import yaml
+
+from srcseek_ros.bringup.processes import node_command
+from srcseek_ros.bringup.robot import RobotConfig
+from srcseek_ros.core.params import ParamError
+
+ROOT = Path(__file__).resolve().parent.parent
+PRESET = ROOT / 'config' / 'paper_stationary.yaml'
+REMAPS = ['odom:=/wheel/odometry', 'cmd_vel:=/base/cmd_vel',
+          'measurement:=/gas_sensor/reading']
+
+
+def test_robot_config_checks_remaps():
+    """Malformed remap rules and unknown robot.* keys are refused with the offending entry."""
+    ok = RobotConfig({'robot.remaps': REMAPS, 'robot.namespace': 'r1/'}, 'f.yaml')
+    assert ok.remaps == REMAPS and ok.namespace == '/r1' and ok.exit_on_converged
+    with pytest.raises(ParamError, match="'odom=/x'"):
+        RobotConfig({'robot.remaps': ['odom=/x']}, 'f.yaml')
+    with pytest.raises(ParamError, match="'odom:= /x'"):
+        RobotConfig({'robot.remaps': ['odom:= /x']}, 'f.yaml')
+    with pytest.raises(ParamError, match=r'unknown robot parameter\(s\): robot\.remap$'):
+        RobotConfig({'robot.remap': []}, 'f.yaml')
+
+
+def test_example_config_is_valid():
+    """config/robot_example.yaml parses, passes the core schema and its remaps are valid."""
+    from srcseek_ros.core.params import load, read_params_file
+    path = str(ROOT / 'config' / 'robot_example.yaml')
+    load(path)
+    cfg = RobotConfig(read_params_file(path, 'robot_bringup'), path)
+    assert cfg.remaps == REMAPS
+
+
+@pytest.mark.ros
+def test_robot_bringup_converges_against_remapped_drivers(tmp_path, ros_env):
+    """Estimator, guidance, recorder on sim time against plant + field under robot names.
+
+    Converged: estimate within 1 m of the (known, stationary) source, the base within 3 m;
+    the bag holds the robot's topic names; everything stops cleanly.
+    """
+    doc = yaml.safe_load(PRESET.read_text())
+    doc['robot_bringup'] = {'ros__parameters': {'robot': {'remaps': REMAPS}}}
+    params = tmp_path / 'robot.yaml'
+    params.write_text(yaml.safe_dump(doc))
+    source = doc['/**']['ros__parameters']['source']['start']
+    drivers = {}
+    logs = {}
+    try:
+        # field + estimator + guidance + recorder + the bring-up's monitor
+        for name, extra, remaps in (
+                ('plant', {'plant.real_time_factor': 10.0, 'plant.wait_for_subscribers': 5,
+                           'plant.cmd_timeout': 1.5}, REMAPS[:2]),
+                ('field', {'use_sim_time': True}, [REMAPS[0], REMAPS[2]])):
+            logs[name] = open(tmp_path / f'{name}.log', 'w')
+            drivers[name] = subprocess.Popen(node_command(name, str(params), extra, remaps),
+                                             env=ros_env, stdout=logs[name],
+                                             stderr=subprocess.STDOUT)
+        out = tmp_path / 'run'
+        proc = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'robot', '--params',
+                               str(params), '--out', str(out), '--use-sim-time',
+                               '--duration', '300'],
+                              env=ros_env, capture_output=True, text=True, timeout=200)
+    finally:
+        for p in drivers.values():
+            p.send_signal(signal.SIGINT)
+        codes = {n: p.wait(timeout=20) for n, p in drivers.items()}
+        for f in logs.values():
+            f.close()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert codes == {'plant': 0, 'field': 0}
+    summary = yaml.safe_load((out / 'summary.json').read_text())
+    assert summary['ended'] == 'converged'
+    assert math.dist(summary['final_estimate'], source) < 1.0
+    assert math.dist(summary['final_agent'], source) < 3.0
+    with AnyReader([out / 'bag']) as reader:
+        topics = {c.topic for c in reader.connections}
+    assert {'/wheel/odometry', '/base/cmd_vel', '/gas_sensor/reading', '/estimate',
+            '/guidance/state', '/clock'} <= topics
+    assert not {'/odom', '/cmd_vel', '/measurement'} & topics

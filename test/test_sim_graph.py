@@ -1,0 +1,209 @@
+"""The whole simulated graph over DDS, started by ``python -m srcseek_ros sim``.
+
+One full run on the stationary paper scenario (real-time factor 10) is shared by the
+convergence, bag, command-limit and batch-agreement tests; a second test runs two agents
+side by side in one domain.
+"""
+
+from pathlib import Path
+import subprocess
+import sys
+import threading
+
+from geometry_msgs.msg import Twist
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rosbags.highlevel import AnyReader
+import yaml
+
+from srcseek_ros.core import closed_loop
+from srcseek_ros.core.params import load
+from srcseek_ros.core.scenario import scenario_from
+from srcseek_ros.nodes import qos
+from srcseek_ros.ros_env import claim_domain, graph_env
+
+ROOT = Path(__file__).resolve().parent.parent
+PRESET = ROOT / 'config' / 'paper_stationary.yaml'
+RTF = 10.0
+DURATION = 250.0
+BATCH_SEEDS = 30
+
+
+def _read_bag(path: Path):
+    """``{topic: [(log_time_s, msg), ...]}`` of a bag, via rosbags."""
+    out = {}
+    with AnyReader([path]) as reader:
+        for con, t, raw in reader.messages():
+            out.setdefault(con.topic, []).append((t * 1e-9, reader.deserialize(raw, con.msgtype)))
+    return out
+
+
+class CmdListener:
+    """A test-side cmd_vel subscriber in the graph's domain, spun in a thread."""
+
+    def __init__(self, domain_id: int, topic: str = 'cmd_vel'):
+        """Join ``domain_id`` on localhost and record every Twist on ``topic``."""
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node('test_cmd_listener', context=self.ctx)
+        self.cmds = []
+        self.node.create_subscription(Twist, topic, self.cmds.append, qos.COMMAND)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - context shut down under us
+                return
+
+    def close(self):
+        """Stop spinning and leave the domain."""
+        rclpy.try_shutdown(context=self.ctx)
+        self.thread.join(timeout=5.0)
+
+
+@pytest.fixture(scope='module')
+def graph_run(tmp_path_factory):
+    """One sim run, with a test-side cmd_vel listener; yields (exit code, summary, bag)."""
+    out = tmp_path_factory.mktemp('sim') / 'run'
+    mp = pytest.MonkeyPatch()
+    with claim_domain() as claim:
+        env = graph_env(claim.domain_id)
+        mp.setenv('ROS_DOMAIN_ID', str(claim.domain_id))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        mp.delenv('ROS_LOCALHOST_ONLY', raising=False)
+        listener = CmdListener(claim.domain_id)
+        try:
+            proc = subprocess.run(
+                [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
+                 '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
+                 '--domain-id', str(claim.domain_id)],
+                env=env, capture_output=True, text=True, timeout=240)
+            # the zero Twist sent at shutdown has been acked before guidance exits
+        finally:
+            listener.close()
+            mp.undo()
+    summary = yaml.safe_load((out / 'summary.json').read_text())
+    yield proc, summary, _read_bag(out / 'bag'), listener.cmds
+
+
+@pytest.mark.ros
+def test_graph_converges_on_the_stationary_source(graph_run):
+    """Ends converged: estimate within 1 m of the source, agent within 3 m."""
+    proc, summary, _, _ = graph_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert summary['ended'] == 'converged'
+    assert summary['terminal_error_m'] < 1.0
+    assert summary['final_distance_m'] < 3.0
+    assert summary['states'][:3] == ['waiting', 'initial_loop', 'seeking']
+    assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
+    assert all(sig == ['SIGINT'] for sig in summary['signals'].values()), summary['signals']
+
+
+@pytest.mark.ros
+def test_cmd_vel_within_limits_and_zero_after_shutdown(graph_run):
+    """Every command (bag and live listener) is within u, omega; the last one is zero."""
+    p = load(str(PRESET))
+    _, _, bag, live = graph_run
+    for cmds in ([m for _, m in bag['/cmd_vel']], live):
+        assert len(cmds) > 100
+        assert max(abs(c.linear.x) for c in cmds) <= p['agent.speed'] + 1e-9
+        assert max(abs(c.angular.z) for c in cmds) <= p['agent.turn_rate'] + 1e-9
+        assert cmds[-1].linear.x == 0.0 and cmds[-1].angular.z == 0.0
+
+
+def _rate(entries):
+    times = [t for t, _ in entries]
+    return (len(times) - 1) / (times[-1] - times[0])
+
+
+@pytest.mark.ros
+def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
+    """Rates in sim time from the bag's log times (the recorder runs on sim time).
+
+    Tolerances: odom (plant, paced by the clock itself) +-2 % of 1/plant.odom_period;
+    measurement (field, one per 0.1 s of received odometry) +-5 %; cmd_vel (one per
+    guidance tick; a tick can be skipped when the node lags /clock on a busy host, never
+    doubled) -15 % / +2 % of 1/guidance.control_period.
+    """
+    p = load(str(PRESET))
+    _, summary, bag, _ = graph_run
+    expected = {'/odom', '/cmd_vel', '/measurement', '/source/truth', '/estimate',
+                '/guidance/switch_point', '/guidance/direction', '/guidance/lambda',
+                '/guidance/state', '/guidance/markers', '/clock'}
+    assert expected <= set(bag)
+    assert _rate(bag['/odom']) == pytest.approx(1.0 / 0.05, rel=0.02)
+    assert _rate(bag['/measurement']) == pytest.approx(1.0 / p['sim.measurement_period'],
+                                                       rel=0.05)
+    cmd_rate = _rate(bag['/cmd_vel']) * p['guidance.control_period']
+    assert 0.85 <= cmd_rate <= 1.02
+    n = summary['loops']
+    assert len(bag['/guidance/switch_point']) == len(bag['/guidance/direction']) == n
+    assert len(bag['/guidance/lambda']) == len(bag['/guidance/markers']) == n
+    assert [m.data for _, m in bag['/guidance/state']] == summary['states']
+    odom_stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in bag['/odom']]
+    assert np.all(np.diff(odom_stamps) > 0)
+
+
+@pytest.mark.ros
+def test_graph_agrees_with_the_batch_simulator(graph_run):
+    """Graph and batch agree: the graph is inside the batch's min-max spread.
+
+    The graph run's terminal error and loop count must lie within the min-max spread of 30
+    seeded ``closed_loop.run`` runs of the same scenario and duration.  The graph differs from the batch only in what cannot be seeded identically (measurement
+    noise stream, DDS and scheduling delays), so one graph run is one more sample of the
+    same distribution.
+    """
+    _, summary, _, _ = graph_run
+    scenario = scenario_from(load(str(PRESET)))
+    runs = [closed_loop.run(scenario, seed=s, duration=DURATION) for s in range(BATCH_SEEDS)]
+    errors = [r['terminal_error_m'] for r in runs]
+    loops = [r['loops'] for r in runs]
+    assert all(r['stopped_early'] for r in runs)
+    assert min(errors) <= summary['terminal_error_m'] <= max(errors), (errors, summary)
+    assert min(loops) <= summary['loops'] <= max(loops), (loops, summary['loops'])
+
+
+@pytest.mark.ros
+def test_two_agents_in_one_domain_without_crosstalk(tmp_path):
+    """Two sims in namespaces /a1 and /a2, one domain, each on its own clock (NS/clock).
+
+    ``/clock`` is shared by name in a domain, and the plant that publishes it paces time
+    for everyone who listens, so the bring-up gives each agent its own timeline with
+    ``--isolated-clock``.  No crosstalk: each bag holds only its own namespace's topics,
+    one publisher's worth of odometry, starting at its own start pose.
+    """
+    doc = yaml.safe_load(PRESET.read_text())
+    doc['/**']['ros__parameters']['agent']['start'] = [5.0, -5.0, 1.0]
+    second = tmp_path / 'a2.yaml'
+    second.write_text(yaml.safe_dump(doc))
+    starts = {'a1': (0.0, 0.0), 'a2': (5.0, -5.0)}
+    with claim_domain() as claim:
+        env = graph_env(claim.domain_id)
+        procs = {ns: subprocess.Popen(
+            [sys.executable, '-m', 'srcseek_ros', 'sim', '--params',
+             str(PRESET if ns == 'a1' else second), '--rtf', '5', '--duration', '40',
+             '--out', str(tmp_path / ns), '--namespace', ns, '--isolated-clock',
+             '--domain-id', str(claim.domain_id)],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for ns in starts}
+        results = {ns: p.communicate(timeout=180) for ns, p in procs.items()}
+    for ns, p in procs.items():
+        assert p.returncode == 0, results[ns][1][-3000:]
+        bag = _read_bag(tmp_path / ns / 'bag')
+        assert all(topic.startswith(f'/{ns}/') for topic in bag), sorted(bag)
+        assert {f'/{ns}/odom', f'/{ns}/cmd_vel', f'/{ns}/clock', f'/{ns}/estimate'} <= set(bag)
+        first = bag[f'/{ns}/odom'][0][1].pose.pose.position
+        assert (first.x, first.y) == pytest.approx(starts[ns])
+        assert _rate(bag[f'/{ns}/odom']) == pytest.approx(20.0, rel=0.02)
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                  for _, m in bag[f'/{ns}/odom']]
+        assert np.all(np.diff(stamps) > 0)
+        summary = yaml.safe_load((tmp_path / ns / 'summary.json').read_text())
+        assert summary['ended'] == 'duration' and summary['namespace'] == f'/{ns}'
