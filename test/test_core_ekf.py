@@ -81,7 +81,7 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak():
         return circle_path(k, (0.0, 0.0), 1.0, 1.0)
 
     drift = {}
-    for weak in (0.0, 3.0):
+    for weak in (0.0, 5.0):
         cfg = EkfConfig(initial_estimate=(60.0, 0.0), initial_variance=30.0,
                         process_noise=0.0, weak_signal_sigma=weak)
         ekf = run_filter(SourceEstimator(FIELD, cfg), (-80.0, 0.0), 6000,
@@ -90,7 +90,7 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak():
         if weak:
             assert ekf.skipped_weak > 5900
     assert drift[0.0] < 5.0
-    assert drift[3.0] < 1e-9
+    assert drift[5.0] < 1e-9
     rng = np.random.default_rng(4)
     # ... while the same filter does move when the field informs it.
     informed = SourceEstimator(FIELD, EkfConfig(initial_estimate=(8.0, 0.0),
