@@ -156,9 +156,10 @@ def test_graph_agrees_with_the_batch_simulator(graph_run):
     """Graph and batch agree: the graph is inside the batch's min-max spread.
 
     The graph run's terminal error and loop count must lie within the min-max spread of 30
-    seeded ``closed_loop.run`` runs of the same scenario and duration.  The graph differs from the batch only in what cannot be seeded identically (measurement
-    noise stream, DDS and scheduling delays), so one graph run is one more sample of the
-    same distribution.
+    seeded ``closed_loop.run`` runs of the same scenario and duration.  The graph differs
+    from the batch only in what cannot be seeded identically (measurement noise stream,
+    DDS and scheduling delays), so one graph run is one more sample of the same
+    distribution.
     """
     _, summary, _, _ = graph_run
     scenario = scenario_from(load(str(PRESET)))
