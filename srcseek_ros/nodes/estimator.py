@@ -44,7 +44,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.ekf import SourceEstimator
-from srcseek_ros.core.params import ParamSpec
+from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import ekf_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
@@ -54,10 +54,8 @@ from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnosti
                                             pose2d_from_odometry, Rejections, stamp_from_ns)
 
 NODE_NAME = 'estimator'
-CORE_PARAMS = ('field.amplitude', 'field.sigma', 'field.noise_variance', 'field.noise_bias',
-               'ekf.model', 'ekf.initial_estimate', 'ekf.initial_variance',
-               'ekf.initial_velocity_variance', 'ekf.process_noise', 'ekf.max_step_m',
-               'ekf.gate_sigma')
+# Every field and ekf parameter of the core schema (so new core options arrive by themselves).
+CORE_PARAMS = tuple(n for n in CORE_SCHEMA if n.startswith(('field.', 'ekf.')))
 PARAMS = (
     ParamSpec('estimator.use_message_variance', False,
               'Use the variance of each measurement as R (must be > 0) instead of the '

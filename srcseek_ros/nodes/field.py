@@ -24,7 +24,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 
-from srcseek_ros.core.params import ParamSpec
+from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import field_from, source_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
@@ -34,9 +34,9 @@ from srcseek_ros.nodes._conversions import (diagnostic_array, ns_from_stamp, poi
                                             temperature_msg)
 
 NODE_NAME = 'field'
-CORE_PARAMS = ('field.amplitude', 'field.sigma', 'field.noise_variance', 'field.noise_bias',
-               'source.motion', 'source.start', 'source.speed', 'source.heading',
-               'source.turn_rate', 'sim.measurement_period', 'sim.seed')
+# Every field and source parameter of the core schema, and the sampling settings.
+CORE_PARAMS = tuple(n for n in CORE_SCHEMA if n.startswith(('field.', 'source.'))) + (
+    'sim.measurement_period', 'sim.seed')
 PARAMS = (
     ParamSpec('field.diagnostics_period', 1.0,
               'Wall seconds between /diagnostics reports of the field node; 0 = none.',
