@@ -12,6 +12,7 @@ filterpy's update is the Joseph form; the covariance is re-symmetrised after eve
 
 from dataclasses import dataclass
 import math
+from typing import Optional
 
 import filterpy.kalman.EKF as _filterpy_ekf
 from filterpy.kalman import ExtendedKalmanFilter
@@ -189,8 +190,8 @@ class SourceEstimator:
         else:
             self._kf.predict()
 
-    def update(self, z: float, agent_xy) -> UpdateResult:
-        """Fuse measurement ``z`` taken at agent position ``agent_xy``."""
+    def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
+        """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
         if not math.isfinite(z):
             raise ValueError(f'measurement must be finite, got {z}')
         ax = float(agent_xy[0])
@@ -214,7 +215,15 @@ class SourceEstimator:
         hx = np.array([[expected]])
         innovation = z - expected
         # H is zero outside the position block, so S needs only P[:2, :2].
-        s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + self._r
+        if variance is None:
+            r = self._r
+            r_matrix = None
+        else:
+            if not (math.isfinite(variance) and variance > 0.0):
+                raise ValueError(f'measurement variance must be finite and > 0, got {variance}')
+            r = float(variance)
+            r_matrix = np.array([[r]])
+        s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + r
         nis = innovation * innovation / s
         weak = self.config.weak_signal_sigma
         if weak > 0.0:
@@ -230,7 +239,7 @@ class SourceEstimator:
             self.rejected += 1
             return UpdateResult(False, innovation, nis)
         prior = kf.x
-        kf.update(np.array([[z]]), _constant, _constant, args=(h,), hx_args=(hx,))
+        kf.update(np.array([[z]]), _constant, _constant, R=r_matrix, args=(h,), hx_args=(hx,))
         clipped = False
         step = self.config.max_step_m
         if step > 0.0:

@@ -28,14 +28,12 @@ driver that reports its noise per sample.
 
 from collections import deque
 from dataclasses import dataclass
-import inspect
 import math
 from typing import Deque, Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
@@ -108,8 +106,6 @@ class EstimatorNode(Node):
             self._ekf = SourceEstimator(self._field, ekf_from(p))
         except ValueError as e:
             raise StartupError(str(e)) from None
-        self._update_takes_variance = 'variance' in inspect.signature(
-            self._ekf.update).parameters
         self._poses = pb.PoseBuffer(p['estimator.pose_buffer_length'])
         self._reject = Rejections(self.get_logger())
         self._pending: Deque[_Pending] = deque()
@@ -270,16 +266,7 @@ class EstimatorNode(Node):
         ekf = self._ekf
         if variance is None or variance == ekf.field.noise_variance:
             return ekf.update(z, xy)
-        if self._update_takes_variance:
-            return ekf.update(z, xy, variance=variance)
-        # The core estimator fixes R at construction; until it takes a per-update variance,
-        # swap its R for this one update (filterpy's R and the gate's copy) and restore it.
-        kf, saved = ekf._kf, (ekf._kf.R, ekf._r)
-        kf.R, ekf._r = np.array([[variance]]), variance
-        try:
-            return ekf.update(z, xy)
-        finally:
-            kf.R, ekf._r = saved
+        return ekf.update(z, xy, variance=variance)
 
     def _markers(self, stamp, position, cov) -> MarkerArray:
         frame = self._frame
