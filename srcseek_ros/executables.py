@@ -7,6 +7,7 @@ reads this file before the package's dependencies are installed.
 
 EXECUTABLES = {
     'batch': 'srcseek_ros.batch',
+    'bench': 'srcseek_ros.bench.cli',
     'demo': 'srcseek_ros.demo',
     'guidance': 'srcseek_ros.nodes.guidance',
     'robot': 'srcseek_ros.bringup.robot',
@@ -15,4 +16,5 @@ EXECUTABLES = {
     'field': 'srcseek_ros.nodes.field',
     'plant': 'srcseek_ros.nodes.plant',
     'recorder': 'srcseek_ros.nodes.recorder',
+    'analyze': 'srcseek_ros.analyze',
 }
