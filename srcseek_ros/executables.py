@@ -16,5 +16,6 @@ EXECUTABLES = {
     'field': 'srcseek_ros.nodes.field',
     'plant': 'srcseek_ros.nodes.plant',
     'recorder': 'srcseek_ros.nodes.recorder',
+    'reestimate': 'srcseek_ros.reestimate',
     'analyze': 'srcseek_ros.analyze',
 }

@@ -85,7 +85,7 @@ def _vec(x, y):
     return T['geometry_msgs/msg/Vector3'](x=float(x), y=float(y), z=0.0)
 
 
-def write_bag(path, sim, namespace='', truth=True, clock=True, skip=()):
+def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_every=1):
     """Write the run as a rosbag2 MCAP bag with the graph's topics (rosbags' writer)."""
     rows, switches = sim['rows'], sim['run']['switches']
     msgs = []
@@ -125,7 +125,8 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=()):
             twist=T['geometry_msgs/msg/TwistWithCovariance'](
                 twist=T['geometry_msgs/msg/Twist'](linear=_vec(0.6, 0), angular=_vec(0, 0)),
                 covariance=np.zeros(36)))
-        add(t, 'odom', odom)
+        if k % odom_every == 0 or k == len(rows) - 1:
+            add(t, 'odom', odom)
         add(t, 'measurement', T['sensor_msgs/msg/Temperature'](
             header=_header(t, 'base_link'), temperature=r['z'], variance=0.01))
         add(t, 'source/truth', T['geometry_msgs/msg/PointStamped'](

@@ -1,0 +1,89 @@
+"""``reestimate``: the core EKF rerun offline on a recorded run, paired with odometry."""
+
+import json
+import math
+
+import numpy as np
+
+from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.scenario import ekf_from, field_from
+from test_analyze import expected_metrics, ROOT, run_cli, simulate, write_bag
+
+PARAMS = ROOT / 'config' / 'paper_stationary.yaml'
+
+
+def _ekf_over(sim, p, poses):
+    """Run the core EKF here over the run's measurements at the given agent positions."""
+    ekf = SourceEstimator(field_from(p), ekf_from(p))
+    prev = None
+    for r, xy in zip(sim['rows'], poses):
+        if prev is not None:
+            ekf.predict(r['t'] - prev)
+        prev = r['t']
+        ekf.update(r['z'], xy)
+    return ekf.position
+
+
+def test_same_settings_reproduce_the_recording(tmp_path):
+    """With the recording's settings the re-estimated metrics equal the recorded ones."""
+    sim = simulate(duration=40.0)
+    bag = write_bag(tmp_path / 'run', sim)
+    out = tmp_path / 'r.json'
+    res = run_cli('reestimate', bag, '--params', PARAMS, '--json', out, '--out', tmp_path / 'o')
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(out.read_text())
+    assert doc['pairing']['fused'] == len(sim['rows']) == doc['pairing']['exact']
+    exp = expected_metrics(sim)
+    for key in ('terminal_error_m', 'final_distance_m', 'min_distance_m', 'loops'):
+        assert math.isclose(doc['reestimated']['metrics'][key], exp[key], rel_tol=1e-9,
+                            abs_tol=1e-9), key
+    for got, want in zip(doc['reestimated']['switches'], exp['switches']):
+        assert np.allclose(got['estimate'], want['estimate'], atol=1e-9)
+    assert (tmp_path / 'o' / 'trajectory.png').exists()
+
+
+def test_other_settings_and_interpolated_pairing(tmp_path):
+    """Odometry at half the measurement rate: positions interpolated; q changed by --set."""
+    sim = simulate(duration=40.0)
+    bag = write_bag(tmp_path / 'run', sim, odom_every=2)
+    out = tmp_path / 'r.json'
+    res = run_cli('reestimate', bag, '--params', PARAMS, '--json', out,
+                  '--set', 'ekf.process_noise=0.001', '--set', 'ekf.initial_variance=50.0')
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(out.read_text())
+    assert doc['parameters']['ekf.process_noise'] == 0.001
+    rows = sim['rows']
+    poses = []
+    for k, r in enumerate(rows):
+        if k % 2 == 0 or k == len(rows) - 1:
+            poses.append((r['x'], r['y']))
+        else:  # halfway between the odometry samples either side
+            a, b = rows[k - 1], rows[k + 1]
+            poses.append((0.5 * (a['x'] + b['x']), 0.5 * (a['y'] + b['y'])))
+    p = dict(sim['params'], **{'ekf.process_noise': 0.001, 'ekf.initial_variance': 50.0})
+    final = _ekf_over(sim, p, poses)
+    assert np.allclose(doc['reestimated']['metrics']['final_estimate'], final, atol=1e-6)
+    assert doc['pairing']['interpolated'] > 0.4 * len(rows)
+    rec = doc['comparison']['terminal_error_m']
+    assert rec['recorded'] != rec['reestimated']
+    truth = (rows[-1]['tx'], rows[-1]['ty'])
+    assert math.isclose(rec['reestimated'], math.hypot(final[0] - truth[0],
+                                                       final[1] - truth[1]), abs_tol=1e-6)
+
+
+def test_bad_arguments_and_bags(tmp_path):
+    """Unknown parameters exit 2, a bag without measurements exits 1; no traceback."""
+    sim = simulate(duration=10.0)
+    bag = write_bag(tmp_path / 'run', sim, skip=('measurement',))
+    res = run_cli('reestimate', bag, '--params', PARAMS, '--json', tmp_path / 'x.json',
+                  '--set', 'ekf.nope=1')
+    assert res.returncode == 2 and 'unknown parameter' in res.stderr
+    assert 'Traceback' not in res.stderr
+    res = run_cli('reestimate', bag, '--params', PARAMS, '--json', tmp_path / 'x.json',
+                  '--set', 'ekf.process_noise=-1')
+    assert res.returncode == 2 and 'not allowed' in res.stderr
+    res = run_cli('reestimate', bag, '--params', PARAMS, '--json', tmp_path / 'x.json')
+    assert res.returncode == 1 and '/measurement not in the bag' in res.stderr
+    assert 'Traceback' not in res.stderr
+    res = run_cli('reestimate', bag, '--params', tmp_path / 'none.yaml', '--json', 'x.json')
+    assert res.returncode == 2 and 'cannot read params file' in res.stderr
