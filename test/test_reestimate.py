@@ -4,10 +4,10 @@ import json
 import math
 
 import numpy as np
+from test_analyze import expected_metrics, ROOT, run_cli, simulate, write_bag
 
 from srcseek_ros.core.ekf import SourceEstimator
 from srcseek_ros.core.scenario import ekf_from, field_from
-from test_analyze import expected_metrics, ROOT, run_cli, simulate, write_bag
 
 PARAMS = ROOT / 'config' / 'paper_stationary.yaml'
 
