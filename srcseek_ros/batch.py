@@ -1,7 +1,8 @@
-"""``batch``: seeded Monte Carlo runs of the closed loop, in process, to a JSON report.
+"""
+``batch``: seeded Monte Carlo runs of the closed loop, in process, to a JSON report.
 
-    python -m srcseek_ros batch --params config/paper_stationary.yaml --strategy est \\
-        --seeds 20 --json out.json
+Example: ``python -m srcseek_ros batch --params config/paper_stationary.yaml
+--strategy est --seeds 20 --json out.json``.
 """
 
 import argparse
@@ -69,8 +70,9 @@ def _progress(done: int, total: int, run: dict) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command line."""
-    ap = argparse.ArgumentParser(prog='srcseek_ros batch', description=__doc__.splitlines()[0])
+    """Build the command line parser."""
+    ap = argparse.ArgumentParser(prog='srcseek_ros batch',
+                                 description=__doc__.strip().splitlines()[0])
     ap.add_argument('--params', required=True, help='ROS 2 params YAML (config/paper_*.yaml)')
     ap.add_argument('--strategy', choices=STRATEGIES, help='override guidance.strategy')
     ap.add_argument('--seeds', type=int, default=1, help='number of seeded runs (default 1)')

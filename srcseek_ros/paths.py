@@ -7,7 +7,7 @@ PACKAGE = 'srcseek_ros'
 
 
 def share_dir() -> Path:
-    """The package's share directory: the source tree, else the ament index entry."""
+    """Find the package's share directory: the source tree, else the ament index."""
     source = Path(__file__).resolve().parent.parent
     if (source / 'package.xml').is_file() and (source / 'config').is_dir():
         return source

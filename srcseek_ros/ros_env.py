@@ -79,7 +79,7 @@ def claim_domain(owner_pid: Optional[int] = None) -> DomainClaim:
 
 
 def graph_env(domain_id: int, base: Optional[Dict[str, str]] = None) -> Dict[str, str]:
-    """A process environment confined to this host and to ``domain_id``."""
+    """Build a process environment confined to this host and to ``domain_id``."""
     env = dict(os.environ if base is None else base)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

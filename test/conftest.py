@@ -1,7 +1,5 @@
 """Shared fixtures: every ROS test runs on localhost discovery in a domain of its own."""
 
-import os
-
 import pytest
 
 from srcseek_ros.ros_env import claim_domain, graph_env
@@ -9,7 +7,7 @@ from srcseek_ros.ros_env import claim_domain, graph_env
 
 @pytest.fixture
 def ros_domain():
-    """A claimed domain id, released after the test."""
+    """Claim a domain id for the test and release it afterwards."""
     with claim_domain() as claim:
         yield claim.domain_id
 

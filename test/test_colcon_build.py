@@ -57,6 +57,7 @@ def test_installed_executable_runs_from_the_install(install, tmp_path):
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert out.is_file()
-    probe = subprocess.run([sys.executable, '-c', 'import srcseek_ros; print(srcseek_ros.__file__)'],
-                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    probe = subprocess.run(
+        [sys.executable, '-c', 'import srcseek_ros; print(srcseek_ros.__file__)'],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
     assert probe.stdout.strip().startswith(str(site))

@@ -18,7 +18,7 @@ RADIUS = U / W
 
 
 def far_target(angle: float, distance: float = 1e7):
-    """An estimate so far away that d_est is the same direction everywhere nearby."""
+    """Return an estimate so far away that d_est is the same everywhere nearby."""
     return (distance * math.cos(angle), distance * math.sin(angle))
 
 

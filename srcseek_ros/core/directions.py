@@ -26,12 +26,12 @@ def _unit(v: np.ndarray):
 
 
 def d_est(x, s_hat):
-    """Unit vector from the agent towards the estimate, or ``None`` if they coincide."""
+    """Return the unit vector from agent to estimate (``None`` if they coincide)."""
     return _unit(np.array([s_hat[0] - x[0], s_hat[1] - x[1]], dtype=float))
 
 
 def d_info(field: GaussianField, x, s_hat):
-    """Unit gradient of ``tr J`` at the agent, or ``None`` where it vanishes."""
+    """Return the unit gradient of ``tr J`` at the agent (``None`` where it vanishes)."""
     return _unit(field.fisher_trace_gradient_x(x, s_hat))
 
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import math
 from typing import Optional
 
-import filterpy.kalman.EKF as _filterpy_ekf
 from filterpy.kalman import ExtendedKalmanFilter
+import filterpy.kalman.EKF as _filterpy_ekf
 import numpy as np
 import scipy.linalg
 
@@ -127,17 +127,17 @@ class SourceEstimator:
     # -- state ---------------------------------------------------------------------------
     @property
     def position(self) -> np.ndarray:
-        """Estimated source position (m)."""
+        """Estimate of the source position, in metres."""
         return self._kf.x[:2, 0].copy()
 
     def position_xy(self) -> tuple:
-        """Estimated source position as a plain ``(x, y)`` tuple (cheap, for hot loops)."""
+        """Return the estimated source position as a plain ``(x, y)`` tuple (cheap)."""
         x = self._kf.x
         return (float(x[0, 0]), float(x[1, 0]))
 
     @property
     def velocity(self) -> np.ndarray:
-        """Estimated source velocity (m/s); zero for the random-walk model."""
+        """Estimate of the source velocity, m/s; zero for the random-walk model."""
         if self._n == 2:
             return np.zeros(2)
         return self._kf.x[2:, 0].copy()

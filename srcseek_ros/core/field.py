@@ -27,21 +27,21 @@ class GaussianField:
             raise ValueError(f'field noise_bias must be finite, got {self.noise_bias}')
 
     def value(self, x, s) -> float:
-        """Noise-free field at agent position ``x`` for a source at ``s``."""
+        """Return the noise-free field at agent position ``x`` for a source at ``s``."""
         dx = x[0] - s[0]
         dy = x[1] - s[1]
         return self.amplitude * math.exp(-(dx * dx + dy * dy) / (2.0 * self.sigma ** 2))
 
     def expected_measurement(self, x, s) -> float:
-        """What the sensor reads on average: field plus the known noise bias."""
+        """Return what the sensor reads on average: field plus the known noise bias."""
         return self.value(x, s) + self.noise_bias
 
     def sample(self, x, s, rng: np.random.Generator) -> float:
-        """One noisy measurement ``z = h(x, s) + v``."""
+        """Draw one noisy measurement ``z = h(x, s) + v``."""
         return self.measure(x, s, float(rng.standard_normal()))
 
     def measure(self, x, s, unit_noise: float) -> float:
-        """The measurement for a given standard-normal draw ``unit_noise``."""
+        """Return the measurement for a given standard-normal draw ``unit_noise``."""
         return self.value(x, s) + self.noise_bias + math.sqrt(self.noise_variance) * unit_noise
 
     def jacobian_s(self, x, s) -> np.ndarray:

@@ -145,7 +145,7 @@ class LoopSwitchingGuidance:
         self.trace_p = trace_p
 
     def observe(self, z: float) -> None:
-        """A measurement taken at the latest pose given to :meth:`step`."""
+        """Take in a measurement made at the latest pose given to :meth:`step`."""
         if not math.isfinite(z):
             return
         self.last_z = z

@@ -11,25 +11,25 @@ from srcseek_ros.core.unicycle import Pose2D
 
 
 def field_from(p: Dict[str, Any]) -> GaussianField:
-    """The field and sensor model."""
+    """Build the field and sensor model."""
     return GaussianField(p['field.amplitude'], p['field.sigma'], p['field.noise_variance'],
                          p['field.noise_bias'])
 
 
 def source_from(p: Dict[str, Any]) -> SourceMotion:
-    """The true source trajectory."""
+    """Build the true source trajectory."""
     return SourceMotion(p['source.motion'], tuple(p['source.start']), p['source.speed'],
                         p['source.heading'], p['source.turn_rate'])
 
 
 def start_pose_from(p: Dict[str, Any]) -> Pose2D:
-    """The agent's start pose."""
+    """Build the agent's start pose."""
     x, y, yaw = p['agent.start']
     return Pose2D(x, y, yaw)
 
 
 def ekf_from(p: Dict[str, Any]) -> EkfConfig:
-    """Estimator settings."""
+    """Build the estimator settings."""
     return EkfConfig(p['ekf.model'], tuple(p['ekf.initial_estimate']), p['ekf.initial_variance'],
                      p['ekf.initial_velocity_variance'], p['ekf.process_noise'],
                      p['ekf.max_step_m'], p['ekf.gate_sigma'],
@@ -37,7 +37,7 @@ def ekf_from(p: Dict[str, Any]) -> EkfConfig:
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
-    """Guidance settings."""
+    """Build the guidance settings."""
     return GuidanceConfig(
         strategy=p['guidance.strategy'], lambda_mode=p['guidance.lambda_mode'],
         lambda_c=p['guidance.lambda_c'], speed=p['agent.speed'],
@@ -63,7 +63,7 @@ class Scenario:
 
 
 def scenario_from(p: Dict[str, Any]) -> Scenario:
-    """A full scenario from resolved parameters."""
+    """Build a full scenario from resolved parameters."""
     return Scenario(field_from(p), source_from(p), start_pose_from(p), ekf_from(p),
                     guidance_from(p), p['sim.measurement_period'],
                     p['guidance.control_period'], p['sim.duration'], p['sim.seed'])

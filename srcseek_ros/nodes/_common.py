@@ -21,7 +21,7 @@ class StartupError(RuntimeError):
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """A ROS parameter descriptor carrying the spec's description and range."""
+    """Build a ROS parameter descriptor carrying the spec's description and range."""
     d = ParameterDescriptor(description=spec.description,
                             additional_constraints=spec.allowed())
     if spec.kind == 'float' and (spec.minimum is not None or spec.maximum is not None):
