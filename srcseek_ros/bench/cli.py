@@ -1,0 +1,234 @@
+"""``bench``: the project's benchmark, to a Markdown report with figures and a JSON.
+
+    python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4]
+
+Part 1: the paper's table over N seeds (three source motions x three strategies, the
+paper read literally and the recommended preset).  Part 2: each run against the
+Cramer-Rao bound of its own measurements, and EKF consistency (NEES).  Part 3: compute
+cost (core; and the ROS graph if it can run here).  Part 4: sensitivity sweeps and
+start poses.  Progress goes to stderr.
+"""
+
+import argparse
+import datetime
+import json
+import math
+import os
+from pathlib import Path
+import platform
+import shlex
+import sys
+import tempfile
+import time
+from typing import Dict, List, Optional, Sequence
+
+from srcseek_ros.bench import cost, figures, report, ros_cost, sensitivity, table
+from srcseek_ros.bench.common import default_config_dir, MAX_WORKERS, scenario_file
+from srcseek_ros.bench.limits import NEES_HI, NEES_LO
+
+
+def _machine() -> dict:
+    import filterpy
+    import numpy
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        load = ' '.join(f'{v:.2f}' for v in os.getloadavg())
+    except OSError:
+        load = 'n/a'
+    return {'cpu': cpu, 'cores': os.cpu_count(), 'platform': platform.platform(),
+            'python': platform.python_version(), 'numpy': numpy.__version__,
+            'filterpy': filterpy.__version__, 'loadavg_start': load}
+
+
+def _parts(text: str) -> List[int]:
+    try:
+        parts = sorted({int(p) for p in text.split(',') if p.strip()})
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'--parts expects e.g. 1,2,3,4, got {text!r}') from None
+    if not parts or any(p not in (1, 2, 3, 4) for p in parts):
+        raise argparse.ArgumentTypeError(f'--parts: each part is 1, 2, 3 or 4, got {text!r}')
+    return parts
+
+
+def _floats(text: str) -> List[float]:
+    try:
+        vals = [float(v) for v in text.split(',') if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected numbers like 1,5,10, got {text!r}') from None
+    if not vals or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f'expected positive numbers, got {text!r}')
+    return vals
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the command line."""
+    ap = argparse.ArgumentParser(prog='python -m srcseek_ros bench',
+                                 description=__doc__.split('\n\n')[0])
+    ap.add_argument('--quick', action='store_true',
+                    help='10 seeds (unless --seeds), 3 per sensitivity point, short ROS runs')
+    ap.add_argument('--seeds', type=int, help='seeds per cell of parts 1-2 (default 100)')
+    ap.add_argument('--sens-seeds', type=int, help='seeds per sensitivity point (default 10)')
+    ap.add_argument('--pose-seeds', type=int, help='seeds per start pose (default 2)')
+    ap.add_argument('--out', type=Path, default=Path('bench_out'), help='output directory')
+    ap.add_argument('--report', type=Path, help='Markdown report path (default OUT/report.md)')
+    ap.add_argument('--parts', type=_parts, default=[1, 2, 3, 4], help='e.g. 1,2 (default all)')
+    ap.add_argument('--duration', type=float,
+                    help='override sim.duration of every run (s); for smoke tests')
+    ap.add_argument('--workers', type=int, default=MAX_WORKERS,
+                    help=f'worker processes (at most {MAX_WORKERS})')
+    ap.add_argument('--config-dir', type=Path, default=default_config_dir(),
+                    help='directory with paper_{stationary,straight,circular}.yaml')
+    ap.add_argument('--no-ros', action='store_true', help='skip part 3b (the ROS graph)')
+    ap.add_argument('--ros-rtf', type=_floats, help='real-time factors to try '
+                    '(default 1,5,10,20,40; --quick 5)')
+    ap.add_argument('--ros-duration', type=float, help='sim seconds per ROS run (default 30)')
+    ap.add_argument('--ros-dir', type=Path,
+                    help='where the ROS runs (bags, logs) go (default: a new temp directory)')
+    return ap
+
+
+def joint_equals_est(runs: List[dict]) -> Dict[str, float]:
+    """Per cell: fraction of seeds where joint and est ended identically (1e-6 m)."""
+    out = {}
+    by = {(r['motion'], r['preset'], r['strategy'], r['seed']): r for r in runs}
+    for motion, preset in table.CELLS:
+        pairs = [(by.get((motion, preset, 'joint', s)), by.get((motion, preset, 'est', s)))
+                 for (m, p, st, s) in by if (m, p, st) == (motion, preset, 'est')]
+        pairs = [(a, b) for a, b in pairs if a and b]
+        if not pairs:
+            continue
+        same = [abs(a['terminal_error_m'] - b['terminal_error_m']) < 1e-6
+                and abs(a['final_distance_m'] - b['final_distance_m']) < 1e-6
+                for a, b in pairs]
+        out[table.cell_key(motion, preset)] = sum(same) / len(same)
+    return out
+
+
+def _run_scalars(runs: List[dict]) -> List[dict]:
+    keys = ('motion', 'preset', 'strategy', 'seed', 'terminal_error_m', 'final_distance_m',
+            'time_to_2m_s', 'time_to_2m_ratio', 'loops', 'stopped_early', 'sim_time_s')
+    out = []
+    for r in runs:
+        row = {k: r[k] for k in keys}
+        lim = r.get('limits')
+        if lim:
+            row.update({k: v for k, v in lim.items() if k != 'series'})
+        out.append(row)
+    return out
+
+
+def _figures(res: dict, runs: List[dict], out: Path) -> None:
+    figs: Dict[str, Dict[str, str]] = {'loops': {}, 'limits': {}, 'sweeps': {}}
+    curves: Dict[str, dict] = {'loops': {}, 'limits': {}}
+    if 'part1' in res:
+        for motion, preset in table.CELLS:
+            key = table.cell_key(motion, preset)
+            group = [r for r in runs if r['motion'] == motion and r['preset'] == preset]
+            c = figures.loop_curves(group)
+            curves['loops'][key] = c
+            if 1 in res['parts']:
+                path = out / f'loops_{motion}_{preset}.png'
+                figures.plot_loops(c, f'{motion}, {preset}', path)
+                figs['loops'][key] = str(path)
+            if 2 in res['parts']:
+                lc = figures.limit_curves(group)
+                curves['limits'][key] = lc
+                band = res['part1']['cells'][key]['strategies']['est']['limits'][
+                    'final_nees_band_95']
+                path = out / f'limits_{motion}_{preset}.png'
+                figures.plot_limits(lc, f'{motion}, {preset}: error vs CRB; NEES', path,
+                                    tuple(band))
+                figs['limits'][key] = str(path)
+    if 'part4' in res:
+        for sweep in res['part4']['sweeps']:
+            rows = [r for r in res['part4']['rows'] if r['sweep'] == sweep['name']]
+            path = out / f'sweep_{sweep["name"]}.png'
+            figures.plot_sweep(rows, sweep['name'], sweep['label'], path, sweep['logx'])
+            figs['sweeps'][sweep['name']] = str(path)
+    res['figures'] = figs
+    res['curves'] = curves
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``bench``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    seeds = args.seeds if args.seeds is not None else (10 if args.quick else 100)
+    sens_seeds = args.sens_seeds if args.sens_seeds is not None else (3 if args.quick else 10)
+    pose_seeds = args.pose_seeds if args.pose_seeds is not None else (1 if args.quick else 2)
+    if min(seeds, sens_seeds, pose_seeds) < 1:
+        print('error: seed counts must be >= 1', file=sys.stderr)
+        return 2
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        print('error: --duration must be > 0', file=sys.stderr)
+        return 2
+    for motion in ('stationary', 'straight', 'circular'):
+        if not scenario_file(args.config_dir, motion).exists():
+            print(f'error: {scenario_file(args.config_dir, motion)} not found', file=sys.stderr)
+            return 2
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    report_path = (args.report or out / 'report.md').resolve()
+    report_path.parent.mkdir(parents=True, exist_ok=True)
+    wall0 = time.perf_counter()
+    res: dict = {
+        'command': 'python -m srcseek_ros bench ' + ' '.join(shlex.quote(a) for a in argv),
+        'started': datetime.datetime.now().isoformat(timespec='seconds'),
+        'machine': _machine(), 'workers': max(1, min(args.workers, MAX_WORKERS)),
+        'parts': args.parts, 'duration_override_s': args.duration,
+        'json_name': 'bench.json', 'nees_band_2dof': [NEES_LO, NEES_HI],
+    }
+    runs: List[dict] = []
+    if 1 in args.parts or 2 in args.parts:
+        p1 = table.run_part(args.config_dir, list(range(seeds)), res['workers'],
+                            2 in args.parts, args.duration)
+        runs = p1.pop('runs')
+        res['part1'] = p1
+        res['joint_equals_est'] = joint_equals_est(runs)
+    if 3 in args.parts:
+        print('[part 3] compute cost ...', file=sys.stderr, flush=True)
+        res['part3'] = cost.run_part(args.config_dir, args.duration, args.quick)
+        if args.no_ros:
+            res['part3b'] = {'available': False, 'reason': 'skipped (--no-ros)'}
+        else:
+            rtfs = args.ros_rtf or ([5.0] if args.quick else [1.0, 5.0, 10.0, 20.0, 40.0])
+            dur = args.ros_duration or (10.0 if args.quick else 30.0)
+            ros_dir = args.ros_dir or Path(tempfile.mkdtemp(prefix='srcseek_bench_ros_'))
+            res['part3b'] = ros_cost.run_part(scenario_file(args.config_dir, 'stationary'),
+                                              rtfs, dur, ros_dir)
+            res['part3b']['runs_dir'] = str(ros_dir)
+    if 4 in args.parts:
+        res['part4'] = sensitivity.run_part(args.config_dir, list(range(sens_seeds)),
+                                            list(range(pose_seeds)), res['workers'],
+                                            args.duration)
+    _figures(res, runs, out)
+    res['recommendation'] = report.recommendation(res)
+    res['wall_time_s'] = time.perf_counter() - wall0
+    with open(out / 'bench.json', 'w', encoding='utf-8') as fh:
+        json.dump(res, fh, indent=1, allow_nan=False, default=_json_default)
+    with open(out / 'runs.json', 'w', encoding='utf-8') as fh:
+        json.dump(_run_scalars(runs), fh, indent=0, allow_nan=False, default=_json_default)
+    res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
+    report.write_report(res, report_path)
+    print(f'wrote {report_path}, {out / "bench.json"}, {out / "runs.json"} '
+          f'({res["wall_time_s"]:.0f} s)', file=sys.stderr)
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, Path):
+        return str(o)
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f'not JSON serialisable: {type(o).__name__}')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Part 3a - compute cost of the core: EKF update, guidance step, batch speed, profile.
+
+Every figure is measured in this process on one core (the part runs while no worker pool
+is alive).
+"""
+
+import cProfile
+import io
+import math
+from pathlib import Path
+import pstats
+import time
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from srcseek_ros.bench.common import preset_params
+from srcseek_ros.core import closed_loop
+from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.guidance import LoopSwitchingGuidance
+from srcseek_ros.core.scenario import scenario_from
+from srcseek_ros.core.unicycle import Pose2D, propagate
+
+
+def _loop_poses(n: int, dt: float = 0.1) -> List[Pose2D]:
+    """Make a unicycle circle near the paper's source (1 m loops), ``n`` poses."""
+    pose = Pose2D(20.0, 20.0, 0.0)
+    out = []
+    for _ in range(n):
+        out.append(pose)
+        pose = propagate(pose, 0.6, 0.6, dt)
+    return out
+
+
+def ekf_update_us(sc, n: int = 5000, repeats: int = 5) -> Dict[str, float]:
+    """Wall time of one predict + update of the core EKF (microseconds per measurement)."""
+    poses = _loop_poses(n)
+    rng = np.random.default_rng(0)
+    truth = sc.source.position(0.0)
+    zs = [sc.field.measure(p.xy, truth, float(u)) for p, u in zip(poses, rng.standard_normal(n))]
+    times = []
+    for _ in range(repeats):
+        ekf = SourceEstimator(sc.field, sc.ekf)
+        t0 = time.perf_counter()
+        for p, z in zip(poses, zs):
+            ekf.predict(0.1)
+            ekf.update(z, p.xy)
+        times.append((time.perf_counter() - t0) / n * 1e6)
+    return {'median_us': float(np.median(times)), 'min_us': float(np.min(times)),
+            'measurements': n, 'repeats': repeats}
+
+
+def guidance_step_us(sc, n: int = 5000, repeats: int = 5) -> Dict[str, float]:
+    """Wall time of one guidance tick: ``step`` + ``observe`` + ``set_estimate`` (us)."""
+    times = []
+    truth = sc.source.position(0.0)
+    for _ in range(repeats):
+        g = LoopSwitchingGuidance(sc.field, sc.guidance)
+        pose = sc.start
+        spent = 0.0
+        dt = sc.control_period
+        for k in range(n):
+            z = sc.field.value(pose.xy, truth)
+            t0 = time.perf_counter()
+            cmd = g.step(k * dt, pose, dt)
+            g.observe(z)
+            g.set_estimate((truth[0] + 0.5, truth[1] - 0.5), 1.0)
+            spent += time.perf_counter() - t0
+            pose = propagate(pose, cmd.v, cmd.omega, dt)
+        times.append(spent / n * 1e6)
+    return {'median_us': float(np.median(times)), 'min_us': float(np.min(times)),
+            'ticks': n, 'repeats': repeats}
+
+
+def plant_sensor_floor_us(sc, n: int = 5000) -> float:
+    """Per-step cost of the plant and sensor alone (no estimator, no guidance), us."""
+    rng = np.random.default_rng(0)
+    noise = rng.standard_normal(n).tolist()
+    pose = sc.start
+    t0 = time.perf_counter()
+    for k in range(n):
+        truth = sc.source.position(k * 0.1)
+        sc.field.measure(pose.xy, truth, noise[k])
+        pose = propagate(pose, 0.6, 0.6, 0.1)
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def batch_speed(config_dir: Path, duration: Optional[float], seeds=(0, 1, 2)) -> Dict[str, dict]:
+    """Sim seconds per wall second of whole runs (recommended preset, joint, one core)."""
+    out = {}
+    for motion in ('stationary', 'straight', 'circular'):
+        p = preset_params(config_dir, motion, 'recommended',
+                          {'guidance.stop_rule': 'never'}, duration)
+        sc = scenario_from(p)
+        sim = wall = 0.0
+        steps = 0
+        for seed in seeds:
+            r = closed_loop.run(sc, seed=seed, strategy='joint')
+            sim += r['sim_time_s']
+            wall += r['wall_time_s']
+            steps += int(round(r['sim_time_s'] / sc.control_period))
+        out[motion] = {'sim_s': sim, 'wall_s': wall, 'sim_s_per_wall_s': sim / wall,
+                       'us_per_step': wall / steps * 1e6, 'runs': len(seeds)}
+    return out
+
+
+def profile_run(config_dir: Path, duration: Optional[float], top: int = 15) -> dict:
+    """Profile one circular-source run (recommended preset, joint): where time goes."""
+    p = preset_params(config_dir, 'circular', 'recommended', duration=duration)
+    sc = scenario_from(p)
+    prof = cProfile.Profile()
+    prof.enable()
+    closed_loop.run(sc, seed=0, strategy='joint')
+    prof.disable()
+    stats = pstats.Stats(prof, stream=io.StringIO())
+    total = stats.total_tt
+    rows = []
+    for (filename, line, name), (cc, nc, tt, ct, _) in stats.stats.items():
+        rows.append({'function': f'{Path(filename).name}:{line}({name})', 'calls': nc,
+                     'tottime_s': tt, 'cumtime_s': ct,
+                     'tottime_pct': 100.0 * tt / total if total else math.nan})
+    rows.sort(key=lambda r: -r['tottime_s'])
+    groups: Dict[str, float] = {}
+    for (filename, _, _), (_, _, tt, _, _) in stats.stats.items():
+        groups[_bucket(filename)] = groups.get(_bucket(filename), 0.0) + tt
+    return {'total_s': total, 'top': rows[:top],
+            'by_module_pct': {k: 100.0 * v / total for k, v in
+                              sorted(groups.items(), key=lambda kv: -kv[1])}}
+
+
+def _bucket(filename: str) -> str:
+    """Which part of the stack a profiled function belongs to."""
+    f = filename.replace('\\', '/')
+    if 'filterpy' in f:
+        return 'filterpy'
+    if '/numpy/' in f or f.startswith('~') or f == '~':
+        return 'numpy and builtins'
+    if 'srcseek_ros/core/' in f:
+        return 'srcseek_ros.core.' + Path(f).stem
+    if '/scipy/' in f:
+        return 'scipy'
+    return 'other'
+
+
+def run_part(config_dir: Path, duration: Optional[float], quick: bool) -> dict:
+    """All of part 3a."""
+    sc = scenario_from(preset_params(config_dir, 'stationary', 'recommended', duration=duration))
+    n = 1000 if quick else 5000
+    ekf = ekf_update_us(sc, n)
+    guid = guidance_step_us(sc, n)
+    floor = plant_sensor_floor_us(sc, n)
+    speed = batch_speed(config_dir, duration, (0,) if quick else (0, 1, 2))
+    prof = profile_run(config_dir, duration)
+    return {'ekf_update': ekf, 'guidance_step': guid, 'plant_sensor_us_per_step': floor,
+            'batch': speed, 'profile': prof}

@@ -1,0 +1,322 @@
+"""The Markdown report of a benchmark run; every number is read from the results dict."""
+
+import os
+from pathlib import Path
+from typing import Dict, List, Optional
+
+from srcseek_ros.bench.common import MOTIONS, STRATEGIES
+from srcseek_ros.bench.table import cell_key, CELLS
+
+PRESET_TEXT = {
+    'paper': 'paper read literally (literal switching, printed lambda, c = 1; stop rule '
+             '"paper" for the stationary source, "never" for the moving ones)',
+    'paper_nostop': 'paper read literally, never stopping',
+    'recommended': 'recommended preset (config/ as it stands)',
+}
+
+
+def f(v, digits: int = 2, pct: bool = False) -> str:
+    """Format a number for a table cell; ``-`` for missing."""
+    if v is None:
+        return '-'
+    if isinstance(v, bool):
+        return 'yes' if v else 'no'
+    if pct:
+        return f'{100.0 * v:.0f}%'
+    if isinstance(v, int):
+        return str(v)
+    if abs(v) >= 1000:
+        return f'{v:.0f}'
+    return f'{v:.{digits}f}'
+
+
+def _q(stats: dict, digits: int = 2) -> str:
+    return f'{f(stats["median"], digits)} / {f(stats["mean"], digits)} / {f(stats["p90"], digits)}'
+
+
+def _rel(path: Path, report: Path) -> str:
+    return os.path.relpath(path, report.parent).replace(os.sep, '/')
+
+
+def _header(res: dict) -> List[str]:
+    m = res['machine']
+    return [
+        '# Benchmarks', '',
+        f'Produced by `{res["command"]}` (srcseek_ros bench) on {res["started"]}; wall time '
+        f'{res["wall_time_s"]:.0f} s.', '',
+        f'Machine: {m["cpu"]}, {m["cores"]} cores (shared with other jobs; load average '
+        f'{m["loadavg_start"]} at the start), {m["platform"]}, Python {m["python"]}, '
+        f'numpy {m["numpy"]}, filterpy {m["filterpy"]}. At most {res["workers"]} worker '
+        f'processes.', '',
+        'Every number below is in `' + res['json_name'] + '` and was measured by this run. '
+        'Success = final distance agent-source <= 3 m. Time to 2 m is relative to the '
+        'straight-line time |x0 - s0| / u; a run that never came within 2 m counts as '
+        'infinitely slow (so a median can be "-").', '']
+
+
+def _part1(res: dict, report: Path) -> List[str]:
+    p1 = res['part1']
+    out = ["## 1. The paper's table, statistically", '',
+           f'{len(p1["seeds"])} seeds per cell (seeds {p1["seeds"][0]}-{p1["seeds"][-1]}); '
+           f'settings of each preset:', '']
+    for key, cell in p1['cells'].items():
+        s = cell['parameters']
+        out.append(f'- `{key}`: {PRESET_TEXT[cell["preset"]]}: ' + ', '.join(
+            f'{k}={v}' for k, v in s.items()))
+    out.append('')
+    out.append('Columns: terminal estimation error and final distance as median / mean / '
+               "p90 (m); the paper's Table I is a single run with unstated settings.")
+    out.append('')
+    for motion in MOTIONS:
+        out += [f'### {motion}', '',
+                '| preset | strategy | success | est. error (m) | final distance (m) | '
+                't(2 m) / t_line median / p90 | reached 2 m | stopped early | loops (median) '
+                '| paper Table I error |',
+                '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+        for m2, preset in CELLS:
+            if m2 != motion:
+                continue
+            cell = p1['cells'][cell_key(motion, preset)]
+            for strategy in STRATEGIES:
+                s = cell['strategies'][strategy]
+                t2 = s['time_to_2m_ratio']
+                out.append(
+                    f'| {preset} | {strategy} | {f(s["success_rate"], pct=True)} | '
+                    f'{_q(s["terminal_error_m"], 3)} | {_q(s["final_distance_m"])} | '
+                    f'{f(t2["median"])} / {f(t2["p90"])} | {f(s["reached_2m_rate"], pct=True)}'
+                    f' | {f(s["stopped_early_rate"], pct=True)} | {f(s["loops"]["median"], 0)}'
+                    f' | {f(s["paper_table_i_error_m"], 3)} |')
+        out.append('')
+        for m2, preset in CELLS:
+            if m2 == motion and cell_key(motion, preset) in res.get('figures', {}).get(
+                    'loops', {}):
+                path = Path(res['figures']['loops'][cell_key(motion, preset)])
+                out.append(f'![{motion} {preset}]({_rel(path, report)})')
+        out.append('')
+    same = res.get('joint_equals_est')
+    if same:
+        out += ['Joint vs est, run by run (same seed): fraction of seeds whose terminal '
+                'error and final distance agree to 1e-6 m:', '']
+        out += [f'- `{k}`: {f(v, pct=True)}' for k, v in same.items()]
+        out.append('')
+    return out
+
+
+def _part2(res: dict, report: Path) -> List[str]:
+    p1 = res['part1']
+    out = ['## 2. Against the limit', '',
+           'Bound of the measurements each run actually took: Fisher information '
+           '`GaussianField.fisher(x_k, s_k)` at the agent position and the true source of '
+           'every measurement, on top of the prior P0^-1. "static" = (P0^-1 + sum J_k)^-1, '
+           'no process noise: the bound for the stationary source. "rw" = the posterior CRB '
+           'of the filter own random-walk model, I_k = (I_{k-1}^-1 + Q)^-1 + J_k with '
+           'Q = q dt I: for the moving sources (deterministic in truth) this is the bound of '
+           'an estimator that believes the source random-walks with that Q, a reference '
+           'rather than a strict bound. Values are at the end of the run (at the stop for '
+           'runs that stopped). NEES = e^T P^-1 e (2 dof) with the EKF covariance P; a '
+           'consistent filter has 95% of steps in [' + f'{res["nees_band_2dof"][0]:.3f}, '
+           f'{res["nees_band_2dof"][1]:.2f}' + '] and a mean of 2; the ensemble mean over N '
+           'seeds at the end should fall in the chi-square(2N)/N 95% band. NEES and in-band '
+           'columns are medians over runs of per-run figures.', '',
+           '| cell | strategy | RMSE (m) | sqrt CRB static (m) | sqrt CRB rw (m) | '
+           'RMSE / CRB static | RMSE / CRB rw | per-run err/CRB rw median | NEES: median over '
+           'steps / mean over steps | steps in 95% band | final ensemble NEES [band] |',
+           '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    for key, cell in p1['cells'].items():
+        for strategy in STRATEGIES:
+            lim = cell['strategies'][strategy].get('limits')
+            if not lim:
+                continue
+            b = lim['final_nees_band_95']
+            out.append(
+                f'| {key} | {strategy} | {f(lim["rmse_final_error_m"], 3)} | '
+                f'{f(lim["crb_static_rmse_m"], 3)} | {f(lim["crb_rw_rmse_m"], 3)} | '
+                f'{f(lim["rmse_over_crb_static"], 1)} | {f(lim["rmse_over_crb_rw"], 1)} | '
+                f'{f(lim["per_run_error_over_crb_rw"]["median"], 1)} | '
+                f'{f(lim["nees_step_median"]["median"], 1)} / '
+                f'{f(lim["nees_time_mean"]["median"], 0)} | '
+                f'{f(lim["nees_in_95_band_frac"]["median"], pct=True)} | '
+                f'{f(lim["final_nees_ensemble_mean"], 1)} [{f(b[0])}, {f(b[1])}] |')
+    out.append('')
+    for key, path in res.get('figures', {}).get('limits', {}).items():
+        out.append(f'![limits {key}]({_rel(Path(path), report)})')
+    out.append('')
+    return out
+
+
+def _part3(res: dict) -> List[str]:
+    c = res['part3']
+    out = ['## 3. Compute cost', '', '### 3a. Core (one process, one core)', '',
+           f'- EKF predict + update per measurement: {f(c["ekf_update"]["median_us"], 1)} us '
+           f'(median of {c["ekf_update"]["repeats"]} x {c["ekf_update"]["measurements"]}).',
+           f'- Guidance tick (step + observe + set_estimate): '
+           f'{f(c["guidance_step"]["median_us"], 1)} us.',
+           f'- Plant + sensor alone per 0.1 s step: {f(c["plant_sensor_us_per_step"], 1)} us.',
+           '']
+    out += ['| source | runs | sim s | wall s | sim s per wall s | us per 0.1 s step |',
+            '| --- | --- | --- | --- | --- | --- |']
+    for motion, b in c['batch'].items():
+        out.append(f'| {motion} | {b["runs"]} | {f(b["sim_s"], 0)} | {f(b["wall_s"], 2)} | '
+                   f'{f(b["sim_s_per_wall_s"], 0)} | {f(b["us_per_step"], 1)} |')
+    prof = c['profile']
+    out += ['', f'cProfile of one circular-source run (recommended preset, joint; '
+                f'{f(prof["total_s"], 2)} s under the profiler), time by module:', '']
+    out += [f'- {k}: {v:.1f}%' for k, v in prof['by_module_pct'].items()]
+    out += ['', '| function | calls | tottime (s) | % |', '| --- | --- | --- | --- |']
+    for r in prof['top']:
+        out.append(f'| `{r["function"]}` | {r["calls"]} | {f(r["tottime_s"], 3)} | '
+                   f'{f(r["tottime_pct"], 1)} |')
+    per_step = c['batch'].get('circular', {}).get('us_per_step')
+    if per_step:
+        ekf = c['ekf_update']['median_us']
+        gd = c['guidance_step']['median_us']
+        plant = c['plant_sensor_us_per_step']
+        out += ['', f'Where the time goes per 0.1 s step ({f(per_step, 1)} us): EKF '
+                    f'{f(ekf, 1)} us ({100 * ekf / per_step:.0f}%), guidance {f(gd, 1)} us '
+                    f'({100 * gd / per_step:.0f}%), plant + sensor {f(plant, 1)} us '
+                    f'({100 * plant / per_step:.0f}%), the rest (loop, recording) '
+                    f'{f(per_step - ekf - gd - plant, 1)} us. The floor of this pure-Python '
+                    f'design is about EKF + guidance + plant = {f(ekf + gd + plant, 1)} us per '
+                    f'step, i.e. {100000.0 / (ekf + gd + plant):.0f}x real time on one core; '
+                    f'the EKF (filterpy on 2x2 numpy arrays) is the item to replace for '
+                    f'more (a scalar 2x2 update in plain floats or numba).']
+    out.append('')
+    ros = res.get('part3b')
+    out += ['### 3b. ROS graph (`sim` bring-up over DDS)', '']
+    if not ros or not ros.get('available'):
+        out += [f'Not measured: {ros.get("reason") if ros else "part 3b not run"}.', '']
+        return out
+    out += [f'Source: {ros["params"]}, {ros["duration_s"]} s simulated per run, one run per '
+            f'real-time factor; counts from the bag and summary.json. Measurement '
+            f'period {ros["measurement_period_s"]} s.', '',
+            '| RTF asked | ended | sim s | wall s | measurements expected / in bag / fused '
+            '(estimates) | dropped | latency meas -> first cmd_vel p50 / p99 (wall ms) | '
+            'CPU % per node |',
+            '| --- | --- | --- | --- | --- | --- | --- | --- |']
+    for r in ros['runs']:
+        cpu = ', '.join(f'{k} {v:.0f}' for k, v in sorted(r.get('cpu_pct', {}).items()))
+        lat = r.get('latency_wall_ms') or {}
+        out.append(f'| {f(r["rtf"], 1)} | {r.get("ended")} | {f(r.get("sim_time_s"), 1)} | '
+                   f'{f(r.get("wall_time_s"), 1)} | {r.get("expected_measurements")} / '
+                   f'{r.get("bag_measurements")} / {r.get("bag_estimates")} | '
+                   f'{r.get("dropped")} | {f(lat.get("p50"), 0)} / {f(lat.get("p99"), 0)} | '
+                   f'{cpu} |')
+    out += ['', f'Highest real-time factor sustained with no dropped measurements: '
+                f'**{f(ros.get("max_rtf_no_drops"), 1)}** (of those tried). '
+                + ros.get('note', ''), '']
+    return out
+
+
+def _part4(res: dict, report: Path) -> List[str]:
+    p4 = res['part4']
+    out = ['## 4. Sensitivity and robustness', '',
+           f'Base: the recommended preset of the stationary and circular sources; one '
+           f'parameter changed at a time; {len(p4["seeds"])} seeds per point (start poses: '
+           f'{len(p4["pose_seeds"])} per pose); {p4["unique_runs"]} distinct runs. '
+           f'"works" = success >= 80%, "breaks" = success < 50%.', '']
+    for sweep in p4['sweeps']:
+        rows = [r for r in p4['rows'] if r['sweep'] == sweep['name']]
+        out += [f'### {sweep["name"]}: {sweep["label"]}', '',
+                '| source | strategy | variant | ' + ' | '.join(
+                    str(v) for v in sweep['values']) + ' | works at | breaks at |',
+                '| --- | --- | --- | ' + ' | '.join('---' for _ in sweep['values'])
+                + ' | --- | --- |']
+        for j in p4['judgement']:
+            if j['sweep'] != sweep['name']:
+                continue
+            cells = []
+            for v in sweep['values']:
+                r = next((r for r in rows if r['value'] == v and r['motion'] == j['motion']
+                          and r['strategy'] == j['strategy'] and r['variant'] == j['variant']),
+                         None)
+                cells.append('-' if r is None else
+                             f'{f(r["success_rate"], pct=True)} '
+                             f'({f(r["terminal_error_m"]["median"])} m)')
+            out.append(f'| {j["motion"]} | {j["strategy"]} | {j["variant"] or "-"} | '
+                       + ' | '.join(cells) + f' | {j["works_at"] or "none"} | '
+                       f'{j["breaks_at"] or "none"} |')
+        fig = res.get('figures', {}).get('sweeps', {}).get(sweep['name'])
+        out += ['', 'Cells: success (median terminal estimation error).', '']
+        if fig:
+            out += [f'![{sweep["name"]}]({_rel(Path(fig), report)})', '']
+    out += ['### start poses', '',
+            'Agent start on the circle of radius |x0 - s0| around the source start, 20 '
+            'positions, headings = bearing to the source plus a seeded uniform offset; EKF '
+            'prior unchanged.', '',
+            '| source/strategy | poses | poses with success >= 80% | mean success | '
+            'failing poses (x, y, yaw) |', '| --- | --- | --- | --- | --- |']
+    for key, s in p4['start_poses'].items():
+        failing = '; '.join(f'({p[0]:.1f}, {p[1]:.1f}, {p[2]:.2f})'
+                            for p in s['failing_poses']) or 'none'
+        out.append(f'| {key} | {s["poses"]} | {s["poses_success_ge_80pct"]} | '
+                   f'{f(s["mean_success_rate"], pct=True)} | {failing} |')
+    out.append('')
+    return out
+
+
+def _recommendation(res: dict) -> List[str]:
+    rec = res.get('recommendation')
+    if not rec:
+        return []
+    out = ['## Recommendation', '']
+    out += rec['lines']
+    out.append('')
+    return out
+
+
+def write_report(res: dict, path: Path) -> None:
+    """Write the Markdown report of ``res`` to ``path``."""
+    lines = _header(res)
+    if 'part1' in res and 1 in res['parts']:
+        lines += _part1(res, path)
+    if 'part1' in res and 2 in res['parts']:
+        lines += _part2(res, path)
+    if 'part3' in res:
+        lines += _part3(res)
+    if 'part4' in res:
+        lines += _part4(res, path)
+    lines += _recommendation(res)
+    path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
+
+
+def recommendation(res: dict) -> Optional[dict]:
+    """State the defaults the measurements support, with the numbers behind them."""
+    if 'part1' not in res:
+        return None
+    cells = res['part1']['cells']
+    lines = []
+    best: Dict[str, tuple] = {}
+    for motion in MOTIONS:
+        cands = []
+        for m2, preset in CELLS:
+            if m2 != motion:
+                continue
+            for strategy in STRATEGIES:
+                s = cells[cell_key(motion, preset)]['strategies'][strategy]
+                med = s['terminal_error_m']['median']
+                cands.append((-(s['success_rate'] or 0.0), med if med is not None else 1e9,
+                              preset, strategy, s))
+        cands.sort(key=lambda c: (c[0], c[1]))
+        top = cands[0]
+        best[motion] = (top[2], top[3])
+        lines.append(f'- {motion}: best cell `{top[2]}` / `{top[3]}`: success '
+                     f'{f(top[4]["success_rate"], pct=True)}, median terminal error '
+                     f'{f(top[4]["terminal_error_m"]["median"], 3)} m.')
+    rj = {m: cells[cell_key(m, 'recommended')]['strategies']['joint'] for m in MOTIONS}
+    pj = {m: cells[cell_key(m, 'paper')]['strategies']['joint'] for m in MOTIONS}
+    head = ('Defaults (config/): strategy joint, lambda_mode text, c = 1, zigzag switching '
+            '(60 deg), random-walk EKF with q = 0.01 m^2/s; robust stop for the stationary '
+            'source and never-stop for tracking. Measured: recommended joint succeeds in ' +
+            ', '.join(f'{m} {f(rj[m]["success_rate"], pct=True)}' for m in MOTIONS) +
+            ' of seeds; the paper read literally (joint) in ' +
+            ', '.join(f'{m} {f(pj[m]["success_rate"], pct=True)}' for m in MOTIONS) + '.')
+    same = res.get('joint_equals_est', {})
+    rec_same = [v for k, v in same.items() if k.endswith('recommended')]
+    if rec_same and min(rec_same) >= 0.9:
+        head += (' In this isotropic field joint with the text lambda reproduces est run for '
+                 'run (identical in ' + ', '.join(f'{k} {f(v, pct=True)}'
+                                                  for k, v in same.items()
+                                                  if k.endswith('recommended')) +
+                 ' of seeds), so the default is est in effect, and keeps joint only for '
+                 'fields where d_info and d_est differ.')
+    return {'best': best, 'lines': [head, ''] + lines}

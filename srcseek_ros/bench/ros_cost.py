@@ -1,0 +1,207 @@
+"""Part 3b - the ROS graph: real-time factors, dropped measurements, latency, CPU per node.
+
+Each run is ``python -m srcseek_ros sim`` in a child process, in a domain id claimed for
+it (``claim_domain``) with localhost-only discovery (``graph_env``).  CPU per node is read
+from ``/proc/<pid>/stat`` of the bring-up's children; message counts and stamps from the
+bag it records.
+"""
+
+import importlib.util
+import math
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional
+
+import numpy as np
+
+NODE_NAMES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
+
+
+def available() -> Optional[str]:
+    """``None`` if the graph can run here, else the reason it cannot."""
+    for module in ('rclpy', 'mcap', 'mcap_ros2'):
+        if importlib.util.find_spec(module) is None:
+            return f'{module} is not importable'
+    if importlib.util.find_spec('srcseek_ros.bringup.sim') is None:
+        return 'the sim bring-up does not exist yet'
+    if not Path('/proc/self/stat').exists():
+        return '/proc is not available for CPU accounting'
+    return None
+
+
+def _children(pid: int) -> List[int]:
+    out = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(entry.name))
+    return out
+
+
+def _cpu_ticks(pid: int) -> Optional[int]:
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return int(fields[11]) + int(fields[12])  # utime + stime
+
+
+def _node_of(pid: int) -> Optional[str]:
+    """Return the executable a child runs: the word after ``-m srcseek_ros``."""
+    try:
+        words = [w.decode(errors='replace')
+                 for w in Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')]
+    except OSError:
+        return None
+    if 'srcseek_ros' in words:
+        i = words.index('srcseek_ros')
+        if i + 1 < len(words) and words[i + 1] in NODE_NAMES:
+            return words[i + 1]
+    return None
+
+
+def _stamp_ns(msg) -> int:
+    st = msg.header.stamp
+    return st.sec * 10 ** 9 + st.nanosec
+
+
+def _bag_data(bag: Path) -> dict:
+    """Read counts per topic, measurement and estimate stamps, cmd_vel receipts (sim ns)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    counts: Dict[str, int] = {}
+    meas: List[int] = []
+    est: List[tuple] = []
+    cmd_log: List[int] = []
+    for path in sorted(bag.glob('*.mcap')):
+        with open(path, 'rb') as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                    topics=['measurement', '/measurement', 'estimate', '/estimate',
+                            'cmd_vel', '/cmd_vel'], log_time_order=True):
+                topic = channel.topic.lstrip('/')
+                counts[topic] = counts.get(topic, 0) + 1
+                if topic == 'measurement':
+                    meas.append(_stamp_ns(decoded))
+                elif topic == 'estimate':
+                    est.append((message.log_time, _stamp_ns(decoded)))
+                elif topic == 'cmd_vel':
+                    cmd_log.append(message.log_time)
+    return {'counts': counts, 'measurement_stamps': meas, 'estimates': est,
+            'cmd_log': sorted(cmd_log)}
+
+
+def _window_figures(data: dict, t_end: float, period: float) -> dict:
+    """Count drops and latency of the measurements stamped in (0, t_end] (sim time)."""
+    end_ns = int(t_end * 1e9)
+    meas = sorted({m for m in data['measurement_stamps'] if 0 < m <= end_ns})
+    fused = {st for _, st in data['estimates']}
+    expected = int(math.floor(t_end / period + 1e-9))
+    unfused = [m for m in meas if m not in fused]
+    cmd = np.array(data['cmd_log'], dtype=np.int64)
+    lat = []
+    for log_ns, stamp_ns in data['estimates']:
+        if not 0 < stamp_ns <= end_ns:
+            continue
+        i = int(np.searchsorted(cmd, log_ns, side='left'))
+        if i < cmd.size:
+            lat.append((int(cmd[i]) - stamp_ns) * 1e-9)
+    return {'expected_measurements': expected, 'bag_measurements': len(meas),
+            'bag_estimates': len(meas) - len(unfused),
+            'not_published': max(0, expected - len(meas)), 'not_fused': len(unfused),
+            'dropped': max(0, expected - len(meas)) + len(unfused), 'latency_sim_s': lat}
+
+
+def run_one(params: Path, rtf: float, duration: float, out: Path) -> dict:
+    """One ``sim`` run at ``rtf``: counts, drops, latency, CPU per node."""
+    from srcseek_ros.core.params import load
+    from srcseek_ros.ros_env import claim_domain, graph_env
+    period = load(str(params))['sim.measurement_period']
+    claim = claim_domain()
+    env = graph_env(claim.domain_id)
+    cmd = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(params), '--rtf',
+           str(rtf), '--duration', str(duration), '--out', str(out), '--domain-id',
+           str(claim.domain_id)]
+    ticks: Dict[int, int] = {}
+    names: Dict[int, str] = {}
+    wall0 = time.monotonic()
+    try:
+        with open(out.parent / f'{out.name}.log', 'w', encoding='utf-8') as log:
+            proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+            while proc.poll() is None:
+                for child in _children(proc.pid):
+                    name = names.get(child) or _node_of(child)
+                    if name is None:
+                        continue
+                    names[child] = name
+                    t = _cpu_ticks(child)
+                    if t is not None:
+                        ticks[child] = t
+                time.sleep(0.25)
+            code = proc.returncode
+    finally:
+        claim.release()
+    wall = time.monotonic() - wall0
+    hz = os.sysconf('SC_CLK_TCK')
+    cpu_s: Dict[str, float] = {}
+    for pid, t in ticks.items():
+        cpu_s[names[pid]] = cpu_s.get(names[pid], 0.0) + t / hz
+    result = {'rtf': rtf, 'exit_code': code, 'wall_time_total_s': wall,
+              'cpu_s': cpu_s, 'cpu_pct': {k: 100.0 * v / wall for k, v in cpu_s.items()}}
+    summary_path = out / 'summary.json'
+    if summary_path.exists():
+        import json
+        s = json.loads(summary_path.read_text(encoding='utf-8'))
+        result.update({k: s.get(k) for k in ('ended', 'sim_time_s', 'wall_time_s',
+                                             'terminal_error_m', 'final_distance_m')})
+    bag = out / 'bag'
+    if bag.exists() and result.get('sim_time_s'):
+        data = _bag_data(bag)
+        w = _window_figures(data, min(result['sim_time_s'], duration), period)
+        lat = w.pop('latency_sim_s')
+        result.update(w)
+        result['bag_counts'] = data['counts']
+        if lat:
+            arr = np.array(lat)
+            p50, p99 = float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
+            result['latency_sim_s'] = {'p50': p50, 'p99': p99, 'n': int(arr.size)}
+            result['latency_wall_ms'] = {'p50': 1e3 * p50 / rtf, 'p99': 1e3 * p99 / rtf}
+    return result
+
+
+def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
+             tolerance: int = 2) -> dict:
+    """Run at increasing real-time factors; the highest one with no dropped measurements."""
+    reason = available()
+    if reason:
+        return {'available': False, 'reason': reason}
+    from srcseek_ros.core.params import load
+    out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for rtf in rtfs:
+        print(f'[part 3b] sim at rtf {rtf:g} for {duration:g} sim s ...', file=sys.stderr,
+              flush=True)
+        stamp = time.strftime('%H%M%S')
+        r = run_one(params, rtf, duration, out / f'rtf_{rtf:g}_{stamp}')
+        runs.append(r)
+        print(f'[part 3b] rtf {rtf:g}: ended {r.get("ended")}, dropped {r.get("dropped")}',
+              file=sys.stderr, flush=True)
+    ok = [r['rtf'] for r in runs if r.get('ended') in ('duration', 'converged')
+          and r.get('dropped') is not None and r['dropped'] <= tolerance]
+    return {'available': True, 'params': str(params), 'duration_s': duration,
+            'measurement_period_s': load(str(params))['sim.measurement_period'],
+            'runs': runs, 'max_rtf_no_drops': max(ok) if ok else None,
+            'note': f'Counted over measurements stamped in (0, duration] sim s: "dropped" = '
+                    f'(expected - measurements in the bag) + (measurements with no estimate '
+                    f'of the same stamp, i.e. not fused by the estimator); up to {tolerance} '
+                    f'are tolerated. Latency = recorder receipt '
+                    f'of the first cmd_vel after the estimate minus the measurement stamp, in '
+                    f'sim time divided by the RTF; it includes the guidance tick (0.1 s sim).'}

@@ -1,0 +1,96 @@
+"""Smoke test of ``bench``: a tiny run, its report's structure, finite numbers, JSON agreement."""
+
+import json
+import math
+from pathlib import Path
+import re
+
+import pytest
+
+from srcseek_ros.bench import cli
+from srcseek_ros.bench.report import f
+from srcseek_ros.bench.table import cell_key, CELLS
+from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
+
+SEEDS = 2
+
+
+@pytest.fixture(scope='module')
+def bench_out(tmp_path_factory) -> Path:
+    """Run ``bench --quick`` with two seeds and 20 s runs, no ROS graph."""
+    out = tmp_path_factory.mktemp('bench')
+    rc = cli.main(['--quick', '--seeds', str(SEEDS), '--sens-seeds', '1', '--pose-seeds', '1',
+                   '--duration', '20', '--no-ros', '--out', str(out)])
+    assert rc == 0
+    return out
+
+
+def _numbers(obj, path=''):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _numbers(v, f'{path}.{k}')
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _numbers(v, f'{path}[{i}]')
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield path, obj
+
+
+def test_outputs_exist(bench_out):
+    for name in ('report.md', 'bench.json', 'runs.json'):
+        assert (bench_out / name).is_file(), name
+
+
+def test_report_structure_and_figures(bench_out):
+    text = (bench_out / 'report.md').read_text(encoding='utf-8')
+    for heading in ('# Benchmarks', "## 1. The paper's table", '## 2. Against the limit',
+                    '## 3. Compute cost', '### 3b. ROS graph', '## 4. Sensitivity',
+                    '## Recommendation'):
+        assert heading in text, heading
+    assert 'python -m srcseek_ros bench' in text and 'Machine:' in text
+    images = re.findall(r'!\[[^\]]*\]\(([^)]+)\)', text)
+    assert len(images) >= 2 * len(CELLS)
+    for image in images:
+        assert (bench_out / image).is_file(), image
+    assert 'Not measured: skipped (--no-ros)' in text
+
+
+def test_json_numbers_finite(bench_out):
+    res = json.loads((bench_out / 'bench.json').read_text(encoding='utf-8'))
+    numbers = list(_numbers(res))
+    assert numbers
+    bad = [p for p, v in numbers if not math.isfinite(v)]
+    assert not bad, bad[:5]
+
+
+def test_report_agrees_with_json(bench_out):
+    res = json.loads((bench_out / 'bench.json').read_text(encoding='utf-8'))
+    runs = json.loads((bench_out / 'runs.json').read_text(encoding='utf-8'))
+    text = (bench_out / 'report.md').read_text(encoding='utf-8')
+    assert len(runs) == len(CELLS) * 3 * SEEDS
+    for motion, preset in CELLS:
+        cell = res['part1']['cells'][cell_key(motion, preset)]
+        for strategy, s in cell['strategies'].items():
+            group = [r for r in runs if (r['motion'], r['preset'], r['strategy']) ==
+                     (motion, preset, strategy)]
+            assert len(group) == SEEDS == s['runs']
+            ok = sum(r['final_distance_m'] <= SUCCESS_DISTANCE_M for r in group) / SEEDS
+            assert s['success_rate'] == pytest.approx(ok)
+            med = s['terminal_error_m']['median']
+            assert min(r['terminal_error_m'] for r in group) <= med <= max(
+                r['terminal_error_m'] for r in group)
+            row = (f'| {preset} | {strategy} | {f(s["success_rate"], pct=True)} | '
+                   f'{f(med, 3)} / ')
+            assert row in text, row
+            lim = s['limits']
+            assert lim['crb_static_rmse_m'] > 0 and lim['crb_rw_rmse_m'] > 0
+            # the random-walk model forgets information, so its bound is the looser one
+            assert lim['crb_rw_rmse_m'] >= lim['crb_static_rmse_m']
+            assert f'| {motion}/{preset} | {strategy} | {f(lim["rmse_final_error_m"], 3)} |' \
+                in text
+    cost = res['part3']
+    assert cost['ekf_update']['median_us'] > 0 and cost['guidance_step']['median_us'] > 0
+    assert f'{f(cost["ekf_update"]["median_us"], 1)} us' in text
+    for row in res['part4']['rows']:
+        assert 0.0 <= row['success_rate'] <= 1.0
+    assert res['part4']['unique_runs'] <= len(res['part4']['rows'])
