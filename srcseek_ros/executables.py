@@ -1,4 +1,5 @@
-"""The package's executables: name -> module with a ``main(argv=None)``.
+"""
+The package's executables: name -> module with a ``main(argv=None)``.
 
 Read by ``setup.py`` (console_scripts, so ``ros2 run srcseek_ros NAME`` works after
 ``colcon build``) and by ``python -m srcseek_ros NAME``.  No imports here: setup.py
@@ -17,5 +18,6 @@ EXECUTABLES = {
     'plant': 'srcseek_ros.nodes.plant',
     'recorder': 'srcseek_ros.nodes.recorder',
     'reestimate': 'srcseek_ros.reestimate',
+    'replay': 'srcseek_ros.replay',
     'analyze': 'srcseek_ros.analyze',
 }

@@ -199,10 +199,10 @@ def expected_metrics(sim):
     }
 
 
-def run_cli(*args, cwd=None):
+def run_cli(*args, cwd=None, env=None):
     """Run ``python -m srcseek_ros ARGS``; returns the completed process."""
     return subprocess.run([PYTHON, '-m', 'srcseek_ros', *map(str, args)], cwd=cwd or ROOT,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, env=env)
 
 
 @pytest.fixture(scope='module')
