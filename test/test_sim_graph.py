@@ -147,8 +147,10 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     assert len(bag['/guidance/switch_point']) == len(bag['/guidance/direction']) == n
     assert len(bag['/guidance/lambda']) == len(bag['/guidance/markers']) == n
     assert [m.data for _, m in bag['/guidance/state']] == summary['states']
+    # the plant repeats the start pose at time 0 until the clock starts, then strictly on
     odom_stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in bag['/odom']]
-    assert np.all(np.diff(odom_stamps) > 0)
+    running = [t for t in odom_stamps if t > 0.0]
+    assert np.all(np.diff(running) > 0) and np.all(np.diff(odom_stamps) >= 0)
 
 
 @pytest.mark.ros
@@ -204,7 +206,7 @@ def test_two_agents_in_one_domain_without_crosstalk(tmp_path):
         assert (first.x, first.y) == pytest.approx(starts[ns])
         assert _rate(bag[f'/{ns}/odom']) == pytest.approx(20.0, rel=0.02)
         stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-                  for _, m in bag[f'/{ns}/odom']]
+                  for _, m in bag[f'/{ns}/odom'] if m.header.stamp.sec or m.header.stamp.nanosec]
         assert np.all(np.diff(stamps) > 0)
         summary = yaml.safe_load((tmp_path / ns / 'summary.json').read_text())
         assert summary['ended'] == 'duration' and summary['namespace'] == f'/{ns}'

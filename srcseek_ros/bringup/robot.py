@@ -119,10 +119,14 @@ def main(argv=None) -> int:
         print(f'error: {e}', file=sys.stderr)
         return 2
     bag = out / 'bag'
+    # The recorder is given the remapped names themselves, so it finds the drivers' topics
+    # whether or not it applies remap rules to the names it polls the graph for.
+    rules = dict(r.split(':=', 1) for r in cfg.remaps)
+    recorded = [rules.get(t, t) for t in RECORDED]
     base = {'use_sim_time': bool(args.use_sim_time)}
     node_params = {'estimator': base, 'guidance': base,
                    'recorder': dict(base, **{'recorder.output': str(bag),
-                                             'recorder.topics': list(RECORDED)
+                                             'recorder.topics': recorded
                                              + ([topics.CLOCK] if args.use_sim_time else [])})}
     names = [n for n in ROBOT_NODES if not (args.no_record and n == 'recorder')]
     summary: Dict[str, object] = {
