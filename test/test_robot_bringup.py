@@ -71,17 +71,25 @@ def test_robot_bringup_converges_against_remapped_drivers(tmp_path, ros_env):
                                              env=ros_env, stdout=logs[name],
                                              stderr=subprocess.STDOUT)
         out = tmp_path / 'run'
-        proc = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'robot', '--params',
-                               str(params), '--out', str(out), '--use-sim-time',
-                               '--duration', '300'],
-                              env=ros_env, capture_output=True, text=True, timeout=200)
+        proc = subprocess.Popen([sys.executable, '-m', 'srcseek_ros', 'robot', '--params',
+                                 str(params), '--out', str(out), '--use-sim-time',
+                                 '--duration', '300'],
+                                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        try:
+            _, stderr = proc.communicate(timeout=200)
+        except subprocess.TimeoutExpired:
+            # Ctrl-C: the bring-up stops its own children in order before it exits
+            proc.send_signal(signal.SIGINT)
+            _, stderr = proc.communicate(timeout=60)
+            pytest.fail(f'robot bring-up did not finish in time; stderr: {stderr[-2000:]}')
     finally:
         for p in drivers.values():
             p.send_signal(signal.SIGINT)
         codes = {n: p.wait(timeout=20) for n, p in drivers.items()}
         for f in logs.values():
             f.close()
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == 0, stderr[-3000:]
     assert codes == {'plant': 0, 'field': 0}
     summary = yaml.safe_load((out / 'summary.json').read_text())
     assert summary['ended'] == 'converged'
