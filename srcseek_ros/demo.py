@@ -1,4 +1,5 @@
-"""``demo``: the paper's stationary scenario end to end, with one command (``make demo``).
+"""
+``demo``: the paper's stationary scenario end to end, with one command (``make demo``).
 
 Runs the simulated ROS graph (every node its own process over DDS, 10x real time), records
 it, prints the summary and, once the bag tools are there, analyses the bag into the paper's

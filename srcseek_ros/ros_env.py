@@ -1,4 +1,5 @@
-"""Environment for the graph's processes: localhost-only discovery and a free domain id.
+"""
+Environment for the graph's processes: localhost-only discovery and a free domain id.
 
 Every test and the default simulation run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
 and a domain id of their own, so DDS traffic stays on this host and parallel runs never

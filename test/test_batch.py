@@ -1,4 +1,5 @@
-"""The batch simulator: determinism, CLI and the paper's qualitative findings.
+"""
+The batch simulator: determinism, CLI and the paper's qualitative findings.
 
 The scenario checks run the committed config files over 20 seeds each; they are
 properties the project claims (README, docs/BENCHMARKS.md), not timing checks.

@@ -1,4 +1,5 @@
-"""The closed loop in process: plant, field, EKF and guidance, seeded and deterministic.
+"""
+The closed loop in process: plant, field, EKF and guidance, seeded and deterministic.
 
 This is the batch simulator's engine; the ROS graph runs the same core objects, one per
 node, with DDS between them.

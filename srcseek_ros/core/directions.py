@@ -1,4 +1,5 @@
-"""Switching directions at a loop boundary: ``d_est``, ``d_info`` and ``d_joint``.
+"""
+Switching directions at a loop boundary: ``d_est``, ``d_info`` and ``d_joint``.
 
 ``lambda`` has two readings (see ALGORITHM.md): ``paper`` is the printed formula
 ``tr(P) / (tr(P) + c)`` (uncertain estimate -> follow ``d_est``); ``text`` is the reading

@@ -1,4 +1,5 @@
-"""EKF on the source position, built on ``filterpy.kalman.ExtendedKalmanFilter``.
+"""
+EKF on the source position, built on ``filterpy.kalman.ExtendedKalmanFilter``.
 
 Two process models, selected by ``model``:
 
@@ -66,7 +67,8 @@ class UpdateResult:
 
 
 class _SmallMatrixLinalg:
-    """``scipy.linalg`` as filterpy's EKF module sees it, with a fast 1x1 ``inv``.
+    """
+    ``scipy.linalg`` as filterpy's EKF module sees it, with a fast 1x1 ``inv``.
 
     filterpy's update inverts the innovation covariance ``S`` with ``scipy.linalg.inv``;
     for our scalar measurement ``S`` is 1x1 and scipy's input validation costs more than
@@ -189,6 +191,7 @@ class SourceEstimator:
             self._kf.P = self._kf.P + self._kf.Q
         else:
             self._kf.predict()
+            self._symmetrize()
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""

@@ -1,4 +1,5 @@
-"""Loop-switching guidance: the paper's switched-turn state machine (Section III-A).
+"""
+Loop-switching guidance: the paper's switched-turn state machine (Section III-A).
 
 The agent turns at a constant rate; at each switching point a direction ``d`` is chosen
 (``est``/``info``/``joint``), the turn is reversed and the next switching point is where the

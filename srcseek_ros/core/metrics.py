@@ -1,4 +1,5 @@
-"""Run metrics: per-switching-point series and the paper's summary figures.
+"""
+Run metrics: per-switching-point series and the paper's summary figures.
 
 The batch simulator fills a :class:`RunRecorder` as it runs; the bag analysis builds the
 same series from a recording.  Both summarise with :func:`summarize_run`.

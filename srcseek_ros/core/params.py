@@ -1,4 +1,5 @@
-"""One parameter schema for both worlds: the nodes declare it, the batch simulator reads it.
+"""
+One parameter schema for both worlds: the nodes declare it, the batch simulator reads it.
 
 Scenario files are ROS 2 params YAML (``/**: ros__parameters:``); nested keys become dotted
 names (``field: {sigma: 14.0}`` -> ``field.sigma``), exactly as the ROS parameter loader

@@ -1,4 +1,5 @@
-"""Time-stamped pose history, so a measurement can be paired with the pose at its stamp.
+"""
+Time-stamped pose history, so a measurement can be paired with the pose at its stamp.
 
 A sensor sample and the odometry come on separate streams; the estimator needs the agent
 pose at the measurement's own stamp, not the latest pose.  The buffer keeps a bounded,
@@ -41,7 +42,7 @@ class Lookup:
 
     @property
     def ok(self) -> bool:
-        """True when a pose was found (exact, interpolated or extrapolated)."""
+        """Whether a pose was found (exact, interpolated or extrapolated)."""
         return self.pose is not None
 
 
@@ -78,7 +79,7 @@ class PoseBuffer:
 
     @property
     def newest(self) -> Optional[Pose2D]:
-        """The newest pose, None when empty."""
+        """Newest pose, None when empty."""
         return self._p[-1] if self._p else None
 
     def clear(self) -> None:
@@ -87,7 +88,8 @@ class PoseBuffer:
         self._p.clear()
 
     def add(self, t: float, pose: Pose2D) -> str:
-        """Append a sample; returns ADDED, REPLACED (same stamp), OUT_OF_ORDER or NON_FINITE.
+        """
+        Append a sample; returns ADDED, REPLACED (same stamp), OUT_OF_ORDER or NON_FINITE.
 
         A sample older than the newest is refused rather than inserted: odometry arrives
         in order, and an old one is a sign of a clock jump or a second publisher.
@@ -108,7 +110,8 @@ class PoseBuffer:
         return ADDED
 
     def lookup(self, t: float, max_extrapolation: float = 0.0) -> Lookup:
-        """Pose at ``t``; beyond the newest sample only up to ``max_extrapolation``.
+        """
+        Pose at ``t``; beyond the newest sample only up to ``max_extrapolation``.
 
         Extrapolation continues the motion of the last two samples (position linearly, yaw
         at their rate); with a single sample it holds that pose.

@@ -10,7 +10,8 @@ MOTIONS = ('stationary', 'straight', 'circular')
 
 @dataclass(frozen=True)
 class SourceMotion:
-    """Deterministic source trajectory ``s(t)``.
+    """
+    Deterministic source trajectory ``s(t)``.
 
     ``circular``: the source starts at ``start`` moving along ``heading`` at ``speed`` and
     turns at ``turn_rate`` (positive = counter-clockwise), so the circle has radius

@@ -38,7 +38,8 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 class ValidatedParams:
-    """Declares parameters with descriptors and validates every set against its spec.
+    """
+    Declares parameters with descriptors and validates every set against its spec.
 
     The on-set callback is registered before the parameters are declared, so values from
     a params file are checked too.  ``on_change`` (optional) receives ``{name: value}`` of
@@ -101,7 +102,8 @@ def _raise_interrupt(signum, frame):
 
 
 def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
-    """Jazzy-style main: init, spin, handle interrupts, destroy, try_shutdown.
+    """
+    Jazzy-style main: init, spin, handle interrupts, destroy, try_shutdown.
 
     A :class:`StartupError` (or a rejected parameter) prints one line and returns 2.
     SIGINT and SIGTERM both end the spin with the context still valid, so the node's
