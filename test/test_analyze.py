@@ -365,3 +365,40 @@ def test_comparison_of_batch_json_and_bags(sim, bag, tmp_path):
     bad = tmp_path / 'bad.json'
     bad.write_text('{"runs": 3}')
     _assert_clean_failure(run_cli('analyze', bad, '--out', tmp_path / 'z'), 'not a batch report')
+
+
+@pytest.mark.ros
+def test_bag_recorded_by_the_real_graph(tmp_path, ros_env, ros_domain):
+    """``sim`` records the DDS graph; analyze agrees with the bag read by rosbags' reader."""
+    from rosbags.rosbag2 import Reader
+    run_dir = tmp_path / 'sim'
+    res = subprocess.run([PYTHON, '-m', 'srcseek_ros', 'sim', '--params',
+                          str(ROOT / 'config' / 'paper_stationary.yaml'), '--duration', '40',
+                          '--rtf', '10', '--out', str(run_dir), '--domain-id', str(ros_domain)],
+                         env=ros_env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    bag = run_dir / 'bag'
+    # 1 = a node did not stop cleanly; the bag is still complete (the recorder stops last).
+    assert res.returncode in (0, 1) and (bag / 'metadata.yaml').is_file(), res.stderr[-3000:]
+    series = {'/odom': [], '/estimate': [], '/source/truth': [], '/guidance/switch_point': []}
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic in series]
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = TS.deserialize_cdr(raw, conn.msgtype)
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            p = msg.pose.pose.position if conn.topic in ('/odom', '/estimate') else \
+                msg.point if conn.topic == '/source/truth' else msg.pose.position
+            series[conn.topic].append((t, p.x, p.y))
+    odom = np.array(sorted(series['/odom']))
+    est = np.array(sorted(series['/estimate']))
+    truth = np.array(sorted(series['/source/truth']))
+    out = tmp_path / 'analysis'
+    res = run_cli('analyze', bag, '--out', out)
+    assert res.returncode == 0, res.stderr
+    m = json.loads((out / 'summary.json').read_text())['metrics']
+    assert m['loops'] == len(series['/guidance/switch_point'])
+    assert len(odom) > 100 and len(est) > 10
+    assert _close(m['path_length_m'], float(np.hypot(*np.diff(odom[:, 1:], axis=0).T).sum()))
+    tx = np.interp(odom[-1, 0], truth[:, 0], truth[:, 1])
+    ty = np.interp(odom[-1, 0], truth[:, 0], truth[:, 2])
+    assert _close(m['terminal_error_m'], math.hypot(est[-1, 1] - tx, est[-1, 2] - ty))
+    assert _close(m['final_distance_m'], math.hypot(odom[-1, 1] - tx, odom[-1, 2] - ty))
