@@ -159,6 +159,19 @@ class LoopSwitchingGuidance:
                 self._max_turn = max(turned, 0.0)
                 self.planned_turn = TWO_PI + self._max_turn
 
+    def reconfigure(self, config: GuidanceConfig) -> None:
+        """
+        Adopt new settings from the next switching point on.
+
+        The loop in progress keeps its planned turn; loop speed, turn rate and the initial
+        turn sense cannot change while running (they shape the loop being driven).
+        """
+        if (config.speed, config.turn_rate, config.initial_turn) != (
+                self.config.speed, self.config.turn_rate, self.config.initial_turn):
+            raise ValueError('guidance speed, turn_rate and initial_turn cannot change '
+                             'while running')
+        self.config = config
+
     @property
     def converged(self) -> bool:
         """Whether the stopping rule has fired."""

@@ -9,7 +9,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 import rclpy
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -97,8 +97,20 @@ def _plain(value):
     return value
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+class _StopRequest:
+    """Set by SIGINT/SIGTERM; the spin loop checks it between callbacks.
+
+    The handler only sets a flag: raising from a signal handler can land inside rclpy's
+    C++ calls (e.g. while taking a message) and surface there as an unrelated error.
+    """
+
+    def __init__(self):
+        self.signum = 0
+
+    def __call__(self, signum, frame):
+        if self.signum:
+            raise KeyboardInterrupt  # a second signal: stop now
+        self.signum = signum
 
 
 def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
@@ -111,12 +123,17 @@ def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
     """
     args = None if argv is None else ['srcseek_ros'] + list(argv)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    stop = _StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     node = None
     code = 0
     try:
         node = factory()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.signum and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (StartupError, ParamError) as e:

@@ -381,7 +381,7 @@ class GuidanceNode(Node):
             # The core reads its config only at switching points (direction, planned turn,
             # stopping rule) and for u and omega, which cannot change here: the new values
             # take effect at the next switching point, the loop in progress is kept.
-            self.core.config = config
+            self.core.reconfigure(config)
             self.get_logger().info(f'from the next switching point: {strategy}')
         return None
 

@@ -143,10 +143,15 @@ class PlantNode(Node):
         return (f'; starting after {p["plant.start_delay"]} s and '
                 f'{p["plant.wait_for_subscribers"]} odom subscriber(s)')
 
+    def _odom_subscribers(self) -> int:
+        """Count odometry subscribers on the publisher's own (remapped) topic name."""
+        # count_subscribers('odom') would not apply remap rules.
+        return self.count_subscribers(self._odom_pub.topic_name)
+
     def _ready(self) -> bool:
         p = self._p
         return (time.monotonic() - self._start_wall >= p['plant.start_delay']
-                and self.count_subscribers(topics.ODOM) >= p['plant.wait_for_subscribers'])
+                and self._odom_subscribers() >= p['plant.wait_for_subscribers'])
 
     def _check_start(self) -> None:
         if self._started:
@@ -164,7 +169,7 @@ class PlantNode(Node):
         self.destroy_timer(self._wait_timer)
         self._run_wall0 = time.monotonic()
         self._next_odom_ns = self._odom_ns if self._clock_mode else 0
-        self.get_logger().info(f'starting: {self.count_subscribers(topics.ODOM)} odom '
+        self.get_logger().info(f'starting: {self._odom_subscribers()} odom '
                                'subscriber(s)')
         self._make_tick_timer()
 
@@ -301,7 +306,7 @@ class PlantNode(Node):
             level, message = DiagnosticStatus.WARN, (
                 f'falling behind: x{rtf:.2f} real time of x{target}')
         values = {'sim_time_s': f'{self._now_ns * 1e-9:.3f}', 'started': self._started,
-                  'odom_subscribers': self.count_subscribers(topics.ODOM),
+                  'odom_subscribers': self._odom_subscribers(),
                   'x': f'{self._pose.x:.4f}', 'y': f'{self._pose.y:.4f}',
                   'yaw': f'{self._pose.yaw:.4f}', 'v': self._applied[0],
                   'omega': self._applied[1], 'achieved_real_time_factor': f'{rtf:.3f}',
