@@ -1,4 +1,5 @@
-"""``analyze``: metrics, figures and a report of a recorded run, or a comparison of several.
+"""
+``analyze``: metrics, figures and a report of a recorded run, or a comparison of several.
 
     python -m srcseek_ros analyze BAG [--out DIR] [--namespace NS] [--topic-odom NAME ...]
     python -m srcseek_ros analyze A.json B.json C.json [--label est ...] --out DIR

@@ -1,4 +1,5 @@
-"""``replay``: publish a recorded bag back onto its topics, driving ``/clock`` from the bag.
+"""
+``replay``: publish a recorded bag back onto its topics, driving ``/clock`` from the bag.
 
     python -m srcseek_ros replay BAG [--rate X] [--topics T ...] [--namespace NS]
         [--clock-hz HZ] [--wait-for-subscriber TOPIC ...] [--ros-args ...]

@@ -1,4 +1,5 @@
-"""``analyze`` on bags written by an independent writer (``rosbags``), checked by hand.
+"""
+``analyze`` on bags written by an independent writer (``rosbags``), checked by hand.
 
 The bags come from a core closed-loop run (``keep_trace=True``): poses, truth and the
 switching points from the run; measurements regenerated from the run's seed and the EKF

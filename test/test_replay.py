@@ -1,4 +1,5 @@
-"""``replay``: a recorded bag played into a fresh estimator process reproduces its estimates.
+"""
+``replay``: a recorded bag played into a fresh estimator process reproduces its estimates.
 
 The bag (written with ``rosbags``) holds odometry and measurements at the same stamps, so
 the estimator pairs every measurement exactly; replayed in order it must fuse the same

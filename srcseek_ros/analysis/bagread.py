@@ -1,4 +1,5 @@
-"""Read a recorded run: a rosbag2 MCAP directory or a bare ``.mcap``, into plain series.
+"""
+Read a recorded run: a rosbag2 MCAP directory or a bare ``.mcap``, into plain series.
 
 Two layers.  :func:`read_bag` reads every record of the bag's MCAP file(s) with the
 ``mcap`` library's stream reader (chunk CRCs checked), keeps the serialized messages of
@@ -299,7 +300,8 @@ def join_topic(namespace: str, name: str) -> str:
 
 @dataclass(frozen=True)
 class TopicNames:
-    """Where the contract's topics are in a bag: a namespace and per-topic overrides.
+    """
+    Where the contract's topics are in a bag: a namespace and per-topic overrides.
 
     ``namespace=None`` detects it: the root namespace if the bag has ``/odom``, else the one
     namespace with an ``odom`` topic (several are an error: choose one).  An override is a

@@ -1,4 +1,5 @@
-"""Figures of a run and of a comparison, in the paper's style (matplotlib, no display).
+"""
+Figures of a run and of a comparison, in the paper's style (matplotlib, no display).
 
 Figures are built on :class:`matplotlib.figure.Figure` directly, never through pyplot,
 so no GUI backend is touched and nothing global changes; PNGs are rendered by Agg.
@@ -105,7 +106,8 @@ def trace_p(run: RunSeries, path: Path, estimate=None) -> Path:
 
 def comparison(curves: Dict[str, Dict[str, Dict[str, list]]], path: Path,
                title: Optional[str] = None) -> Path:
-    """Estimation error and distance per loop, one curve per input, side by side.
+    """
+    Estimation error and distance per loop, one curve per input, side by side.
 
     ``curves[label][key]`` is a :func:`summary.loop_curve` result for ``key`` =
     ``estimation_error_m`` and ``distance_m``; with several runs per input the line is the

@@ -1,4 +1,5 @@
-"""Metrics of a recorded run, computed by the core's :mod:`srcseek_ros.core.metrics`.
+"""
+Metrics of a recorded run, computed by the core's :mod:`srcseek_ros.core.metrics`.
 
 The bag's odometry feeds :meth:`RunRecorder.on_pose` (path length, minimum distance, time
 to 2 m) and each recorded switching point :meth:`RunRecorder.on_switch`, with
@@ -72,7 +73,8 @@ def clean(value):
 
 
 def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
-    """Summary of a run: the core metrics, per-switch series and what was skipped, and why.
+    """
+    Summary of a run: the core metrics, per-switch series and what was skipped, and why.
 
     ``estimate`` replaces the recorded estimates (``reestimate`` passes its own).
     """
@@ -147,7 +149,8 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
 
 # -- comparisons over runs -------------------------------------------------------------------
 def loop_curve(runs: Sequence[Sequence[dict]], key: str) -> Dict[str, List]:
-    """Median and quartiles of ``key`` per loop index over runs' switch series.
+    """
+    Median and quartiles of ``key`` per loop index over runs' switch series.
 
     Each run is a list of switch records (``loop`` and ``key`` fields, as in
     ``summary.json`` or ``batch --json``); loops with no value in any run are left out.

@@ -1,4 +1,5 @@
-"""Complete ``ros2msg`` definitions and type hashes of ROS 2 message types, from the ament index.
+"""
+Complete ``ros2msg`` definitions and type hashes of ROS 2 message types, from the ament index.
 
 A bag stores, per schema, the type's ``.msg`` text followed by every type it depends on
 (recursively), each preceded by a line of 80 ``=`` and a ``MSG: pkg/Type`` line.  This is

@@ -1,4 +1,5 @@
-"""A rosbag2-style bag directory writer on the ``mcap`` library (no rclpy needed).
+"""
+A rosbag2-style bag directory writer on the ``mcap`` library (no rclpy needed).
 
 Layout and contents follow rosbag2 Jazzy: ``<out>/metadata.yaml`` (version 9) and
 ``<out>/<name>_0.mcap`` with profile ``ros2``, ``ros2msg`` schemas holding the complete
@@ -110,7 +111,8 @@ class _Topic:
 
 def resolve_output(path: Union[str, os.PathLike], root: Union[str, os.PathLike, None] = None
                    ) -> Path:
-    """Return the absolute bag directory for ``path`` (relative paths: inside ``root``).
+    """
+    Return the absolute bag directory for ``path`` (relative paths: inside ``root``).
 
     Raises :class:`BagPathError` if ``root`` is given and the path escapes it (``..``,
     symlinks), and :class:`BagExistsError` if it exists already.
@@ -134,7 +136,8 @@ def resolve_output(path: Union[str, os.PathLike], root: Union[str, os.PathLike, 
 
 
 class BagWriter:
-    """Writes one rosbag2 bag directory (MCAP storage); use as a context manager.
+    """
+    Writes one rosbag2 bag directory (MCAP storage); use as a context manager.
 
     ``chunk_size`` bounds what a crash can lose; ``flush()`` commits the chunk in progress
     early (call it periodically for slow topics).  Not for use from several threads at once

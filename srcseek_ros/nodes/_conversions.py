@@ -1,4 +1,5 @@
-"""Conversions between core values and standard messages, shared by every node.
+"""
+Conversions between core values and standard messages, shared by every node.
 
 Stamps <-> nanoseconds/seconds, yaw <-> quaternion (there is no tf2 here), Pose2D from
 Odometry/Pose, and builders for every message the graph publishes: Twist, Odometry,
@@ -76,7 +77,8 @@ def yaw_to_quaternion(yaw: float) -> Quaternion:
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
-    """Yaw (rad, about +z) of a quaternion; need not be normalised.
+    """
+    Yaw (rad, about +z) of a quaternion; need not be normalised.
 
     Raises ValueError for a non-finite or zero quaternion.
     """
@@ -129,7 +131,8 @@ def twist_is_planar(msg: Twist, tol: float = 1e-9) -> bool:
 
 def odometry_msg(stamp: Time, pose: Pose2D, v: float, omega: float,
                  frame_id: str, child_frame_id: str) -> Odometry:
-    """Odometry: pose in ``frame_id``, twist (v, omega) in ``child_frame_id``.
+    """
+    Odometry: pose in ``frame_id``, twist (v, omega) in ``child_frame_id``.
 
     The simulated plant is exact, so both covariances are zero.
     """
@@ -183,7 +186,8 @@ def temperature_msg(stamp: Time, value: float, variance: float, frame_id: str) -
 
 def estimate_msg(stamp: Time, xy: Sequence[float], cov: np.ndarray,
                  frame_id: str) -> PoseWithCovarianceStamped:
-    """Build the source estimate: position and 2x2 covariance in the 6x6 row-major slots.
+    """
+    Build the source estimate: position and 2x2 covariance in the 6x6 row-major slots.
 
     [0] = Pxx, [1] = Pxy, [6] = Pyx, [7] = Pyy; every other entry is 0 and the
     orientation is the identity (the source has no heading).
@@ -261,7 +265,8 @@ def diagnostic_array(stamp: Time, name: str, hardware_id: str, level: bytes, mes
 
 
 class Rejections:
-    """Counts rejected inputs per reason and warns at most once per ``period`` wall s per reason.
+    """
+    Counts rejected inputs per reason and warns at most once per ``period`` wall s per reason.
 
     rclpy's own throttling is keyed by call site, so reasons sharing one helper would
     silence each other; this keys it by reason and reports the running count.

@@ -1,4 +1,5 @@
-"""The ``recorder`` node: writes the graph's topics to a rosbag2-style MCAP bag directory.
+"""
+The ``recorder`` node: writes the graph's topics to a rosbag2-style MCAP bag directory.
 
 What ``ros2 bag record -s mcap`` would do, without rosbag2: every topic listed in
 ``recorder.topics`` (relative names resolve against the node's namespace, so
@@ -158,7 +159,8 @@ def message_class(type_name: str):
 
 def is_recording(node: Node, topic_names: Iterable[str], recorder_name: str = NODE_NAME,
                  recorder_namespace: str = '/') -> bool:
-    """Check, from any node, that the recorder is subscribed to every given topic.
+    """
+    Check, from any node, that the recorder is subscribed to every given topic.
 
     ``topic_names`` must be fully resolved (``/robot1/odom``).  This is what a bring-up
     waits for before starting the nodes whose output must be recorded.
