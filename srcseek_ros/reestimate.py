@@ -6,12 +6,12 @@
 The bag's ``measurement`` messages are fused, in stamp order, by the core
 :class:`SourceEstimator` built from the params file (``field.*`` and ``ekf.*``, with the
 ``/**`` and ``estimator`` sections merged as the node reads them), each paired with the
-odometry pose at its stamp exactly as the ``estimator`` node pairs it: the core
-:class:`PoseBuffer` interpolates between the neighbouring odometry samples, a stamp past
-the last odometry is extrapolated at most ``estimator.max_extrapolation`` s and a stamp
-before the first is dropped; predict by the stamp difference to the previous fused
-measurement, then update.  With complete odometry offline no measurement has to wait,
-so the node's ``pair_timeout`` and ``pending_depth`` do not arise.
+odometry pose at its stamp exactly as the ``estimator`` node pairs it, by the same core
+:class:`~srcseek_ros.core.pairing.Pairing` (interpolation between the neighbouring
+odometry samples; a stamp past the last odometry waits, then is extrapolated at most
+``estimator.max_extrapolation`` s; a stamp before the first is dropped); predict by the
+stamp difference to the previous fused measurement, then update.  With the whole
+odometry loaded first, a measurement waits only past the end of the recording.
 
 The JSON holds the same metrics and per-switching-point series as ``analyze``'s
 ``summary.json`` for the re-estimated run (switching points, lambda and the agent's path
@@ -35,18 +35,17 @@ from srcseek_ros.analysis.summary import summarize
 from srcseek_ros.analyze import (add_topic_arguments, AnalysisError, topic_names_from,
                                  write_run_outputs)
 from srcseek_ros.batch import parse_overrides
+from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.ekf import SourceEstimator
 from srcseek_ros.core.params import ParamError, ParamSpec, read_params_file, resolve
 from srcseek_ros.core.scenario import ekf_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
 
-# The estimator node's pairing and variance settings that matter offline (same names and
-# defaults as srcseek_ros.nodes.estimator, which cannot be imported without rclpy).
+# The estimator node's pairing (core/pairing.py, shared with the node) and variance
+# settings; srcseek_ros.nodes.estimator itself cannot be imported without rclpy.
 NODE_PARAMS = {
-    'estimator.max_extrapolation': ParamSpec(
-        'estimator.max_extrapolation', 0.1, 'Largest extrapolation (s) of odometry.',
-        minimum=0.0, maximum=10.0),
+    **{spec.name: spec for spec in pairing.PARAMS},
     'estimator.use_message_variance': ParamSpec(
         'estimator.use_message_variance', False, 'Use each message variance as R.'),
 }
@@ -68,19 +67,40 @@ def reestimate(run: RunSeries, p: Dict[str, object]) -> tuple:
     """Fuse the run's measurements with the EKF of ``p``; return estimates and counts."""
     ekf = SourceEstimator(field_from(p), ekf_from(p))
     odom = run.odom
-    poses = pb.PoseBuffer(max(2, len(odom)))
+    pairs = pairing.Pairing(max(2, len(odom)), p['estimator.pair_timeout'],
+                            p['estimator.max_extrapolation'], p['estimator.pending_depth'])
     counts = {'measurements': len(run.measurement), 'fused': 0, 'exact': 0,
               'interpolated': 0, 'extrapolated': 0, 'unpaired': 0, 'gated': 0,
               'bad_value': 0, 'not_newer': 0, 'bad_odometry': 0}
     for t, x, y, yaw in zip(odom['t'], odom['x'], odom['y'], odom['yaw']):
-        if poses.add(float(t), Pose2D(float(x), float(y), float(yaw))) in (pb.NON_FINITE,
-                                                                           pb.OUT_OF_ORDER):
+        ns = int(round(float(t) * pairing.NS_PER_S))
+        if pairs.add_odometry(ns, Pose2D(float(x), float(y), float(yaw))) in (
+                pb.NON_FINITE, pb.OUT_OF_ORDER):
             counts['bad_odometry'] += 1
     use_var = p['estimator.use_message_variance']
-    extrapolation = p['estimator.max_extrapolation']
     m = run.measurement
     rows = []
-    last_t = last_fused = None
+    state = {'last_fused': None}
+
+    def fuse(outcomes):
+        for out in outcomes:
+            if not out.paired:
+                counts['unpaired'] += 1
+                continue
+            t, z, var = out.item
+            counts[out.status] += 1
+            if state['last_fused'] is not None:
+                ekf.predict(t - state['last_fused'])
+            state['last_fused'] = t
+            result = ekf.update(z, out.pose.xy, variance=var if use_var else None)
+            if not result.accepted:
+                counts['gated'] += 1
+                continue
+            counts['fused'] += 1
+            pos, cov = ekf.position, ekf.position_covariance
+            rows.append((t, pos[0], pos[1], cov[0, 0], cov[0, 1], cov[1, 1]))
+
+    last_t = None
     for t, z, var in zip(m['t'], m['z'], m['variance']):
         t, z, var = float(t), float(z), float(var)
         if not math.isfinite(z) or not math.isfinite(var) or var < 0.0 or \
@@ -91,21 +111,9 @@ def reestimate(run: RunSeries, p: Dict[str, object]) -> tuple:
             counts['not_newer'] += 1
             continue
         last_t = t
-        found = poses.lookup(t, extrapolation)
-        if not found.ok:
-            counts['unpaired'] += 1
-            continue
-        counts[found.status] += 1
-        if last_fused is not None:
-            ekf.predict(t - last_fused)
-        last_fused = t
-        result = ekf.update(z, found.pose.xy, variance=var if use_var else None)
-        if not result.accepted:
-            counts['gated'] += 1
-            continue
-        counts['fused'] += 1
-        pos, cov = ekf.position, ekf.position_covariance
-        rows.append((t, pos[0], pos[1], cov[0, 0], cov[0, 1], cov[1, 1]))
+        pairs.add_measurement(int(round(t * pairing.NS_PER_S)), (t, z, var))
+        fuse(pairs.drain())
+    fuse(pairs.drain(flush=True))
     return Series.of(('t', 'x', 'y', 'pxx', 'pxy', 'pyy'), rows), counts
 
 

@@ -7,9 +7,9 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
-from test_plant_node import driver, node_process, spin_for, spin_until  # noqa: F401
 
 from srcseek_ros.core.ekf import EkfConfig, SourceEstimator
 from srcseek_ros.core.field import GaussianField
@@ -110,6 +110,7 @@ def _replay(sent, stamps, field, config=EkfConfig()):
 
 
 PARAMS = {'estimator.pose_buffer_length': 50, 'estimator.diagnostics_period': 0.2,
+          'estimator.max_stamp_skew': 0.0,  # wall clock against stamps near 0
           'estimator.pair_timeout': 0.25, 'estimator.max_extrapolation': 0.1}
 
 

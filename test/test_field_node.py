@@ -6,9 +6,9 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Temperature
-from test_plant_node import driver, node_process, spin_for, spin_until  # noqa: F401
 
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.source_motion import SourceMotion

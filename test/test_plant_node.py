@@ -1,91 +1,21 @@
 """The plant node as a real process over DDS: start gating, exact unicycle, limits, timeout."""
 
-from contextlib import contextmanager
 import math
-import signal
-import subprocess
-import sys
-import time
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
 from rosgraph_msgs.msg import Clock
-import yaml
 
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._conversions import (ns_from_stamp, pose2d_from_odometry, twist_msg,
                                             unicycle_command)
 
-ROOT = '/work/main'
 pytestmark = pytest.mark.ros
-
-
-def _nested(flat):
-    out = {}
-    for name, value in flat.items():
-        *parents, leaf = name.split('.')
-        d = out
-        for p in parents:
-            d = d.setdefault(p, {})
-        d[leaf] = value
-    return out
-
-
-@contextmanager
-def node_process(name, env, params, tmp_path):
-    """Run ``python -m srcseek_ros NAME`` with ``params`` in a params file; SIGINT at exit."""
-    path = tmp_path / f'{name}.yaml'
-    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': _nested(params)}}))
-    log = open(tmp_path / f'{name}.log', 'w+')
-    proc = subprocess.Popen([sys.executable, '-m', 'srcseek_ros', name, '--ros-args',
-                             '--params-file', str(path)], env=env, cwd=ROOT,
-                            stdout=log, stderr=subprocess.STDOUT)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        log.close()
-
-
-@pytest.fixture
-def driver(in_process_ros):
-    """Provide a test-side rclpy node and executor in this test's domain."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('plant_test_driver', context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    yield node, ex
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-
-
-def spin_until(ex, cond, timeout, proc=None):
-    """Spin ``ex`` until ``cond()`` holds or ``timeout`` wall s pass; return ``cond()``."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f'node exited with {proc.returncode}')
-        ex.spin_once(timeout_sec=0.02)
-    return cond()
-
-
-def spin_for(ex, seconds):
-    """Spin ``ex`` for ``seconds`` wall s."""
-    spin_until(ex, lambda: False, seconds)
 
 
 PLANT = {'agent.start': [1.0, 2.0, 0.5], 'plant.real_time_factor': 5.0,
@@ -93,7 +23,8 @@ PLANT = {'agent.start': [1.0, 2.0, 0.5], 'plant.real_time_factor': 5.0,
          'plant.wait_for_subscribers': 2}
 
 
-def test_plant_gates_start_integrates_exactly_limits_and_stops(driver, ros_env, tmp_path):
+def test_plant_gates_start_integrates_exactly_limits_and_stops(driver, ros_env,  # noqa: F811
+                                                               tmp_path):
     """Time waits for subscribers; constant Twist gives the exact circle; limits; timeout."""
     node, ex = driver
     odoms, clocks = [], []

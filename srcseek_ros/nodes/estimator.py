@@ -7,17 +7,23 @@ and then updates, exactly as the batch loop does.  Every accepted update publish
 ``estimate`` (PoseWithCovarianceStamped, stamp = measurement stamp) and, at most every
 ``estimator.marker_period``, ``estimate/markers``.
 
-Pairing.  A measurement newer than the newest odometry waits in a small FIFO until
-odometry passes its stamp.  It stops waiting when a message ``estimator.pair_timeout``
-newer (in stamp time, measurement or odometry) has arrived, or when the queue holds more
-than ``estimator.pending_depth``; it is then paired by extrapolating the last odometry
-motion at most ``estimator.max_extrapolation`` seconds, or dropped as unpaired.  A
-measurement older than the whole buffer is dropped too.
+Pairing (:class:`srcseek_ros.core.pairing.Pairing`, shared with ``reestimate``).  A
+measurement newer than the newest odometry waits in a small FIFO until odometry passes
+its stamp.  It stops waiting when a message ``estimator.pair_timeout`` newer (in stamp
+time, measurement or odometry) has arrived, or when the queue holds more than
+``estimator.pending_depth``; it is then paired by extrapolating the last odometry motion
+at most ``estimator.max_extrapolation`` seconds, or dropped as unpaired.  A measurement
+older than the whole buffer is dropped too.
 
 Rejections (each counted, warned at most every 2 s per reason, reported on
-``/diagnostics``): non-finite value, bad variance, stamp not newer than the previous
-measurement (duplicate or out of order), unpairable, bad or out-of-order odometry, and
-innovations outside the core's gate (``ekf.gate_sigma``).
+``/diagnostics``): non-finite value (``non_finite``), a value the field model cannot
+produce (``out_of_range``: outside ``[mu_v - k sd, A + mu_v + k sd]``, k =
+``estimator.range_sigma``), bad variance, a stamp further than
+``estimator.max_stamp_skew`` from the node clock (``stamp_in_future`` /
+``stamp_too_old``, measurements and odometry), a stamp not newer than the previous
+measurement (``duplicate_stamp``, ``out_of_order``), unpairable (``unpaired``), bad or
+out-of-order odometry, innovations outside the core's gate (``gated``, ``ekf.gate_sigma``)
+and samples skipped as uninformative (``weak_signal``, ``ekf.weak_signal_sigma``).
 
 Variance.  By default the filter uses the configured ``field.noise_variance`` (the
 paper's known R), and a message variance is only checked for sanity (finite, >= 0; 0 is
@@ -26,10 +32,9 @@ message's own variance instead, which must then be > 0 - the choice for a real s
 driver that reports its noise per sample.
 """
 
-from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Deque, Dict, Optional
+from typing import Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -40,6 +45,7 @@ from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.ekf import SourceEstimator
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
@@ -58,19 +64,15 @@ PARAMS = (
     ParamSpec('estimator.use_message_variance', False,
               'Use the variance of each measurement as R (must be > 0) instead of the '
               'configured field.noise_variance.'),
-    ParamSpec('estimator.pose_buffer_length', 400,
-              'Odometry samples kept for pairing (at 20 Hz, 400 = 20 s).',
-              minimum=2, maximum=1000000),
-    ParamSpec('estimator.pair_timeout', 0.25,
-              'How long (s, stamp time) a measurement newer than the newest odometry waits '
-              'for odometry to pass its stamp.', minimum=0.0, maximum=60.0),
-    ParamSpec('estimator.max_extrapolation', 0.1,
-              'After the wait, largest extrapolation (s) of the last odometry motion to '
-              'pair a measurement; beyond it the measurement is dropped.',
-              minimum=0.0, maximum=10.0),
-    ParamSpec('estimator.pending_depth', 20,
-              'Most measurements waiting for odometry; the oldest is resolved when full.',
-              minimum=1, maximum=100000),
+    *pairing.PARAMS,
+    ParamSpec('estimator.max_stamp_skew', 10.0,
+              'Largest distance (s) of a measurement or odometry stamp from the node clock, '
+              'into the future or the past; 0 = no bound (not checked before the clock '
+              'runs).', minimum=0.0, maximum=1e9),
+    ParamSpec('estimator.range_sigma', 20.0,
+              'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
+              'model (k = this, sd = sqrt(field.noise_variance)); 0 = no bound.',
+              minimum=0.0, maximum=1e9),
     ParamSpec('estimator.marker_period', 0.5,
               'Least stamp time (s) between estimate/markers; 0 = with every estimate.',
               minimum=0.0, maximum=3600.0),
@@ -83,7 +85,8 @@ PARAMS = (
 )
 LIVE = ('estimator.use_message_variance', 'estimator.pair_timeout',
         'estimator.max_extrapolation', 'estimator.pending_depth', 'estimator.marker_period',
-        'estimator.marker_sigma', 'estimator.diagnostics_period')
+        'estimator.marker_sigma', 'estimator.diagnostics_period', 'estimator.max_stamp_skew',
+        'estimator.range_sigma')
 
 
 @dataclass(frozen=True)
@@ -106,9 +109,9 @@ class EstimatorNode(Node):
             self._ekf = SourceEstimator(self._field, ekf_from(p))
         except ValueError as e:
             raise StartupError(str(e)) from None
-        self._poses = pb.PoseBuffer(p['estimator.pose_buffer_length'])
+        self._pairing = pairing.Pairing.from_params(p)
+        self._poses = self._pairing.poses
         self._reject = Rejections(self.get_logger())
-        self._pending: Deque[_Pending] = deque()
         self._frame = topics.ODOM_FRAME
         self._counts: Dict[str, int] = {}
         self.reset()
@@ -133,14 +136,12 @@ class EstimatorNode(Node):
     def reset(self) -> None:
         """Return the filter to its prior and forget odometry, queue and stamps."""
         self._ekf.reset()
-        self._poses.clear()
-        self._pending.clear()
+        self._pairing.clear()
         self._last_meas_ns: Optional[int] = None
         self._last_fused_ns: Optional[int] = None
-        self._newest_ns = -1
         self._last_marker_ns: Optional[int] = None
         self._counts.update(odom=0, measurements=0, estimates=0, interpolated=0,
-                            exact=0, extrapolated=0)
+                            exact=0, extrapolated=0, weak_signal=0)
         self._reject.counts.clear()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
@@ -155,6 +156,9 @@ class EstimatorNode(Node):
         if fixed:
             return f'{", ".join(fixed)} read at start-up only; restart the node to change'
         self._p.values.update(changed)
+        self._pairing.configure(changed.get('estimator.pair_timeout'),
+                                changed.get('estimator.max_extrapolation'),
+                                changed.get('estimator.pending_depth'))
         if 'estimator.diagnostics_period' in changed:
             self._make_diag_timer()
         return None
@@ -167,7 +171,9 @@ class EstimatorNode(Node):
             self._reject('bad_odometry', f'odom rejected: {e}')
             return
         ns = ns_from_stamp(msg.header.stamp)
-        result = self._poses.add(ns * 1e-9, pose)
+        if not self._stamp_ok(ns, 'odom'):
+            return
+        result = self._pairing.add_odometry(ns, pose)
         if result == pb.OUT_OF_ORDER:
             self._reject('odom_out_of_order', f'odom rejected: stamp {ns * 1e-9:.3f} s is '
                          f'older than the newest {self._poses.newest_time:.3f} s')
@@ -175,7 +181,6 @@ class EstimatorNode(Node):
         if msg.header.frame_id:
             self._frame = msg.header.frame_id
         self._counts['odom'] += 1
-        self._newest_ns = max(self._newest_ns, ns)
         self._drain()
 
     def _on_measurement(self, msg: Temperature) -> None:
@@ -185,11 +190,19 @@ class EstimatorNode(Node):
         if not math.isfinite(z):
             self._reject('non_finite', f'measurement at {t:.3f} s rejected: value {z}')
             return
+        lo, hi = pairing.plausible_range(self._field, self._p['estimator.range_sigma'])
+        if not lo <= z <= hi:
+            self._reject('out_of_range', f'measurement at {t:.3f} s rejected: value {z:.6g} '
+                         f'outside [{lo:.6g}, {hi:.6g}] of the field model '
+                         '(estimator.range_sigma)')
+            return
         use_var = self._p['estimator.use_message_variance']
         if not math.isfinite(var) or var < 0.0 or (use_var and var <= 0.0):
             self._reject('bad_variance', f'measurement at {t:.3f} s rejected: variance {var}'
                          + (' (must be > 0 with estimator.use_message_variance)'
                             if use_var else ''))
+            return
+        if not self._stamp_ok(ns, 'measurement'):
             return
         last = self._last_meas_ns
         if last is not None and ns <= last:
@@ -199,41 +212,33 @@ class EstimatorNode(Node):
             return
         self._last_meas_ns = ns
         self._counts['measurements'] += 1
-        self._newest_ns = max(self._newest_ns, ns)
-        self._pending.append(_Pending(ns, z, var))
+        self._pairing.add_measurement(ns, _Pending(ns, z, var))
         self._drain()
+
+    def _stamp_ok(self, ns: int, what: str) -> bool:
+        """Check a stamp against the node clock (``estimator.max_stamp_skew``)."""
+        bound = self._p['estimator.max_stamp_skew']
+        now = self.get_clock().now().nanoseconds
+        if bound <= 0.0 or now <= 0:
+            return True
+        skew = (ns - now) * 1e-9
+        if abs(skew) <= bound:
+            return True
+        reason = 'stamp_in_future' if skew > 0 else 'stamp_too_old'
+        self._reject(reason, f'{what} stamped {ns * 1e-9:.3f} s rejected: {abs(skew):.3f} s '
+                     f'{"ahead of" if skew > 0 else "behind"} the node clock '
+                     f'({now * 1e-9:.3f} s; estimator.max_stamp_skew {bound} s)')
+        return False
 
     # -- pairing and fusion --------------------------------------------------------------
     def _drain(self) -> None:
         """Fuse waiting measurements, oldest first, as far as odometry allows."""
-        p = self._p
-        wait_ns = ns_from_sec(p['estimator.pair_timeout'])
-        while self._pending:
-            m = self._pending[0]
-            t = m.ns * 1e-9
-            found = self._poses.lookup(t)
-            if found.ok:
-                self._pending.popleft()
-                self._fuse(m, found.pose, found.status)
-                continue
-            if found.status == pb.TOO_OLD:
-                self._pending.popleft()
-                self._reject('unpaired', f'measurement at {t:.3f} s dropped: older than the '
-                             f'oldest odometry ({self._poses.oldest_time:.3f} s)')
-                continue
-            full = len(self._pending) > p['estimator.pending_depth']
-            if not full and self._newest_ns - m.ns < wait_ns:
-                return  # wait for odometry to pass its stamp
-            self._pending.popleft()
-            found = self._poses.lookup(t, p['estimator.max_extrapolation'])
-            if found.ok:
-                self._fuse(m, found.pose, found.status)
+        for out in self._pairing.drain():
+            if out.paired:
+                self._fuse(out.item, out.pose, out.status)
             else:
-                newest = self._poses.newest_time
-                self._reject('unpaired', f'measurement at {t:.3f} s dropped: no odometry '
-                             + ('yet' if newest is None else
-                                f'within {p["estimator.max_extrapolation"]} s (newest '
-                                f'{newest:.3f} s)'))
+                self._reject('unpaired', f'measurement at {out.ns * 1e-9:.3f} s dropped: '
+                             f'{out.detail}')
 
     def _fuse(self, m: _Pending, pose: Pose2D, how: str) -> None:
         self._counts[how] += 1
@@ -246,6 +251,9 @@ class EstimatorNode(Node):
             result = self._update(m.z, pose.xy, r)
         except ValueError as e:
             self._reject('ekf_error', f'measurement at {m.ns * 1e-9:.3f} s not fused: {e}')
+            return
+        if not result.accepted and result.uninformative:
+            self._counts['weak_signal'] += 1
             return
         if not result.accepted:
             self._reject('gated', f'measurement at {m.ns * 1e-9:.3f} s outside the '
@@ -300,7 +308,7 @@ class EstimatorNode(Node):
         if self._counts['estimates'] == 0:
             level, message = DiagnosticStatus.WARN, 'no estimate yet'
         x, y = self._ekf.position
-        values = {**self._counts, **self._reject.counts, 'pending': len(self._pending),
+        values = {**self._counts, **self._reject.counts, 'pending': len(self._pairing),
                   'pose_buffer': len(self._poses), 'x': f'{x:.4f}', 'y': f'{y:.4f}',
                   'trace_p': f'{self._ekf.trace_position_covariance():.6g}'}
         self._diag_pub.publish(diagnostic_array(
