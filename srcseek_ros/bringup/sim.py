@@ -325,8 +325,18 @@ def main(argv=None) -> int:
         plant['plant.cmd_timeout'] = max(0.5, 0.15 * args.rtf)
     if 'guidance.pose_timeout' not in given:
         guidance['guidance.pose_timeout'] = max(1.0, 0.3 * args.rtf)
+    for name in ('guidance.measurement_timeout', 'guidance.estimate_timeout'):
+        if name not in given:
+            guidance[name] = max(2.0, 0.5 * args.rtf)
+    # Stamps lag the receiving node's clock by the processing delay times the factor.
+    skew = max(10.0, 3.0 * args.rtf)
+    if 'guidance.max_stamp_skew' not in given:
+        guidance['guidance.max_stamp_skew'] = skew
+    estimator = dict(sim_time)
+    if 'estimator.max_stamp_skew' not in given:
+        estimator['estimator.max_stamp_skew'] = skew
     node_params = {
-        'plant': plant, 'field': sim_time, 'estimator': sim_time, 'guidance': guidance,
+        'plant': plant, 'field': sim_time, 'estimator': estimator, 'guidance': guidance,
         'recorder': dict(sim_time, **{'recorder.output': str(bag),
                                       'recorder.topics': list(RECORDED)}),
     }

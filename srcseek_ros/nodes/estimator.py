@@ -120,7 +120,8 @@ class EstimatorNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, topics.ESTIMATE_MARKERS,
                                                  qos.LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
+        self._odom_sub = self.create_subscription(Odometry, topics.ODOM, self._on_odom,
+                                                  qos.SENSOR_IN)
         self.create_subscription(Temperature, topics.MEASUREMENT, self._on_measurement,
                                  qos.SENSOR_IN)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -164,7 +165,7 @@ class EstimatorNode(Node):
         return None
 
     # -- inputs --------------------------------------------------------------------------
-    def _on_odom(self, msg: Odometry) -> None:
+    def _on_odom(self, msg: Odometry, drain: bool = True) -> None:
         try:
             pose = pose2d_from_odometry(msg)
         except ValueError as e:
@@ -181,9 +182,32 @@ class EstimatorNode(Node):
         if msg.header.frame_id:
             self._frame = msg.header.frame_id
         self._counts['odom'] += 1
-        self._drain()
+        if drain:
+            self._drain()
+
+    def _take_delivered_odometry(self, limit: int = 10000) -> None:
+        """
+        Handle the odometry already delivered but not yet taken, before a measurement.
+
+        The executor takes one message per ready subscription per round, and a
+        measurement covers two odometry periods: with both queues backlogged (a starved
+        process) the measurements would run ahead of odometry in handling order, and the
+        stamp-time pair_timeout would drop them as unpaired although their odometry is
+        waiting in the queue.  Taking that odometry first pairs them exactly.
+        """
+        sub = self._odom_sub
+        for _ in range(limit):
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except Exception:  # noqa: BLE001 - nothing more can be taken
+                return
+            if taken is None:
+                return
+            self._on_odom(taken[0], drain=False)
 
     def _on_measurement(self, msg: Temperature) -> None:
+        self._take_delivered_odometry()
         z, var = float(msg.temperature), float(msg.variance)
         ns = ns_from_stamp(msg.header.stamp)
         t = ns * 1e-9

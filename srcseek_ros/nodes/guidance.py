@@ -11,11 +11,19 @@ the core is therefore the latest odometry pose carried forward to the tick time 
 commands this node has sent since (exact unicycle arcs; ``guidance.extrapolate_pose``),
 which keeps the geometric switching of the core exact to within the plant's own delay.
 
-Safety: ``agent.speed`` / ``agent.turn_rate`` must be within ``guidance.max_speed`` /
-``guidance.max_turn_rate`` (checked at start, and every command is clamped to them); a
-zero Twist is sent when odometry goes stale (``guidance.pose_timeout``), on convergence and
-on shutdown.  Bad input (non-finite values, a bad quaternion, out-of-order odometry) is
-rejected, counted and logged, never fatal.
+Safety (``docs/SAFETY.md``): ``agent.speed`` / ``agent.turn_rate`` must be within
+``guidance.max_speed`` / ``guidance.max_turn_rate`` (checked at start, and every command is
+clamped to them); a zero Twist is sent when odometry goes stale (``guidance.pose_timeout``),
+on convergence and on shutdown.  No measurement for ``guidance.measurement_timeout``: state
+``holding``, and by ``guidance.on_measurement_timeout`` either stop (zero Twist; the loop
+resumes where it stopped) or circle in place on the current turn (bounded excursion: a
+circle of radius u/omega; a new initial loop starts when measurements return).  No
+estimate for ``guidance.estimate_timeout`` while measurements arrive (the estimator died
+or restarted): state ``waiting``, zero Twist, until a fresh estimate arrives; then the loop
+resumes.  Bad input (non-finite values, a bad quaternion, out-of-order odometry, a
+measurement outside the field model's range or not newer than the last, stamps further
+than ``guidance.max_stamp_skew`` from the node clock) is rejected, counted per reason,
+warned at most every 2 s per reason and reported on ``/diagnostics``, never fatal.
 
 Run-time ``set_parameters`` of the strategy settings (``guidance.strategy``,
 ``lambda_mode``, ``lambda_c``, ``switching``, ``min_turn_deg``, ``zigzag_angle_deg``,
@@ -39,13 +47,16 @@ from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core.guidance import LoopSwitchingGuidance, SwitchEvent
+from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.params import PARAMS, ParamSpec
 from srcseek_ros.core.scenario import field_from, guidance_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+from srcseek_ros.nodes._conversions import Rejections
 
 WAITING = 'waiting'
+HOLDING = 'holding'
 NODE_NAME = 'guidance'
 
 # Every guidance.* and field.* name of the core schema (so options the core gains are
@@ -74,6 +85,24 @@ NODE_PARAMS = (
               minimum=1, maximum=100000),
     ParamSpec('guidance.frame_id', '',
               'Frame of switching points and markers; empty = the odometry header frame.'),
+    ParamSpec('guidance.measurement_timeout', 2.0,
+              'No measurement for this long (s, node clock): state holding, see '
+              'guidance.on_measurement_timeout; 0 = never.', minimum=0.0, maximum=1e6),
+    ParamSpec('guidance.on_measurement_timeout', 'stop',
+              'While holding: stop = zero Twist (the loop resumes where it stopped); '
+              'circle = keep turning on the current loop in place (radius u/omega), a new '
+              'initial loop when measurements return.', choices=('stop', 'circle')),
+    ParamSpec('guidance.estimate_timeout', 2.0,
+              'No estimate for this long (s, node clock) while measurements arrive: state '
+              'waiting, zero Twist, until a fresh estimate; 0 = never.',
+              minimum=0.0, maximum=1e6),
+    ParamSpec('guidance.max_stamp_skew', 10.0,
+              'Largest distance (s) of an input stamp from the node clock, ahead or '
+              'behind; 0 = no bound (not checked before the clock runs).',
+              minimum=0.0, maximum=1e9),
+    ParamSpec('guidance.range_sigma', 20.0,
+              'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
+              'model (k = this); 0 = no bound.', minimum=0.0, maximum=1e9),
 )
 
 # Changes of these take effect at the next switching point (core config field names).
@@ -85,7 +114,9 @@ STRATEGY_FIELDS = {
 }
 # Node settings that may change at any time.
 LIVE_PARAMS = ('guidance.stop_on_converged', 'guidance.pose_timeout',
-               'guidance.extrapolate_pose', 'guidance.marker_history', 'guidance.frame_id')
+               'guidance.extrapolate_pose', 'guidance.marker_history', 'guidance.frame_id',
+               'guidance.measurement_timeout', 'guidance.on_measurement_timeout',
+               'guidance.estimate_timeout', 'guidance.max_stamp_skew', 'guidance.range_sigma')
 
 _QUAT_TOLERANCE = 0.1   # |q| outside [0.9, 1.1] is not a rotation: reject
 _HISTORY_S = 5.0        # commands kept beyond pose_timeout, for pose extrapolation
@@ -161,13 +192,21 @@ class GuidanceNode(Node):
                 raise StartupError(f'{value}={p[value]} {unit} exceeds {limit}={p[limit]} '
                                    f'{unit}: lower {value} or raise the limit')
         try:
-            self.core = LoopSwitchingGuidance(field_from(p.values), guidance_from(p.values))
+            self._field = field_from(p.values)
+            self.core = LoopSwitchingGuidance(self._field, guidance_from(p.values))
         except ValueError as e:
             raise StartupError(str(e)) from None
         self.dt = p['guidance.control_period']
         self.counters: Dict[str, int] = dict.fromkeys(
             ('rejected_odom', 'rejected_measurement', 'rejected_estimate', 'stale_ticks',
-             'clamped_commands', 'switches', 'restarts', 'commands'), 0)
+             'clamped_commands', 'switches', 'restarts', 'commands', 'measurements',
+             'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost'), 0)
+        self.rejections = Rejections(self.get_logger())
+        self._meas_t = self._now()
+        self._meas_stamp: Optional[int] = None
+        self._est_t = self._now()
+        self._resumed_t = -math.inf
+        self._circled = False
         self.state = ''
         self._pose: Optional[Pose2D] = None
         self._pose_t = -math.inf
@@ -201,10 +240,26 @@ class GuidanceNode(Node):
             f'every {self.dt} s; waiting for odometry and an estimate')
 
     # -- inputs --------------------------------------------------------------------------
-    def _reject(self, counter: str, why: str) -> None:
+    def _reject(self, counter: str, why: str, reason: str = '') -> None:
+        """Count under ``counter`` (odom/measurement/estimate) and per ``reason``; warn."""
         self.counters[counter] += 1
-        self.get_logger().warning(f'{why} (rejected, {self.counters[counter]} so far)',
-                                  throttle_duration_sec=5.0)
+        self.rejections(reason or counter, f'{why} (rejected)')
+
+    def _stamp_ok(self, stamp, counter: str, what: str) -> bool:
+        """Check a stamp against the node clock (``guidance.max_stamp_skew``)."""
+        bound = self.params['guidance.max_stamp_skew']
+        now = self.get_clock().now().nanoseconds
+        if bound <= 0.0 or now <= 0:
+            return True
+        skew = (stamp.sec * 1_000_000_000 + stamp.nanosec - now) * 1e-9
+        if abs(skew) <= bound:
+            return True
+        ahead = skew > 0
+        self._reject(counter, f'{what} stamped {abs(skew):.3f} s '
+                     f'{"ahead of" if ahead else "behind"} the node clock '
+                     f'(guidance.max_stamp_skew {bound} s)',
+                     f'{what}_stamp_in_future' if ahead else f'{what}_stamp_too_old')
+        return False
 
     def _on_odom(self, msg: Odometry) -> None:
         pos = msg.pose.pose.position
@@ -212,14 +267,16 @@ class GuidanceNode(Node):
         yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
         if yaw is None or not (math.isfinite(pos.x) and math.isfinite(pos.y)):
             self._reject('rejected_odom', 'odometry with a non-finite position or a '
-                         'non-unit quaternion')
+                         'non-unit quaternion', 'odom_non_finite')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_odom', 'odom'):
             return
         t = stamp_seconds(msg.header.stamp)
         if t == 0.0:
             t = self._now()
         if t < self._pose_t:
             self._reject('rejected_odom', f'odometry out of order ({t:.3f} s after '
-                         f'{self._pose_t:.3f} s)')
+                         f'{self._pose_t:.3f} s)', 'odom_out_of_order')
             return
         self._pose = Pose2D(pos.x, pos.y, yaw)
         self._pose_t = t
@@ -229,8 +286,27 @@ class GuidanceNode(Node):
     def _on_measurement(self, msg: Temperature) -> None:
         z = msg.temperature
         if not math.isfinite(z):
-            self._reject('rejected_measurement', f'measurement {z!r} is not finite')
+            self._reject('rejected_measurement', f'measurement {z!r} is not finite',
+                         'measurement_non_finite')
             return
+        lo, hi = plausible_range(self._field, self.params['guidance.range_sigma'])
+        if not lo <= z <= hi:
+            self._reject('rejected_measurement', f'measurement {z:.6g} outside [{lo:.6g}, '
+                         f'{hi:.6g}] of the field model (guidance.range_sigma)',
+                         'measurement_out_of_range')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_measurement', 'measurement'):
+            return
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self._meas_stamp is not None and ns <= self._meas_stamp:
+            self._reject('rejected_measurement', f'measurement stamp {ns * 1e-9:.3f} s not '
+                         f'newer than the previous {self._meas_stamp * 1e-9:.3f} s',
+                         'measurement_duplicate_stamp' if ns == self._meas_stamp
+                         else 'measurement_out_of_order')
+            return
+        self._meas_stamp = ns
+        self._meas_t = self._now()
+        self.counters['measurements'] += 1
         self.core.observe(z)
 
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
@@ -240,9 +316,16 @@ class GuidanceNode(Node):
         if not (math.isfinite(pos.x) and math.isfinite(pos.y) and math.isfinite(trace_p)
                 and trace_p >= 0.0):
             self._reject('rejected_estimate', 'estimate with a non-finite position or an '
-                         'invalid covariance')
+                         'invalid covariance', 'estimate_invalid')
             return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'estimate'):
+            return
+        if self._estimate is None and self.counters['estimates']:
+            self.get_logger().info('fresh estimate: resuming')
+            self._resumed_t = self._now()
         self._estimate = (pos.x, pos.y, trace_p)
+        self._est_t = self._now()
+        self.counters['estimates'] += 1
         self.core.set_estimate((pos.x, pos.y), trace_p)
 
     # -- the tick ------------------------------------------------------------------------
@@ -256,9 +339,15 @@ class GuidanceNode(Node):
                                       's): dropping odometry and command history')
             self._history.clear()
             self._pose, self._pose_t = None, -math.inf
+            self._meas_t = self._est_t = now
+            self._meas_stamp = None
         self._last_tick = now
         if self._pose is None or self._estimate is None:
             self._set_state(WAITING)
+            if self.counters['commands']:
+                self._command(now, 0.0, 0.0)  # had moved: hold still while waiting
+            return
+        if self._inputs_lost(now):
             return
         if self.core.converged:
             if self.params['guidance.stop_on_converged']:
@@ -284,13 +373,51 @@ class GuidanceNode(Node):
             self.get_logger().info(f'converged after {self.core.loop} loops: '
                                    f'{self.core.stop_reason}')
 
-    def _restart(self) -> None:
+    def _inputs_lost(self, now: float) -> bool:
+        """Hold (no measurements) or wait (no estimate); True if this tick is handled."""
+        p = self.params
+        m_timeout = p['guidance.measurement_timeout']
+        if m_timeout > 0.0 and now - self._meas_t > m_timeout:
+            if self.state != HOLDING:
+                self.counters['measurements_lost'] += 1
+                self.get_logger().warning(
+                    f'no measurement for {now - self._meas_t:.2f} s: holding '
+                    f'({p["guidance.on_measurement_timeout"]})')
+            self._set_state(HOLDING)
+            self.counters['holding_ticks'] += 1
+            if p['guidance.on_measurement_timeout'] == 'circle' and not self.core.converged:
+                self._circled = True
+                cfg = self.core.config
+                self._command(now, cfg.speed, self.core.turn_sign * cfg.turn_rate)
+            else:
+                self._command(now, 0.0, 0.0)
+            return True
+        if self.state == HOLDING:
+            self.get_logger().info('measurements are back: resuming')
+            self._resumed_t = now
+            if self._circled:
+                self._circled = False
+                self._restart('measurements are back after circling: starting a new '
+                              'initial loop')
+        e_timeout = p['guidance.estimate_timeout']
+        if e_timeout > 0.0 and now - max(self._est_t, self._resumed_t) > e_timeout:
+            self.counters['estimate_lost'] += 1
+            self.get_logger().warning(f'no estimate for {now - self._est_t:.2f} s while '
+                                      'measurements arrive (estimator down?): waiting for '
+                                      'a fresh estimate')
+            self._estimate = None
+            self._set_state(WAITING)
+            self._command(now, 0.0, 0.0)
+            return True
+        return False
+
+    def _restart(self, why: str = '') -> None:
         """Start a new initial loop where the agent is, keeping the estimate."""
         self.counters['restarts'] += 1
         self.core.reset()
         if self._estimate is not None:
             self.core.set_estimate(self._estimate[:2], self._estimate[2])
-        self.get_logger().info('converged, guidance.stop_on_converged is false: '
+        self.get_logger().info(why or 'converged, guidance.stop_on_converged is false: '
                                'starting a new initial loop')
 
     def _command(self, now: float, v: float, omega: float) -> None:
@@ -390,13 +517,27 @@ class GuidanceNode(Node):
         bad = c['rejected_odom'] + c['rejected_measurement'] + c['rejected_estimate']
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: guidance',
                                   hardware_id='srcseek_ros')
-        status.level = DiagnosticStatus.WARN if (bad or c['stale_ticks']) else DiagnosticStatus.OK
-        status.message = self.state if status.level == DiagnosticStatus.OK else (
-            f'{self.state}; {bad} inputs rejected, {c["stale_ticks"]} stale ticks')
+        now = self._now()
+        problems = []
+        if self.state == HOLDING:
+            problems.append(f'no measurement for {now - self._meas_t:.1f} s')
+        elif self.state == WAITING and c['estimate_lost']:
+            problems.append('waiting for a fresh estimate')
+        if bad:
+            problems.append(f'{bad} inputs rejected')
+        if c['stale_ticks']:
+            problems.append(f'{c["stale_ticks"]} stale ticks')
+        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        status.message = '; '.join([self.state] + problems)
         status.values = [KeyValue(key='state', value=self.state),
                          KeyValue(key='loop', value=str(self.core.loop)),
-                         KeyValue(key='strategy', value=self.core.config.strategy)]
+                         KeyValue(key='strategy', value=self.core.config.strategy),
+                         KeyValue(key='lambda_c', value=str(self.core.config.lambda_c)),
+                         KeyValue(key='measurement_age_s', value=f'{now - self._meas_t:.3f}'),
+                         KeyValue(key='estimate_age_s', value=f'{now - self._est_t:.3f}')]
         status.values += [KeyValue(key=k, value=str(v)) for k, v in c.items()]
+        status.values += [KeyValue(key=k, value=str(v))
+                          for k, v in self.rejections.counts.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
