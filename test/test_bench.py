@@ -20,7 +20,8 @@ def bench_out(tmp_path_factory) -> Path:
     """Run ``bench --quick`` with two seeds and 20 s runs, no ROS graph."""
     out = tmp_path_factory.mktemp('bench')
     rc = cli.main(['--quick', '--seeds', str(SEEDS), '--sens-seeds', '1', '--pose-seeds', '1',
-                   '--duration', '20', '--no-ros', '--out', str(out)])
+                   '--duration', '20', '--no-ros', '--sweep-motions', 'stationary',
+                   '--out', str(out)])
     assert rc == 0
     return out
 

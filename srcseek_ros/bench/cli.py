@@ -23,7 +23,7 @@ import time
 from typing import Dict, List, Optional, Sequence
 
 from srcseek_ros.bench import cost, figures, report, ros_cost, sensitivity, table
-from srcseek_ros.bench.common import default_config_dir, MAX_WORKERS, scenario_file
+from srcseek_ros.bench.common import default_config_dir, MAX_WORKERS, MOTIONS, scenario_file
 from srcseek_ros.bench.limits import NEES_HI, NEES_LO
 
 
@@ -57,6 +57,13 @@ def _parts(text: str) -> List[int]:
     return parts
 
 
+def _motions(text: str) -> List[str]:
+    vals = [v.strip() for v in text.split(',') if v.strip()]
+    if not vals or any(v not in MOTIONS for v in vals):
+        raise argparse.ArgumentTypeError(f'expected motions from {MOTIONS}, got {text!r}')
+    return vals
+
+
 def _floats(text: str) -> List[float]:
     try:
         vals = [float(v) for v in text.split(',') if v.strip()]
@@ -85,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f'worker processes (at most {MAX_WORKERS})')
     ap.add_argument('--config-dir', type=Path, default=default_config_dir(),
                     help='directory with paper_{stationary,straight,circular}.yaml')
+    ap.add_argument('--sweep-motions', type=_motions, default=list(sensitivity.SWEEP_MOTIONS),
+                    help='source motions of part 4 (default stationary,circular)')
+    ap.add_argument('--rewrite-report', action='store_true',
+                    help='only rewrite the Markdown report from OUT/bench.json (no runs)')
     ap.add_argument('--no-ros', action='store_true', help='skip part 3b (the ROS graph)')
     ap.add_argument('--ros-rtf', type=_floats, help='real-time factors to try '
                     '(default 1,5,10,20,40; --quick 5)')
@@ -177,6 +188,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     report_path = (args.report or out / 'report.md').resolve()
     report_path.parent.mkdir(parents=True, exist_ok=True)
+    if args.rewrite_report:
+        res = json.loads((out / 'bench.json').read_text(encoding='utf-8'))
+        res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
+        report.write_report(res, report_path)
+        print(f'rewrote {report_path} from {out / "bench.json"}', file=sys.stderr)
+        return 0
     wall0 = time.perf_counter()
     res: dict = {
         'command': 'python -m srcseek_ros bench ' + ' '.join(shlex.quote(a) for a in argv),
@@ -192,6 +209,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         runs = p1.pop('runs')
         res['part1'] = p1
         res['joint_equals_est'] = joint_equals_est(runs)
+        _write_json(out / 'runs.json', _run_scalars(runs))
+        _write_json(out / 'bench.json', res)
+    if 4 in args.parts:
+        res['part4'] = sensitivity.run_part(args.config_dir, list(range(sens_seeds)),
+                                            list(range(pose_seeds)), res['workers'],
+                                            args.duration, args.sweep_motions)
+        _write_json(out / 'bench.json', res)
     if 3 in args.parts:
         print('[part 3] compute cost ...', file=sys.stderr, flush=True)
         res['part3'] = cost.run_part(args.config_dir, args.duration, args.quick)
@@ -204,22 +228,40 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             res['part3b'] = ros_cost.run_part(scenario_file(args.config_dir, 'stationary'),
                                               rtfs, dur, ros_dir)
             res['part3b']['runs_dir'] = str(ros_dir)
-    if 4 in args.parts:
-        res['part4'] = sensitivity.run_part(args.config_dir, list(range(sens_seeds)),
-                                            list(range(pose_seeds)), res['workers'],
-                                            args.duration)
     _figures(res, runs, out)
     res['recommendation'] = report.recommendation(res)
     res['wall_time_s'] = time.perf_counter() - wall0
-    with open(out / 'bench.json', 'w', encoding='utf-8') as fh:
-        json.dump(res, fh, indent=1, allow_nan=False, default=_json_default)
-    with open(out / 'runs.json', 'w', encoding='utf-8') as fh:
-        json.dump(_run_scalars(runs), fh, indent=0, allow_nan=False, default=_json_default)
+    _write_json(out / 'bench.json', res)
+    _write_json(out / 'runs.json', _run_scalars(runs))
     res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
     report.write_report(res, report_path)
     print(f'wrote {report_path}, {out / "bench.json"}, {out / "runs.json"} '
           f'({res["wall_time_s"]:.0f} s)', file=sys.stderr)
     return 0
+
+
+def _clean(obj):
+    """Copy ``obj``: floats to 6 significant digits, non-finite as ``None``, numpy as Python."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, 'item') and not isinstance(obj, (str, bytes)):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return float(f'{obj:.6g}') if math.isfinite(obj) else None
+    return obj
+
+
+def _write_json(path: Path, obj) -> None:
+    """Write ``obj`` (cleaned) atomically."""
+    tmp = path.with_suffix('.json.tmp')
+    with open(tmp, 'w', encoding='utf-8') as fh:
+        json.dump(_clean(obj), fh, separators=(',', ':'), allow_nan=False,
+                  default=_json_default)
+    os.replace(tmp, path)
 
 
 def _json_default(o):

@@ -5,6 +5,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from srcseek_ros.bench.common import MOTIONS, STRATEGIES
+from srcseek_ros.bench.sensitivity import SWEEP_MOTIONS
 from srcseek_ros.bench.table import cell_key, CELLS
 
 PRESET_TEXT = {
@@ -202,15 +203,21 @@ def _part3(res: dict) -> List[str]:
                    f'{r.get("dropped")} | {f(lat.get("p50"), 0)} / {f(lat.get("p99"), 0)} | '
                    f'{cpu} |')
     out += ['', f'Highest real-time factor sustained with no dropped measurements: '
-                f'**{f(ros.get("max_rtf_no_drops"), 1)}** (of those tried). '
-                + ros.get('note', ''), '']
+                f'**{f(ros.get("max_rtf_no_drops"), 1)}** (of those tried, one run each, on a '
+                f'host shared with other jobs: drops need not grow monotonically with the '
+                f'factor). ' + ros.get('note', '') + ' The recorder stamps receipt on the '
+                'simulated clock, which advances in /clock steps of 0.05 s sim, so latencies '
+                'are resolved to 50 ms / RTF of wall time (0 = within one clock step). CPU % '
+                '= CPU seconds of the node process (start-up included) over the wall time of '
+                'its run.', '']
     return out
 
 
 def _part4(res: dict, report: Path) -> List[str]:
     p4 = res['part4']
     out = ['## 4. Sensitivity and robustness', '',
-           f'Base: the recommended preset of the stationary and circular sources; one '
+           'Base: the recommended preset of the '
+           f'{" and ".join(p4.get("motions", SWEEP_MOTIONS))} source(s); one '
            f'parameter changed at a time; {len(p4["seeds"])} seeds per point (start poses: '
            f'{len(p4["pose_seeds"])} per pose); {p4["unique_runs"]} distinct runs. '
            f'"works" = success >= 80%, "breaks" = success < 50%.', '']

@@ -190,7 +190,10 @@ def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
         print(f'[part 3b] sim at rtf {rtf:g} for {duration:g} sim s ...', file=sys.stderr,
               flush=True)
         stamp = time.strftime('%H%M%S')
-        r = run_one(params, rtf, duration, out / f'rtf_{rtf:g}_{stamp}')
+        try:
+            r = run_one(params, rtf, duration, out / f'rtf_{rtf:g}_{stamp}')
+        except Exception as e:  # noqa: BLE001 - one failed run must not end the benchmark
+            r = {'rtf': rtf, 'ended': 'bench_error', 'error': f'{type(e).__name__}: {e}'}
         runs.append(r)
         print(f'[part 3b] rtf {rtf:g}: ended {r.get("ended")}, dropped {r.get("dropped")}',
               file=sys.stderr, flush=True)

@@ -109,12 +109,13 @@ def _judge(rows: List[dict], values: Sequence[float]) -> dict:
 
 
 def run_part(config_dir: Path, seeds: List[int], pose_seeds: List[int], workers: int,
-             duration: Optional[float] = None) -> dict:
+             duration: Optional[float] = None,
+             motions: Sequence[str] = SWEEP_MOTIONS) -> dict:
     """Run every sweep; return per-point summaries and judgements."""
     jobs: List[Tuple[dict, SensTask]] = []
     for sweep in SWEEPS:
         for variant, extra in sweep.variants.items():
-            for motion in SWEEP_MOTIONS:
+            for motion in motions:
                 for value in sweep.values:
                     over = dict(extra)
                     over[sweep.parameter] = value
@@ -124,7 +125,7 @@ def run_part(config_dir: Path, seeds: List[int], pose_seeds: List[int], workers:
                                 'motion': motion, 'strategy': strategy}
                         for seed in seeds:
                             jobs.append((meta, SensTask(motion, strategy, seed, p)))
-    for motion in SWEEP_MOTIONS:
+    for motion in motions:
         base = preset_params(config_dir, motion, 'recommended', duration=duration)
         for k, pose in enumerate(start_poses(base)):
             p = preset_params(config_dir, motion, 'recommended', {'agent.start': list(pose)},
@@ -153,7 +154,7 @@ def run_part(config_dir: Path, seeds: List[int], pose_seeds: List[int], workers:
     judged = []
     for sweep in SWEEPS:
         for variant in sweep.variants:
-            for motion in SWEEP_MOTIONS:
+            for motion in motions:
                 for strategy in sweep.strategies:
                     sel = [r for r in rows if r['sweep'] == sweep.name
                            and r['variant'] == variant and r['motion'] == motion
@@ -162,7 +163,7 @@ def run_part(config_dir: Path, seeds: List[int], pose_seeds: List[int], workers:
                                         'motion': motion, 'strategy': strategy},
                                        **_judge(sel, sweep.values)))
     poses = {}
-    for motion in SWEEP_MOTIONS:
+    for motion in motions:
         for strategy in STRATEGIES:
             sel = [r for r in rows if r['sweep'] == 'start_pose' and r['motion'] == motion
                    and r['strategy'] == strategy]
@@ -172,7 +173,7 @@ def run_part(config_dir: Path, seeds: List[int], pose_seeds: List[int], workers:
                 'mean_success_rate': float(np.mean([r['success_rate'] for r in sel]))
                 if sel else None,
                 'failing_poses': [r['pose'] for r in sel if r['success_rate'] < BREAKS]}
-    return {'seeds': list(seeds), 'pose_seeds': list(pose_seeds),
+    return {'seeds': list(seeds), 'pose_seeds': list(pose_seeds), 'motions': list(motions),
             'unique_runs': len(tasks), 'rows': rows, 'judgement': judged,
             'start_poses': poses,
             'sweeps': [{'name': s.name, 'parameter': s.parameter, 'values': list(s.values),
