@@ -18,6 +18,7 @@ last pose.  Whatever needs a topic the bag lacks is ``None`` and listed under ``
 with the reason.
 """
 
+from dataclasses import replace
 import math
 from typing import Dict, List, Optional, Sequence
 
@@ -72,6 +73,12 @@ def clean(value):
     return value
 
 
+def _until(series: Series, t_end: float) -> Series:
+    """Keep the samples up to and including ``t_end``."""
+    keep = series['t'] <= t_end
+    return Series({k: v[keep] for k, v in series.columns.items()})
+
+
 def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     """
     Summary of a run: the core metrics, per-switch series and what was skipped, and why.
@@ -80,6 +87,13 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     """
     est = run.estimate if estimate is None else estimate
     t0 = run.start_time
+    # A run ends where guidance reported convergence (the batch simulator stops there
+    # too); what the bag holds after it is the graph shutting down.
+    t_end = next((t for t, state in run.states if state == 'converged'), None)
+    if t_end is not None:
+        run = replace(run, odom=_until(run.odom, t_end), switch=_until(run.switch, t_end),
+                      truth=None if run.truth is None else _until(run.truth, t_end))
+        est = _until(est, t_end)
     skipped: Dict[str, str] = {}
     has_truth = run.truth is not None and len(run.truth) > 0
     has_est = len(est) > 0
