@@ -27,11 +27,11 @@ from std_msgs.msg import String
 from test_guidance_node import _guidance, _spin_until, CLOCK_STEP, Driver, ros_context  # noqa
 import yaml
 
-from srcseek_ros.core.unicycle import propagate
+from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._conversions import (ns_from_sec, ns_from_stamp, odometry_msg,
                                             stamp_from_ns, temperature_msg)
-from srcseek_ros.core.unicycle import Pose2D
+
 
 pytestmark = pytest.mark.ros
 PRESET = ROOT / 'config' / 'paper_stationary.yaml'
