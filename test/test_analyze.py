@@ -53,7 +53,7 @@ def simulate(duration=90.0, motion='straight', seed=3, strategy='est'):
     ekf = SourceEstimator(sc.field, sc.ekf)
     rows = []
     prev = None
-    for k, (t, x, y, yaw, tx, ty, ex, ey, trp) in enumerate(run['trace']):
+    for k, (t, x, y, yaw, tx, ty, ex, ey, trp, *_) in enumerate(run['trace']):
         z = sc.field.measure((x, y), (tx, ty), noise[k])
         if prev is not None:
             ekf.predict(t - prev)

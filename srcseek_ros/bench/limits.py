@@ -13,12 +13,9 @@ at every measurement the single-measurement Fisher information
   that ``Q``; the true moving sources are deterministic, so for them it is a reference,
   not a strict bound.
 
-The per-step covariance the NEES needs is not in the trace (it holds ``tr P`` only), so a
-run is made with a :class:`SourceEstimator` subclass that records the position covariance
-after each update; every number still comes from the core's own filter.
+The NEES uses the position covariance the trace records after each step.
 """
 
-from contextlib import contextmanager
 import math
 from typing import Dict, List, Sequence
 
@@ -26,43 +23,11 @@ import numpy as np
 from scipy.stats import chi2
 
 from srcseek_ros.core import closed_loop
-from srcseek_ros.core.ekf import SourceEstimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.scenario import Scenario
 
 NEES_DOF = 2
 NEES_LO, NEES_HI = (float(chi2.ppf(0.025, NEES_DOF)), float(chi2.ppf(0.975, NEES_DOF)))
-
-
-class RecordingEstimator(SourceEstimator):
-    """The core EKF, also keeping ``(Pxx, Pxy, Pyy)`` after every update."""
-
-    last = None
-
-    def __init__(self, *args, **kwargs):
-        """Build the core filter and start an empty record."""
-        super().__init__(*args, **kwargs)
-        self.covariances: List[tuple] = []
-        RecordingEstimator.last = self
-
-    def update(self, z, agent_xy):
-        """Core update, then record the position covariance."""
-        result = super().update(z, agent_xy)
-        p = self.position_covariance
-        self.covariances.append((float(p[0, 0]), float(p[0, 1]), float(p[1, 1])))
-        return result
-
-
-@contextmanager
-def recording_estimator():
-    """Make ``closed_loop.run`` use :class:`RecordingEstimator` inside the block."""
-    saved = closed_loop.SourceEstimator
-    closed_loop.SourceEstimator = RecordingEstimator
-    try:
-        yield RecordingEstimator
-    finally:
-        closed_loop.SourceEstimator = saved
-        RecordingEstimator.last = None
 
 
 def _inv2(a: float, b: float, c: float) -> tuple:
@@ -109,14 +74,9 @@ def run_with_limits(sc: Scenario, seed: int, strategy: str, sample_every: int = 
     if abs(sc.measurement_period - sc.control_period) > 1e-12:
         raise ValueError('limits need one measurement per control step '
                          '(sim.measurement_period == guidance.control_period)')
-    with recording_estimator():
-        result = closed_loop.run(sc, seed=seed, strategy=strategy, keep_trace=True)
-        covs = RecordingEstimator.last.covariances
+    result = closed_loop.run(sc, seed=seed, strategy=strategy, keep_trace=True)
     trace = result.pop('trace')
-    if trace and len(trace[0]) >= 12:
-        covs = [tuple(row[9:12]) for row in trace]
-    if len(covs) != len(trace):
-        raise RuntimeError(f'{len(covs)} covariances for {len(trace)} trace rows')
+    covs = [tuple(row[9:12]) for row in trace]
     q_step = sc.ekf.process_noise * sc.measurement_period if sc.ekf.model == 'random_walk' \
         else 0.0
     bounds = information_bounds(sc.field, trace, sc.ekf.initial_variance, q_step)

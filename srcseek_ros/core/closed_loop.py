@@ -21,7 +21,13 @@ from srcseek_ros.core.unicycle import propagate
 
 def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] = None,
         duration: Optional[float] = None, keep_trace: bool = False) -> dict:
-    """One closed-loop run; returns its metrics (and, if asked, its trajectory)."""
+    """
+    Run the closed loop once; return its metrics (and, if asked, its trajectory).
+
+    ``keep_trace`` adds ``trace``: one row per control step, ``(t, x, y, yaw, truth_x,
+    truth_y, est_x, est_y, tr_p, p_xx, p_xy, p_yy, measured)`` - the estimate and its
+    covariance after that step's measurement, if ``measured``.
+    """
     sc = scenario
     seed = sc.seed if seed is None else seed
     gcfg = sc.guidance if strategy is None else replace(sc.guidance, strategy=strategy)
@@ -55,7 +61,8 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
                           sc.source.position(ev.time), ev.trace_p, ev.lam)
         if guidance.converged:
             break
-        if t + 1e-9 >= next_meas:
+        measured = t + 1e-9 >= next_meas
+        if measured:
             z = field.measure(pose.xy, truth, noise[n_meas])
             n_meas += 1
             if last_meas_t is not None:
@@ -66,8 +73,10 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
             guidance.observe(z)
             guidance.set_estimate(ekf.position_xy(), ekf.trace_position_covariance())
         if keep_trace:
+            p = ekf.position_covariance
             trace.append((t, pose.x, pose.y, pose.yaw, truth[0], truth[1],
-                          *ekf.position, ekf.trace_position_covariance()))
+                          *ekf.position, ekf.trace_position_covariance(),
+                          p[0, 0], p[0, 1], p[1, 1], measured))
         pose = propagate(pose, command.v, command.omega, dt)
         t = (k + 1) * dt
     else:
