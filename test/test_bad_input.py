@@ -102,7 +102,7 @@ class Closed:
         return msg
 
     def step(self):
-        """Inputs at the current time, then 0.1 s of clock; wait for the tick's command."""
+        """Publish inputs, advance the clock 0.1 s and wait for the tick's command."""
         stamp = stamp_from_ns(self.ns)
         self.odom.publish(odometry_msg(stamp, self.pose, 1.0, 0.0, 'odom', 'base_link'))
         self.meas.publish(temperature_msg(stamp, 1.0 + 1e-3 * (self.ns // 10 ** 8), 0.01,
@@ -119,7 +119,7 @@ class Closed:
 
 
 def test_guidance_parameters_over_dds_and_bad_messages(driver, ros_env, tmp_path):  # noqa
-    """SetParameters over DDS: invalid refused with a reason; lambda_c/strategy at a switch."""
+    """Check SetParameters over DDS: bad ones refused with a reason, good ones at a switch."""
     node, ex = driver
     diag = DiagnosticsWatch(node)
     with node_process('guidance', ros_env, GUIDANCE, tmp_path) as proc:

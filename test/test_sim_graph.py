@@ -6,6 +6,7 @@ side by side in one domain.
 """
 
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import threading
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from ros_harness import kill_group, stop_process
 from rosbags.highlevel import AnyReader
 import yaml
 
@@ -68,6 +70,25 @@ class CmdListener:
         self.thread.join(timeout=5.0)
 
 
+def _run_sim(argv, env, timeout):
+    """Run a bring-up; on timeout SIGINT it (it stops its children), then kill the tree."""
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, process_group=0)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            kill_group(proc)
+            out, err = proc.communicate()
+        pytest.fail(f'{argv[3]} did not finish in {timeout} s; stderr: {err[-2000:]}')
+    finally:
+        kill_group(proc)
+    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+
+
 @pytest.fixture(scope='module')
 def graph_run(tmp_path_factory):
     """One sim run, with a test-side cmd_vel listener; yields (exit code, summary, bag)."""
@@ -80,11 +101,10 @@ def graph_run(tmp_path_factory):
         mp.delenv('ROS_LOCALHOST_ONLY', raising=False)
         listener = CmdListener(claim.domain_id)
         try:
-            proc = subprocess.run(
+            proc = _run_sim(
                 [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
                  '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
-                 '--domain-id', str(claim.domain_id)],
-                env=env, capture_output=True, text=True, timeout=240)
+                 '--domain-id', str(claim.domain_id)], env, 240)
             # the zero Twist sent at shutdown has been acked before guidance exits
         finally:
             listener.close()
@@ -189,14 +209,22 @@ def test_two_agents_in_one_domain_without_crosstalk(tmp_path):
     starts = {'a1': (0.0, 0.0), 'a2': (5.0, -5.0)}
     with claim_domain() as claim:
         env = graph_env(claim.domain_id)
-        procs = {ns: subprocess.Popen(
-            [sys.executable, '-m', 'srcseek_ros', 'sim', '--params',
-             str(PRESET if ns == 'a1' else second), '--rtf', '5', '--duration', '40',
-             '--out', str(tmp_path / ns), '--namespace', ns, '--isolated-clock',
-             '--domain-id', str(claim.domain_id)],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for ns in starts}
-        results = {ns: p.communicate(timeout=180) for ns, p in procs.items()}
+        procs = {}
+        try:
+            for ns in starts:
+                procs[ns] = subprocess.Popen(
+                    [sys.executable, '-m', 'srcseek_ros', 'sim', '--params',
+                     str(PRESET if ns == 'a1' else second), '--rtf', '5', '--duration', '40',
+                     '--out', str(tmp_path / ns), '--namespace', ns, '--isolated-clock',
+                     '--domain-id', str(claim.domain_id)],
+                    env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                    process_group=0)
+            results = {ns: p.communicate(timeout=180) for ns, p in procs.items()}
+        finally:
+            for p in procs.values():
+                if p.poll() is None:
+                    stop_process(p, signal.SIGINT, 60.0)
+                kill_group(p)
     for ns, p in procs.items():
         assert p.returncode == 0, results[ns][1][-3000:]
         bag = _read_bag(tmp_path / ns / 'bag')

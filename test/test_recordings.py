@@ -1,0 +1,152 @@
+"""
+Recordings survive how runs end: SIGINT/SIGTERM to ``sim``, SIGKILL to the recorder.
+
+A stopped run leaves a complete bag whose counts equal what the recorder says it
+received; a killed recorder leaves an ``.mcap`` readable up to its last completed chunk,
+losing at most one chunk; an existing or unwritable ``--out`` is a clear start-up error.
+"""
+
+import json
+import re
+import signal
+import subprocess
+import sys
+
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader
+from nav_msgs.msg import Odometry
+import pytest
+from rclpy.duration import Duration
+from rclpy.serialization import deserialize_message
+from ros_harness import (driver, kill_group, process, ROOT, spin_until,  # noqa: F401
+                         stop_process)
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+import yaml
+
+from srcseek_ros.core.unicycle import Pose2D
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._conversions import (ns_from_sec, ns_from_stamp, odometry_msg,
+                                            stamp_from_ns)
+
+pytestmark = pytest.mark.ros
+PRESET = ROOT / 'config' / 'paper_stationary.yaml'
+
+
+def _bag_counts(bag):
+    counts = {}
+    with AnyReader([bag]) as reader:
+        for con, _, _ in reader.messages():
+            counts[con.topic] = counts.get(con.topic, 0) + 1
+    return counts
+
+
+def _metadata_counts(bag):
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in info['topics_with_message_count'] if t['message_count']}
+
+
+def _recorder_log_counts(log_text):
+    """Per-topic counts from the recorder's shutdown summary (what it received)."""
+    found = re.finditer(r'\[recorder\]:\s+(/\S+): (\d+) messages', log_text)
+    return {m.group(1): int(m.group(2)) for m in found if int(m.group(2))}
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_to_sim_leaves_a_complete_bag(sig, driver, ros_env, in_process_ros,  # noqa
+                                             tmp_path):
+    """SIGINT or SIGTERM to sim: exit 130, every child clean, bag == recorder's counts."""
+    node, ex = driver
+    clocks = []
+    node.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK)
+    out = tmp_path / 'run'
+    argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET), '--rtf', '5',
+            '--duration', '300', '--out', str(out), '--domain-id', str(in_process_ros)]
+    proc = subprocess.Popen(argv, env=ros_env, cwd=str(ROOT), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, process_group=0)
+    try:
+        assert spin_until(ex, lambda: clocks and ns_from_stamp(clocks[-1].clock)
+                          > ns_from_sec(5.0), 120.0, proc)
+        proc.send_signal(sig)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            stop_process(proc, signal.SIGINT, 60.0)
+        kill_group(proc)
+    assert proc.returncode == 130, stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['ended'] == 'interrupted'
+    assert all(c == 0 for c in summary['exit_codes'].values()), summary['exit_codes']
+    bag = out / 'bag'
+    counts = _bag_counts(bag)
+    assert counts == _metadata_counts(bag)
+    received = _recorder_log_counts((out / 'logs' / 'recorder.log').read_text())
+    assert received and received == counts, (received, counts)
+    assert counts['/odom'] > 50 and counts['/cmd_vel'] > 10
+
+
+def _mcap_messages(path):
+    got = []
+    with open(path, 'rb') as f:
+        try:
+            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                got.append((channel.topic, message.data))
+        except EndOfFile:
+            pass
+    return got
+
+
+def test_sigkill_recorder_loses_at_most_one_chunk(driver, ros_env, tmp_path):  # noqa: F811
+    """SIGKILL: the .mcap reads up to the last chunk; the loss is below one chunk's bytes."""
+    node, ex = driver
+    pub = node.create_publisher(Odometry, topics.ODOM, qos.STREAM)
+    chunk = 8192
+    bag = tmp_path / 'bag'
+    argv = [sys.executable, '-m', 'srcseek_ros', 'recorder', '--ros-args',
+            '-p', f'recorder.output:={bag}', '-p', "recorder.topics:=['odom']",
+            '-p', f'recorder.chunk_size:={chunk}', '-p', 'recorder.flush_period:=0.0']
+    sent = 0
+    with process(argv, ros_env, tmp_path / 'recorder.log', stop_signal=signal.SIGKILL) as rec:
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 30.0, rec)
+        # the recorder subscribes reliable: nothing published after matching is lost
+        for k in range(400):
+            pub.publish(odometry_msg(stamp_from_ns(ns_from_sec(0.05 * k)),
+                                     Pose2D(0.01 * k, 0.0, 0.0), 0.5, 0.0, 'odom',
+                                     'base_link'))
+            sent += 1
+            if k % 20 == 0:
+                ex.spin_once(timeout_sec=0.01)
+        assert spin_until(ex, lambda: pub.wait_for_all_acked(Duration(seconds=0.1)), 30.0,
+                          rec)
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(10)
+        assert rec.returncode == -signal.SIGKILL
+    files = list(bag.glob('*.mcap'))
+    assert len(files) == 1
+    got = _mcap_messages(files[0])
+    size = len(got[0][1]) if got else 0
+    assert got and all(t == '/odom' for t, _ in got)
+    lost = sent - len(got)
+    assert 0 <= lost * size < chunk + size, (sent, len(got), size)
+    # the messages kept are the first ones, in order
+    xs = [deserialize_message(d, Odometry).pose.pose.position.x for _, d in got]
+    assert xs == pytest.approx([0.01 * k for k in range(len(got))])
+    assert _metadata_counts(bag) == {'/odom': len(got)}
+
+
+def test_existing_or_unwritable_out_is_a_startup_error(ros_env, tmp_path):
+    """Refuse ``sim --out`` onto a bag or under a file: exit 2, one line with the path."""
+    taken = tmp_path / 'taken'
+    (taken / 'bag').mkdir(parents=True)
+    blocker = tmp_path / 'file'
+    blocker.write_text('x')
+    for out, expect in ((taken, 'already holds a bag'), (blocker / 'sub', str(blocker))):
+        proc = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'sim', '--params',
+                               str(PRESET), '--out', str(out), '--domain-id', '0'],
+                              env=ros_env, cwd=str(ROOT), capture_output=True, text=True,
+                              timeout=60)
+        lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+        assert proc.returncode == 2, proc.stderr
+        assert len(lines) == 1 and lines[0].startswith('error: ') and expect in lines[0], \
+            proc.stderr
