@@ -13,6 +13,7 @@ EXECUTABLES = {
     'guidance': 'srcseek_ros.nodes.guidance',
     'robot': 'srcseek_ros.bringup.robot',
     'sim': 'srcseek_ros.bringup.sim',
+    'soak': 'srcseek_ros.soak',
     'estimator': 'srcseek_ros.nodes.estimator',
     'field': 'srcseek_ros.nodes.field',
     'plant': 'srcseek_ros.nodes.plant',

@@ -1,4 +1,5 @@
-"""``reestimate``: rerun the EKF offline on a recorded run with other estimator settings.
+"""
+``reestimate``: rerun the EKF offline on a recorded run with other estimator settings.
 
     python -m srcseek_ros reestimate BAG --params FILE --json OUT [--set NAME=VALUE ...]
         [--out DIR] [--namespace NS] [--topic-odom NAME ...]
@@ -120,7 +121,7 @@ def reestimate(run: RunSeries, p: Dict[str, object]) -> tuple:
 def build_parser() -> argparse.ArgumentParser:
     """Build the command line."""
     ap = argparse.ArgumentParser(prog='srcseek_ros reestimate',
-                                 description=__doc__.splitlines()[0])
+                                 description=__doc__.strip().splitlines()[0])
     ap.add_argument('bag', help='bag directory or .mcap file')
     ap.add_argument('--params', required=True, help='ROS 2 params YAML with field.*, ekf.*')
     ap.add_argument('--json', required=True, help='write the results to this JSON file')

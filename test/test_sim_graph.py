@@ -1,4 +1,5 @@
-"""The whole simulated graph over DDS, started by ``python -m srcseek_ros sim``.
+"""
+The whole simulated graph over DDS, started by ``python -m srcseek_ros sim``.
 
 One full run on the stationary paper scenario (real-time factor 10) is shared by the
 convergence, bag, command-limit and batch-agreement tests; a second test runs two agents
@@ -145,7 +146,8 @@ def _rate(entries):
 
 @pytest.mark.ros
 def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
-    """Rates in sim time from the bag's log times (the recorder runs on sim time).
+    """
+    Rates in sim time from the bag's log times (the recorder runs on sim time).
 
     Tolerances: odom (plant, paced by the clock itself) +-2 % of 1/plant.odom_period;
     measurement (field, one per 0.1 s of received odometry) +-5 %; cmd_vel (one per
@@ -175,7 +177,8 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
 
 @pytest.mark.ros
 def test_graph_agrees_with_the_batch_simulator(graph_run):
-    """Graph and batch agree: the graph is inside the batch's min-max spread.
+    """
+    Graph and batch agree: the graph is inside the batch's min-max spread.
 
     The graph run's terminal error and loop count must lie within the min-max spread of 30
     seeded ``closed_loop.run`` runs of the same scenario and duration.  The graph differs
@@ -195,7 +198,8 @@ def test_graph_agrees_with_the_batch_simulator(graph_run):
 
 @pytest.mark.ros
 def test_two_agents_in_one_domain_without_crosstalk(tmp_path):
-    """Two sims in namespaces /a1 and /a2, one domain, each on its own clock (NS/clock).
+    """
+    Two sims in namespaces /a1 and /a2, one domain, each on its own clock (NS/clock).
 
     ``/clock`` is shared by name in a domain, and the plant that publishes it paces time
     for everyone who listens, so the bring-up gives each agent its own timeline with

@@ -1,4 +1,5 @@
-"""Child node processes: start without a shell, watch for early deaths, stop in order.
+"""
+Child node processes: start without a shell, watch for early deaths, stop in order.
 
 What a launch file would do, for a machine without ``launch``.  Each child runs in its own
 process group, so a Ctrl-C on the terminal reaches only the bring-up, which then stops the

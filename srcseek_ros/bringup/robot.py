@@ -1,4 +1,5 @@
-"""``robot``: the onboard nodes (estimator, guidance, recorder) against a robot's own topics.
+"""
+``robot``: the onboard nodes (estimator, guidance, recorder) against a robot's own topics.
 
 ``python -m srcseek_ros robot --params FILE [--out DIR] [--use-sim-time] [--duration S]``
 
@@ -89,8 +90,9 @@ def robot_env() -> Dict[str, str]:
 
 def parse_args(argv) -> argparse.Namespace:
     """Command line of ``robot``."""
-    ap = argparse.ArgumentParser(prog='python -m srcseek_ros robot', description=__doc__.split(
-        '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog='python -m srcseek_ros robot', description=__doc__.strip().split(
+            '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--params', required=True, help='params YAML with a robot_bringup section')
     ap.add_argument('--out', type=Path, help='run directory (default runs/robot_<time>)')
     ap.add_argument('--use-sim-time', action='store_true',

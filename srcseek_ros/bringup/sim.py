@@ -1,4 +1,5 @@
-"""``sim``: the whole simulated graph as separate processes over DDS, recorded and summarised.
+"""
+``sim``: the whole simulated graph as separate processes over DDS, recorded and summarised.
 
 ``python -m srcseek_ros sim --params FILE [--strategy S] [--duration S] [--rtf X]
 [--out DIR] [--namespace NS] [--domain-id N] [--isolated-clock]``
@@ -48,7 +49,7 @@ from srcseek_ros.ros_env import claim_domain, graph_env
 SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
-            topics.STATE, topics.GUIDANCE_MARKERS, topics.CLOCK)
+            topics.STATE, topics.GUIDANCE_MARKERS, topics.CLOCK, topics.DIAGNOSTICS)
 STARTUP_TIMEOUT_S = 60.0
 
 
@@ -268,8 +269,9 @@ def print_summary(s: Dict[str, object]) -> None:
 
 def parse_args(argv) -> argparse.Namespace:
     """Command line of ``sim``."""
-    ap = argparse.ArgumentParser(prog='python -m srcseek_ros sim', description=__doc__.split(
-        '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog='python -m srcseek_ros sim', description=__doc__.strip().split(
+            '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--params', required=True, help='ROS 2 params YAML (config/paper_*.yaml)')
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')

@@ -1,4 +1,5 @@
-"""``estimator``: the EKF of the source position (core :class:`SourceEstimator`).
+"""
+``estimator``: the EKF of the source position (core :class:`SourceEstimator`).
 
 Odometry goes into a :class:`PoseBuffer`; each ``measurement`` is paired with the agent
 pose *at the measurement's stamp* (interpolated between the neighbouring odometry

@@ -1,4 +1,5 @@
-"""``field``: the simulated scalar sensor and the ground truth of the source.
+"""
+``field``: the simulated scalar sensor and the ground truth of the source.
 
 Every ``sim.measurement_period`` (node clock, i.e. simulated time under ``use_sim_time``)
 it samples the core field (:meth:`GaussianField.sample`, noise from a generator seeded

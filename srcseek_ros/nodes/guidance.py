@@ -1,4 +1,5 @@
-"""The ``guidance`` node: the switched-turn state machine driving ``cmd_vel``.
+"""
+The ``guidance`` node: the switched-turn state machine driving ``cmd_vel``.
 
 A thin wrapper over :class:`~srcseek_ros.core.guidance.LoopSwitchingGuidance`, driven the
 way the batch simulator drives it (``core/closed_loop.py``): every control tick

@@ -1,4 +1,5 @@
-"""``plant``: the simulated unicycle base, and in simulation the graph's clock.
+"""
+``plant``: the simulated unicycle base, and in simulation the graph's clock.
 
 Subscribes ``cmd_vel`` (Twist: linear.x = v, angular.z = omega), integrates the core
 unicycle exactly (:func:`srcseek_ros.core.unicycle.propagate`) and publishes ``odom``.
