@@ -15,6 +15,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
@@ -125,7 +126,8 @@ def test_records_listed_topics_exactly(ros_env, ros_node, recorders, tmp_path):
               'extra/chatter']
     rec = _Recorder(ros_env, tmp_path, '-p', f'recorder.output:={out}',
                     '-p', f'recorder.topics:={listed!r}',
-                    '-p', 'recorder.discovery_period:=0.2', '-p', 'recorder.chunk_size:=4096')
+                    '-p', 'recorder.discovery_period:=0.2', '-p', 'recorder.chunk_size:=4096',
+                    '-p', 'recorder.diagnostics_period:=0.0')  # /diagnostics: ours only
     recorders.append(rec)
     cmd_pub = ros_node.create_publisher(Twist, topics.CMD_VEL, qos.COMMAND)
     odom_pub = ros_node.create_publisher(Odometry, topics.ODOM, DEEP)
@@ -205,7 +207,8 @@ def test_namespaced_run_with_default_topics(ros_env, ros_node, recorders, tmp_pa
     """Under -r __ns:=/robot1 the contract resolves into /robot1; SIGTERM still closes."""
     out = tmp_path / 'ns_bag'
     rec = _Recorder(ros_env, tmp_path, '-r', '__ns:=/robot1', '-p', f'recorder.output:={out}',
-                    '-p', 'recorder.discovery_period:=0.2')
+                    '-p', 'recorder.discovery_period:=0.2',
+                    '-p', 'recorder.diagnostics_period:=0.0')
     recorders.append(rec)
     expected = [ros_node.resolve_topic_name(f'/robot1/{t}') if not t.startswith('/') else t
                 for t in DEFAULT_TOPICS]
@@ -310,3 +313,37 @@ def test_sim_time_stamps_and_clock_recording(ros_env, ros_node, recorders, tmp_p
     assert {s for s, _ in msgs['/cmd_vel']} == {sim_ns}
     assert all(m.clock.sec == 50 for _, m in msgs['/clock'])
     assert _topics(out)['/clock'][0] == 'rosgraph_msgs/msg/Clock'
+
+
+def test_recorder_reports_counts_on_diagnostics(ros_env, ros_node, recorders, tmp_path):
+    """The recorder's /diagnostics status carries per-topic received and committed counts."""
+    out = tmp_path / 'diag'
+    rec = _Recorder(ros_env, tmp_path, '-p', f'recorder.output:={out}',
+                    '-p', f'recorder.topics:={[topics.LAMBDA, "never/published"]!r}',
+                    '-p', 'recorder.diagnostics_period:=0.2', '-p', 'recorder.flush_period:=0.2')
+    recorders.append(rec)
+    seen: List[DiagnosticStatus] = []
+    ros_node.create_subscription(
+        DiagnosticArray, topics.DIAGNOSTICS,
+        lambda m: seen.extend(s for s in m.status if s.name.endswith(': recorder')), 10)
+    pub = ros_node.create_publisher(Float64, topics.LAMBDA, DEEP)
+    _wait_for(lambda: is_recording(ros_node, ['/guidance/lambda']), 'the recorder')
+    _wait_for(lambda: pub.get_subscription_count() >= 1, 'the recorder subscription')
+    _publish_acked(pub, [Float64(data=float(i)) for i in range(7)])
+
+    executor = SingleThreadedExecutor(context=ros_node.context)
+    executor.add_node(ros_node)
+
+    def reported() -> bool:
+        executor.spin_once(timeout_sec=0.05)
+        if not seen:
+            return False
+        values = {kv.key: kv.value for kv in seen[-1].values}
+        return values.get('/guidance/lambda.committed') == '7'
+
+    _wait_for(reported, 'a diagnostics report with the committed count')
+    values = {kv.key: kv.value for kv in seen[-1].values}
+    assert values['/guidance/lambda.received'] == '7'
+    assert values['no_publisher'] == '/never/published'
+    assert seen[-1].level == DiagnosticStatus.OK
+    assert rec.stop(signal.SIGINT) == 0, rec.log()

@@ -235,11 +235,6 @@ class BagWriter:
                 {'offered_qos_profiles': qos_yaml(qos), 'topic_type_hash': digest})
             self._topics[name] = _Topic(name, canonical, 'cdr', qos, digest, channel_id)
 
-    def set_offered_qos(self, name: str, offered_qos: Sequence[OfferedQos]) -> None:
-        """Replace a topic's offered QoS list (in metadata.yaml from the next commit on)."""
-        with self._lock:
-            self._topic(name).offered_qos = list(offered_qos)
-
     def has_topic(self, name: str) -> bool:
         """Whether ``name`` was added."""
         with self._lock:

@@ -29,6 +29,7 @@ import functools
 import importlib
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
@@ -40,6 +41,7 @@ from srcseek_ros.bag.writer import BagError, BagWriter, COMPRESSIONS, OfferedQos
 from srcseek_ros.core.params import ParamError, ParamSpec
 from srcseek_ros.nodes import topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+from srcseek_ros.nodes._conversions import diagnostic_array
 
 NODE_NAME = 'recorder'
 
@@ -107,6 +109,9 @@ NODE_PARAMS: Sequence[ParamSpec] = (
     ParamSpec('recorder.discovery_period', 1.0,
               'Wall seconds between graph polls for publishers of the listed topics.',
               minimum=0.01, maximum=3600.0),
+    ParamSpec('recorder.diagnostics_period', 1.0,
+              'Wall seconds between /diagnostics reports; 0 = none.', minimum=0.0,
+              maximum=3600.0),
     ParamSpec('recorder.queue_depth', 1000,
               'Subscription queue depth (keep_last): messages buffered while the recorder '
               'is busy.', minimum=1, maximum=100000),
@@ -238,6 +243,11 @@ class Recorder(Node):
         if p['recorder.flush_period'] > 0:
             self._flush_timer = self.create_timer(p['recorder.flush_period'], self._flush,
                                                   clock=wall)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diag_timer = None
+        if p['recorder.diagnostics_period'] > 0:
+            self._diag_timer = self.create_timer(p['recorder.diagnostics_period'],
+                                                 self._publish_diagnostics, clock=wall)
         self._discover()
         waiting = [t.name for t in self._topics.values()
                    if t.subscription is None and not t.failed]
@@ -325,10 +335,12 @@ class Recorder(Node):
             self._subscribe(topic, wanted)
 
     def _ensure_bag_topic(self, topic: _Topic, offers: Sequence[TopicEndpointInfo]) -> bool:
-        profiles = [offered_qos(o) for o in offers]
         if self._bag.has_topic(topic.name):
-            self._bag.set_offered_qos(topic.name, profiles)
+            # The offered QoS stays as written with the MCAP channel (immutable there):
+            # metadata.yaml must agree with it, or readers such as rosbags that match
+            # the two lose the topic.
             return True
+        profiles = [offered_qos(o) for o in offers]
         digest = ''
         for o in offers:
             text = str(o.topic_type_hash)
@@ -403,11 +415,32 @@ class Recorder(Node):
 
     # -- shutdown --------------------------------------------------------------------------
 
+    def _publish_diagnostics(self) -> None:
+        """Report per-topic counts, topics without publishers and failures."""
+        topics_ = list(self._topics.values())
+        failed = [t.name for t in topics_ if t.failed]
+        rejected = sum(t.rejected for t in topics_)
+        silent = [t.name for t in topics_ if t.subscription is None and not t.failed]
+        level = DiagnosticStatus.WARN if failed or rejected else DiagnosticStatus.OK
+        message = (f'{len(failed)} topic(s) failed, {rejected} message(s) rejected'
+                   if level != DiagnosticStatus.OK else f'recording to {self._bag.path}')
+        values: Dict[str, object] = {'bag': self._bag.path, 'failed': ','.join(failed),
+                                     'no_publisher': ','.join(silent)}
+        committed = self._bag.committed_counts
+        for t in topics_:
+            values[f'{t.name}.received'] = t.received
+            values[f'{t.name}.committed'] = committed.get(t.name, 0)
+            if t.rejected:
+                values[f'{t.name}.rejected'] = t.rejected
+        self._diag_pub.publish(diagnostic_array(
+            self.get_clock().now().to_msg(), f'{self.get_fully_qualified_name()}: recorder',
+            'srcseek_ros', level, message, values))
+
     def on_shutdown(self) -> None:
         """Write what was delivered, close the bag and log what it holds."""
         if self._closed:
             return
-        for timer in (self._discovery_timer, self._flush_timer):
+        for timer in (self._discovery_timer, self._flush_timer, self._diag_timer):
             if timer is not None:
                 timer.cancel()
         for topic in self._topics.values():
