@@ -28,26 +28,25 @@ from srcseek_ros.nodes._conversions import (clock_msg, ns_from_sec, odometry_msg
 pytestmark = pytest.mark.ros
 
 
-# A value outside a descriptor's range is refused by rclpy's own check while declaring
-# (its wording); choices and cross-parameter limits by the node's (ParamSpec wording).
+# Every refusal is worded by the parameter schema: name, value, what is allowed.
 @pytest.mark.parametrize('node, params, expect', [
     ('field', {'field.sigma': 0.0},
-     'Parameter field.sigma out of range Min: 1e-06, Max: 1000000.0, value: 0.0'),
+     'field.sigma=0.0 is not allowed: must be a finite float in [1e-06, 1000000.0]'),
     ('field', {'field.noise_variance': -0.01},
-     'field.noise_variance out of range Min: 1e-12, Max: 1000000.0, value: -0.01'),
+     'field.noise_variance=-0.01 is not allowed: must be a finite float in [1e-12,'),
     ('estimator', {'field.noise_variance': -1.0},
-     'field.noise_variance out of range Min: 1e-12, Max: 1000000.0, value: -1.0'),
+     'field.noise_variance=-1.0 is not allowed: must be a finite float in [1e-12,'),
     ('estimator', {'estimator.pair_timeout': -1.0},
-     'estimator.pair_timeout out of range Min: 0.0, Max: 60.0, value: -1.0'),
+     'estimator.pair_timeout=-1.0 is not allowed: must be a finite float in [0.0, 60.0]'),
     ('guidance', {'guidance.strategy': 'nearest'},
      "guidance.strategy='nearest' is not allowed: must be one of 'est', 'info', 'joint'"),
     ('guidance', {'agent.speed': 2.0, 'guidance.max_speed': 1.0},
      'agent.speed=2.0 m/s exceeds guidance.max_speed=1.0 m/s'),
-    ('plant', {'plant.max_speed': -1.0}, 'plant.max_speed out of range Min: 0.0'),
+    ('plant', {'plant.max_speed': -1.0}, 'plant.max_speed=-1.0 is not allowed: must be'),
     ('plant', {'plant.limit_mode': 'hard'},
      "plant.limit_mode='hard' is not allowed: must be one of 'clip', 'reject'"),
     ('recorder', {'recorder.output': 'x', 'recorder.chunk_size': 0},
-     'recorder.chunk_size out of range. Min: 1, Max: 2147483648, value: 0'),
+     'recorder.chunk_size=0 is not allowed: must be a finite int in [1,'),
 ])
 def test_bad_parameter_exits_2_with_one_line(node, params, expect, ros_env, tmp_path):
     """One line on stderr naming the parameter, the value and what is allowed; exit 2."""

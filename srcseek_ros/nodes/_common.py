@@ -63,7 +63,7 @@ class ValidatedParams:
                 raise StartupError(f'parameter {name}: wrong type ({e}); must be '
                                    f'{spec.allowed()}') from None
             except (InvalidParameterValueException, ParameterException) as e:
-                raise StartupError(f'{e}') from None
+                raise StartupError(_explain(node, spec, e)) from None
             self.values[name] = spec.check(_plain(param.value))
         self._declared = True
 
@@ -87,6 +87,17 @@ class ValidatedParams:
                     return SetParametersResult(successful=False, reason=reason)
             self.values.update(changed)
         return SetParametersResult(successful=True)
+
+
+def _explain(node: Node, spec: ParamSpec, error: Exception) -> str:
+    """Say in the schema's words why a value was refused (rclpy's range check says less)."""
+    override = getattr(node, '_parameter_overrides', {}).get(spec.name)
+    if override is not None:
+        try:
+            spec.check(_plain(override.value))
+        except ParamError as e:
+            return str(e)
+    return str(error)
 
 
 def _plain(value):
