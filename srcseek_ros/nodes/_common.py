@@ -2,7 +2,7 @@
 
 import signal
 import sys
-from typing import Dict, Iterable, List, Optional, Sequence
+from typing import Dict, Iterable, Iterator, List, Optional, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -87,6 +87,26 @@ class ValidatedParams:
                     return SetParametersResult(successful=False, reason=reason)
             self.values.update(changed)
         return SetParametersResult(successful=True)
+
+
+def take_delivered(subscription, limit: int = 100000) -> Iterator[tuple]:
+    """
+    Yield ``(message, info)`` already delivered to ``subscription`` but not yet handled.
+
+    For handling a backlog in order (the estimator's odometry before a measurement) or
+    emptying queues at shutdown (the recorder), outside the executor's one-message-per-
+    subscription rounds.  ``info`` is None where rclpy returns none.
+    """
+    for _ in range(limit):
+        try:
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type,
+                                                         subscription.raw)
+        except Exception:  # noqa: BLE001 - nothing more can be taken (e.g. destroyed)
+            return
+        if taken is None:
+            return
+        yield taken[0], (taken[1] if len(taken) > 1 else None)
 
 
 def _explain(node: Node, spec: ParamSpec, error: Exception) -> str:

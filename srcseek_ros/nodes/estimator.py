@@ -53,7 +53,8 @@ from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import ekf_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
+                                       ValidatedParams)
 from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnostic_array,
                                             estimate_msg, marker, ns_from_sec, ns_from_stamp,
                                             pose2d_from_odometry, Rejections, stamp_from_ns)
@@ -196,16 +197,8 @@ class EstimatorNode(Node):
         stamp-time pair_timeout would drop them as unpaired although their odometry is
         waiting in the queue.  Taking that odometry first pairs them exactly.
         """
-        sub = self._odom_sub
-        for _ in range(limit):
-            try:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-            except Exception:  # noqa: BLE001 - nothing more can be taken
-                return
-            if taken is None:
-                return
-            self._on_odom(taken[0], drain=False)
+        for msg, _ in take_delivered(self._odom_sub, limit):
+            self._on_odom(msg, drain=False)
 
     def _on_measurement(self, msg: Temperature) -> None:
         self._take_delivered_odometry()

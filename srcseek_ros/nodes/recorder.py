@@ -40,7 +40,8 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from srcseek_ros.bag.writer import BagError, BagWriter, COMPRESSIONS, OfferedQos
 from srcseek_ros.core.params import ParamError, ParamSpec
 from srcseek_ros.nodes import topics
-from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
+                                       ValidatedParams)
 from srcseek_ros.nodes._conversions import diagnostic_array
 
 NODE_NAME = 'recorder'
@@ -402,16 +403,8 @@ class Recorder(Node):
 
     def _drain(self, topic: _Topic, limit: int = 100000) -> None:
         """Take the messages already delivered to a subscription but not yet handled."""
-        sub = topic.subscription
-        for _ in range(limit):
-            try:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-            except Exception:  # noqa: BLE001 - nothing more can be taken
-                return
-            if taken is None:
-                return
-            self._on_message(topic, taken[0], taken[1] if len(taken) > 1 else None)
+        for data, info in take_delivered(topic.subscription, limit):
+            self._on_message(topic, data, info)
 
     # -- shutdown --------------------------------------------------------------------------
 
