@@ -221,6 +221,33 @@ EXIT_CODES = {'converged': 0, 'duration': 0, 'node_died': 1, 'timeout': 3,
               'startup_timeout': 3, 'interrupted': 130}
 
 
+METRICS = ('terminal_error_m', 'final_distance_m', 'min_distance_m', 'time_to_2m_s',
+           'path_length_m', 'loops')
+
+
+def _metrics_from_bag(summary: Dict[str, object]) -> None:
+    """
+    Replace the monitor's live figures with the bag analysis' (``analyze``'s definitions).
+
+    One definition of every metric for the batch simulator, ``analyze`` and this summary:
+    the run ends where guidance reported convergence.  The monitor's figures stay where
+    the bag cannot be read (they are marked as such).
+    """
+    bag = summary.get('bag')
+    summary['metrics_source'] = 'monitor'
+    if not bag or not Path(bag).is_dir():
+        return
+    try:
+        from srcseek_ros.analysis.bagread import BagReadError, read_run, TopicNames
+        from srcseek_ros.analysis.summary import summarize
+        metrics = summarize(read_run(bag, TopicNames(summary.get('namespace') or '')))['metrics']
+    except (BagReadError, ImportError, ValueError) as e:
+        summary['metrics_error'] = str(e)
+        return
+    summary.update({key: metrics.get(key) for key in METRICS})
+    summary['metrics_source'] = 'bag'
+
+
 def finish(group: ProcessGroup, ended: str, summary: Dict[str, object], out: Path) -> int:
     """Stop the children in order, add their fate to the summary, write and print it."""
     if ended == 'node_died':
@@ -240,6 +267,7 @@ def finish(group: ProcessGroup, ended: str, summary: Dict[str, object], out: Pat
         print(f'error: did not stop cleanly: {unclean}', file=sys.stderr)
         code = 1
     summary['exit_code'] = code
+    _metrics_from_bag(summary)
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
     print_summary(summary)
     return code
