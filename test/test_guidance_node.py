@@ -1,4 +1,5 @@
-"""The guidance node over real DDS, with the test as its plant, sensor, estimator and clock.
+"""
+The guidance node over real DDS, with the test as its plant, sensor, estimator and clock.
 
 The test publishes ``/clock`` itself and advances it only once the node has answered the
 previous tick, so the closed loop is deterministic however slow the machine is.
@@ -168,7 +169,8 @@ def _spin_until(executor, cond, limit=400):
 
 @pytest.mark.ros
 def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context):
-    """Against a unicycle plant: states, switching points, limits, rejections, zero stop.
+    """
+    Against a unicycle plant: states, switching points, limits, rejections, zero stop.
 
     With ``est`` towards a fixed estimate the node must turn one full initial loop, then
     zigzag towards the estimate; every command stays within the limits; bad inputs are

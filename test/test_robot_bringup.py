@@ -1,4 +1,5 @@
-"""``python -m srcseek_ros robot`` against stand-in drivers under a robot's topic names.
+"""
+``python -m srcseek_ros robot`` against stand-in drivers under a robot's topic names.
 
 ``plant`` and ``field``, started on their own with remaps, stand in for a robot's base and
 gas-sensor drivers (``/wheel/odometry``, ``/base/cmd_vel``, ``/gas_sensor/reading``); the
@@ -48,7 +49,8 @@ def test_example_config_is_valid():
 
 @pytest.mark.ros
 def test_robot_bringup_converges_against_remapped_drivers(tmp_path, ros_env):
-    """Estimator, guidance, recorder on sim time against plant + field under robot names.
+    """
+    Estimator, guidance, recorder on sim time against plant + field under robot names.
 
     Converged: estimate within 1 m of the (known, stationary) source, the base within 3 m;
     the bag holds the robot's topic names; everything stops cleanly.

@@ -1,4 +1,5 @@
-"""``bench``: the project's benchmark - paper table, limits, compute cost, sensitivity.
+"""
+``bench``: the project's benchmark - paper table, limits, compute cost, sensitivity.
 
 Entry point :func:`srcseek_ros.bench.cli.main` (``python -m srcseek_ros bench``).
 """

@@ -1,4 +1,5 @@
-"""``bench``: the project's benchmark, to a Markdown report with figures and a JSON.
+"""
+``bench``: the project's benchmark, to a Markdown report with figures and a JSON.
 
     python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4]
 

@@ -43,7 +43,8 @@ def scenario_file(config_dir: Path, motion: str) -> Path:
 def preset_params(config_dir: Path, motion: str, preset: str,
                   extra: Optional[Dict[str, object]] = None,
                   duration: Optional[float] = None) -> Dict[str, object]:
-    """Resolve the parameters of ``motion`` under a preset.
+    """
+    Resolve the parameters of ``motion`` under a preset.
 
     Presets: ``recommended`` is is the config/ file as it stands; ``paper`` overlays
     :data:`PAPER_READING` with the paper's stopping rule for the stationary source and
@@ -129,7 +130,8 @@ def finite(values: Iterable) -> np.ndarray:
 
 
 def quantiles(values: Iterable, unreached_inf: bool = False) -> Dict[str, Optional[float]]:
-    """Median, mean and 90th percentile; ``None`` values count as +inf if ``unreached_inf``.
+    """
+    Median, mean and 90th percentile; ``None`` values count as +inf if ``unreached_inf``.
 
     With ``unreached_inf`` the mean is over the finite values only and a quantile that
     falls on an unreached run is ``None`` (JSON has no infinity).

@@ -1,4 +1,5 @@
-"""Part 3a - compute cost of the core: EKF update, guidance step, batch speed, profile.
+"""
+Part 3a - compute cost of the core: EKF update, guidance step, batch speed, profile.
 
 Every figure is measured in this process on one core (the part runs while no worker pool
 is alive).

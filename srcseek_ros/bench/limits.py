@@ -1,4 +1,5 @@
-"""Part 2 - against the limit: Cramer-Rao bounds of the measurements a run took, and NEES.
+"""
+Part 2 - against the limit: Cramer-Rao bounds of the measurements a run took, and NEES.
 
 The bound is built from the run's own trajectory (``closed_loop.run(keep_trace=True)``):
 at every measurement the single-measurement Fisher information

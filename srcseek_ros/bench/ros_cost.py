@@ -1,4 +1,5 @@
-"""Part 3b - the ROS graph: real-time factors, dropped measurements, latency, CPU per node.
+"""
+Part 3b - the ROS graph: real-time factors, dropped measurements, latency, CPU per node.
 
 Each run is ``python -m srcseek_ros sim`` in a child process, in a domain id claimed for
 it (``claim_domain``) with localhost-only discovery (``graph_env``).  CPU per node is read

@@ -1,4 +1,5 @@
-"""Part 4 - sensitivity and robustness: one parameter at a time around the presets.
+"""
+Part 4 - sensitivity and robustness: one parameter at a time around the presets.
 
 Every sweep starts from the recommended preset (config/ as it stands) of the stationary
 and the circular source (the easiest and the hardest case) and changes one parameter;
@@ -69,7 +70,8 @@ def run_sens(task: SensTask) -> dict:
 
 
 def start_poses(p: dict, count: int = POSE_COUNT) -> List[Tuple[float, float, float]]:
-    """``count`` start poses on the circle of radius ``|x0 - s0|`` around the source start.
+    """
+    ``count`` start poses on the circle of radius ``|x0 - s0|`` around the source start.
 
     Headings: the bearing to the source plus an offset drawn uniformly from [-pi, pi)
     with a fixed seed (:data:`POSE_HEADING_SEED`), so some poses face away from it.

@@ -1,4 +1,5 @@
-"""Part 1 - the paper's table, statistically; the runs also feed part 2 (limits).
+"""
+Part 1 - the paper's table, statistically; the runs also feed part 2 (limits).
 
 Cells: each source motion under the paper read literally (``paper``; for the stationary
 source also ``paper_nostop``) and under the project's recommended preset (config/ as it

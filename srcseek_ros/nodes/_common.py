@@ -129,7 +129,8 @@ def _plain(value):
 
 
 class _StopRequest:
-    """Set by SIGINT/SIGTERM; the spin loop checks it between callbacks.
+    """
+    Set by SIGINT/SIGTERM; the spin loop checks it between callbacks.
 
     The handler only sets a flag: raising from a signal handler can land inside rclpy's
     C++ calls (e.g. while taking a message) and surface there as an unrelated error.
