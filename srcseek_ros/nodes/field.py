@@ -1,18 +1,19 @@
 """
 ``field``: the simulated scalar sensor and the ground truth of the source.
 
-Every ``sim.measurement_period`` (node clock, i.e. simulated time under ``use_sim_time``)
-it samples the core field (:meth:`GaussianField.sample`, noise from a generator seeded
-with ``sim.seed``) at the latest odometry pose, for the source where
+Once every ``sim.measurement_period`` of odometry time it samples the core field
+(:meth:`GaussianField.sample`, noise from a generator seeded with ``sim.seed``) at the
+odometry pose that completes the period, for the source where
 :meth:`SourceMotion.position` puts it at that pose's stamp.  It publishes ``measurement``
 (sensor_msgs/Temperature: temperature = z, variance = R) and ``source/truth``, both
 stamped with the stamp of the odometry the sample was taken at, so a consumer can pair
 the sample with the exact pose.
 
-Nothing is published before the first odometry, and a tick that finds no odometry newer
-than the last sample is skipped (counted): reusing a pose would repeat a stamp, and the
-estimator rightly rejects duplicate stamps.  With an odometry period longer than the
-measurement period the measurement rate is therefore the odometry rate.
+Sampling follows the odometry stamps rather than a timer, so a lagging process neither
+loses samples (a sim-time timer fires once when ``/clock`` jumps several periods) nor
+repeats a stamp.  Nothing is published before the first odometry; with an odometry period
+longer than the measurement period the measurement rate is the odometry rate, and the
+periods with no odometry are counted (``late_odometry``).
 """
 
 from typing import Dict, Optional
@@ -64,12 +65,13 @@ class FieldNode(Node):
         self._pose_ns: Optional[int] = None
         self._frames = (topics.ODOM_FRAME, topics.BASE_FRAME)
         self._sampled_ns: Optional[int] = None
-        self._counts: Dict[str, int] = {'odom': 0, 'measurements': 0, 'no_new_odometry': 0}
+        self._period_ns = int(round(p['sim.measurement_period'] * 1e9))
+        self._next_ns: Optional[int] = None
+        self._counts: Dict[str, int] = {'odom': 0, 'measurements': 0, 'late_odometry': 0}
         self._meas_pub = self.create_publisher(Temperature, topics.MEASUREMENT, qos.STREAM)
         self._truth_pub = self.create_publisher(PointStamped, topics.TRUTH, qos.STREAM)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
-        self.create_timer(p['sim.measurement_period'], self._sample)
         self._diag_timer = None
         self._make_diag_timer()
         self.get_logger().info(
@@ -110,13 +112,29 @@ class FieldNode(Node):
         self._frames = (msg.header.frame_id or topics.ODOM_FRAME,
                         msg.child_frame_id or topics.BASE_FRAME)
         self._counts['odom'] += 1
+        self._sample_if_due(ns)
+
+    def _sample_if_due(self, ns: int) -> None:
+        """
+        Sample at this odometry pose if a measurement period has come round.
+
+        Sampling is driven by the odometry stamps, not by a timer: a sim-time timer fires
+        once when /clock jumps several periods (a lagging process), which lost samples,
+        and a sample must sit on a pose the robot really had.  Periods that pass with no
+        odometry at all are counted as ``late_odometry``.
+        """
+        if self._next_ns is None:
+            self._next_ns = (ns // self._period_ns + 1) * self._period_ns
+            return
+        if ns < self._next_ns or ns == self._sampled_ns:
+            return
+        missed = (ns - self._next_ns) // self._period_ns
+        if missed:
+            self._counts['late_odometry'] += missed
+        self._next_ns += (missed + 1) * self._period_ns
+        self._sample()
 
     def _sample(self) -> None:
-        if self._pose is None:
-            return
-        if self._pose_ns == self._sampled_ns:
-            self._counts['no_new_odometry'] += 1
-            return
         ns = self._pose_ns
         t = ns * 1e-9
         truth = self._source.position(t)
