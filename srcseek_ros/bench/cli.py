@@ -87,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--out', type=Path, default=Path('bench_out'), help='output directory')
     ap.add_argument('--report', type=Path, help='Markdown report path (default OUT/report.md)')
     ap.add_argument('--parts', type=_parts, default=[1, 2, 3, 4], help='e.g. 1,2 (default all)')
+    ap.add_argument('--update', action='store_true',
+                    help='rerun only --parts and merge them into the existing OUT/bench.json')
     ap.add_argument('--duration', type=float,
                     help='override sim.duration of every run (s); for smoke tests')
     ap.add_argument('--workers', type=int, default=MAX_WORKERS,
@@ -136,10 +138,15 @@ def _run_scalars(runs: List[dict]) -> List[dict]:
     return out
 
 
-def _figures(res: dict, runs: List[dict], out: Path) -> None:
-    figs: Dict[str, Dict[str, str]] = {'loops': {}, 'limits': {}, 'sweeps': {}}
-    curves: Dict[str, dict] = {'loops': {}, 'limits': {}}
-    if 'part1' in res:
+def _figures(res: dict, runs: List[dict], out: Path, loops: bool = True) -> None:
+    """Draw the figures of the parts in ``res``; ``loops=False`` keeps parts 1-2's as they are."""
+    figs: Dict[str, Dict[str, str]] = res.get('figures') or {}
+    curves: Dict[str, dict] = res.get('curves') or {}
+    for name in ('loops', 'limits', 'sweeps'):
+        figs.setdefault(name, {})
+    for name in ('loops', 'limits'):
+        curves.setdefault(name, {})
+    if loops and 'part1' in res:
         for motion, preset in table.CELLS:
             key = table.cell_key(motion, preset)
             group = [r for r in runs if r['motion'] == motion and r['preset'] == preset]
@@ -196,13 +203,26 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'rewrote {report_path} from {out / "bench.json"}', file=sys.stderr)
         return 0
     wall0 = time.perf_counter()
-    res: dict = {
-        'command': 'python -m srcseek_ros bench ' + ' '.join(shlex.quote(a) for a in argv),
-        'started': datetime.datetime.now().isoformat(timespec='seconds'),
-        'machine': _machine(), 'workers': max(1, min(args.workers, MAX_WORKERS)),
-        'parts': args.parts, 'duration_override_s': args.duration,
-        'json_name': 'bench.json', 'nees_band_2dof': [NEES_LO, NEES_HI],
-    }
+    command = 'python -m srcseek_ros bench ' + ' '.join(shlex.quote(a) for a in argv)
+    started = datetime.datetime.now().isoformat(timespec='seconds')
+    if args.update:
+        try:
+            res = json.loads((out / 'bench.json').read_text(encoding='utf-8'))
+        except (OSError, ValueError) as e:
+            print(f'error: --update needs a readable {out / "bench.json"}: {e}', file=sys.stderr)
+            return 2
+        res.setdefault('updates', []).append({'command': command, 'started': started,
+                                              'parts': args.parts, 'machine': _machine()})
+        res['parts'] = sorted(set(res.get('parts', [])) | set(args.parts))
+        previous_wall = res.get('wall_time_s', 0.0)
+    else:
+        res = {
+            'command': command, 'started': started,
+            'machine': _machine(), 'workers': max(1, min(args.workers, MAX_WORKERS)),
+            'parts': args.parts, 'duration_override_s': args.duration,
+            'json_name': 'bench.json', 'nees_band_2dof': [NEES_LO, NEES_HI],
+        }
+        previous_wall = 0.0
     runs: List[dict] = []
     if 1 in args.parts or 2 in args.parts:
         p1 = table.run_part(args.config_dir, list(range(seeds)), res['workers'],
@@ -229,11 +249,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             res['part3b'] = ros_cost.run_part(scenario_file(args.config_dir, 'stationary'),
                                               rtfs, dur, ros_dir)
             res['part3b']['runs_dir'] = str(ros_dir)
-    _figures(res, runs, out)
+    # An update of parts 3/4 keeps parts 1-2's figures (their runs are not rerun).
+    _figures(res, runs, out, loops=not args.update or 1 in args.parts or 2 in args.parts)
     res['recommendation'] = report.recommendation(res)
-    res['wall_time_s'] = time.perf_counter() - wall0
+    res['wall_time_s'] = previous_wall + time.perf_counter() - wall0
     _write_json(out / 'bench.json', res)
-    _write_json(out / 'runs.json', _run_scalars(runs))
+    if runs:
+        _write_json(out / 'runs.json', _run_scalars(runs))
     res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
     report.write_report(res, report_path)
     print(f'wrote {report_path}, {out / "bench.json"}, {out / "runs.json"} '

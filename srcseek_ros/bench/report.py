@@ -49,10 +49,14 @@ def _header(res: dict) -> List[str]:
         f'{m["loadavg_start"]} at the start), {m["platform"]}, Python {m["python"]}, '
         f'numpy {m["numpy"]}, filterpy {m["filterpy"]}. At most {res["workers"]} worker '
         f'processes.', '',
-        'Every number below is in `' + res['json_name'] + '` and was measured by this run. '
+        'Every number below is in `' + res['json_name'] + '` and was measured by the command. '
         'Success = final distance agent-source <= 3 m. Time to 2 m is relative to the '
         'straight-line time |x0 - s0| / u; a run that never came within 2 m counts as '
-        'infinitely slow (so a median can be "-").', '']
+        'infinitely slow (so a median can be "-").', ''] + [
+        f'Part(s) {", ".join(str(p) for p in u["parts"])} rerun and merged by '
+        f'`{u["command"]}` on {u["started"]} (load average {u["machine"]["loadavg_start"]} '
+        f'at its start); the numbers of those parts are from that run.'
+        for u in res.get('updates', [])] + ([''] if res.get('updates') else [])
 
 
 def _part1(res: dict, report: Path) -> List[str]:
