@@ -12,11 +12,13 @@ import signal
 import subprocess
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader
 from nav_msgs.msg import Odometry
 import pytest
 from rclpy.duration import Duration
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from ros_harness import (driver, kill_group, process, ROOT, spin_until,  # noqa: F401
                          stop_process)
@@ -100,12 +102,25 @@ def _mcap_messages(path):
 def test_sigkill_recorder_loses_at_most_one_chunk(driver, ros_env, tmp_path):  # noqa: F811
     """SIGKILL: the .mcap reads up to the last chunk; the loss is below one chunk's bytes."""
     node, ex = driver
-    pub = node.create_publisher(Odometry, topics.ODOM, qos.STREAM)
+    # A history deep enough for the whole burst: a KEEP_LAST writer overwrites samples
+    # not yet delivered once its history is full, which would lose them before the recorder.
+    pub = node.create_publisher(Odometry, topics.ODOM,
+                                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     chunk = 8192
     bag = tmp_path / 'bag'
     argv = [sys.executable, '-m', 'srcseek_ros', 'recorder', '--ros-args',
             '-p', f'recorder.output:={bag}', '-p', "recorder.topics:=['odom']",
-            '-p', f'recorder.chunk_size:={chunk}', '-p', 'recorder.flush_period:=0.0']
+            '-p', f'recorder.chunk_size:={chunk}', '-p', 'recorder.flush_period:=0.0',
+            '-p', 'recorder.diagnostics_period:=0.2']
+    handled = {'n': 0}
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith(': recorder'):
+                values = {kv.key: kv.value for kv in status.values}
+                handled['n'] = int(values.get('/odom.received', 0))
+
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 10)
     sent = 0
     with process(argv, ros_env, tmp_path / 'recorder.log', stop_signal=signal.SIGKILL) as rec:
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 30.0, rec)
@@ -119,6 +134,10 @@ def test_sigkill_recorder_loses_at_most_one_chunk(driver, ros_env, tmp_path):  #
                 ex.spin_once(timeout_sec=0.01)
         assert spin_until(ex, lambda: pub.wait_for_all_acked(Duration(seconds=0.1)), 30.0,
                           rec)
+        # Acknowledged by DDS is not yet handled by the recorder: wait until its own
+        # report says every message reached the writer; only then is the loss bounded
+        # by the chunk that was not yet complete.
+        assert spin_until(ex, lambda: handled['n'] == sent, 30.0, rec), handled
         rec.send_signal(signal.SIGKILL)
         rec.wait(10)
         assert rec.returncode == -signal.SIGKILL
@@ -143,7 +162,7 @@ def test_existing_or_unwritable_out_is_a_startup_error(ros_env, tmp_path):
     blocker.write_text('x')
     for out, expect in ((taken, 'already holds a bag'), (blocker / 'sub', str(blocker))):
         proc = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'sim', '--params',
-                               str(PRESET), '--out', str(out), '--domain-id', '0'],
+                               str(PRESET), '--out', str(out)],
                               env=ros_env, cwd=str(ROOT), capture_output=True, text=True,
                               timeout=60)
         lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]

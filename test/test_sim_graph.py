@@ -232,7 +232,15 @@ def test_two_agents_in_one_domain_without_crosstalk(tmp_path):
     for ns, p in procs.items():
         assert p.returncode == 0, results[ns][1][-3000:]
         bag = _read_bag(tmp_path / ns / 'bag')
-        assert all(topic.startswith(f'/{ns}/') for topic in bag), sorted(bag)
+        # Every topic inside the agent's namespace, except /diagnostics, which is global by
+        # ROS convention: both agents' nodes report there, each status named by its node's
+        # fully qualified name.
+        assert all(topic.startswith(f'/{ns}/') for topic in bag if topic != '/diagnostics'), \
+            sorted(bag)
+        if '/diagnostics' in bag:
+            names = {s.name.split(':')[0] for _, m in bag['/diagnostics'] for s in m.status}
+            assert names <= {f'/{a}/{n}' for a in starts
+                             for n in ('plant', 'field', 'estimator', 'guidance', 'recorder')}
         assert {f'/{ns}/odom', f'/{ns}/cmd_vel', f'/{ns}/clock', f'/{ns}/estimate'} <= set(bag)
         first = bag[f'/{ns}/odom'][0][1].pose.pose.position
         assert (first.x, first.y) == pytest.approx(starts[ns])

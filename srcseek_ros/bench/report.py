@@ -213,7 +213,10 @@ def _part3(res: dict) -> List[str]:
                 'simulated clock, which advances in /clock steps of 0.05 s sim, so latencies '
                 'are resolved to 50 ms / RTF of wall time (0 = within one clock step). CPU % '
                 '= CPU seconds of the node process (start-up included) over the wall time of '
-                'its run.', '']
+                'its run.', '',
+            'Long runs: `python -m srcseek_ros soak` runs the graph for a simulated hour and '
+            'reports memory growth per node, dropped messages and convergence; its measured '
+            'results and command are in [SOAK.md](SOAK.md).', '']
     return out
 
 
