@@ -15,6 +15,8 @@ import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -215,3 +217,39 @@ class DiagnosticsWatch:
             return int(self.get(who, key, 0))
         except ValueError:
             return 0
+
+
+def stream_mcap_messages(path) -> List[tuple]:
+    """``(topic, data)`` of an .mcap read front to back, as far as it goes (unfinished too)."""
+    got = []
+    with open(path, 'rb') as f:
+        try:
+            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                got.append((channel.topic, message.data))
+        except EndOfFile:
+            pass
+    return got
+
+
+def start_sim_past(ex, node, argv: Sequence[str], env: Dict[str, str], seconds: float,
+                   timeout: float = 120.0) -> subprocess.Popen:
+    """Start ``sim`` (own process group) and spin until its /clock passes ``seconds``."""
+    from rosgraph_msgs.msg import Clock
+    from srcseek_ros.nodes import qos, topics
+    clocks = []
+    node.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK)
+    proc = subprocess.Popen(list(argv), env=env, cwd=str(ROOT), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, process_group=0)
+    try:
+        def past() -> bool:
+            c = clocks[-1].clock if clocks else None
+            return c is not None and c.sec + c.nanosec * 1e-9 > seconds
+
+        ok = spin_until(ex, past, timeout, proc)
+    except BaseException:
+        kill_group(proc)
+        raise
+    if not ok:
+        kill_group(proc)
+        raise AssertionError(f'sim clock did not pass {seconds} s within {timeout} s')
+    return proc

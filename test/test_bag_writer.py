@@ -7,10 +7,10 @@ import subprocess
 import sys
 import textwrap
 
-from mcap.exceptions import EndOfFile
-from mcap.reader import make_reader, NonSeekingReader
+from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 import pytest
+from ros_harness import stream_mcap_messages
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
@@ -233,18 +233,6 @@ _CRASH = textwrap.dedent("""
 """)
 
 
-def _stream_messages(path: Path):
-    """Messages of an unfinished .mcap, read up to its end as a streaming reader does."""
-    got = []
-    with open(path, 'rb') as f:
-        try:
-            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-                got.append((channel.topic, message.data))
-        except EndOfFile:
-            pass
-    return got
-
-
 @pytest.mark.parametrize('chunk_size, mode', [(10 ** 9, 'flush'), (200, 'auto')])
 def test_sigkill_leaves_metadata_matching_the_completed_chunks(tmp_path, chunk_size, mode):
     """After SIGKILL the directory lists exactly the messages in completed chunks."""
@@ -256,7 +244,7 @@ def test_sigkill_leaves_metadata_matching_the_completed_chunks(tmp_path, chunk_s
     info = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in info['topics_with_message_count']}
-    got = _stream_messages(out / 'killed_0.mcap')
+    got = stream_mcap_messages(out / 'killed_0.mcap')
     assert counts == {'/a': sum(1 for t, _ in got if t == '/a'),
                       '/b': sum(1 for t, _ in got if t == '/b')}
     assert info['message_count'] == len(got)

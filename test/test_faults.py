@@ -10,7 +10,6 @@ import math
 import os
 from pathlib import Path
 import signal
-import subprocess
 import sys
 import time
 
@@ -19,7 +18,8 @@ from nav_msgs.msg import Odometry
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from ros_harness import (child_by_executable, DiagnosticsWatch, driver,  # noqa: F401
-                         kill_group, node_process, ROOT, spin_until, stop_process)
+                         kill_group, node_process, ROOT, spin_until, start_sim_past,
+                         stop_process)
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Temperature
@@ -287,16 +287,11 @@ def test_node_death_during_sim_stops_the_graph_and_keeps_the_bag(tmp_path, ros_e
                                                                 in_process_ros, driver):  # noqa
     """SIGKILL the field of a running sim: named, rest stopped in order, bag final, exit 1."""
     node, ex = driver
-    clocks = []
-    node.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK)
     out = tmp_path / 'run'
     argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET), '--rtf', '5',
             '--duration', '300', '--out', str(out), '--domain-id', str(in_process_ros)]
-    proc = subprocess.Popen(argv, env=ros_env, cwd=str(ROOT), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, process_group=0)
+    proc = start_sim_past(ex, node, argv, ros_env, 5.0)
     try:
-        assert spin_until(ex, lambda: clocks and ns_from_stamp(clocks[-1].clock)
-                          > ns_from_sec(5.0), 120.0, proc)
         field_pid = child_by_executable(proc.pid, 'field')
         assert field_pid is not None
         os.kill(field_pid, signal.SIGKILL)

@@ -13,23 +13,19 @@ import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
-from mcap.exceptions import EndOfFile
-from mcap.reader import NonSeekingReader
 from nav_msgs.msg import Odometry
 import pytest
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from ros_harness import (driver, kill_group, process, ROOT, spin_until,  # noqa: F401
-                         stop_process)
+                         start_sim_past, stop_process, stream_mcap_messages)
 from rosbags.highlevel import AnyReader
-from rosgraph_msgs.msg import Clock
 import yaml
 
 from srcseek_ros.core.unicycle import Pose2D
-from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._conversions import (ns_from_sec, ns_from_stamp, odometry_msg,
-                                            stamp_from_ns)
+from srcseek_ros.nodes import topics
+from srcseek_ros.nodes._conversions import ns_from_sec, odometry_msg, stamp_from_ns
 
 pytestmark = pytest.mark.ros
 PRESET = ROOT / 'config' / 'paper_stationary.yaml'
@@ -60,16 +56,11 @@ def test_signal_to_sim_leaves_a_complete_bag(sig, driver, ros_env, in_process_ro
                                              tmp_path):
     """SIGINT or SIGTERM to sim: exit 130, every child clean, bag == recorder's counts."""
     node, ex = driver
-    clocks = []
-    node.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK)
     out = tmp_path / 'run'
     argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET), '--rtf', '5',
             '--duration', '300', '--out', str(out), '--domain-id', str(in_process_ros)]
-    proc = subprocess.Popen(argv, env=ros_env, cwd=str(ROOT), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, process_group=0)
+    proc = start_sim_past(ex, node, argv, ros_env, 5.0)
     try:
-        assert spin_until(ex, lambda: clocks and ns_from_stamp(clocks[-1].clock)
-                          > ns_from_sec(5.0), 120.0, proc)
         proc.send_signal(sig)
         _, stderr = proc.communicate(timeout=120)
     finally:
@@ -86,17 +77,6 @@ def test_signal_to_sim_leaves_a_complete_bag(sig, driver, ros_env, in_process_ro
     received = _recorder_log_counts((out / 'logs' / 'recorder.log').read_text())
     assert received and received == counts, (received, counts)
     assert counts['/odom'] > 50 and counts['/cmd_vel'] > 10
-
-
-def _mcap_messages(path):
-    got = []
-    with open(path, 'rb') as f:
-        try:
-            for _, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-                got.append((channel.topic, message.data))
-        except EndOfFile:
-            pass
-    return got
 
 
 def test_sigkill_recorder_loses_at_most_one_chunk(driver, ros_env, tmp_path):  # noqa: F811
@@ -143,7 +123,7 @@ def test_sigkill_recorder_loses_at_most_one_chunk(driver, ros_env, tmp_path):  #
         assert rec.returncode == -signal.SIGKILL
     files = list(bag.glob('*.mcap'))
     assert len(files) == 1
-    got = _mcap_messages(files[0])
+    got = stream_mcap_messages(files[0])
     size = len(got[0][1]) if got else 0
     assert got and all(t == '/odom' for t, _ in got)
     lost = sent - len(got)
