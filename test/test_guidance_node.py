@@ -24,8 +24,9 @@ from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import StartupError
-from srcseek_ros.nodes.guidance import (CommandHistory, GuidanceNode, quaternion_from_yaw,
-                                        stamp_from_seconds, yaw_from_quaternion)
+from srcseek_ros.nodes._conversions import stamp_from_sec as stamp_from_seconds
+from srcseek_ros.nodes._conversions import yaw_to_quaternion
+from srcseek_ros.nodes.guidance import CommandHistory, GuidanceNode, yaw_from_quaternion
 
 CLOCK_STEP = 0.05
 SPEED, TURN_RATE = 1.0, 2.0
@@ -36,7 +37,8 @@ ESTIMATE = (10.0, 5.0)
 def test_yaw_quaternion_round_trip_and_rejection():
     """Yaw survives the round trip; a zero or non-finite quaternion is refused."""
     for yaw in (-3.0, -1.0, 0.0, 0.5, 3.1):
-        assert yaw_from_quaternion(*quaternion_from_yaw(yaw)) == pytest.approx(yaw, abs=1e-12)
+        q = yaw_to_quaternion(yaw)
+        assert yaw_from_quaternion(q.x, q.y, q.z, q.w) == pytest.approx(yaw, abs=1e-12)
     assert yaw_from_quaternion(0.0, 0.0, 0.0, 0.0) is None
     assert yaw_from_quaternion(0.0, 0.0, math.nan, 1.0) is None
     assert yaw_from_quaternion(0.0, 0.0, 0.0, 1.05) == pytest.approx(0.0)
@@ -133,7 +135,10 @@ class Driver:
         pose = self.pose if pose is None else pose
         msg.pose.pose.position.x, msg.pose.pose.position.y = pose.x, pose.y
         q = msg.pose.pose.orientation
-        q.x, q.y, q.z, q.w = quaternion_from_yaw(pose.yaw) if quat is None else quat
+        if quat is None:
+            msg.pose.pose.orientation = yaw_to_quaternion(pose.yaw)
+        else:
+            q.x, q.y, q.z, q.w = quat
         self.odom_pub.publish(msg)
 
     def measurement(self, z=None):

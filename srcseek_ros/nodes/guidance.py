@@ -37,12 +37,11 @@ import math
 from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import (Point, PoseStamped, PoseWithCovarianceStamped, Twist,
+from geometry_msgs.msg import (Point, PoseStamped, PoseWithCovarianceStamped, Quaternion, Twist,
                                Vector3Stamped)
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -54,7 +53,8 @@ from srcseek_ros.core.scenario import field_from, guidance_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
-from srcseek_ros.nodes._conversions import Rejections
+from srcseek_ros.nodes._conversions import (quaternion_to_yaw, Rejections, sec_from_stamp,
+                                            stamp_from_sec, yaw_to_quaternion)
 
 WAITING = 'waiting'
 HOLDING = 'holding'
@@ -128,23 +128,7 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> Optional[floa
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or abs(n - 1.0) > _QUAT_TOLERANCE:
         return None
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def quaternion_from_yaw(yaw: float) -> Tuple[float, float, float, float]:
-    """Quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` about +z."""
-    return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
-
-
-def stamp_seconds(stamp) -> float:
-    """Convert a ``builtin_interfaces/Time`` to float seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def stamp_from_seconds(t: float):
-    """Convert float seconds to a ``builtin_interfaces/Time``."""
-    return Time(nanoseconds=int(round(t * 1e9))).to_msg()
+    return quaternion_to_yaw(Quaternion(x=x, y=y, z=z, w=w))
 
 
 class CommandHistory:
@@ -272,7 +256,7 @@ class GuidanceNode(Node):
             return
         if not self._stamp_ok(msg.header.stamp, 'rejected_odom', 'odom'):
             return
-        t = stamp_seconds(msg.header.stamp)
+        t = sec_from_stamp(msg.header.stamp)
         if t == 0.0:
             t = self._now()
         if t < self._pose_t:
@@ -450,15 +434,13 @@ class GuidanceNode(Node):
 
     def _publish_event(self, ev: SwitchEvent) -> None:
         self.counters['switches'] += 1
-        stamp = stamp_from_seconds(ev.time)
+        stamp = stamp_from_sec(ev.time)
         frame = self._frame()
         sp = PoseStamped()
         sp.header.stamp = stamp
         sp.header.frame_id = frame
         sp.pose.position.x, sp.pose.position.y = float(ev.position[0]), float(ev.position[1])
-        qx, qy, qz, qw = quaternion_from_yaw(math.atan2(ev.direction[1], ev.direction[0]))
-        o = sp.pose.orientation
-        o.x, o.y, o.z, o.w = qx, qy, qz, qw
+        sp.pose.orientation = yaw_to_quaternion(math.atan2(ev.direction[1], ev.direction[0]))
         self.switch_pub.publish(sp)
         d = Vector3Stamped()
         d.header = sp.header
