@@ -23,7 +23,8 @@ setup(
     ],
     # Pure-Python dependencies only: rclpy and the message packages come from
     # the ROS distribution (or the PyPI wheels in requirements-ros.txt).
-    install_requires=['setuptools', 'numpy', 'filterpy', 'mcap', 'mcap-ros2-support', 'PyYAML'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'filterpy', 'mcap', 'mcap-ros2-support',
+                      'PyYAML', 'matplotlib'],
     zip_safe=True,
     maintainer='srcseek_ros maintainers',
     maintainer_email='maintainers@srcseek.invalid',
