@@ -31,6 +31,7 @@
       process_noise: 0.01      # ours: q (m^2/s), Q = 1e-3 I per 0.1 s step (paper: unstated)
       max_step_m: 0.0          # ours: off
       gate_sigma: 0.0          # ours: no innovation gate in the paper scenario
+      weak_signal_sigma: 0.0   # ours: off (skip samples below this many noise sd; 0 = off)
     guidance:
       strategy: joint          # paper: d_joint (the paper's proposal); est / info also
       lambda_mode: text        # ours: c / (tr(P) + c), the reading that matches the text;

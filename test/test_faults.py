@@ -13,7 +13,7 @@ import signal
 import sys
 import time
 
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist
 from nav_msgs.msg import Odometry
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -191,7 +191,6 @@ def test_starved_estimator_pairs_its_backlog_exactly(driver, ros_env, tmp_path):
     odom = node.create_publisher(Odometry, topics.ODOM, qos.STREAM)
     meas = node.create_publisher(Temperature, topics.MEASUREMENT, qos.STREAM)
     estimates = []
-    from geometry_msgs.msg import PoseWithCovarianceStamped
     node.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, estimates.append,
                              qos.STREAM)
     params = {'estimator.max_stamp_skew': 0.0, 'estimator.diagnostics_period': 0.2}

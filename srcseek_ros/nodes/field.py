@@ -50,7 +50,7 @@ class FieldNode(Node):
     """Simulated sensor: odom in, measurement and source/truth out."""
 
     def __init__(self):
-        """Build the core field and source motion and start the sampling timer."""
+        """Build the core field and source motion; sampling follows the odometry."""
         super().__init__(NODE_NAME)
         self._p = ValidatedParams(self, CORE_PARAMS, extra=PARAMS, on_change=self._on_change)
         p = self._p.values
