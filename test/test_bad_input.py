@@ -8,6 +8,7 @@ effect at the next switching point); bad messages are rejected, counted and repo
 """
 
 import math
+import time
 
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist
 from nav_msgs.msg import Odometry
@@ -264,11 +265,21 @@ def test_plant_and_field_report_bad_input_on_diagnostics(driver, ros_env, tmp_pa
         bad.header.stamp = stamp_from_ns(ns_from_sec(1e6))
         pub = node.create_publisher(Odometry, topics.ODOM, qos.STREAM)
         assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, 20.0, field_p)
-        pub.publish(bad)
-        assert spin_until(ex, lambda: diag.count('plant', 'non_finite') >= 1
-                          and diag.count('plant', 'clipped') >= 1
-                          and diag.count('field', 'bad_odometry') >= 1, 20.0, plant_p), \
-            diag.latest['plant']
+        # One sample right after matching can miss a best-effort subscriber (the field's
+        # SENSOR_IN), so both bad inputs are repeated until they are counted.
+        last = [0.0]
+
+        def counted() -> bool:
+            if time.monotonic() - last[0] > 0.2:
+                pub.publish(bad)
+                cmd.publish(twist_msg(1e9, -1e9))
+                last[0] = time.monotonic()
+            return (diag.count('plant', 'non_finite') >= 1
+                    and diag.count('plant', 'clipped') >= 1
+                    and diag.count('field', 'bad_odometry') >= 1)
+
+        assert spin_until(ex, counted, 20.0, plant_p), \
+            (diag.latest['plant'], diag.latest.get('field'))
         mine = [o for o in odoms if o.header.stamp.sec < 10 ** 5]
         assert mine and all(math.isfinite(o.pose.pose.position.x) for o in mine)
         assert plant_p.poll() is None and field_p.poll() is None
