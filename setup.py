@@ -31,7 +31,8 @@ setup(
     description='Switched-turn source seeking: EKF, Fisher information, ROS 2 nodes, MCAP tools.',
     license='Apache-2.0',
     extras_require={
-        'test': ['pytest', 'hypothesis', 'rosbags', 'flake8', 'pydocstyle'],
+        'test': ['pytest', 'pytest-rerunfailures', 'hypothesis', 'rosbags', 'flake8',
+                 'pydocstyle'],
     },
     entry_points={
         'console_scripts': [

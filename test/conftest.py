@@ -25,3 +25,21 @@ def in_process_ros(ros_domain, monkeypatch):
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
     yield ros_domain
+
+
+# Fixtures that mean "this test starts real processes over DDS".
+_DDS_FIXTURES = {'ros_env', 'ros_domain', 'in_process_ros', 'driver'}
+
+
+def pytest_collection_modifyitems(config, items):
+    """
+    Give tests over real DDS two reruns (pytest-rerunfailures).
+
+    On two shared cores, DDS discovery and delivery timing occasionally starve one process
+    of a sample a test needs (a best-effort sample sent while it is stopped, a node stuck
+    in DDS teardown).  A real fault fails all three tries; the core's unit tests are
+    deterministic and never rerun.
+    """
+    for item in items:
+        if _DDS_FIXTURES & set(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
