@@ -231,7 +231,7 @@ def test_estimator_restart_mid_run(driver, ros_env, tmp_path):  # noqa: F811
     node, ex = driver
     states, cmds, clocks = [], [], []
     node.create_subscription(String, topics.STATE, lambda m: states.append(m.data),
-                             qos.LATCHED)
+                             qos.STATE)
     node.create_subscription(Twist, topics.CMD_VEL, cmds.append, qos.COMMAND)
     node.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK)
     base = yaml.safe_load(PRESET.read_text())['/**']['ros__parameters']

@@ -112,7 +112,7 @@ class Driver:
         self.markers = None
         n.create_subscription(Twist, topics.CMD_VEL, self.cmds.append, qos.COMMAND)
         n.create_subscription(String, topics.STATE, lambda m: self.states.append(m.data),
-                              qos.LATCHED)
+                              qos.STATE)
         n.create_subscription(PoseStamped, topics.SWITCH_POINT, self.switches.append,
                               qos.STREAM)
         n.create_subscription(Vector3Stamped, topics.DIRECTION, self.dirs.append, qos.STREAM)
@@ -232,6 +232,11 @@ def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context):
         assert _spin_until(ex, lambda: len(d.lams) == len(d.switches) == len(d.dirs)
                            == g.counters['switches'])
         assert d.states[:3] == ['waiting', 'initial_loop', 'seeking']
+        # a subscriber that matches late still receives the start-up transitions, in order
+        late = []
+        d.node.create_subscription(String, topics.STATE, lambda m: late.append(m.data),
+                                   qos.STATE)
+        assert _spin_until(ex, lambda: late == d.states)
         assert all(abs(c.linear.x) <= MAX_SPEED + 1e-9 and abs(c.angular.z) <= MAX_TURN + 1e-9
                    for c in d.cmds)
         assert all(c.linear.x == pytest.approx(SPEED) for c in d.cmds)

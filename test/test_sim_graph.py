@@ -140,7 +140,8 @@ def test_cmd_vel_within_limits_and_zero_after_shutdown(graph_run):
 
 
 def _rate(entries):
-    times = [t for t, _ in entries]
+    """Messages per sim second once time runs (the start pose is repeated at time 0)."""
+    times = [t for t, _ in entries if t > 0.0]
     return (len(times) - 1) / (times[-1] - times[0])
 
 

@@ -69,7 +69,7 @@ class Monitor(Node):
         self.truth = None
         self.switches = 0
         self.first_time: Optional[float] = None
-        self.create_subscription(String, topics.STATE, self._on_state, qos.LATCHED)
+        self.create_subscription(String, topics.STATE, self._on_state, qos.STATE)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self._on_estimate,
                                  qos.STREAM)
         self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)

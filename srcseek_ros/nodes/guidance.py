@@ -206,7 +206,7 @@ class GuidanceNode(Node):
         self.switch_pub = self.create_publisher(PoseStamped, topics.SWITCH_POINT, qos.STREAM)
         self.direction_pub = self.create_publisher(Vector3Stamped, topics.DIRECTION, qos.STREAM)
         self.lambda_pub = self.create_publisher(Float64, topics.LAMBDA, qos.STREAM)
-        self.state_pub = self.create_publisher(String, topics.STATE, qos.LATCHED)
+        self.state_pub = self.create_publisher(String, topics.STATE, qos.STATE)
         self.marker_pub = self.create_publisher(MarkerArray, topics.GUIDANCE_MARKERS,
                                                 qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)

@@ -19,7 +19,15 @@ COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
-# State that late joiners need (guidance state, markers): latched.
+# The guidance state: latched, and the last STATE_HISTORY transitions are kept, so a
+# subscriber that matches late (discovery on a busy host takes a while) still receives the
+# whole start-up sequence in order; a keep-last-1 reader of it sees just the current state.
+STATE_HISTORY = 20
+STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STATE_HISTORY,
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# Values that late joiners need (markers): latched.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
