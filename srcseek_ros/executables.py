@@ -18,6 +18,7 @@ EXECUTABLES = {
     'field': 'srcseek_ros.nodes.field',
     'plant': 'srcseek_ros.nodes.plant',
     'recorder': 'srcseek_ros.nodes.recorder',
+    'recover': 'srcseek_ros.recover',
     'reestimate': 'srcseek_ros.reestimate',
     'replay': 'srcseek_ros.replay',
     'analyze': 'srcseek_ros.analyze',

@@ -347,3 +347,40 @@ def test_recorder_reports_counts_on_diagnostics(ros_env, ros_node, recorders, tm
     assert values['no_publisher'] == '/never/published'
     assert seen[-1].level == DiagnosticStatus.OK
     assert rec.stop(signal.SIGINT) == 0, rec.log()
+
+
+def test_killed_recorder_bag_is_recovered_for_standard_readers(ros_env, ros_node, recorders,
+                                                               tmp_path):
+    """SIGKILL mid-run: the committed messages survive, and ``recover`` makes rosbags open them."""
+    out = tmp_path / 'killed'
+    rec = _Recorder(ros_env, tmp_path, '-p', f'recorder.output:={out}',
+                    '-p', f'recorder.topics:={[topics.LAMBDA]!r}',
+                    '-p', 'recorder.flush_period:=0.2', '-p', 'recorder.diagnostics_period:=0.0')
+    recorders.append(rec)
+    pub = ros_node.create_publisher(Float64, topics.LAMBDA, DEEP)
+    _wait_for(lambda: is_recording(ros_node, ['/guidance/lambda'])
+              and pub.get_subscription_count() >= 1, 'the recorder')
+    _publish_acked(pub, [Float64(data=float(i)) for i in range(25)])
+
+    def committed() -> int:
+        try:
+            info = yaml.safe_load((out / 'metadata.yaml').read_text())
+        except (OSError, yaml.YAMLError):
+            return 0
+        return info['rosbag2_bagfile_information']['message_count']
+
+    _wait_for(lambda: committed() == 25, 'the recorder to commit the messages')
+    rec.proc.kill()
+    rec.proc.wait(timeout=10)
+    with pytest.raises(Exception):  # noqa: B017 - no summary or footer: rosbags refuses it
+        _messages(out)
+
+    fixed = tmp_path / 'fixed'
+    proc = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'recover', str(out),
+                           '--out', str(fixed)], env=ros_env, cwd=str(REPO),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert yaml.safe_load(proc.stdout)['topics'] == {'/guidance/lambda': 25}
+    assert [m.data for _, m in _messages(fixed)['/guidance/lambda']] == [
+        float(i) for i in range(25)]
+    assert [q.reliability.name for q in _topics(fixed)['/guidance/lambda'][2]] == ['RELIABLE']

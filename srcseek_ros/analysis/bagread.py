@@ -57,22 +57,32 @@ class MissingTopicError(BagReadError):
 
 @dataclass(frozen=True)
 class TopicInfo:
-    """One recorded topic: type, message count and offered QoS profiles (plain dicts)."""
+    """
+    One recorded topic: type, message count and offered QoS profiles (plain dicts).
+
+    ``definition`` and ``type_hash`` are the schema text and ``topic_type_hash`` stored in
+    the MCAP file (empty where it has none), so a bag can be rewritten without knowing the
+    type.
+    """
 
     name: str
     type_name: str
     count: int
     encoding: str
     qos: Tuple[dict, ...] = ()
+    definition: str = ''
+    type_hash: str = ''
 
 
 @dataclass(frozen=True)
 class RawMessage:
-    """One serialized message as recorded."""
+    """One serialized message as recorded (``publish_time_ns`` 0 where none was stored)."""
 
     topic: str
     log_time_ns: int
     data: bytes
+    publish_time_ns: int = 0
+    sequence: int = 0
 
 
 @dataclass
@@ -157,8 +167,19 @@ def parse_qos(value) -> Tuple[dict, ...]:
     return tuple(v for v in value if isinstance(v, dict))
 
 
+@dataclass(frozen=True)
+class _ChannelInfo:
+    """What the first channel of a topic says about it."""
+
+    type_name: str
+    encoding: str
+    qos_text: str
+    definition: str
+    type_hash: str
+
+
 def _read_file(path: Path, wanted: Optional[set], allow_truncated: bool, bag: Bag,
-               channels_out: Dict[str, Tuple[str, str, str]]) -> None:
+               channels_out: Dict[str, _ChannelInfo]) -> None:
     """Append the messages of one MCAP file to ``bag`` (topics in ``wanted``, or all)."""
     schemas: Dict[int, Schema] = {}
     channels: Dict[int, Channel] = {}
@@ -187,7 +208,8 @@ def _read_file(path: Path, wanted: Optional[set], allow_truncated: bool, bag: Ba
                                              f'{record.channel_id}')
                     if wanted is None or ch.topic in wanted:
                         bag.messages.append(RawMessage(ch.topic, record.log_time,
-                                                       bytes(record.data)))
+                                                       bytes(record.data),
+                                                       record.publish_time, record.sequence))
                 elif isinstance(record, Footer):
                     footer = True
         except InvalidMagic:
@@ -220,14 +242,23 @@ def _read_file(path: Path, wanted: Optional[set], allow_truncated: bool, bag: Ba
 
 
 def _add_channel(ch: Channel, schemas: Dict[int, Schema], factory: DecoderFactory, bag: Bag,
-                 seen: Dict[str, Tuple[str, str, str]], wanted: Optional[set]) -> None:
+                 seen: Dict[str, _ChannelInfo], wanted: Optional[set]) -> None:
     schema = schemas.get(ch.schema_id)
     type_name = schema.name if schema is not None else ''
-    key = (type_name, ch.message_encoding, ch.metadata.get('offered_qos_profiles', ''))
-    if ch.topic in seen and seen[ch.topic][0] != type_name:
+    if ch.topic in seen and seen[ch.topic].type_name != type_name:
         raise BagFormatError(f'{bag.path}: topic {ch.topic} recorded with two types, '
-                             f'{seen[ch.topic][0]} and {type_name}')
-    seen.setdefault(ch.topic, key)
+                             f'{seen[ch.topic].type_name} and {type_name}')
+    if ch.topic not in seen:
+        definition = ''
+        if schema is not None:
+            try:
+                definition = bytes(schema.data).decode('utf-8')
+            except UnicodeDecodeError:
+                raise BagFormatError(f'{bag.path}: schema {type_name} of {ch.topic} is not '
+                                     'UTF-8 text') from None
+        seen[ch.topic] = _ChannelInfo(type_name, ch.message_encoding,
+                                      ch.metadata.get('offered_qos_profiles', ''), definition,
+                                      ch.metadata.get('topic_type_hash', ''))
     if wanted is not None and ch.topic not in wanted:
         return
     if ch.topic not in bag._decoders and schema is not None:
@@ -246,7 +277,7 @@ def read_bag(path, topics: Optional[Iterable[str]] = None,
     root, files, meta = bag_files(path)
     wanted = None if topics is None else set(topics)
     bag = Bag(root, files, {}, [])
-    seen: Dict[str, Tuple[str, str, str]] = {}
+    seen: Dict[str, _ChannelInfo] = {}
     for f in files:
         _read_file(f, wanted, allow_truncated, bag, seen)
     bag.messages.sort(key=lambda m: m.log_time_ns)  # stable: file order breaks ties
@@ -254,9 +285,10 @@ def read_bag(path, topics: Optional[Iterable[str]] = None,
     for m in bag.messages:
         counts[m.topic] = counts.get(m.topic, 0) + 1
     meta_qos = _metadata_qos(meta)
-    for name, (type_name, encoding, qos_text) in seen.items():
-        qos = meta_qos.get(name) or parse_qos(qos_text)
-        bag.topics[name] = TopicInfo(name, type_name, counts.get(name, 0), encoding, qos)
+    for name, info in seen.items():
+        qos = meta_qos.get(name) or parse_qos(info.qos_text)
+        bag.topics[name] = TopicInfo(name, info.type_name, counts.get(name, 0), info.encoding,
+                                     qos, info.definition, info.type_hash)
     if not bag.messages:
         what = 'no messages' if wanted is None else \
             'no messages on the topics asked for (' + ', '.join(sorted(wanted)) + ')'

@@ -84,11 +84,45 @@ class OfferedQos:
             'avoid_ros_namespace_conventions': bool(self.avoid_ros_namespace_conventions),
         }
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, object]) -> 'OfferedQos':
+        """Read a profile in metadata.yaml form (the inverse of :meth:`as_dict`)."""
+        default = cls()
+
+        def text(key: str) -> str:
+            value = d.get(key, getattr(default, key))
+            return str(value).lower() if value is not None else getattr(default, key)
+
+        depth = d.get('depth', 0)
+        return cls(reliability=text('reliability'), durability=text('durability'),
+                   history=text('history'),
+                   depth=int(depth) if isinstance(depth, (int, float)) else 0,
+                   deadline_ns=_duration_ns(d.get('deadline')),
+                   lifespan_ns=_duration_ns(d.get('lifespan')),
+                   liveliness=text('liveliness'),
+                   liveliness_lease_duration_ns=_duration_ns(
+                       d.get('liveliness_lease_duration')),
+                   avoid_ros_namespace_conventions=bool(
+                       d.get('avoid_ros_namespace_conventions', False)))
+
 
 def _duration(ns: Optional[int]) -> Dict[str, int]:
     if ns is None or ns >= 2 ** 63 - 1 or ns < 0:
         return dict(_INFINITE)
     return {'sec': int(ns // 1_000_000_000), 'nsec': int(ns % 1_000_000_000)}
+
+
+def _duration_ns(value) -> Optional[int]:
+    """``{sec, nsec}`` -> ns; infinite, absent or malformed -> None."""
+    if not isinstance(value, Mapping):
+        return None
+    try:
+        sec, nsec = int(value.get('sec', 0)), int(value.get('nsec', 0))
+    except (TypeError, ValueError):
+        return None
+    if {'sec': sec, 'nsec': nsec} == _INFINITE or sec < 0 or nsec < 0:
+        return None
+    return sec * 1_000_000_000 + nsec
 
 
 def qos_yaml(profiles: Sequence[OfferedQos]) -> str:
@@ -202,8 +236,14 @@ class BagWriter:
     def add_topic(self, name: str, type_name: str,
                   offered_qos: Sequence[OfferedQos] = (),
                   serialization_format: str = 'cdr',
-                  type_description_hash: Optional[str] = None) -> None:
-        """Register a topic; its definition is looked up now (UnknownTypeError if none)."""
+                  type_description_hash: Optional[str] = None,
+                  definition: Optional[str] = None) -> None:
+        """
+        Register a topic; its definition is looked up now (UnknownTypeError if none).
+
+        ``definition`` (the complete ``ros2msg`` text, as an MCAP schema holds it) is used
+        as given instead, for copying a bag whose types this machine does not have.
+        """
         with self._lock:
             self._check_open()
             if not isinstance(name, str) or not name.startswith('/') or len(name) < 2:
@@ -213,7 +253,8 @@ class BagWriter:
                                'is not supported (only cdr)')
             try:
                 canonical = normalize_type_name(type_name)
-                definition = full_definition(canonical)
+                if definition is None:
+                    definition = full_definition(canonical)
             except DefinitionNotFoundError as e:
                 raise UnknownTypeError(f'topic {name}: {e}') from None
             if name in self._topics:
