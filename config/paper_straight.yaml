@@ -22,6 +22,8 @@
       turn_rate: 0.6           # paper: omega (rad/s), loop radius 1 m
       initial_turn: 1          # ours: initial loop turns left (paper: unstated)
     ekf:
+      filter: extended         # paper: EKF; unscented = UKF (docs/BENCHMARKS.md, section 4)
+      ukf_alpha: 1.0           # ours: UKF sigma-point spread (unscented only)
       model: random_walk       # paper: 2-D source-position state
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I

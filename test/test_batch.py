@@ -84,6 +84,14 @@ def test_default_configuration_tracks_moving_sources(path):
     assert s['success_rate'] >= 0.9
 
 
+@pytest.mark.parametrize('path', [STATIONARY, CIRCULAR])
+def test_unscented_filter_closes_the_loop_as_well(path):
+    """ekf.filter: unscented is a drop-in estimator: same success on the recommended set-up."""
+    s = batch(path, seeds=list(range(10)), **{'ekf.filter': 'unscented'})['summary']
+    assert s['success_rate'] >= 0.9
+    assert s['terminal_error_m']['median'] < 1.0
+
+
 def test_literal_reading_is_measurably_worse_on_moving_sources():
     literal = batch(CIRCULAR, **{'guidance.switching': 'literal'})['summary']
     assert literal['success_rate'] < 0.9

@@ -1,5 +1,10 @@
-"""The source EKF: convergence, covariance hygiene, gating, and the weak-field case."""
+"""
+The source filter, EKF and UKF: convergence, covariance hygiene, gating, weak fields.
 
+Every behaviour test runs on both filters (``ekf.filter``).
+"""
+
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -12,6 +17,7 @@ from srcseek_ros.core.source_motion import SourceMotion
 FIELD = GaussianField(12.0, 14.0, 0.01)
 PAPER_PRIOR = EkfConfig(initial_estimate=(15.0, 15.0), initial_variance=30.0,
                         process_noise=0.01)
+FILTERS = pytest.mark.parametrize('kind', ['extended', 'unscented'])
 
 
 def circle_path(k: int, centre=(10.0, 10.0), radius=8.0, rate=0.05):
@@ -29,16 +35,19 @@ def run_filter(ekf, source, steps, rng, path=circle_path, dt=0.1):
     return ekf
 
 
-def test_converges_on_stationary_source_from_paper_prior():
+@FILTERS
+def test_converges_on_stationary_source_from_paper_prior(kind):
     rng = np.random.default_rng(1)
-    ekf = run_filter(SourceEstimator(FIELD, PAPER_PRIOR), (23.0, 23.0), 3000, rng)
+    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
+    run_filter(ekf, (23.0, 23.0), 3000, rng)
     assert np.linalg.norm(ekf.position - [23.0, 23.0]) < 0.5
     assert ekf.trace_position_covariance() < 1.0
 
 
-def test_covariance_stays_symmetric_positive_definite():
+@FILTERS
+def test_covariance_stays_symmetric_positive_definite(kind):
     rng = np.random.default_rng(2)
-    ekf = SourceEstimator(FIELD, PAPER_PRIOR)
+    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
     for k in range(500):
         if k:
             ekf.predict(0.1)
@@ -48,19 +57,22 @@ def test_covariance_stays_symmetric_positive_definite():
         assert np.all(np.linalg.eigvalsh(p) > 0.0)
 
 
-def test_random_walk_predict_adds_q_dt():
-    ekf = SourceEstimator(FIELD, PAPER_PRIOR)
+@FILTERS
+def test_random_walk_predict_adds_q_dt(kind):
+    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
     before = ekf.position_covariance
     ekf.predict(0.5)
     np.testing.assert_allclose(ekf.position_covariance - before, np.eye(2) * 0.01 * 0.5)
     np.testing.assert_allclose(ekf.position, [15.0, 15.0])
 
 
-def test_constant_velocity_model_follows_moving_source():
+@FILTERS
+def test_constant_velocity_model_follows_moving_source(kind):
     rng = np.random.default_rng(3)
     source = SourceMotion('straight', (10.0, 10.0), 0.1, 0.0, 0.0)
     cfg = EkfConfig(model='constant_velocity', initial_estimate=(10.0, 10.0),
-                    initial_variance=1.0, initial_velocity_variance=0.04, process_noise=1e-4)
+                    initial_variance=1.0, initial_velocity_variance=0.04, process_noise=1e-4,
+                    filter_type=kind)
     ekf = SourceEstimator(FIELD, cfg)
     dt = 0.1
     for k in range(3000):
@@ -73,7 +85,8 @@ def test_constant_velocity_model_follows_moving_source():
     np.testing.assert_allclose(ekf.velocity, [0.1, 0.0], atol=0.03)
 
 
-def test_estimate_does_not_run_away_where_the_field_is_too_weak():
+@FILTERS
+def test_estimate_does_not_run_away_where_the_field_is_too_weak(kind):
     # Agent, prior and source so far apart that h is far below the noise: the
     # measurements carry no usable information.  The plain EKF wanders (noise times a
     # tiny gain); the weak-signal guard does not fuse such samples at all.
@@ -83,7 +96,7 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak():
     drift = {}
     for weak in (0.0, 5.0):
         cfg = EkfConfig(initial_estimate=(60.0, 0.0), initial_variance=30.0,
-                        process_noise=0.0, weak_signal_sigma=weak)
+                        process_noise=0.0, weak_signal_sigma=weak, filter_type=kind)
         ekf = run_filter(SourceEstimator(FIELD, cfg), (-80.0, 0.0), 6000,
                          np.random.default_rng(4), path=hover)
         drift[weak] = float(np.linalg.norm(ekf.position - [60.0, 0.0]))
@@ -95,15 +108,16 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak():
     # ... while the same filter does move when the field informs it.
     informed = SourceEstimator(FIELD, EkfConfig(initial_estimate=(8.0, 0.0),
                                                 initial_variance=30.0, process_noise=0.0,
-                                                weak_signal_sigma=3.0))
+                                                weak_signal_sigma=3.0, filter_type=kind))
     run_filter(informed, (3.0, 2.0), 600, rng,
                path=lambda k: circle_path(k, (0.0, 0.0), 2.0, 0.3))
     assert np.linalg.norm(informed.position - [3.0, 2.0]) < 0.5
 
 
-def test_innovation_gate_rejects_outliers_and_counts_them():
+@FILTERS
+def test_innovation_gate_rejects_outliers_and_counts_them(kind):
     ekf = SourceEstimator(FIELD, EkfConfig(initial_estimate=(23.0, 23.0), initial_variance=1.0,
-                                           gate_sigma=5.0))
+                                           gate_sigma=5.0, filter_type=kind))
     x = (20.0, 20.0)
     good = FIELD.value(x, (23.0, 23.0))
     result = ekf.update(good + 50.0, x)
@@ -112,10 +126,11 @@ def test_innovation_gate_rejects_outliers_and_counts_them():
     assert ekf.update(good + 0.05, x).accepted
 
 
-def test_known_noise_bias_is_removed():
+@FILTERS
+def test_known_noise_bias_is_removed(kind):
     rng = np.random.default_rng(5)
     biased = GaussianField(12.0, 14.0, 0.01, noise_bias=0.5)
-    ekf = SourceEstimator(biased, PAPER_PRIOR)
+    ekf = SourceEstimator(biased, replace(PAPER_PRIOR, filter_type=kind))
     for k in range(3000):
         x = circle_path(k)
         if k:
@@ -124,10 +139,11 @@ def test_known_noise_bias_is_removed():
     assert np.linalg.norm(ekf.position - [23.0, 23.0]) < 0.5
 
 
+@FILTERS
 @pytest.mark.parametrize('z,x', [(math.nan, (0.0, 0.0)), (math.inf, (0.0, 0.0)),
                                  (1.0, (math.nan, 0.0))])
-def test_non_finite_inputs_are_refused(z, x):
-    ekf = SourceEstimator(FIELD, PAPER_PRIOR)
+def test_non_finite_inputs_are_refused(kind, z, x):
+    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
     with pytest.raises(ValueError):
         ekf.update(z, x)
     np.testing.assert_allclose(ekf.position, [15.0, 15.0])
@@ -135,7 +151,51 @@ def test_non_finite_inputs_are_refused(z, x):
 
 @pytest.mark.parametrize('kwargs', [{'model': 'other'}, {'initial_variance': 0.0},
                                     {'process_noise': -1.0}, {'initial_estimate': (1.0,)},
-                                    {'gate_sigma': math.inf}])
+                                    {'gate_sigma': math.inf}, {'filter_type': 'particle'},
+                                    {'ukf_alpha': 0.0}, {'ukf_alpha': 1.5}])
 def test_config_rejects_bad_values(kwargs):
     with pytest.raises(ValueError):
         EkfConfig(**kwargs)
+
+
+def test_ukf_predicts_the_prior_mean_of_the_field_where_the_ekf_linearises():
+    """
+    The UKF's predicted measurement follows the field's curvature over the prior.
+
+    For s ~ N(m, p I) the mean of A exp(-|x - s|^2 / 2 sigma^2) is
+    A sigma^2 / (sigma^2 + p) exp(-|x - m|^2 / 2 (sigma^2 + p)); the EKF predicts h(x, m).
+    The sigma points put the UKF much closer; with a tiny prior both coincide.
+    """
+    x, m, p = (0.0, 0.0), (15.0, 15.0), 30.0
+    s2 = FIELD.sigma ** 2
+    d2 = m[0] ** 2 + m[1] ** 2
+    mean = FIELD.amplitude * s2 / (s2 + p) * math.exp(-d2 / (2.0 * (s2 + p)))
+    z = mean + 0.3
+    predicted = {}
+    for kind in ('extended', 'unscented'):
+        cfg = EkfConfig(initial_estimate=m, initial_variance=p, filter_type=kind)
+        predicted[kind] = z - SourceEstimator(FIELD, cfg).update(z, x).innovation
+    assert predicted['extended'] == pytest.approx(FIELD.value(x, m))
+    assert abs(predicted['unscented'] - mean) < 0.2 * abs(predicted['extended'] - mean)
+
+    tight = {}
+    for kind in ('extended', 'unscented'):
+        ekf = SourceEstimator(FIELD, EkfConfig(initial_estimate=m, initial_variance=1e-4,
+                                               filter_type=kind))
+        ekf.update(FIELD.value(x, m) + 0.05, x)
+        tight[kind] = (ekf.position, ekf.position_covariance)
+    np.testing.assert_allclose(tight['unscented'][0], tight['extended'][0], atol=1e-6)
+    np.testing.assert_allclose(tight['unscented'][1], tight['extended'][1], rtol=1e-3)
+
+
+def test_ukf_state_is_flat_and_accessors_agree():
+    """Position, velocity and covariances have the same shapes whichever filter runs."""
+    for model in ('random_walk', 'constant_velocity'):
+        shapes = set()
+        for kind in ('extended', 'unscented'):
+            ekf = SourceEstimator(FIELD, EkfConfig(model=model, filter_type=kind))
+            ekf.predict(0.1)
+            ekf.update(1.0, (3.0, 4.0))
+            assert ekf.position_xy() == tuple(ekf.position)
+            shapes.add((ekf.position.shape, ekf.velocity.shape, ekf.covariance.shape))
+        assert len(shapes) == 1

@@ -1,5 +1,13 @@
 """
-EKF on the source position, built on ``filterpy.kalman.ExtendedKalmanFilter``.
+Kalman filter on the source position, on ``filterpy.kalman``.
+
+Two filters, selected by ``filter``: ``extended`` (the paper's EKF,
+``filterpy.kalman.ExtendedKalmanFilter``: the field linearised at the estimate) and
+``unscented`` (``filterpy.kalman.UnscentedKalmanFilter`` with Van der Merwe's scaled sigma
+points: the field evaluated at 2n + 1 points of the prior, which follows the curvature of
+the Gaussian field that the linearisation misses far from the estimate).  Both are exact
+for the linear process models; the innovation gate, weak-signal skip and step clip act
+on either filter's predicted measurement and innovation variance.
 
 Two process models, selected by ``model``:
 
@@ -8,14 +16,17 @@ Two process models, selected by ``model``:
 - ``constant_velocity``: state ``[sx, sy, vx, vy]``, white-noise acceleration of
   spectral density ``q`` (m^2/s^3); follows a moving source without lag.
 
-filterpy's update is the Joseph form; the covariance is re-symmetrised after every step.
+filterpy's EKF update is the Joseph form; the covariance is re-symmetrised after every
+step.
 """
 
 from dataclasses import dataclass
 import math
 from typing import Optional
 
-from filterpy.kalman import ExtendedKalmanFilter
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, \
+    UnscentedKalmanFilter
+from filterpy.kalman import unscented_transform
 import filterpy.kalman.EKF as _filterpy_ekf
 import numpy as np
 import scipy.linalg
@@ -23,6 +34,10 @@ import scipy.linalg
 from srcseek_ros.core.field import GaussianField
 
 MODELS = ('random_walk', 'constant_velocity')
+FILTERS = ('extended', 'unscented')
+# Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
+# prior), kappa = 3 - n (fourth moments of a Gaussian matched along each axis).
+UKF_BETA = 2.0
 
 
 @dataclass(frozen=True)
@@ -37,10 +52,16 @@ class EkfConfig:
     max_step_m: float = 0.0
     gate_sigma: float = 0.0
     weak_signal_sigma: float = 0.0
+    filter_type: str = 'extended'
+    ukf_alpha: float = 1.0
 
     def __post_init__(self):
         if self.model not in MODELS:
             raise ValueError(f'ekf model must be one of {MODELS}, got {self.model!r}')
+        if self.filter_type not in FILTERS:
+            raise ValueError(f'ekf filter must be one of {FILTERS}, got {self.filter_type!r}')
+        if not (math.isfinite(self.ukf_alpha) and 0.0 < self.ukf_alpha <= 1.0):
+            raise ValueError(f'ekf ukf_alpha must be in (0, 1], got {self.ukf_alpha}')
         if not (len(self.initial_estimate) == 2
                 and all(math.isfinite(v) for v in self.initial_estimate)):
             raise ValueError(f'ekf initial_estimate must be two finite numbers, '
@@ -95,15 +116,28 @@ def _constant(_x, value):
     return value
 
 
+def _identity(x, _dt):
+    return x
+
+
 class SourceEstimator:
-    """EKF of the source position from scalar field measurements at known agent positions."""
+    """Kalman filter of the source position from scalar field samples at known positions."""
 
     def __init__(self, field: GaussianField, config: EkfConfig = EkfConfig()):
         self.field = field
         self.config = config
         n = 2 if config.model == 'random_walk' else 4
         self._n = n
-        self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
+        self._unscented = config.filter_type == 'unscented'
+        self._agent = (0.0, 0.0)  # where the measurement being fused was taken (UKF's h)
+        if self._unscented:
+            points = MerweScaledSigmaPoints(n, alpha=config.ukf_alpha, beta=UKF_BETA,
+                                            kappa=3.0 - n)
+            self._kf = UnscentedKalmanFilter(dim_x=n, dim_z=1, dt=0.1, hx=self._ukf_hx,
+                                             fx=_identity if n == 2 else self._cv_fx,
+                                             points=points)
+        else:
+            self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
         self._kf.R = np.array([[field.noise_variance]])
         self._r = field.noise_variance
         self._sigma2 = field.sigma ** 2
@@ -115,8 +149,8 @@ class SourceEstimator:
     def reset(self) -> None:
         """Return to the prior."""
         c = self.config
-        x = np.zeros((self._n, 1))
-        x[0, 0], x[1, 0] = c.initial_estimate
+        x = np.zeros(self._n) if self._unscented else np.zeros((self._n, 1))
+        x[0], x[1] = c.initial_estimate
         p = np.eye(self._n) * c.initial_variance
         if self._n == 4:
             p[2, 2] = p[3, 3] = c.initial_velocity_variance
@@ -130,11 +164,13 @@ class SourceEstimator:
     @property
     def position(self) -> np.ndarray:
         """Estimate of the source position, in metres."""
-        return self._kf.x[:2, 0].copy()
+        return self._kf.x[:2].reshape(-1).copy()
 
     def position_xy(self) -> tuple:
         """Return the estimated source position as a plain ``(x, y)`` tuple (cheap)."""
         x = self._kf.x
+        if self._unscented:
+            return (float(x[0]), float(x[1]))
         return (float(x[0, 0]), float(x[1, 0]))
 
     @property
@@ -142,7 +178,7 @@ class SourceEstimator:
         """Estimate of the source velocity, m/s; zero for the random-walk model."""
         if self._n == 2:
             return np.zeros(2)
-        return self._kf.x[2:, 0].copy()
+        return self._kf.x[2:].reshape(-1).copy()
 
     @property
     def position_covariance(self) -> np.ndarray:
@@ -187,11 +223,32 @@ class SourceEstimator:
         self._set_dt(dt)
         if self._n == 2:
             # F = I: filterpy's predict would compute I x and I P I^T + Q at ten times
-            # the cost of the one addition it amounts to.
+            # the cost of the one addition it amounts to (the unscented transform of the
+            # identity is exact, so the same holds for the UKF).
             self._kf.P = self._kf.P + self._kf.Q
         else:
-            self._kf.predict()
+            if self._unscented:
+                self._kf.predict(dt=dt)
+            else:
+                self._kf.predict()
             self._symmetrize()
+
+    def _ukf_hx(self, x) -> np.ndarray:
+        """Return the expected measurement of source state ``x`` at the agent position."""
+        return np.array([self.field.value(self._agent, (x[0], x[1])) + self._bias])
+
+    def _cv_fx(self, x, dt: float) -> np.ndarray:
+        """Constant-velocity motion of the source state over ``dt``."""
+        return np.array([x[0] + dt * x[2], x[1] + dt * x[3], x[2], x[3]])
+
+    def _predicted_unscented(self, ax: float, ay: float, r: float) -> tuple:
+        """Sigma points of the prior; return (predicted field value, innovation variance)."""
+        kf = self._kf
+        kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
+        d2 = (ax - kf.sigmas_f[:, 0]) ** 2 + (ay - kf.sigmas_f[:, 1]) ** 2
+        zs = (self.field.amplitude * np.exp(-d2 / (2.0 * self._sigma2)))[:, None]
+        mean, cov = unscented_transform(zs, kf.Wm, kf.Wc, np.array([[r]]))
+        return float(mean[0]), float(cov[0, 0])
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
@@ -202,22 +259,6 @@ class SourceEstimator:
         if not (math.isfinite(ax) and math.isfinite(ay)):
             raise ValueError(f'agent position must be finite, got {agent_xy!r}')
         kf = self._kf
-        p = kf.P
-        # H and h(x, s_hat) are computed once (from one field evaluation) and handed to
-        # filterpy's update, which would otherwise evaluate them again.
-        sx = kf.x[0, 0]
-        sy = kf.x[1, 0]
-        value = self.field.value((ax, ay), (sx, sy))
-        k = value / self._sigma2
-        h0 = k * (ax - sx)
-        h1 = k * (ay - sy)
-        h = np.zeros((1, self._n))
-        h[0, 0] = h0
-        h[0, 1] = h1
-        expected = value + self._bias
-        hx = np.array([[expected]])
-        innovation = z - expected
-        # H is zero outside the position block, so S needs only P[:2, :2].
         if variance is None:
             r = self._r
             r_matrix = None
@@ -226,7 +267,22 @@ class SourceEstimator:
                 raise ValueError(f'measurement variance must be finite and > 0, got {variance}')
             r = float(variance)
             r_matrix = np.array([[r]])
-        s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + r
+        if self._unscented:
+            value, s = self._predicted_unscented(ax, ay, r)
+        else:
+            # H and h(x, s_hat) are computed once (from one field evaluation) and handed
+            # to filterpy's update, which would otherwise evaluate them again.
+            p = kf.P
+            sx = kf.x[0, 0]
+            sy = kf.x[1, 0]
+            value = self.field.value((ax, ay), (sx, sy))
+            k = value / self._sigma2
+            h0 = k * (ax - sx)
+            h1 = k * (ay - sy)
+            # H is zero outside the position block, so S needs only P[:2, :2].
+            s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + r
+        expected = value + self._bias
+        innovation = z - expected
         nis = innovation * innovation / s
         weak = self.config.weak_signal_sigma
         if weak > 0.0:
@@ -242,12 +298,20 @@ class SourceEstimator:
             self.rejected += 1
             return UpdateResult(False, innovation, nis)
         prior = kf.x
-        kf.update(np.array([[z]]), _constant, _constant, R=r_matrix, args=(h,), hx_args=(hx,))
+        if self._unscented:
+            self._agent = (ax, ay)
+            kf.update(np.array([z]), R=r_matrix)
+        else:
+            h = np.zeros((1, self._n))
+            h[0, 0] = h0
+            h[0, 1] = h1
+            kf.update(np.array([[z]]), _constant, _constant, R=r_matrix, args=(h,),
+                      hx_args=(np.array([[expected]]),))
         clipped = False
         step = self.config.max_step_m
         if step > 0.0:
-            delta = kf.x - prior
-            norm = math.hypot(delta[0, 0], delta[1, 0])
+            delta = (kf.x - prior).reshape(-1)
+            norm = math.hypot(delta[0], delta[1])
             if norm > step:
                 kf.x = prior + delta * (step / norm)
                 clipped = True

@@ -139,6 +139,13 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('agent.initial_turn', 1, 'Initial loop turn sense: 1 = left (CCW), -1 = right.',
        choices=(1, -1)),
     # estimator
+    _p('ekf.filter', 'extended',
+       'Filter: extended (the EKF of the paper, field linearised at the estimate) or '
+       'unscented (UKF, sigma points; follows the curvature of the field).',
+       choices=('extended', 'unscented')),
+    _p('ekf.ukf_alpha', 1.0,
+       'UKF sigma-point spread alpha (beta = 2, kappa = 3 - n); unscented filter only.',
+       minimum=1e-3, maximum=1.0),
     _p('ekf.model', 'random_walk', 'EKF process model of the source.',
        choices=('random_walk', 'constant_velocity')),
     _p('ekf.initial_estimate', [15.0, 15.0], 'EKF initial source estimate (m).', length=2),

@@ -129,9 +129,10 @@ class EstimatorNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = None
         self._make_diag_timer()
+        cfg = self._ekf.config
         self.get_logger().info(
-            f'EKF {self._ekf.config.model} from {tuple(self._ekf.config.initial_estimate)}, '
-            f'P0={self._ekf.config.initial_variance} I; R from '
+            f'{cfg.filter_type} filter, {cfg.model} model, from '
+            f'{tuple(cfg.initial_estimate)}, P0={cfg.initial_variance} I; R from '
             + ('each message' if p['estimator.use_message_variance']
                else f'field.noise_variance={self._field.noise_variance}'))
 
