@@ -46,7 +46,7 @@ def test_report_structure_and_figures(bench_out):
     text = (bench_out / 'report.md').read_text(encoding='utf-8')
     for heading in ('# Benchmarks', "## 1. The paper's table", '## 2. Against the limit',
                     '## 3. Compute cost', '### 3b. ROS graph', '## 4. Sensitivity',
-                    '## Recommendation'):
+                    '## 5. The estimator: EKF against UKF', '## Recommendation'):
         assert heading in text, heading
     assert 'python -m srcseek_ros bench' in text and 'Machine:' in text
     images = re.findall(r'!\[[^\]]*\]\(([^)]+)\)', text)
@@ -95,3 +95,20 @@ def test_report_agrees_with_json(bench_out):
     for row in res['part4']['rows']:
         assert 0.0 <= row['success_rate'] <= 1.0
     assert res['part4']['unique_runs'] <= len(res['part4']['rows'])
+
+
+def test_estimator_part_pairs_both_filters_on_every_motion(bench_out):
+    """Part 5: both filters, every motion, the same seeds, and a report row for each."""
+    res = json.loads((bench_out / 'bench.json').read_text(encoding='utf-8'))
+    text = (bench_out / 'report.md').read_text(encoding='utf-8')
+    p5 = res['part5']
+    assert {(r['motion'], r['filter']) for r in p5['rows']} == {
+        (m, k) for m in ('stationary', 'straight', 'circular')
+        for k in ('extended', 'unscented')}
+    for r in p5['rows']:
+        assert r['runs'] == SEEDS and r['us_per_step'] > 0
+        assert r['limits']['runs'] == SEEDS
+        assert f'| {r["motion"]} | {r["filter"]} | {f(r["success_rate"], pct=True)} |' in text
+    for motion, paired in p5['paired'].items():
+        assert paired['pairs'] == SEEDS, motion
+        assert f'- {motion}: time to 2 m, UKF / EKF median' in text

@@ -268,6 +268,45 @@ def _part4(res: dict, report: Path) -> List[str]:
     return out
 
 
+def _part5(res: dict) -> List[str]:
+    p5 = res['part5']
+    band = res['nees_band_2dof']
+    out = ['## 5. The estimator: EKF against UKF', '',
+           f'`ekf.filter: extended` (the EKF of the paper) against `unscented` (the '
+           f'UKF of filterpy, scaled sigma points, alpha = 1, beta = 2, kappa = 3 - n), on the '
+           f'recommended set-up with strategy `{p5["strategy"]}` (= joint here), '
+           f'{len(p5["seeds"])} seeds each, the same seeds for both filters. Columns as in '
+           f'parts 1 and 2 (NEES band per step [{band[0]:.3f}, {band[1]:.2f}]); "us per step" '
+           'is the wall time of one 0.1 s control step of the whole closed loop in the '
+           'worker processes of the benchmark.', '',
+           '| source | filter | success | terminal error median (p90) (m) | time to 2 m / '
+           'straight-line time, median | NEES: median over steps | steps in 95% band | '
+           'final ensemble NEES [band] | us per step |',
+           '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    for r in p5['rows']:
+        lim = r.get('limits') or {}
+        b = lim.get('final_nees_band_95') or [None, None]
+        out.append(
+            f'| {r["motion"]} | {r["filter"]} | {f(r["success_rate"], pct=True)} | '
+            f'{f(r["terminal_error_m"]["median"], 3)} ({f(r["terminal_error_m"]["p90"], 3)}) | '
+            f'{f(r["time_to_2m_ratio"]["median"])} | '
+            f'{f((lim.get("nees_step_median") or {}).get("median"), 1)} | '
+            f'{f((lim.get("nees_in_95_band_frac") or {}).get("median"), pct=True)} | '
+            f'{f(lim.get("final_nees_ensemble_mean"), 1)} [{f(b[0])}, {f(b[1])}] | '
+            f'{f(r["us_per_step"], 0)} |')
+    out += ['', 'Seed by seed (UKF run against the EKF run of the same seed):', '']
+    for motion, p in p5['paired'].items():
+        out.append(f'- {motion}: time to 2 m, UKF / EKF median '
+                   f'{f(p["time_to_2m_ukf_over_ekf"]["median"])} '
+                   f'(p90 {f(p["time_to_2m_ukf_over_ekf"]["p90"])}); the UKF is sooner in '
+                   f'{f(p["ukf_reaches_2m_sooner_rate"], pct=True)} of seeds; terminal error '
+                   f'UKF - EKF median {f(p["terminal_error_ukf_minus_ekf_m"]["median"], 3)} m; '
+                   f'per-run NEES median, UKF / EKF, median '
+                   f'{f(p["nees_median_ukf_over_ekf"]["median"])}.')
+    out.append('')
+    return out
+
+
 def _recommendation(res: dict) -> List[str]:
     rec = res.get('recommendation')
     if not rec:
@@ -289,6 +328,8 @@ def write_report(res: dict, path: Path) -> None:
         lines += _part3(res)
     if 'part4' in res:
         lines += _part4(res, path)
+    if 'part5' in res:
+        lines += _part5(res)
     lines += _recommendation(res)
     path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
 

@@ -1,0 +1,77 @@
+"""
+Part 5 - the estimator: the paper's EKF against filterpy's UKF (``ekf.filter``).
+
+The recommended set-up (config/ as it stands) with strategy ``est`` (``joint`` is ``est``
+in this field, part 1), the same seeds for both filters, so runs pair up seed by seed.
+Closed-loop figures as in part 1, bounds and consistency as in part 2, and the wall time
+of a control step in the benchmark's worker processes.
+"""
+
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from srcseek_ros.bench.common import MOTIONS, preset_params, quantiles, rate, run_tasks
+from srcseek_ros.bench.table import run_one, RunTask, summarize_group, summarize_limits
+from srcseek_ros.core.ekf import FILTERS
+
+STRATEGY = 'est'
+
+
+def _paired(ekf: List[dict], ukf: List[dict]) -> dict:
+    """Seed-by-seed comparison of the unscented runs with the extended ones."""
+    by_seed = {r['seed']: r for r in ekf}
+    pairs = [(by_seed[r['seed']], r) for r in ukf if r['seed'] in by_seed]
+    both = [(e['time_to_2m_s'], u['time_to_2m_s']) for e, u in pairs
+            if e['time_to_2m_s'] is not None and u['time_to_2m_s'] is not None]
+    return {
+        'pairs': len(pairs),
+        'time_to_2m_ukf_over_ekf': quantiles(u / e for e, u in both if e > 0),
+        'ukf_reaches_2m_sooner_rate': rate(u < e for e, u in both),
+        'terminal_error_ukf_minus_ekf_m': quantiles(
+            u['terminal_error_m'] - e['terminal_error_m'] for e, u in pairs
+            if e['terminal_error_m'] is not None and u['terminal_error_m'] is not None),
+        'nees_median_ukf_over_ekf': quantiles(
+            u['limits']['nees_median'] / e['limits']['nees_median'] for e, u in pairs
+            if e.get('limits') and u.get('limits') and e['limits']['nees_median'] > 0),
+    }
+
+
+def run_part(config_dir: Path, seeds: List[int], workers: int,
+             duration: Optional[float] = None, motions: Sequence[str] = MOTIONS) -> dict:
+    """Run both filters on every motion; return per-filter summaries and the pairing."""
+    tasks = []
+    params: Dict[tuple, dict] = {}
+    for motion in motions:
+        for kind in FILTERS:
+            p = preset_params(config_dir, motion, 'recommended', {'ekf.filter': kind},
+                              duration)
+            params[motion, kind] = p
+            tasks += [RunTask(motion, kind, STRATEGY, seed, p, True) for seed in seeds]
+    runs = run_tasks(run_one, tasks, workers, 'part 5 runs')
+    rows = []
+    paired = {}
+    for motion in motions:
+        groups = {kind: [r for r in runs if r['motion'] == motion and r['preset'] == kind]
+                  for kind in FILTERS}
+        for kind, group in groups.items():
+            dt = params[motion, kind]['guidance.control_period']
+            steps = sum(r['sim_time_s'] for r in group) / dt
+            wall = sum(r['wall_time_s'] for r in group)
+            rows.append({'motion': motion, 'filter': kind, 'strategy': STRATEGY,
+                         **summarize_group(group), 'limits': summarize_limits(group),
+                         'us_per_step': float(1e6 * wall / steps) if steps else None})
+        paired[motion] = _paired(groups['extended'], groups['unscented'])
+    return {'seeds': list(seeds), 'strategy': STRATEGY, 'rows': rows, 'paired': paired,
+            'filters': list(FILTERS), 'motions': list(motions)}
+
+
+def cost_ratio(part: dict) -> Optional[float]:
+    """Median over motions of the UKF's step time over the EKF's."""
+    ratios = []
+    for motion in part['motions']:
+        t = {r['filter']: r['us_per_step'] for r in part['rows'] if r['motion'] == motion}
+        if t.get('extended') and t.get('unscented'):
+            ratios.append(t['unscented'] / t['extended'])
+    return float(np.median(ratios)) if ratios else None
