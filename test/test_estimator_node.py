@@ -175,6 +175,29 @@ def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,
     assert proc.returncode == 0
 
 
+def test_estimator_runs_the_unscented_filter_when_asked(driver, ros_env,  # noqa: F811
+                                                        tmp_path):
+    """``ekf.filter: unscented``: the node's estimates are the core UKF's, exactly."""
+    node, ex = driver
+    h = Harness(node, ex)
+    field = GaussianField()
+    params = dict(PARAMS, **{'ekf.filter': 'unscented'})
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        sent = _stream(h, proc, field, np.random.default_rng(5), 80)
+        assert len(h.estimates) >= 75
+        want = _replay(sent, h.estimates, field, EkfConfig(filter_type='unscented'))
+        extended = _replay(sent, h.estimates, field)
+        assert set(want) == set(h.estimates)
+        for ns, (xy, cov) in want.items():
+            got_xy, got_cov = estimate_from_msg(h.estimates[ns])
+            assert got_xy == pytest.approx(xy, abs=1e-6)
+            assert got_cov == pytest.approx(cov, abs=1e-9)
+        last = max(want)
+        assert math.dist(want[last][0], extended[last][0]) > 1e-4  # not the EKF's answer
+    assert proc.returncode == 0
+
+
 def test_estimator_message_variance_and_reset(driver, ros_env, tmp_path):  # noqa: F811
     """With use_message_variance each update uses the message's R; reset restores the prior."""
     node, ex = driver
