@@ -1,5 +1,6 @@
 """What every node shares: parameters from the core schema, and a Jazzy-style ``main``."""
 
+import faulthandler
 import signal
 import sys
 from typing import Dict, Iterable, Iterator, List, Optional, Sequence
@@ -128,6 +129,10 @@ def _plain(value):
     return value
 
 
+# Longest wait for destroy_node and rclpy shutdown once the node has stopped (s).
+TEARDOWN_TIMEOUT_S = 10.0
+
+
 class _StopRequest:
     """
     Set by SIGINT/SIGTERM; the spin loop checks it between callbacks.
@@ -145,13 +150,26 @@ class _StopRequest:
         self.signum = signum
 
 
+def _arm_teardown_watchdog() -> None:
+    """Dump every stack and exit 1 if teardown outlasts :data:`TEARDOWN_TIMEOUT_S`."""
+    # faulthandler's watchdog is a C thread: it fires even if teardown holds the GIL.
+    try:
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
+    except (AttributeError, ValueError, OSError):  # stderr without a file descriptor
+        pass
+
+
 def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
     """
     Jazzy-style main: init, spin, handle interrupts, destroy, try_shutdown.
 
     A :class:`StartupError` (or a rejected parameter) prints one line and returns 2.
     SIGINT and SIGTERM both end the spin with the context still valid, so the node's
-    ``on_shutdown`` (if it has one) can still publish, e.g. a zero Twist.
+    ``on_shutdown`` (if it has one) can still publish, e.g. a zero Twist.  Should the DDS
+    teardown after it hang (no Python signal handler runs inside it), the stacks of every
+    thread go to stderr (the node's log) after :data:`TEARDOWN_TIMEOUT_S` and the process
+    exits 1 instead of waiting for a SIGKILL; ``on_shutdown`` (the recorder closes its bag
+    there) has finished by then.
     """
     args = None if argv is None else ['srcseek_ros'] + list(argv)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -179,6 +197,11 @@ def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
                     on_exit()
                 except Exception:  # noqa: BLE001 - shutdown must not mask the exit code
                     pass
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _arm_teardown_watchdog()
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
     return code
