@@ -71,6 +71,22 @@ def test_other_settings_and_interpolated_pairing(tmp_path):
                                                        final[1] - truth[1]), abs_tol=1e-6)
 
 
+def test_unscented_filter_offline(tmp_path):
+    """``--set ekf.filter=unscented`` reruns the recording through the core UKF."""
+    sim = simulate(duration=30.0)
+    bag = write_bag(tmp_path / 'run', sim)
+    out = tmp_path / 'ukf.json'
+    res = run_cli('reestimate', bag, '--params', PARAMS, '--json', out,
+                  '--set', 'ekf.filter=unscented')
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(out.read_text())
+    assert doc['parameters']['ekf.filter'] == 'unscented'
+    poses = [(r['x'], r['y']) for r in sim['rows']]
+    final = _ekf_over(sim, dict(sim['params'], **{'ekf.filter': 'unscented'}), poses)
+    assert np.allclose(doc['reestimated']['metrics']['final_estimate'], final, atol=1e-6)
+    assert not np.allclose(final, _ekf_over(sim, sim['params'], poses), atol=1e-4)
+
+
 def test_bad_arguments_and_bags(tmp_path):
     """Unknown parameters exit 2, a bag without measurements exits 1; no traceback."""
     sim = simulate(duration=10.0)
