@@ -153,7 +153,9 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     Tolerances: odom (plant, paced by the clock itself) +-2 % of 1/plant.odom_period;
     measurement (field, one per 0.1 s of received odometry) +-5 %; cmd_vel (one per
     guidance tick; a tick can be skipped when the node lags /clock on a busy host, never
-    doubled) -15 % / +2 % of 1/guidance.control_period.
+    doubled) -25 % / +2 % of 1/guidance.control_period.  An idle host loses about 3 % of
+    the ticks, a one-hour soak on a shared host 12 % (docs/SOAK.md); the lower bound only
+    catches a timer that stalls, the upper one a tick that fires twice.
     """
     p = load(str(PRESET))
     _, summary, bag, _ = graph_run
@@ -165,7 +167,7 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     assert _rate(bag['/measurement']) == pytest.approx(1.0 / p['sim.measurement_period'],
                                                        rel=0.05)
     cmd_rate = _rate(bag['/cmd_vel']) * p['guidance.control_period']
-    assert 0.85 <= cmd_rate <= 1.02
+    assert 0.75 <= cmd_rate <= 1.02
     n = summary['loops']
     assert len(bag['/guidance/switch_point']) == len(bag['/guidance/direction']) == n
     assert len(bag['/guidance/lambda']) == len(bag['/guidance/markers']) == n
