@@ -309,7 +309,8 @@ def test_bad_bags_fail_cleanly(bag, sim, tmp_path):
     data = mcap.read_bytes()
     truncated = tmp_path / 'truncated.mcap'
     truncated.write_bytes(data[:len(data) // 2])
-    _assert_clean_failure(run_cli('analyze', truncated, '--out', tmp_path / 'a'), 'truncated')
+    _assert_clean_failure(run_cli('analyze', truncated, '--out', tmp_path / 'a'), 'truncated',
+                          'srcseek_ros recover')
     _assert_clean_failure(run_cli('analyze', truncated, '--out', tmp_path / 'a2',
                                   '--allow-truncated'), 'no messages', 'truncated')
     tail_cut = tmp_path / 'tail_cut.mcap'  # summary and footer lost, every chunk complete

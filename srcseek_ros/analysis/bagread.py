@@ -29,6 +29,8 @@ import numpy as np
 import yaml
 
 METADATA_FILE = 'metadata.yaml'
+_TRUNCATED_HINT = ('use --allow-truncated to read the complete part, or '
+                   '"python -m srcseek_ros recover BAG" to write a finished copy')
 
 
 class BagReadError(Exception):
@@ -229,14 +231,13 @@ def _read_file(path: Path, wanted: Optional[set], allow_truncated: bool, bag: Ba
             if not allow_truncated:
                 raise BagTruncatedError(
                     f'{path}: truncated - the file ends inside a record (was the recorder '
-                    'killed?); use --allow-truncated to read the complete part') from None
+                    f'killed?); {_TRUNCATED_HINT}') from None
             bag.truncated = True
             bag.warnings.append(f'{path.name}: truncated; read the complete records before '
                                 'the cut')
     if not footer and not bag.truncated:
         if not allow_truncated:
-            raise BagTruncatedError(f'{path}: truncated - no MCAP footer; use '
-                                    '--allow-truncated to read the complete part')
+            raise BagTruncatedError(f'{path}: truncated - no MCAP footer; {_TRUNCATED_HINT}')
         bag.truncated = True
         bag.warnings.append(f'{path.name}: no MCAP footer (truncated)')
 
