@@ -22,8 +22,11 @@
       turn_rate: 0.6           # paper: omega (rad/s), loop radius 1 m
       initial_turn: 1          # ours: initial loop turns left (paper: unstated)
     ekf:
-      filter: extended         # paper: EKF; unscented = UKF (docs/BENCHMARKS.md, section 4)
+      filter: extended         # paper: EKF; unscented = UKF, particle = particle filter
+                               # (docs/BENCHMARKS.md, part 5)
       ukf_alpha: 1.0           # ours: UKF sigma-point spread (unscented only)
+      pf_particles: 2000       # ours: particle count (particle only)
+      pf_seed: 0               # ours: seed of the particle draws (particle only)
       model: random_walk       # paper: 2-D source-position state
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I

@@ -1,11 +1,12 @@
 """
-``reestimate``: rerun the EKF offline on a recorded run with other estimator settings.
+``reestimate``: rerun the estimator offline on a recorded run with other settings.
 
     python -m srcseek_ros reestimate BAG --params FILE --json OUT [--set NAME=VALUE ...]
         [--out DIR] [--namespace NS] [--topic-odom NAME ...]
 
-The bag's ``measurement`` messages are fused, in stamp order, by the core
-:class:`SourceEstimator` built from the params file (``field.*`` and ``ekf.*``, with the
+The bag's ``measurement`` messages are fused, in stamp order, by the core filter
+(:func:`~srcseek_ros.core.estimators.make_estimator`: ``ekf.filter`` picks EKF, UKF or
+particle filter) built from the params file (``field.*`` and ``ekf.*``, with the
 ``/**`` and ``estimator`` sections merged as the node reads them), each paired with the
 odometry pose at its stamp exactly as the ``estimator`` node pairs it, by the same core
 :class:`~srcseek_ros.core.pairing.Pairing` (interpolation between the neighbouring
@@ -38,7 +39,7 @@ from srcseek_ros.analyze import (add_topic_arguments, AnalysisError, topic_names
 from srcseek_ros.batch import parse_overrides
 from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
-from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.params import ParamError, ParamSpec, read_params_file, resolve
 from srcseek_ros.core.scenario import ekf_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
@@ -66,7 +67,7 @@ def load_params(path: str, overrides: Dict[str, object]) -> Dict[str, object]:
 
 def reestimate(run: RunSeries, p: Dict[str, object]) -> tuple:
     """Fuse the run's measurements with the EKF of ``p``; return estimates and counts."""
-    ekf = SourceEstimator(field_from(p), ekf_from(p))
+    ekf = make_estimator(field_from(p), ekf_from(p))
     odom = run.odom
     pairs = pairing.Pairing(max(2, len(odom)), p['estimator.pair_timeout'],
                             p['estimator.max_extrapolation'], p['estimator.pending_depth'])

@@ -84,12 +84,42 @@ def test_default_configuration_tracks_moving_sources(path):
     assert s['success_rate'] >= 0.9
 
 
+@pytest.mark.parametrize('kind', ['unscented', 'particle'])
 @pytest.mark.parametrize('path', [STATIONARY, CIRCULAR])
-def test_unscented_filter_closes_the_loop_as_well(path):
-    """ekf.filter: unscented is a drop-in estimator: same success on the recommended set-up."""
-    s = batch(path, seeds=list(range(10)), **{'ekf.filter': 'unscented'})['summary']
+def test_other_filters_close_the_loop_as_well(path, kind):
+    """ekf.filter unscented or particle is a drop-in estimator on the recommended set-up."""
+    s = batch(path, seeds=list(range(10)), **{'ekf.filter': kind})['summary']
     assert s['success_rate'] >= 0.9
     assert s['terminal_error_m']['median'] < 1.0
+
+
+def _median_nees(run):
+    """Median over the measurement steps of e^T P^-1 e (2 dof)."""
+    values = []
+    for row in run['trace']:
+        if row[12]:
+            e = np.array([row[6] - row[4], row[7] - row[5]])
+            p = np.array([[row[9], row[10]], [row[10], row[11]]])
+            values.append(float(e @ np.linalg.solve(p, e)))
+    return float(np.median(values))
+
+
+def test_particle_filter_is_consistent_where_the_ekf_is_not():
+    """
+    The particle filter's NEES lies in its band on the stationary source; the EKF's does not.
+
+    Recommended set-up, five seeds: the PF's median NEES is inside the 2-dof band
+    [0.051, 7.38] in every seed and every run succeeds; the EKF's is far above it.
+    """
+    for kind in ('particle', 'extended'):
+        sc = scenario_from(load_scenario_params(STATIONARY, {'ekf.filter': kind}))
+        runs = [closed_loop.run(sc, seed=s, keep_trace=True) for s in range(5)]
+        nees = [_median_nees(r) for r in runs]
+        if kind == 'particle':
+            assert all(0.051 < v < 7.38 for v in nees), nees
+            assert all(r['final_distance_m'] <= 3.0 for r in runs)
+        else:
+            assert min(nees) > 50.0, nees
 
 
 def test_literal_reading_is_measurably_worse_on_moving_sources():

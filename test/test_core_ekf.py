@@ -1,7 +1,7 @@
 """
 The source filter, EKF and UKF: convergence, covariance hygiene, gating, weak fields.
 
-Every behaviour test runs on both filters (``ekf.filter``).
+Every behaviour test runs on each filter (``ekf.filter``): EKF, UKF, particle filter.
 """
 
 from dataclasses import replace
@@ -10,14 +10,16 @@ import math
 import numpy as np
 import pytest
 
-from srcseek_ros.core.ekf import EkfConfig, SourceEstimator
+from srcseek_ros.core.ekf import EkfConfig
+from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.source_motion import SourceMotion
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
 PAPER_PRIOR = EkfConfig(initial_estimate=(15.0, 15.0), initial_variance=30.0,
                         process_noise=0.01)
-FILTERS = pytest.mark.parametrize('kind', ['extended', 'unscented'])
+FILTERS = pytest.mark.parametrize('kind', ['extended', 'unscented', 'particle'])
+KALMAN = pytest.mark.parametrize('kind', ['extended', 'unscented'])
 
 
 def circle_path(k: int, centre=(10.0, 10.0), radius=8.0, rate=0.05):
@@ -38,7 +40,7 @@ def run_filter(ekf, source, steps, rng, path=circle_path, dt=0.1):
 @FILTERS
 def test_converges_on_stationary_source_from_paper_prior(kind):
     rng = np.random.default_rng(1)
-    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
+    ekf = make_estimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
     run_filter(ekf, (23.0, 23.0), 3000, rng)
     assert np.linalg.norm(ekf.position - [23.0, 23.0]) < 0.5
     assert ekf.trace_position_covariance() < 1.0
@@ -47,7 +49,7 @@ def test_converges_on_stationary_source_from_paper_prior(kind):
 @FILTERS
 def test_covariance_stays_symmetric_positive_definite(kind):
     rng = np.random.default_rng(2)
-    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
+    ekf = make_estimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
     for k in range(500):
         if k:
             ekf.predict(0.1)
@@ -57,9 +59,9 @@ def test_covariance_stays_symmetric_positive_definite(kind):
         assert np.all(np.linalg.eigvalsh(p) > 0.0)
 
 
-@FILTERS
+@KALMAN
 def test_random_walk_predict_adds_q_dt(kind):
-    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
+    ekf = make_estimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
     before = ekf.position_covariance
     ekf.predict(0.5)
     np.testing.assert_allclose(ekf.position_covariance - before, np.eye(2) * 0.01 * 0.5)
@@ -73,7 +75,7 @@ def test_constant_velocity_model_follows_moving_source(kind):
     cfg = EkfConfig(model='constant_velocity', initial_estimate=(10.0, 10.0),
                     initial_variance=1.0, initial_velocity_variance=0.04, process_noise=1e-4,
                     filter_type=kind)
-    ekf = SourceEstimator(FIELD, cfg)
+    ekf = make_estimator(FIELD, cfg)
     dt = 0.1
     for k in range(3000):
         t = k * dt
@@ -97,18 +99,19 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak(kind):
     for weak in (0.0, 5.0):
         cfg = EkfConfig(initial_estimate=(60.0, 0.0), initial_variance=30.0,
                         process_noise=0.0, weak_signal_sigma=weak, filter_type=kind)
-        ekf = run_filter(SourceEstimator(FIELD, cfg), (-80.0, 0.0), 6000,
-                         np.random.default_rng(4), path=hover)
-        drift[weak] = float(np.linalg.norm(ekf.position - [60.0, 0.0]))
+        ekf = make_estimator(FIELD, cfg)
+        start = ekf.position  # the prior mean (a particle cloud's is only near (60, 0))
+        run_filter(ekf, (-80.0, 0.0), 6000, np.random.default_rng(4), path=hover)
+        drift[weak] = float(np.linalg.norm(ekf.position - start))
         if weak:
             assert ekf.skipped_weak > 5900
     assert drift[0.0] < 5.0
     assert drift[5.0] < 1e-9
     rng = np.random.default_rng(4)
     # ... while the same filter does move when the field informs it.
-    informed = SourceEstimator(FIELD, EkfConfig(initial_estimate=(8.0, 0.0),
-                                                initial_variance=30.0, process_noise=0.0,
-                                                weak_signal_sigma=3.0, filter_type=kind))
+    informed = make_estimator(FIELD, EkfConfig(initial_estimate=(8.0, 0.0),
+                                               initial_variance=30.0, process_noise=0.0,
+                                               weak_signal_sigma=3.0, filter_type=kind))
     run_filter(informed, (3.0, 2.0), 600, rng,
                path=lambda k: circle_path(k, (0.0, 0.0), 2.0, 0.3))
     assert np.linalg.norm(informed.position - [3.0, 2.0]) < 0.5
@@ -116,13 +119,14 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak(kind):
 
 @FILTERS
 def test_innovation_gate_rejects_outliers_and_counts_them(kind):
-    ekf = SourceEstimator(FIELD, EkfConfig(initial_estimate=(23.0, 23.0), initial_variance=1.0,
-                                           gate_sigma=5.0, filter_type=kind))
+    ekf = make_estimator(FIELD, EkfConfig(initial_estimate=(23.0, 23.0), initial_variance=1.0,
+                                          gate_sigma=5.0, filter_type=kind))
     x = (20.0, 20.0)
     good = FIELD.value(x, (23.0, 23.0))
+    before = ekf.position
     result = ekf.update(good + 50.0, x)
     assert not result.accepted and ekf.rejected == 1
-    np.testing.assert_allclose(ekf.position, [23.0, 23.0])
+    np.testing.assert_array_equal(ekf.position, before)
     assert ekf.update(good + 0.05, x).accepted
 
 
@@ -130,7 +134,7 @@ def test_innovation_gate_rejects_outliers_and_counts_them(kind):
 def test_known_noise_bias_is_removed(kind):
     rng = np.random.default_rng(5)
     biased = GaussianField(12.0, 14.0, 0.01, noise_bias=0.5)
-    ekf = SourceEstimator(biased, replace(PAPER_PRIOR, filter_type=kind))
+    ekf = make_estimator(biased, replace(PAPER_PRIOR, filter_type=kind))
     for k in range(3000):
         x = circle_path(k)
         if k:
@@ -143,15 +147,17 @@ def test_known_noise_bias_is_removed(kind):
 @pytest.mark.parametrize('z,x', [(math.nan, (0.0, 0.0)), (math.inf, (0.0, 0.0)),
                                  (1.0, (math.nan, 0.0))])
 def test_non_finite_inputs_are_refused(kind, z, x):
-    ekf = SourceEstimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
+    ekf = make_estimator(FIELD, replace(PAPER_PRIOR, filter_type=kind))
+    before = ekf.position, ekf.covariance
     with pytest.raises(ValueError):
         ekf.update(z, x)
-    np.testing.assert_allclose(ekf.position, [15.0, 15.0])
+    np.testing.assert_array_equal(ekf.position, before[0])
+    np.testing.assert_array_equal(ekf.covariance, before[1])
 
 
 @pytest.mark.parametrize('kwargs', [{'model': 'other'}, {'initial_variance': 0.0},
                                     {'process_noise': -1.0}, {'initial_estimate': (1.0,)},
-                                    {'gate_sigma': math.inf}, {'filter_type': 'particle'},
+                                    {'gate_sigma': math.inf}, {'filter_type': 'kalman'},
                                     {'ukf_alpha': 0.0}, {'ukf_alpha': 1.5}])
 def test_config_rejects_bad_values(kwargs):
     with pytest.raises(ValueError):
@@ -174,14 +180,14 @@ def test_ukf_predicts_the_prior_mean_of_the_field_where_the_ekf_linearises():
     predicted = {}
     for kind in ('extended', 'unscented'):
         cfg = EkfConfig(initial_estimate=m, initial_variance=p, filter_type=kind)
-        predicted[kind] = z - SourceEstimator(FIELD, cfg).update(z, x).innovation
+        predicted[kind] = z - make_estimator(FIELD, cfg).update(z, x).innovation
     assert predicted['extended'] == pytest.approx(FIELD.value(x, m))
     assert abs(predicted['unscented'] - mean) < 0.2 * abs(predicted['extended'] - mean)
 
     tight = {}
     for kind in ('extended', 'unscented'):
-        ekf = SourceEstimator(FIELD, EkfConfig(initial_estimate=m, initial_variance=1e-4,
-                                               filter_type=kind))
+        ekf = make_estimator(FIELD, EkfConfig(initial_estimate=m, initial_variance=1e-4,
+                                              filter_type=kind))
         ekf.update(FIELD.value(x, m) + 0.05, x)
         tight[kind] = (ekf.position, ekf.position_covariance)
     np.testing.assert_allclose(tight['unscented'][0], tight['extended'][0], atol=1e-6)
@@ -193,7 +199,7 @@ def test_ukf_state_is_flat_and_accessors_agree():
     for model in ('random_walk', 'constant_velocity'):
         shapes = set()
         for kind in ('extended', 'unscented'):
-            ekf = SourceEstimator(FIELD, EkfConfig(model=model, filter_type=kind))
+            ekf = make_estimator(FIELD, EkfConfig(model=model, filter_type=kind))
             ekf.predict(0.1)
             ekf.update(1.0, (3.0, 4.0))
             assert ekf.position_xy() == tuple(ekf.position)

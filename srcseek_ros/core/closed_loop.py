@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.guidance import LoopSwitchingGuidance
 from srcseek_ros.core.metrics import final_metrics, RunRecorder
 from srcseek_ros.core.scenario import Scenario
@@ -34,7 +34,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     duration = sc.duration if duration is None else duration
     rng = np.random.default_rng(seed)
     field = sc.field
-    ekf = SourceEstimator(field, sc.ekf)
+    ekf = make_estimator(field, sc.ekf, seed)
     guidance = LoopSwitchingGuidance(field, gcfg)
     rec = RunRecorder()
     pose = sc.start

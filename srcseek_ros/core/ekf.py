@@ -1,13 +1,14 @@
 """
 Kalman filter on the source position, on ``filterpy.kalman``.
 
-Two filters, selected by ``filter``: ``extended`` (the paper's EKF,
+Filters, selected by ``filter_type``: ``extended`` (the paper's EKF,
 ``filterpy.kalman.ExtendedKalmanFilter``: the field linearised at the estimate) and
 ``unscented`` (``filterpy.kalman.UnscentedKalmanFilter`` with Van der Merwe's scaled sigma
 points: the field evaluated at 2n + 1 points of the prior, which follows the curvature of
-the Gaussian field that the linearisation misses far from the estimate).  Both are exact
-for the linear process models; the innovation gate, weak-signal skip and step clip act
-on either filter's predicted measurement and innovation variance.
+the Gaussian field that the linearisation misses far from the estimate); ``particle`` is
+in :mod:`srcseek_ros.core.particle`.  The Kalman filters are exact for the linear process
+models; the innovation gate, weak-signal skip and step clip act on each filter's own
+predicted measurement and innovation variance (:class:`SourceFilterBase`).
 
 Two process models, selected by ``model``:
 
@@ -34,7 +35,7 @@ import scipy.linalg
 from srcseek_ros.core.field import GaussianField
 
 MODELS = ('random_walk', 'constant_velocity')
-FILTERS = ('extended', 'unscented')
+FILTERS = ('extended', 'unscented', 'particle')
 # Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
 # prior), kappa = 3 - n (fourth moments of a Gaussian matched along each axis).
 UKF_BETA = 2.0
@@ -54,6 +55,8 @@ class EkfConfig:
     weak_signal_sigma: float = 0.0
     filter_type: str = 'extended'
     ukf_alpha: float = 1.0
+    pf_particles: int = 2000
+    pf_seed: int = 0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -62,6 +65,13 @@ class EkfConfig:
             raise ValueError(f'ekf filter must be one of {FILTERS}, got {self.filter_type!r}')
         if not (math.isfinite(self.ukf_alpha) and 0.0 < self.ukf_alpha <= 1.0):
             raise ValueError(f'ekf ukf_alpha must be in (0, 1], got {self.ukf_alpha}')
+        if isinstance(self.pf_particles, bool) or not isinstance(self.pf_particles, int) \
+                or self.pf_particles < 10:
+            raise ValueError(f'ekf pf_particles must be an integer >= 10, '
+                             f'got {self.pf_particles!r}')
+        if isinstance(self.pf_seed, bool) or not isinstance(self.pf_seed, int) \
+                or self.pf_seed < 0:
+            raise ValueError(f'ekf pf_seed must be an integer >= 0, got {self.pf_seed!r}')
         if not (len(self.initial_estimate) == 2
                 and all(math.isfinite(v) for v in self.initial_estimate)):
             raise ValueError(f'ekf initial_estimate must be two finite numbers, '
@@ -120,12 +130,72 @@ def _identity(x, _dt):
     return x
 
 
-class SourceEstimator:
+class SourceFilterBase:
+    """
+    What every source filter shares: input checks and the two measurement screens.
+
+    A subclass predicts the measurement (field value without the bias, and the innovation
+    variance ``S``) and hands them to :meth:`_screen` before it fuses anything.
+    """
+
+    def __init__(self, field: GaussianField, config: EkfConfig):
+        self.field = field
+        self.config = config
+        self._r = field.noise_variance
+        self._sigma2 = field.sigma ** 2
+        self._bias = field.noise_bias
+        self._noise_std = math.sqrt(field.noise_variance)
+
+    def _reset_counters(self) -> None:
+        self.updates = 0
+        self.rejected = 0
+        self.skipped_weak = 0
+
+    @staticmethod
+    def _inputs(z: float, agent_xy, variance: Optional[float]) -> tuple:
+        """Check one measurement; return ``(ax, ay)``."""
+        if not math.isfinite(z):
+            raise ValueError(f'measurement must be finite, got {z}')
+        ax = float(agent_xy[0])
+        ay = float(agent_xy[1])
+        if not (math.isfinite(ax) and math.isfinite(ay)):
+            raise ValueError(f'agent position must be finite, got {agent_xy!r}')
+        if variance is not None and not (math.isfinite(variance) and variance > 0.0):
+            raise ValueError(f'measurement variance must be finite and > 0, got {variance}')
+        return ax, ay
+
+    def _screen(self, z: float, value: float, s: float) -> tuple:
+        """
+        Return ``(innovation, nis, refusal)``: refusal is an UpdateResult or None.
+
+        ``value`` is the predicted field value (no bias), ``s`` the innovation variance.
+        """
+        innovation = z - (value + self._bias)
+        nis = innovation * innovation / s
+        weak = self.config.weak_signal_sigma
+        if weak > 0.0:
+            floor = weak * self._noise_std
+            if value < floor and z - self._bias < floor:
+                # Neither the measurement nor the prediction rises above the noise: the
+                # sample carries no usable information, and fusing it only lets the
+                # filter drift away (the weak-field runaway).
+                self.skipped_weak += 1
+                return innovation, nis, UpdateResult(False, innovation, nis, uninformative=True)
+        gate = self.config.gate_sigma
+        if gate > 0.0 and nis > gate * gate:
+            self.rejected += 1
+            return innovation, nis, UpdateResult(False, innovation, nis)
+        return innovation, nis, None
+
+
+class SourceEstimator(SourceFilterBase):
     """Kalman filter of the source position from scalar field samples at known positions."""
 
     def __init__(self, field: GaussianField, config: EkfConfig = EkfConfig()):
-        self.field = field
-        self.config = config
+        if config.filter_type not in ('extended', 'unscented'):
+            raise ValueError(f'SourceEstimator is a Kalman filter, not {config.filter_type!r}; '
+                             'build estimators with srcseek_ros.core.estimators.make_estimator')
+        super().__init__(field, config)
         n = 2 if config.model == 'random_walk' else 4
         self._n = n
         self._unscented = config.filter_type == 'unscented'
@@ -139,10 +209,6 @@ class SourceEstimator:
         else:
             self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
         self._kf.R = np.array([[field.noise_variance]])
-        self._r = field.noise_variance
-        self._sigma2 = field.sigma ** 2
-        self._bias = field.noise_bias
-        self._noise_std = math.sqrt(field.noise_variance)
         self._cache_dt = None
         self.reset()
 
@@ -156,9 +222,7 @@ class SourceEstimator:
             p[2, 2] = p[3, 3] = c.initial_velocity_variance
         self._kf.x = x
         self._kf.P = p
-        self.updates = 0
-        self.rejected = 0
-        self.skipped_weak = 0
+        self._reset_counters()
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -252,19 +316,12 @@ class SourceEstimator:
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
-        if not math.isfinite(z):
-            raise ValueError(f'measurement must be finite, got {z}')
-        ax = float(agent_xy[0])
-        ay = float(agent_xy[1])
-        if not (math.isfinite(ax) and math.isfinite(ay)):
-            raise ValueError(f'agent position must be finite, got {agent_xy!r}')
+        ax, ay = self._inputs(z, agent_xy, variance)
         kf = self._kf
         if variance is None:
             r = self._r
             r_matrix = None
         else:
-            if not (math.isfinite(variance) and variance > 0.0):
-                raise ValueError(f'measurement variance must be finite and > 0, got {variance}')
             r = float(variance)
             r_matrix = np.array([[r]])
         if self._unscented:
@@ -281,22 +338,9 @@ class SourceEstimator:
             h1 = k * (ay - sy)
             # H is zero outside the position block, so S needs only P[:2, :2].
             s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + r
-        expected = value + self._bias
-        innovation = z - expected
-        nis = innovation * innovation / s
-        weak = self.config.weak_signal_sigma
-        if weak > 0.0:
-            floor = weak * self._noise_std
-            if value < floor and z - self._bias < floor:
-                # Neither the measurement nor the prediction rises above the noise: the
-                # sample carries no usable information, and fusing it only lets the
-                # linearised filter drift away (the weak-field runaway).
-                self.skipped_weak += 1
-                return UpdateResult(False, innovation, nis, uninformative=True)
-        gate = self.config.gate_sigma
-        if gate > 0.0 and nis > gate * gate:
-            self.rejected += 1
-            return UpdateResult(False, innovation, nis)
+        innovation, nis, refused = self._screen(z, value, s)
+        if refused is not None:
+            return refused
         prior = kf.x
         if self._unscented:
             self._agent = (ax, ay)
@@ -306,7 +350,7 @@ class SourceEstimator:
             h[0, 0] = h0
             h[0, 1] = h1
             kf.update(np.array([[z]]), _constant, _constant, R=r_matrix, args=(h,),
-                      hx_args=(np.array([[expected]]),))
+                      hx_args=(np.array([[value + self._bias]]),))
         clipped = False
         step = self.config.max_step_m
         if step > 0.0:

@@ -140,12 +140,16 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        choices=(1, -1)),
     # estimator
     _p('ekf.filter', 'extended',
-       'Filter: extended (the EKF of the paper, field linearised at the estimate) or '
-       'unscented (UKF, sigma points; follows the curvature of the field).',
-       choices=('extended', 'unscented')),
+       'Filter: extended (the EKF of the paper, field linearised at the estimate), '
+       'unscented (UKF, sigma points) or particle (particle filter, no Gaussian shape).',
+       choices=('extended', 'unscented', 'particle')),
     _p('ekf.ukf_alpha', 1.0,
        'UKF sigma-point spread alpha (beta = 2, kappa = 3 - n); unscented filter only.',
        minimum=1e-3, maximum=1.0),
+    _p('ekf.pf_particles', 2000, 'Particle count; particle filter only.',
+       minimum=10, maximum=1_000_000),
+    _p('ekf.pf_seed', 0, 'Seed of the particle draws (the batch simulator combines it with '
+       'the run seed); particle filter only.', minimum=0, maximum=2 ** 31 - 1),
     _p('ekf.model', 'random_walk', 'EKF process model of the source.',
        choices=('random_walk', 'constant_velocity')),
     _p('ekf.initial_estimate', [15.0, 15.0], 'EKF initial source estimate (m).', length=2),

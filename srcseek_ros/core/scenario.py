@@ -33,7 +33,8 @@ def ekf_from(p: Dict[str, Any]) -> EkfConfig:
     return EkfConfig(p['ekf.model'], tuple(p['ekf.initial_estimate']), p['ekf.initial_variance'],
                      p['ekf.initial_velocity_variance'], p['ekf.process_noise'],
                      p['ekf.max_step_m'], p['ekf.gate_sigma'],
-                     p['ekf.weak_signal_sigma'], p['ekf.filter'], p['ekf.ukf_alpha'])
+                     p['ekf.weak_signal_sigma'], p['ekf.filter'], p['ekf.ukf_alpha'],
+                     p['ekf.pf_particles'], p['ekf.pf_seed'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:

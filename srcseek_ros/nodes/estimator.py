@@ -1,5 +1,8 @@
 """
-``estimator``: the EKF of the source position (core :class:`SourceEstimator`).
+``estimator``: the source-position filter (``ekf.filter``: EKF, UKF or particle filter).
+
+The filter is the core's (:func:`srcseek_ros.core.estimators.make_estimator`), as in the
+batch simulator.
 
 Odometry goes into a :class:`PoseBuffer`; each ``measurement`` is paired with the agent
 pose *at the measurement's stamp* (interpolated between the neighbouring odometry
@@ -48,7 +51,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
-from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import ekf_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
@@ -108,7 +111,7 @@ class EstimatorNode(Node):
         p = self._p.values
         try:
             self._field = field_from(p)
-            self._ekf = SourceEstimator(self._field, ekf_from(p))
+            self._ekf = make_estimator(self._field, ekf_from(p))
         except ValueError as e:
             raise StartupError(str(e)) from None
         self._pairing = pairing.Pairing.from_params(p)

@@ -1,0 +1,175 @@
+"""
+Particle filter on the source position: the Bayes posterior without a Gaussian shape.
+
+Far from the source one scalar sample constrains only the distance to it, so the
+posterior is a curved ridge; the EKF and UKF squeeze it into an ellipse and become
+overconfident (docs/BENCHMARKS.md, parts 2 and 5).  Here ``pf_particles`` samples of the
+state carry it as it is.  Predict moves every particle by the process model and draws its
+noise (random walk ``q dt I``; constant velocity, the white-acceleration ``Q``); update
+weights each particle by the Gaussian likelihood of the measurement; when the effective
+sample size drops below half, the cloud is resampled systematically (the algorithm of
+``filterpy.monte_carlo.systematic_resample``, vectorised and drawing its offset from the
+filter's own generator: filterpy's draws from numpy's global one, which would make seeded
+runs irreproducible) and the particles are roughened (jitter of ``ROUGHENING`` N^(-1/6)
+times the cloud's spread per axis) against sample impoverishment.  The estimate and
+covariance are the weighted mean and covariance of the cloud, so guidance and the
+``estimate`` topic are unchanged.
+
+Seeded: ``EkfConfig.pf_seed`` (with the run's seed, if given) fixes every draw.
+"""
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from srcseek_ros.core.ekf import EkfConfig, SourceFilterBase, UpdateResult
+from srcseek_ros.core.field import GaussianField
+
+ROUGHENING = 0.2
+RESAMPLE_BELOW = 0.5  # of the particle count, effective sample size
+
+
+def systematic_indexes(weights: np.ndarray, offset: float) -> np.ndarray:
+    """Indexes of a systematic resample of ``weights`` (sum 1) with ``offset`` in [0, 1)."""
+    n = len(weights)
+    cumulative = np.cumsum(weights)
+    cumulative[-1] = 1.0  # no position may fall past the end through rounding
+    return np.searchsorted(cumulative, (offset + np.arange(n)) / n, side='right')
+
+
+class ParticleSourceEstimator(SourceFilterBase):
+    """Bootstrap particle filter with the same interface as the Kalman SourceEstimator."""
+
+    def __init__(self, field: GaussianField, config: EkfConfig = EkfConfig(),
+                 seed: Optional[int] = None):
+        super().__init__(field, config)
+        self._n = 2 if config.model == 'random_walk' else 4
+        self._count = config.pf_particles
+        # With a run seed, its own stream (pf_seed, seed): never the measurement noise's.
+        self._rng = np.random.default_rng(
+            config.pf_seed if seed is None else np.random.SeedSequence([config.pf_seed, seed]))
+        self._q_dt = None
+        self._q_chol = None
+        self.resamples = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Draw a fresh cloud from the prior."""
+        c = self.config
+        sd = np.full(self._n, math.sqrt(c.initial_variance))
+        if self._n == 4:
+            sd[2:] = math.sqrt(c.initial_velocity_variance)
+        mean = np.zeros(self._n)
+        mean[:2] = c.initial_estimate
+        self._x = mean + self._rng.standard_normal((self._count, self._n)) * sd
+        self._w = np.full(self._count, 1.0 / self._count)
+        self._moments()
+        self._reset_counters()
+
+    def _moments(self) -> None:
+        self._mean = self._w @ self._x
+        d = self._x - self._mean
+        p = (d * self._w[:, None]).T @ d
+        self._cov = 0.5 * (p + p.T)
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def position(self) -> np.ndarray:
+        """Weighted mean of the particles' source positions (m)."""
+        return self._mean[:2].copy()
+
+    def position_xy(self) -> tuple:
+        """Return the estimated source position as a plain ``(x, y)`` tuple."""
+        return (float(self._mean[0]), float(self._mean[1]))
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Weighted mean velocity, m/s; zero for the random-walk model."""
+        if self._n == 2:
+            return np.zeros(2)
+        return self._mean[2:].copy()
+
+    @property
+    def position_covariance(self) -> np.ndarray:
+        """Weighted 2x2 covariance of the particles' positions (m^2)."""
+        return self._cov[:2, :2].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Weighted covariance of the whole state."""
+        return self._cov.copy()
+
+    def trace_position_covariance(self) -> float:
+        """``tr(P)`` of the position block (m^2)."""
+        return float(self._cov[0, 0] + self._cov[1, 1])
+
+    @property
+    def effective_sample_size(self) -> float:
+        """``1 / sum w^2``: how many particles the weights amount to."""
+        return float(1.0 / np.dot(self._w, self._w))
+
+    # -- steps ---------------------------------------------------------------------------
+    def predict(self, dt: float) -> None:
+        """Move the particles ``dt`` seconds and draw the process noise."""
+        if not (math.isfinite(dt) and dt >= 0.0):
+            raise ValueError(f'predict dt must be finite and >= 0, got {dt}')
+        q = self.config.process_noise
+        if dt == 0.0 or (q == 0.0 and self._n == 2):
+            return
+        if self._n == 2:
+            self._x += self._rng.standard_normal((self._count, 2)) * math.sqrt(q * dt)
+        else:
+            self._x[:, :2] += dt * self._x[:, 2:]
+            if q > 0.0:
+                if self._q_dt != dt:
+                    q11, q12, q22 = q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt
+                    block = np.array([[q11, q12], [q12, q22]])
+                    self._q_chol = np.linalg.cholesky(block)
+                    self._q_dt = dt
+                # x and vx (and y and vy) share one 2x2 noise block each.
+                for axis in (0, 1):
+                    draw = self._rng.standard_normal((self._count, 2)) @ self._q_chol.T
+                    self._x[:, axis] += draw[:, 0]
+                    self._x[:, axis + 2] += draw[:, 1]
+        self._moments()
+
+    def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
+        """Weight the particles by measurement ``z`` at ``agent_xy``; ``variance`` sets R once."""
+        ax, ay = self._inputs(z, agent_xy, variance)
+        r = self._r if variance is None else float(variance)
+        d2 = (ax - self._x[:, 0]) ** 2 + (ay - self._x[:, 1]) ** 2
+        h = self.field.amplitude * np.exp(-d2 / (2.0 * self._sigma2))
+        value = float(self._w @ h)
+        spread = float(self._w @ (h - value) ** 2)
+        innovation, nis, refused = self._screen(z, value, spread + r)
+        if refused is not None:
+            return refused
+        log_w = np.log(np.maximum(self._w, 1e-300)) - 0.5 * (z - self._bias - h) ** 2 / r
+        log_w -= log_w.max()
+        w = np.exp(log_w)
+        self._w = w / w.sum()
+        prior_mean = self._mean[:2].copy()
+        if self.effective_sample_size < RESAMPLE_BELOW * self._count:
+            self._resample()
+        self._moments()
+        clipped = False
+        step = self.config.max_step_m
+        if step > 0.0:
+            delta = self._mean[:2] - prior_mean
+            norm = math.hypot(delta[0], delta[1])
+            if norm > step:
+                self._x[:, :2] -= delta * (1.0 - step / norm)
+                self._moments()
+                clipped = True
+        self.updates += 1
+        return UpdateResult(True, innovation, nis, clipped)
+
+    def _resample(self) -> None:
+        self._moments()
+        sd = np.sqrt(np.maximum(np.diag(self._cov), 1e-18))
+        self._x = self._x[systematic_indexes(self._w, float(self._rng.random()))]
+        self._w = np.full(self._count, 1.0 / self._count)
+        jitter = ROUGHENING * self._count ** (-1.0 / 6.0)
+        self._x += self._rng.standard_normal(self._x.shape) * (sd * jitter)
+        self.resamples += 1
