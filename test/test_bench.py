@@ -46,7 +46,7 @@ def test_report_structure_and_figures(bench_out):
     text = (bench_out / 'report.md').read_text(encoding='utf-8')
     for heading in ('# Benchmarks', "## 1. The paper's table", '## 2. Against the limit',
                     '## 3. Compute cost', '### 3b. ROS graph', '## 4. Sensitivity',
-                    '## 5. The estimator: EKF against UKF', '## Recommendation'):
+                    '## 5. The estimator: EKF, UKF and particle filter', '## Recommendation'):
         assert heading in text, heading
     assert 'python -m srcseek_ros bench' in text and 'Machine:' in text
     images = re.findall(r'!\[[^\]]*\]\(([^)]+)\)', text)
@@ -104,11 +104,13 @@ def test_estimator_part_pairs_both_filters_on_every_motion(bench_out):
     p5 = res['part5']
     assert {(r['motion'], r['filter']) for r in p5['rows']} == {
         (m, k) for m in ('stationary', 'straight', 'circular')
-        for k in ('extended', 'unscented')}
+        for k in ('extended', 'unscented', 'particle')}
     for r in p5['rows']:
         assert r['runs'] == SEEDS and r['us_per_step'] > 0
         assert r['limits']['runs'] == SEEDS
         assert f'| {r["motion"]} | {r["filter"]} | {f(r["success_rate"], pct=True)} |' in text
-    for motion, paired in p5['paired'].items():
-        assert paired['pairs'] == SEEDS, motion
-        assert f'- {motion}: time to 2 m, UKF / EKF median' in text
+    for motion, by_kind in p5['paired'].items():
+        assert set(by_kind) == {'unscented', 'particle'}
+        for kind, paired in by_kind.items():
+            assert paired['pairs'] == SEEDS, motion
+            assert f'- {motion}, {kind}: time to 2 m over the EKF time' in text

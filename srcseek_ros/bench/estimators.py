@@ -1,8 +1,9 @@
 """
-Part 5 - the estimator: the paper's EKF against filterpy's UKF (``ekf.filter``).
+Part 5 - the estimator: the paper's EKF against the UKF and the particle filter.
 
 The recommended set-up (config/ as it stands) with strategy ``est`` (``joint`` is ``est``
-in this field, part 1), the same seeds for both filters, so runs pair up seed by seed.
+in this field, part 1), the same seeds for every filter (``ekf.filter``), so runs pair up
+seed by seed against the EKF.
 Closed-loop figures as in part 1, bounds and consistency as in part 2, and the wall time
 of a control step in the benchmark's worker processes.
 """
@@ -19,20 +20,20 @@ from srcseek_ros.core.ekf import FILTERS
 STRATEGY = 'est'
 
 
-def _paired(ekf: List[dict], ukf: List[dict]) -> dict:
-    """Seed-by-seed comparison of the unscented runs with the extended ones."""
+def _paired(ekf: List[dict], other: List[dict]) -> dict:
+    """Seed-by-seed comparison of another filter's runs with the EKF's."""
     by_seed = {r['seed']: r for r in ekf}
-    pairs = [(by_seed[r['seed']], r) for r in ukf if r['seed'] in by_seed]
+    pairs = [(by_seed[r['seed']], r) for r in other if r['seed'] in by_seed]
     both = [(e['time_to_2m_s'], u['time_to_2m_s']) for e, u in pairs
             if e['time_to_2m_s'] is not None and u['time_to_2m_s'] is not None]
     return {
         'pairs': len(pairs),
-        'time_to_2m_ukf_over_ekf': quantiles(u / e for e, u in both if e > 0),
-        'ukf_reaches_2m_sooner_rate': rate(u < e for e, u in both),
-        'terminal_error_ukf_minus_ekf_m': quantiles(
+        'time_to_2m_over_ekf': quantiles(u / e for e, u in both if e > 0),
+        'reaches_2m_sooner_rate': rate(u < e for e, u in both),
+        'terminal_error_minus_ekf_m': quantiles(
             u['terminal_error_m'] - e['terminal_error_m'] for e, u in pairs
             if e['terminal_error_m'] is not None and u['terminal_error_m'] is not None),
-        'nees_median_ukf_over_ekf': quantiles(
+        'nees_median_over_ekf': quantiles(
             u['limits']['nees_median'] / e['limits']['nees_median'] for e, u in pairs
             if e.get('limits') and u.get('limits') and e['limits']['nees_median'] > 0),
     }
@@ -62,16 +63,17 @@ def run_part(config_dir: Path, seeds: List[int], workers: int,
             rows.append({'motion': motion, 'filter': kind, 'strategy': STRATEGY,
                          **summarize_group(group), 'limits': summarize_limits(group),
                          'us_per_step': float(1e6 * wall / steps) if steps else None})
-        paired[motion] = _paired(groups['extended'], groups['unscented'])
+        paired[motion] = {kind: _paired(groups['extended'], groups[kind])
+                          for kind in FILTERS if kind != 'extended'}
     return {'seeds': list(seeds), 'strategy': STRATEGY, 'rows': rows, 'paired': paired,
             'filters': list(FILTERS), 'motions': list(motions)}
 
 
-def cost_ratio(part: dict) -> Optional[float]:
-    """Median over motions of the UKF's step time over the EKF's."""
+def cost_ratio(part: dict, kind: str) -> Optional[float]:
+    """Median over motions of filter ``kind``'s step time over the EKF's."""
     ratios = []
     for motion in part['motions']:
         t = {r['filter']: r['us_per_step'] for r in part['rows'] if r['motion'] == motion}
-        if t.get('extended') and t.get('unscented'):
-            ratios.append(t['unscented'] / t['extended'])
+        if t.get('extended') and t.get(kind):
+            ratios.append(t[kind] / t['extended'])
     return float(np.median(ratios)) if ratios else None

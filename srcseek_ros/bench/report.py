@@ -271,11 +271,13 @@ def _part4(res: dict, report: Path) -> List[str]:
 def _part5(res: dict) -> List[str]:
     p5 = res['part5']
     band = res['nees_band_2dof']
-    out = ['## 5. The estimator: EKF against UKF', '',
+    out = ['## 5. The estimator: EKF, UKF and particle filter', '',
            f'`ekf.filter: extended` (the EKF of the paper) against `unscented` (the '
-           f'UKF of filterpy, scaled sigma points, alpha = 1, beta = 2, kappa = 3 - n), on the '
-           f'recommended set-up with strategy `{p5["strategy"]}` (= joint here), '
-           f'{len(p5["seeds"])} seeds each, the same seeds for both filters. Columns as in '
+           f'UKF of filterpy, scaled sigma points, alpha = 1, beta = 2, kappa = 3 - n) and '
+           f'`particle` (a bootstrap particle filter, 2000 particles, systematic resampling '
+           f'below half the effective sample size, roughening), on the recommended set-up '
+           f'with strategy `{p5["strategy"]}` (= joint here), '
+           f'{len(p5["seeds"])} seeds each, the same seeds for every filter. Columns as in '
            f'parts 1 and 2 (NEES band per step [{band[0]:.3f}, {band[1]:.2f}]); "us per step" '
            'is the wall time of one 0.1 s control step of the whole closed loop in the '
            'worker processes of the benchmark.', '',
@@ -294,15 +296,17 @@ def _part5(res: dict) -> List[str]:
             f'{f((lim.get("nees_in_95_band_frac") or {}).get("median"), pct=True)} | '
             f'{f(lim.get("final_nees_ensemble_mean"), 1)} [{f(b[0])}, {f(b[1])}] | '
             f'{f(r["us_per_step"], 0)} |')
-    out += ['', 'Seed by seed (UKF run against the EKF run of the same seed):', '']
-    for motion, p in p5['paired'].items():
-        out.append(f'- {motion}: time to 2 m, UKF / EKF median '
-                   f'{f(p["time_to_2m_ukf_over_ekf"]["median"])} '
-                   f'(p90 {f(p["time_to_2m_ukf_over_ekf"]["p90"])}); the UKF is sooner in '
-                   f'{f(p["ukf_reaches_2m_sooner_rate"], pct=True)} of seeds; terminal error '
-                   f'UKF - EKF median {f(p["terminal_error_ukf_minus_ekf_m"]["median"], 3)} m; '
-                   f'per-run NEES median, UKF / EKF, median '
-                   f'{f(p["nees_median_ukf_over_ekf"]["median"])}.')
+    out += ['', 'Seed by seed (each run against the EKF run of the same seed):', '']
+    for motion, by_kind in p5['paired'].items():
+        for kind, p in by_kind.items():
+            out.append(f'- {motion}, {kind}: time to 2 m over the EKF time, median '
+                       f'{f(p["time_to_2m_over_ekf"]["median"])} '
+                       f'(p90 {f(p["time_to_2m_over_ekf"]["p90"])}); sooner in '
+                       f'{f(p["reaches_2m_sooner_rate"], pct=True)} of seeds; terminal error '
+                       f'minus the EKF error, median '
+                       f'{f(p["terminal_error_minus_ekf_m"]["median"], 3)} m; per-run NEES '
+                       f'median over the EKF one, median '
+                       f'{f(p["nees_median_over_ekf"]["median"])}.')
     out.append('')
     return out
 
