@@ -197,6 +197,10 @@ def test_estimator_runs_the_filter_asked_for(driver, ros_env, tmp_path, kind):  
             assert got_cov == pytest.approx(cov, abs=1e-9)
         last = max(want)
         assert math.dist(want[last][0], extended[last][0]) > 1e-4  # not the EKF's answer
+        assert spin_until(ex, lambda: h.diag.get('filter') == kind, 5.0, proc), h.diag
+        if kind == 'particle':
+            assert int(h.diag['resamples']) > 0
+            assert 1.0 <= float(h.diag['effective_sample_size']) <= 2000.0
     assert proc.returncode == 0
 
 

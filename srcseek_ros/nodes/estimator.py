@@ -332,7 +332,13 @@ class EstimatorNode(Node):
         x, y = self._ekf.position
         values = {**self._counts, **self._reject.counts, 'pending': len(self._pairing),
                   'pose_buffer': len(self._poses), 'x': f'{x:.4f}', 'y': f'{y:.4f}',
-                  'trace_p': f'{self._ekf.trace_position_covariance():.6g}'}
+                  'trace_p': f'{self._ekf.trace_position_covariance():.6g}',
+                  'filter': self._ekf.config.filter_type}
+        if self._ekf.config.filter_type == 'particle':
+            # A cloud that keeps collapsing (resampled on most updates, effective size far
+            # below the count) needs more particles or more process noise.
+            values['resamples'] = self._ekf.resamples
+            values['effective_sample_size'] = f'{self._ekf.effective_sample_size:.1f}'
         self._diag_pub.publish(diagnostic_array(
             self.get_clock().now().to_msg(), f'{self.get_fully_qualified_name()}: estimator',
             self._frame, level, message, values))
