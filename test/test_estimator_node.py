@@ -111,6 +111,15 @@ def _replay(sent, stamps, field, config=EkfConfig()):
     return out
 
 
+def _assert_same_estimates(got, want):
+    """Check that the node's estimates are the core's: stamps, positions, covariances."""
+    assert set(want) == set(got)
+    for ns, (xy, cov) in want.items():
+        got_xy, got_cov = estimate_from_msg(got[ns])
+        assert got_xy == pytest.approx(xy, abs=1e-6)
+        assert got_cov == pytest.approx(cov, abs=1e-9)
+
+
 PARAMS = {'estimator.pose_buffer_length': 50, 'estimator.diagnostics_period': 0.2,
           'estimator.max_stamp_skew': 0.0,  # wall clock against stamps near 0
           'estimator.pair_timeout': 0.25, 'estimator.max_extrapolation': 0.1}
@@ -127,12 +136,8 @@ def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,
         sent = _stream(h, proc, field, np.random.default_rng(3), 250)
         assert len(h.estimates) >= 240, 'almost every measurement gives an estimate'
         want = _replay(sent, h.estimates, field)
-        assert set(want) == set(h.estimates)
-        for ns, (xy, cov) in want.items():
-            got_xy, got_cov = estimate_from_msg(h.estimates[ns])
-            assert got_xy == pytest.approx(xy, abs=1e-6)
-            assert got_cov == pytest.approx(cov, abs=1e-9)
-            msg = h.estimates[ns]
+        _assert_same_estimates(h.estimates, want)
+        for msg in h.estimates.values():
             assert msg.header.frame_id == 'odom'
             assert msg.pose.covariance[14] == 0.0 and msg.pose.covariance[35] == 0.0
         final = estimate_from_msg(h.estimates[max(h.estimates)])
@@ -190,11 +195,7 @@ def test_estimator_runs_the_filter_asked_for(driver, ros_env, tmp_path, kind):  
         assert len(h.estimates) >= 75
         want = _replay(sent, h.estimates, field, EkfConfig(filter_type=kind))
         extended = _replay(sent, h.estimates, field)
-        assert set(want) == set(h.estimates)
-        for ns, (xy, cov) in want.items():
-            got_xy, got_cov = estimate_from_msg(h.estimates[ns])
-            assert got_xy == pytest.approx(xy, abs=1e-6)
-            assert got_cov == pytest.approx(cov, abs=1e-9)
+        _assert_same_estimates(h.estimates, want)
         last = max(want)
         assert math.dist(want[last][0], extended[last][0]) > 1e-4  # not the EKF's answer
         assert spin_until(ex, lambda: h.diag.get('filter') == kind, 5.0, proc), h.diag
