@@ -43,3 +43,15 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if _DDS_FIXTURES & set(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Show why each rerun test failed first (the rerun summary only names it)."""
+    reports = terminalreporter.stats.get('rerun', [])
+    if not reports:
+        return
+    terminalreporter.section('first failures of rerun tests')
+    for report in reports:
+        text = getattr(report, 'longreprtext', '') or str(report.longrepr or '')
+        terminalreporter.write_line(f'--- {report.nodeid} ({report.when})')
+        terminalreporter.write_line(text[-4000:])
