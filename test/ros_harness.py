@@ -232,8 +232,13 @@ def stream_mcap_messages(path) -> List[tuple]:
 
 
 def start_sim_past(ex, node, argv: Sequence[str], env: Dict[str, str], seconds: float,
-                   timeout: float = 120.0) -> subprocess.Popen:
-    """Start ``sim`` (own process group) and spin until its /clock passes ``seconds``."""
+                   timeout: float = 120.0, until=None) -> subprocess.Popen:
+    """
+    Start ``sim`` (own process group); spin until its /clock passes ``seconds``.
+
+    With ``until`` (a callable), also until it returns true: sim time alone does not say
+    what the graph has done by then on a busy host (discovery can take seconds of it).
+    """
     from rosgraph_msgs.msg import Clock
     from srcseek_ros.nodes import qos, topics
     clocks = []
@@ -243,7 +248,8 @@ def start_sim_past(ex, node, argv: Sequence[str], env: Dict[str, str], seconds: 
     try:
         def past() -> bool:
             c = clocks[-1].clock if clocks else None
-            return c is not None and c.sec + c.nanosec * 1e-9 > seconds
+            return (c is not None and c.sec + c.nanosec * 1e-9 > seconds
+                    and (until is None or until()))
 
         ok = spin_until(ex, past, timeout, proc)
     except BaseException:

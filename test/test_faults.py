@@ -287,9 +287,12 @@ def test_node_death_during_sim_stops_the_graph_and_keeps_the_bag(tmp_path, ros_e
     """SIGKILL the field of a running sim: named, rest stopped in order, bag final, exit 1."""
     node, ex = driver
     out = tmp_path / 'run'
+    cmds = []
+    node.create_subscription(Twist, topics.CMD_VEL, cmds.append, qos.COMMAND)
     argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET), '--rtf', '5',
             '--duration', '300', '--out', str(out), '--domain-id', str(in_process_ros)]
-    proc = start_sim_past(ex, node, argv, ros_env, 5.0)
+    # A running graph: guidance commanding (not only sim time past 5 s; see start_sim_past).
+    proc = start_sim_past(ex, node, argv, ros_env, 5.0, until=lambda: len(cmds) >= 20)
     try:
         field_pid = child_by_executable(proc.pid, 'field')
         assert field_pid is not None

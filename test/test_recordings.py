@@ -13,6 +13,7 @@ import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import pytest
 from rclpy.duration import Duration
@@ -24,7 +25,7 @@ from rosbags.highlevel import AnyReader
 import yaml
 
 from srcseek_ros.core.unicycle import Pose2D
-from srcseek_ros.nodes import topics
+from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._conversions import ns_from_sec, odometry_msg, stamp_from_ns
 
 pytestmark = pytest.mark.ros
@@ -57,9 +58,13 @@ def test_signal_to_sim_leaves_a_complete_bag(sig, driver, ros_env, in_process_ro
     """SIGINT or SIGTERM to sim: exit 130, every child clean, bag == recorder's counts."""
     node, ex = driver
     out = tmp_path / 'run'
+    cmds = []
+    node.create_subscription(Twist, topics.CMD_VEL, cmds.append, qos.COMMAND)
     argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET), '--rtf', '5',
             '--duration', '300', '--out', str(out), '--domain-id', str(in_process_ros)]
-    proc = start_sim_past(ex, node, argv, ros_env, 5.0)
+    # Stop a running graph: guidance commanding (on a busy host the estimator can take a
+    # few sim seconds to be discovered, and until its first estimate there is no cmd_vel).
+    proc = start_sim_past(ex, node, argv, ros_env, 5.0, until=lambda: len(cmds) >= 20)
     try:
         proc.send_signal(sig)
         _, stderr = proc.communicate(timeout=120)
