@@ -198,9 +198,11 @@ def test_estimator_runs_the_filter_asked_for(driver, ros_env, tmp_path, kind):  
         _assert_same_estimates(h.estimates, want)
         last = max(want)
         assert math.dist(want[last][0], extended[last][0]) > 1e-4  # not the EKF's answer
-        assert spin_until(ex, lambda: h.diag.get('filter') == kind, 5.0, proc), h.diag
+        # a status issued after the whole stream (one from before it may still be the last)
+        assert h.wait_diag({'estimates': len(want)}, proc), h.diag
+        assert h.diag['filter'] == kind
         if kind == 'particle':
-            assert int(h.diag['resamples']) > 0
+            assert int(h.diag['resamples']) > 0, h.diag
             assert 1.0 <= float(h.diag['effective_sample_size']) <= 2000.0
     assert proc.returncode == 0
 
