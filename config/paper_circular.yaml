@@ -23,7 +23,7 @@
       speed: 0.6               # paper: u (m/s)
       turn_rate: 0.6           # paper: omega (rad/s), loop radius 1 m
       initial_turn: 1          # ours: initial loop turns left (paper: unstated)
-    ekf:
+    estimator:
       filter: extended         # paper: EKF; unscented = UKF, particle = particle filter
                                # (docs/BENCHMARKS.md, part 5)
       ukf_alpha: 1.0           # ours: UKF sigma-point spread (unscented only)

@@ -18,7 +18,8 @@ import yaml
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.directions import STRATEGIES
 from srcseek_ros.core.metrics import summarize_runs
-from srcseek_ros.core.params import ParamError, PARAMS, read_params_file, resolve
+from srcseek_ros.core.params import (ParamError, PARAMS, read_params_file, refuse_renamed,
+                                     resolve)
 from srcseek_ros.core.scenario import scenario_from
 
 
@@ -29,6 +30,7 @@ def parse_overrides(items: Sequence[str]) -> Dict[str, object]:
         name, sep, raw = item.partition('=')
         if not sep:
             raise ParamError(f'--set expects NAME=VALUE, got {item!r}')
+        refuse_renamed([name])
         if name not in PARAMS:
             raise ParamError(f'--set: unknown parameter {name!r}')
         out[name] = yaml.safe_load(raw)

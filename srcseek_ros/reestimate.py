@@ -5,7 +5,7 @@
         [--out DIR] [--namespace NS] [--topic-odom NAME ...]
 
 The bag's ``measurement`` messages are fused, in stamp order, by the core filter
-(:func:`~srcseek_ros.core.estimators.make_estimator`: ``ekf.filter`` picks EKF, UKF or
+(:func:`~srcseek_ros.core.estimators.make_estimator`: ``estimator.filter`` picks EKF, UKF or
 particle filter) built from the params file (``field.*`` and ``ekf.*``, with the
 ``/**`` and ``estimator`` sections merged as the node reads them), each paired with the
 odometry pose at its stamp exactly as the ``estimator`` node pairs it, by the same core
@@ -40,8 +40,9 @@ from srcseek_ros.batch import parse_overrides
 from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.params import ParamError, ParamSpec, read_params_file, resolve
-from srcseek_ros.core.scenario import ekf_from, field_from
+from srcseek_ros.core.params import (ParamError, PARAMS as CORE_SCHEMA, ParamSpec,
+                                     read_params_file, resolve)
+from srcseek_ros.core.scenario import estimator_config_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
 
 # The estimator node's pairing (core/pairing.py, shared with the node) and variance
@@ -61,13 +62,15 @@ def load_params(path: str, overrides: Dict[str, object]) -> Dict[str, object]:
     values.update(overrides)
     node = {name: spec.check(values.pop(name, spec.default))
             for name, spec in NODE_PARAMS.items()}
-    values = {k: v for k, v in values.items() if not k.startswith('estimator.')}
+    # The estimator node's own settings that reestimate has no use for (markers, ...).
+    values = {k: v for k, v in values.items()
+              if not k.startswith('estimator.') or k in CORE_SCHEMA}
     return {**resolve(values, strict=False), **node}
 
 
 def reestimate(run: RunSeries, p: Dict[str, object]) -> tuple:
     """Fuse the run's measurements with the EKF of ``p``; return estimates and counts."""
-    ekf = make_estimator(field_from(p), ekf_from(p))
+    ekf = make_estimator(field_from(p), estimator_config_from(p))
     odom = run.odom
     pairs = pairing.Pairing(max(2, len(odom)), p['estimator.pair_timeout'],
                             p['estimator.max_extrapolation'], p['estimator.pending_depth'])
@@ -127,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--params', required=True, help='ROS 2 params YAML with field.*, ekf.*')
     ap.add_argument('--json', required=True, help='write the results to this JSON file')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
-                    help='override a parameter, e.g. --set ekf.process_noise=0.001')
+                    help='override a parameter, e.g. --set estimator.process_noise=0.001')
     ap.add_argument('--out', help='also write figures and report.md of the re-estimated run')
     add_topic_arguments(ap)
     return ap
@@ -137,17 +140,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``reestimate``."""
     args = build_parser().parse_args(argv)
     try:
-        sets = [s for s in args.set if not s.startswith('estimator.')]
-        overrides = parse_overrides(sets)
-        for item in args.set:
-            if item.startswith('estimator.'):
-                name, _, raw = item.partition('=')
-                if name not in NODE_PARAMS:
-                    raise ParamError(f'--set: unknown parameter {name!r}')
-                overrides[name] = yaml.safe_load(raw)
+        node_sets = [s for s in args.set if s.partition('=')[0] in NODE_PARAMS]
+        overrides = parse_overrides([s for s in args.set if s not in node_sets])
+        for item in node_sets:
+            name, _, raw = item.partition('=')
+            overrides[name] = yaml.safe_load(raw)
         p = load_params(args.params, overrides)
         field_from(p)
-        ekf_from(p)
+        estimator_config_from(p)
     except (ParamError, ValueError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 2
@@ -160,7 +160,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                 f'({json.dumps(counts)})')
         result = summarize(run, estimate)
         recorded = summarize(run) if len(run.estimate) else None
-        used = {k: v for k, v in p.items() if k.split('.')[0] in ('field', 'ekf', 'estimator')}
+        used = {k: v for k, v in p.items() if k.split('.')[0] in ('field', 'estimator')}
         doc = {'bag': run.path, 'params_file': str(Path(args.params).resolve()),
                'parameters': used, 'pairing': counts, 'reestimated': result,
                'recorded': recorded,

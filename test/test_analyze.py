@@ -50,7 +50,7 @@ def simulate(duration=90.0, motion='straight', seed=3, strategy='est'):
     sc = scenario_from(p)
     run = closed_loop.run(sc, seed=seed, keep_trace=True)
     noise = np.random.default_rng(seed).standard_normal(int(duration / DT) + 2)
-    ekf = SourceEstimator(sc.field, sc.ekf)
+    ekf = SourceEstimator(sc.field, sc.estimator)
     rows = []
     prev = None
     for k, (t, x, y, yaw, tx, ty, ex, ey, trp, *_) in enumerate(run['trace']):

@@ -46,6 +46,8 @@ pytestmark = pytest.mark.ros
     ('plant', {'plant.max_speed': -1.0}, 'plant.max_speed=-1.0 is not allowed: must be'),
     ('plant', {'plant.limit_mode': 'hard'},
      "plant.limit_mode='hard' is not allowed: must be one of 'clip', 'reject'"),
+    ('estimator', {'ekf.filter': 'particle'},
+     'parameter ekf.filter was renamed estimator.filter'),
     ('recorder', {'recorder.output': 'x', 'recorder.chunk_size': 0},
      'recorder.chunk_size=0 is not allowed: must be a finite int in [1,'),
 ])
@@ -200,7 +202,7 @@ def test_estimator_rejects_stamps_range_and_gates_outliers(driver, ros_env,  # n
     estimates = []
     node.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, estimates.append,
                              qos.STREAM)
-    params = {'ekf.gate_sigma': 3.0, 'estimator.max_stamp_skew': 30.0,
+    params = {'estimator.gate_sigma': 3.0, 'estimator.max_stamp_skew': 30.0,
               'estimator.diagnostics_period': 0.2}
     with node_process('estimator', ros_env, params, tmp_path) as proc:
         assert spin_until(ex, lambda: odom.get_subscription_count() > 0

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from srcseek_ros.batch import load_scenario_params, run_batch
+from srcseek_ros.batch import load_scenario_params, main, parse_overrides, run_batch
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.params import ParamError, read_params_file, resolve
 from srcseek_ros.core.scenario import scenario_from
@@ -87,8 +87,8 @@ def test_default_configuration_tracks_moving_sources(path):
 @pytest.mark.parametrize('kind', ['unscented', 'particle'])
 @pytest.mark.parametrize('path', [STATIONARY, CIRCULAR])
 def test_other_filters_close_the_loop_as_well(path, kind):
-    """ekf.filter unscented or particle is a drop-in estimator on the recommended set-up."""
-    s = batch(path, seeds=list(range(10)), **{'ekf.filter': kind})['summary']
+    """estimator.filter unscented or particle is a drop-in estimator on the recommended set-up."""
+    s = batch(path, seeds=list(range(10)), **{'estimator.filter': kind})['summary']
     assert s['success_rate'] >= 0.9
     assert s['terminal_error_m']['median'] < 1.0
 
@@ -112,7 +112,7 @@ def test_particle_filter_is_consistent_where_the_ekf_is_not():
     [0.051, 7.38] in every seed and every run succeeds; the EKF's is far above it.
     """
     for kind in ('particle', 'extended'):
-        sc = scenario_from(load_scenario_params(STATIONARY, {'ekf.filter': kind}))
+        sc = scenario_from(load_scenario_params(STATIONARY, {'estimator.filter': kind}))
         runs = [closed_loop.run(sc, seed=s, keep_trace=True) for s in range(5)]
         nees = [_median_nees(r) for r in runs]
         if kind == 'particle':
@@ -156,7 +156,7 @@ def test_params_files_are_valid_and_complete():
     for path in (STATIONARY, STRAIGHT, CIRCULAR):
         values = read_params_file(path)
         resolve(values, strict=False)
-        assert {'field.sigma', 'source.motion', 'ekf.process_noise', 'guidance.strategy',
+        assert {'field.sigma', 'source.motion', 'estimator.process_noise', 'guidance.strategy',
                 'sim.measurement_period', 'agent.start'} <= set(values)
 
 
@@ -170,3 +170,14 @@ def test_params_schema_checks_types_and_ranges():
     with pytest.raises(ParamError, match='unknown'):
         resolve({'guidance.sigma': 1.0})
     assert resolve({'field.sigma': 14})['field.sigma'] == 14.0
+
+
+def test_old_ekf_names_are_refused_with_the_new_name(tmp_path):
+    """A params file or --set with an ekf.* name fails with one line naming estimator.*."""
+    with pytest.raises(ParamError, match='ekf.filter was renamed estimator.filter'):
+        resolve({'ekf.filter': 'particle'}, strict=False)
+    with pytest.raises(ParamError, match='estimator.process_noise'):
+        parse_overrides(['ekf.process_noise=0.1'])
+    path = tmp_path / 'old.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    ekf:\n      gate_sigma: 3.0\n')
+    assert main(['--params', str(path), '--quiet']) == 2

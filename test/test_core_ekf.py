@@ -1,7 +1,7 @@
 """
 The source filter, EKF and UKF: convergence, covariance hygiene, gating, weak fields.
 
-Every behaviour test runs on each filter (``ekf.filter``): EKF, UKF, particle filter.
+Every behaviour test runs on each filter (``estimator.filter``): EKF, UKF, particle filter.
 """
 
 from dataclasses import replace
@@ -10,14 +10,14 @@ import math
 import numpy as np
 import pytest
 
-from srcseek_ros.core.ekf import EkfConfig
+from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.source_motion import SourceMotion
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
-PAPER_PRIOR = EkfConfig(initial_estimate=(15.0, 15.0), initial_variance=30.0,
-                        process_noise=0.01)
+PAPER_PRIOR = EstimatorConfig(initial_estimate=(15.0, 15.0), initial_variance=30.0,
+                              process_noise=0.01)
 FILTERS = pytest.mark.parametrize('kind', ['extended', 'unscented', 'particle'])
 KALMAN = pytest.mark.parametrize('kind', ['extended', 'unscented'])
 
@@ -72,9 +72,9 @@ def test_random_walk_predict_adds_q_dt(kind):
 def test_constant_velocity_model_follows_moving_source(kind):
     rng = np.random.default_rng(3)
     source = SourceMotion('straight', (10.0, 10.0), 0.1, 0.0, 0.0)
-    cfg = EkfConfig(model='constant_velocity', initial_estimate=(10.0, 10.0),
-                    initial_variance=1.0, initial_velocity_variance=0.04, process_noise=1e-4,
-                    filter_type=kind)
+    cfg = EstimatorConfig(model='constant_velocity', initial_estimate=(10.0, 10.0),
+                          initial_variance=1.0, initial_velocity_variance=0.04, process_noise=1e-4,
+                          filter_type=kind)
     ekf = make_estimator(FIELD, cfg)
     dt = 0.1
     for k in range(3000):
@@ -97,8 +97,8 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak(kind):
 
     drift = {}
     for weak in (0.0, 5.0):
-        cfg = EkfConfig(initial_estimate=(60.0, 0.0), initial_variance=30.0,
-                        process_noise=0.0, weak_signal_sigma=weak, filter_type=kind)
+        cfg = EstimatorConfig(initial_estimate=(60.0, 0.0), initial_variance=30.0,
+                              process_noise=0.0, weak_signal_sigma=weak, filter_type=kind)
         ekf = make_estimator(FIELD, cfg)
         start = ekf.position  # the prior mean (a particle cloud's is only near (60, 0))
         run_filter(ekf, (-80.0, 0.0), 6000, np.random.default_rng(4), path=hover)
@@ -109,9 +109,9 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak(kind):
     assert drift[5.0] < 1e-9
     rng = np.random.default_rng(4)
     # ... while the same filter does move when the field informs it.
-    informed = make_estimator(FIELD, EkfConfig(initial_estimate=(8.0, 0.0),
-                                               initial_variance=30.0, process_noise=0.0,
-                                               weak_signal_sigma=3.0, filter_type=kind))
+    informed = make_estimator(FIELD, EstimatorConfig(initial_estimate=(8.0, 0.0),
+                                                     initial_variance=30.0, process_noise=0.0,
+                                                     weak_signal_sigma=3.0, filter_type=kind))
     run_filter(informed, (3.0, 2.0), 600, rng,
                path=lambda k: circle_path(k, (0.0, 0.0), 2.0, 0.3))
     assert np.linalg.norm(informed.position - [3.0, 2.0]) < 0.5
@@ -119,8 +119,9 @@ def test_estimate_does_not_run_away_where_the_field_is_too_weak(kind):
 
 @FILTERS
 def test_innovation_gate_rejects_outliers_and_counts_them(kind):
-    ekf = make_estimator(FIELD, EkfConfig(initial_estimate=(23.0, 23.0), initial_variance=1.0,
-                                          gate_sigma=5.0, filter_type=kind))
+    ekf = make_estimator(FIELD, EstimatorConfig(initial_estimate=(23.0, 23.0),
+                                                initial_variance=1.0, gate_sigma=5.0,
+                                                filter_type=kind))
     x = (20.0, 20.0)
     good = FIELD.value(x, (23.0, 23.0))
     before = ekf.position
@@ -161,7 +162,7 @@ def test_non_finite_inputs_are_refused(kind, z, x):
                                     {'ukf_alpha': 0.0}, {'ukf_alpha': 1.5}])
 def test_config_rejects_bad_values(kwargs):
     with pytest.raises(ValueError):
-        EkfConfig(**kwargs)
+        EstimatorConfig(**kwargs)
 
 
 def test_ukf_predicts_the_prior_mean_of_the_field_where_the_ekf_linearises():
@@ -179,15 +180,15 @@ def test_ukf_predicts_the_prior_mean_of_the_field_where_the_ekf_linearises():
     z = mean + 0.3
     predicted = {}
     for kind in ('extended', 'unscented'):
-        cfg = EkfConfig(initial_estimate=m, initial_variance=p, filter_type=kind)
+        cfg = EstimatorConfig(initial_estimate=m, initial_variance=p, filter_type=kind)
         predicted[kind] = z - make_estimator(FIELD, cfg).update(z, x).innovation
     assert predicted['extended'] == pytest.approx(FIELD.value(x, m))
     assert abs(predicted['unscented'] - mean) < 0.2 * abs(predicted['extended'] - mean)
 
     tight = {}
     for kind in ('extended', 'unscented'):
-        ekf = make_estimator(FIELD, EkfConfig(initial_estimate=m, initial_variance=1e-4,
-                                              filter_type=kind))
+        ekf = make_estimator(FIELD, EstimatorConfig(initial_estimate=m, initial_variance=1e-4,
+                                                    filter_type=kind))
         ekf.update(FIELD.value(x, m) + 0.05, x)
         tight[kind] = (ekf.position, ekf.position_covariance)
     np.testing.assert_allclose(tight['unscented'][0], tight['extended'][0], atol=1e-6)
@@ -199,7 +200,7 @@ def test_ukf_state_is_flat_and_accessors_agree():
     for model in ('random_walk', 'constant_velocity'):
         shapes = set()
         for kind in ('extended', 'unscented'):
-            ekf = make_estimator(FIELD, EkfConfig(model=model, filter_type=kind))
+            ekf = make_estimator(FIELD, EstimatorConfig(model=model, filter_type=kind))
             ekf.predict(0.1)
             ekf.update(1.0, (3.0, 4.0))
             assert ekf.position_xy() == tuple(ekf.position)

@@ -6,14 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from srcseek_ros.core.ekf import EkfConfig, SourceEstimator
+from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.particle import ParticleSourceEstimator
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
-PF = EkfConfig(initial_estimate=(15.0, 15.0), initial_variance=30.0, process_noise=0.01,
-               filter_type='particle')
+PF = EstimatorConfig(initial_estimate=(15.0, 15.0), initial_variance=30.0, process_noise=0.01,
+                     filter_type='particle')
 
 
 def _feed(est, n=200, source=(23.0, 23.0), seed=0):
@@ -77,7 +77,7 @@ def test_step_clip_bounds_the_move_of_the_mean():
                                     {'pf_seed': -1}, {'pf_seed': True}])
 def test_config_rejects_bad_particle_settings(kwargs):
     with pytest.raises(ValueError):
-        EkfConfig(filter_type='particle', **kwargs)
+        EstimatorConfig(filter_type='particle', **kwargs)
 
 
 def test_systematic_indexes_match_filterpys_algorithm(monkeypatch):

@@ -5,7 +5,7 @@ import math
 from hypothesis import given, settings, strategies as st
 import numpy as np
 
-from srcseek_ros.core.ekf import EkfConfig, SourceEstimator
+from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.guidance import GuidanceConfig, LoopSwitchingGuidance
 from srcseek_ros.core.unicycle import Pose2D, propagate
@@ -21,8 +21,8 @@ step = st.tuples(reading, coord, coord, st.floats(1e-3, 10.0))
        st.sampled_from(['random_walk', 'constant_velocity']),
        st.floats(0.0, 10.0), st.floats(0.0, 10.0))
 def test_ekf_covariance_stays_finite_symmetric_positive_definite(steps, model, gate, weak):
-    ekf = SourceEstimator(FIELD, EkfConfig(model=model, gate_sigma=gate,
-                                           weak_signal_sigma=weak))
+    ekf = SourceEstimator(FIELD, EstimatorConfig(model=model, gate_sigma=gate,
+                                                 weak_signal_sigma=weak))
     for z, x, y, dt in steps:
         ekf.predict(dt)
         ekf.update(z, (x, y))

@@ -11,7 +11,7 @@ from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
 
-from srcseek_ros.core.ekf import EkfConfig
+from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.pose_buffer import interpolate
@@ -95,7 +95,7 @@ def _stream(h, proc, field, rng, n, variance=0.01, t0=0.0):
     return sent
 
 
-def _replay(sent, stamps, field, config=EkfConfig()):
+def _replay(sent, stamps, field, config=EstimatorConfig()):
     """Run the core estimator over the measurements the node fused, in order."""
     ekf = make_estimator(field, config)
     ekf.reset()  # as the node does on start-up (a particle filter draws a fresh cloud)
@@ -184,16 +184,16 @@ def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,
 
 @pytest.mark.parametrize('kind', ['unscented', 'particle'])
 def test_estimator_runs_the_filter_asked_for(driver, ros_env, tmp_path, kind):  # noqa: F811
-    """``ekf.filter``: the node's estimates are the core UKF's / particle filter's, exactly."""
+    """``estimator.filter``: the node's estimates are the core UKF's / PF's, exactly."""
     node, ex = driver
     h = Harness(node, ex)
     field = GaussianField()
-    params = dict(PARAMS, **{'ekf.filter': kind})
+    params = dict(PARAMS, **{'estimator.filter': kind})
     with node_process('estimator', ros_env, params, tmp_path) as proc:
         assert h.ready(proc)
         sent = _stream(h, proc, field, np.random.default_rng(5), 80)
         assert len(h.estimates) >= 75
-        want = _replay(sent, h.estimates, field, EkfConfig(filter_type=kind))
+        want = _replay(sent, h.estimates, field, EstimatorConfig(filter_type=kind))
         extended = _replay(sent, h.estimates, field)
         _assert_same_estimates(h.estimates, want)
         last = max(want)

@@ -7,14 +7,14 @@ import numpy as np
 from test_analyze import expected_metrics, ROOT, run_cli, simulate, write_bag
 
 from srcseek_ros.core.ekf import SourceEstimator
-from srcseek_ros.core.scenario import ekf_from, field_from
+from srcseek_ros.core.scenario import estimator_config_from, field_from
 
 PARAMS = ROOT / 'config' / 'paper_stationary.yaml'
 
 
 def _ekf_over(sim, p, poses):
     """Run the core EKF here over the run's measurements at the given agent positions."""
-    ekf = SourceEstimator(field_from(p), ekf_from(p))
+    ekf = SourceEstimator(field_from(p), estimator_config_from(p))
     prev = None
     for r, xy in zip(sim['rows'], poses):
         if prev is not None:
@@ -48,10 +48,11 @@ def test_other_settings_and_interpolated_pairing(tmp_path):
     bag = write_bag(tmp_path / 'run', sim, odom_every=2)
     out = tmp_path / 'r.json'
     res = run_cli('reestimate', bag, '--params', PARAMS, '--json', out,
-                  '--set', 'ekf.process_noise=0.001', '--set', 'ekf.initial_variance=50.0')
+                  '--set', 'estimator.process_noise=0.001',
+                  '--set', 'estimator.initial_variance=50.0')
     assert res.returncode == 0, res.stderr
     doc = json.loads(out.read_text())
-    assert doc['parameters']['ekf.process_noise'] == 0.001
+    assert doc['parameters']['estimator.process_noise'] == 0.001
     rows = sim['rows']
     poses = []
     for k, r in enumerate(rows):
@@ -60,7 +61,8 @@ def test_other_settings_and_interpolated_pairing(tmp_path):
         else:  # halfway between the odometry samples either side
             a, b = rows[k - 1], rows[k + 1]
             poses.append((0.5 * (a['x'] + b['x']), 0.5 * (a['y'] + b['y'])))
-    p = dict(sim['params'], **{'ekf.process_noise': 0.001, 'ekf.initial_variance': 50.0})
+    p = dict(sim['params'], **{'estimator.process_noise': 0.001,
+                               'estimator.initial_variance': 50.0})
     final = _ekf_over(sim, p, poses)
     assert np.allclose(doc['reestimated']['metrics']['final_estimate'], final, atol=1e-6)
     assert doc['pairing']['interpolated'] > 0.4 * len(rows)
@@ -72,17 +74,17 @@ def test_other_settings_and_interpolated_pairing(tmp_path):
 
 
 def test_unscented_filter_offline(tmp_path):
-    """``--set ekf.filter=unscented`` reruns the recording through the core UKF."""
+    """``--set estimator.filter=unscented`` reruns the recording through the core UKF."""
     sim = simulate(duration=30.0)
     bag = write_bag(tmp_path / 'run', sim)
     out = tmp_path / 'ukf.json'
     res = run_cli('reestimate', bag, '--params', PARAMS, '--json', out,
-                  '--set', 'ekf.filter=unscented')
+                  '--set', 'estimator.filter=unscented')
     assert res.returncode == 0, res.stderr
     doc = json.loads(out.read_text())
-    assert doc['parameters']['ekf.filter'] == 'unscented'
+    assert doc['parameters']['estimator.filter'] == 'unscented'
     poses = [(r['x'], r['y']) for r in sim['rows']]
-    final = _ekf_over(sim, dict(sim['params'], **{'ekf.filter': 'unscented'}), poses)
+    final = _ekf_over(sim, dict(sim['params'], **{'estimator.filter': 'unscented'}), poses)
     assert np.allclose(doc['reestimated']['metrics']['final_estimate'], final, atol=1e-6)
     assert not np.allclose(final, _ekf_over(sim, sim['params'], poses), atol=1e-4)
 
@@ -96,7 +98,7 @@ def test_bad_arguments_and_bags(tmp_path):
     assert res.returncode == 2 and 'unknown parameter' in res.stderr
     assert 'Traceback' not in res.stderr
     res = run_cli('reestimate', bag, '--params', PARAMS, '--json', tmp_path / 'x.json',
-                  '--set', 'ekf.process_noise=-1')
+                  '--set', 'estimator.process_noise=-1')
     assert res.returncode == 2 and 'not allowed' in res.stderr
     res = run_cli('reestimate', bag, '--params', PARAMS, '--json', tmp_path / 'x.json')
     assert res.returncode == 1 and '/measurement not in the bag' in res.stderr

@@ -24,9 +24,9 @@ PAPER_READING = {
     'guidance.lambda_mode': 'paper',
     'guidance.lambda_c': 1.0,
     'guidance.min_turn_deg': 0.0,
-    'ekf.model': 'random_walk',
-    'ekf.max_step_m': 0.0,
-    'ekf.gate_sigma': 0.0,
+    'estimator.model': 'random_walk',
+    'estimator.max_step_m': 0.0,
+    'estimator.gate_sigma': 0.0,
 }
 
 

@@ -41,7 +41,7 @@ def ekf_update_us(sc, n: int = 5000, repeats: int = 5) -> Dict[str, float]:
     zs = [sc.field.measure(p.xy, truth, float(u)) for p, u in zip(poses, rng.standard_normal(n))]
     times = []
     for _ in range(repeats):
-        ekf = SourceEstimator(sc.field, sc.ekf)
+        ekf = SourceEstimator(sc.field, sc.estimator)
         t0 = time.perf_counter()
         for p, z in zip(poses, zs):
             ekf.predict(0.1)

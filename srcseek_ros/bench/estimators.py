@@ -2,7 +2,7 @@
 Part 5 - the estimator: the paper's EKF against the UKF and the particle filter.
 
 The recommended set-up (config/ as it stands) with strategy ``est`` (``joint`` is ``est``
-in this field, part 1), the same seeds for every filter (``ekf.filter``), so runs pair up
+in this field, part 1), the same seeds for every filter (``estimator.filter``), so runs pair up
 seed by seed against the EKF.
 Closed-loop figures as in part 1, bounds and consistency as in part 2, and the wall time
 of a control step in the benchmark's worker processes.
@@ -46,7 +46,7 @@ def run_part(config_dir: Path, seeds: List[int], workers: int,
     params: Dict[tuple, dict] = {}
     for motion in motions:
         for kind in FILTERS:
-            p = preset_params(config_dir, motion, 'recommended', {'ekf.filter': kind},
+            p = preset_params(config_dir, motion, 'recommended', {'estimator.filter': kind},
                               duration)
             params[motion, kind] = p
             tasks += [RunTask(motion, kind, STRATEGY, seed, p, True) for seed in seeds]

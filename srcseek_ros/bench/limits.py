@@ -78,9 +78,9 @@ def run_with_limits(sc: Scenario, seed: int, strategy: str, sample_every: int = 
     result = closed_loop.run(sc, seed=seed, strategy=strategy, keep_trace=True)
     trace = result.pop('trace')
     covs = [tuple(row[9:12]) for row in trace]
-    q_step = sc.ekf.process_noise * sc.measurement_period if sc.ekf.model == 'random_walk' \
-        else 0.0
-    bounds = information_bounds(sc.field, trace, sc.ekf.initial_variance, q_step)
+    est = sc.estimator
+    q_step = est.process_noise * sc.measurement_period if est.model == 'random_walk' else 0.0
+    bounds = information_bounds(sc.field, trace, sc.estimator.initial_variance, q_step)
     nees = nees_series(trace, covs)
     errors = [math.hypot(r[6] - r[4], r[7] - r[5]) for r in trace]
     inside = [NEES_LO <= v <= NEES_HI for v in nees]

@@ -272,7 +272,7 @@ def _part5(res: dict) -> List[str]:
     p5 = res['part5']
     band = res['nees_band_2dof']
     out = ['## 5. The estimator: EKF, UKF and particle filter', '',
-           f'`ekf.filter: extended` (the EKF of the paper) against `unscented` (the '
+           f'`estimator.filter: extended` (the EKF of the paper) against `unscented` (the '
            f'UKF of filterpy, scaled sigma points, alpha = 1, beta = 2, kappa = 3 - n) and '
            f'`particle` (a bootstrap particle filter, 2000 particles, systematic resampling '
            f'below half the effective sample size, roughening), on the recommended set-up '

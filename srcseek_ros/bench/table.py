@@ -167,7 +167,8 @@ def run_part(config_dir: Path, seeds: List[int], workers: int, limits: bool,
 
 SETTING_NAMES = ('guidance.switching', 'guidance.lambda_mode', 'guidance.lambda_c',
                  'guidance.zigzag_angle_deg', 'guidance.min_turn_deg', 'guidance.stop_rule',
-                 'ekf.model', 'ekf.process_noise', 'sim.measurement_period', 'sim.duration')
+                 'estimator.model', 'estimator.process_noise', 'sim.measurement_period',
+                 'sim.duration')
 
 
 def _settings(p: dict) -> dict:

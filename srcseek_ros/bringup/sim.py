@@ -373,7 +373,7 @@ def main(argv=None) -> int:
     stop = Stop()
     env = graph_env(domain_id)
     summary: Dict[str, object] = {
-        'params_file': params_file, 'strategy': strategy, 'filter': p['ekf.filter'],
+        'params_file': params_file, 'strategy': strategy, 'filter': p['estimator.filter'],
         'namespace': ns,
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,

@@ -42,7 +42,7 @@ UKF_BETA = 2.0
 
 
 @dataclass(frozen=True)
-class EkfConfig:
+class EstimatorConfig:
     """Estimator settings (every one is a parameter in ``config/``)."""
 
     model: str = 'random_walk'
@@ -60,30 +60,31 @@ class EkfConfig:
 
     def __post_init__(self):
         if self.model not in MODELS:
-            raise ValueError(f'ekf model must be one of {MODELS}, got {self.model!r}')
+            raise ValueError(f'estimator model must be one of {MODELS}, got {self.model!r}')
         if self.filter_type not in FILTERS:
-            raise ValueError(f'ekf filter must be one of {FILTERS}, got {self.filter_type!r}')
+            raise ValueError(f'estimator filter must be one of {FILTERS}, '
+                             f'got {self.filter_type!r}')
         if not (math.isfinite(self.ukf_alpha) and 0.0 < self.ukf_alpha <= 1.0):
-            raise ValueError(f'ekf ukf_alpha must be in (0, 1], got {self.ukf_alpha}')
+            raise ValueError(f'estimator ukf_alpha must be in (0, 1], got {self.ukf_alpha}')
         if isinstance(self.pf_particles, bool) or not isinstance(self.pf_particles, int) \
                 or self.pf_particles < 10:
-            raise ValueError(f'ekf pf_particles must be an integer >= 10, '
+            raise ValueError(f'estimator pf_particles must be an integer >= 10, '
                              f'got {self.pf_particles!r}')
         if isinstance(self.pf_seed, bool) or not isinstance(self.pf_seed, int) \
                 or self.pf_seed < 0:
-            raise ValueError(f'ekf pf_seed must be an integer >= 0, got {self.pf_seed!r}')
+            raise ValueError(f'estimator pf_seed must be an integer >= 0, got {self.pf_seed!r}')
         if not (len(self.initial_estimate) == 2
                 and all(math.isfinite(v) for v in self.initial_estimate)):
-            raise ValueError(f'ekf initial_estimate must be two finite numbers, '
+            raise ValueError(f'estimator initial_estimate must be two finite numbers, '
                              f'got {self.initial_estimate!r}')
         for name in ('initial_variance', 'initial_velocity_variance'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f'ekf {name} must be finite and > 0, got {value}')
+                raise ValueError(f'estimator {name} must be finite and > 0, got {value}')
         for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f'ekf {name} must be finite and >= 0, got {value}')
+                raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')
 
 
 @dataclass(frozen=True)
@@ -138,7 +139,7 @@ class SourceFilterBase:
     variance ``S``) and hands them to :meth:`_screen` before it fuses anything.
     """
 
-    def __init__(self, field: GaussianField, config: EkfConfig):
+    def __init__(self, field: GaussianField, config: EstimatorConfig):
         self.field = field
         self.config = config
         self._r = field.noise_variance
@@ -191,7 +192,7 @@ class SourceFilterBase:
 class SourceEstimator(SourceFilterBase):
     """Kalman filter of the source position from scalar field samples at known positions."""
 
-    def __init__(self, field: GaussianField, config: EkfConfig = EkfConfig()):
+    def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig()):
         if config.filter_type not in ('extended', 'unscented'):
             raise ValueError(f'SourceEstimator is a Kalman filter, not {config.filter_type!r}; '
                              'build estimators with srcseek_ros.core.estimators.make_estimator')

@@ -139,35 +139,36 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('agent.initial_turn', 1, 'Initial loop turn sense: 1 = left (CCW), -1 = right.',
        choices=(1, -1)),
     # estimator
-    _p('ekf.filter', 'extended',
+    _p('estimator.filter', 'extended',
        'Filter: extended (the EKF of the paper, field linearised at the estimate), '
        'unscented (UKF, sigma points) or particle (particle filter, no Gaussian shape).',
        choices=('extended', 'unscented', 'particle')),
-    _p('ekf.ukf_alpha', 1.0,
+    _p('estimator.ukf_alpha', 1.0,
        'UKF sigma-point spread alpha (beta = 2, kappa = 3 - n); unscented filter only.',
        minimum=1e-3, maximum=1.0),
-    _p('ekf.pf_particles', 2000, 'Particle count; particle filter only.',
+    _p('estimator.pf_particles', 2000, 'Particle count; particle filter only.',
        minimum=10, maximum=1_000_000),
-    _p('ekf.pf_seed', 0, 'Seed of the particle draws (the batch simulator combines it with '
+    _p('estimator.pf_seed', 0, 'Seed of the particle draws (the batch simulator combines it with '
        'the run seed); particle filter only.', minimum=0, maximum=2 ** 31 - 1),
-    _p('ekf.model', 'random_walk', 'EKF process model of the source.',
+    _p('estimator.model', 'random_walk', 'EKF process model of the source.',
        choices=('random_walk', 'constant_velocity')),
-    _p('ekf.initial_estimate', [15.0, 15.0], 'EKF initial source estimate (m).', length=2),
-    _p('ekf.initial_variance', 30.0, 'EKF initial position variance per axis, P0 = v I (m^2).',
+    _p('estimator.initial_estimate', [15.0, 15.0], 'EKF initial source estimate (m).', length=2),
+    _p('estimator.initial_variance', 30.0,
+       'EKF initial position variance per axis, P0 = v I (m^2).',
        minimum=1e-9, maximum=1e9),
-    _p('ekf.initial_velocity_variance', 0.04,
+    _p('estimator.initial_velocity_variance', 0.04,
        'EKF initial velocity variance per axis, constant_velocity model ((m/s)^2).',
        minimum=1e-9, maximum=1e6),
-    _p('ekf.process_noise', 0.01,
+    _p('estimator.process_noise', 0.01,
        'Process noise intensity q: Q = q dt I (m^2/s) for random_walk; white acceleration '
        'density (m^2/s^3) for constant_velocity.', minimum=0.0, maximum=1e6),
-    _p('ekf.max_step_m', 0.0,
+    _p('estimator.max_step_m', 0.0,
        'Largest change of the position estimate one measurement may make (m); 0 = off.',
        minimum=0.0, maximum=1e6),
-    _p('ekf.gate_sigma', 0.0,
+    _p('estimator.gate_sigma', 0.0,
        'Innovation gate: reject a measurement whose innovation exceeds this many standard '
        'deviations; 0 = off.', minimum=0.0, maximum=1e6),
-    _p('ekf.weak_signal_sigma', 0.0,
+    _p('estimator.weak_signal_sigma', 0.0,
        'Skip a measurement when both it and its prediction lie below this many noise '
        'standard deviations (no information; stops the weak-field runaway); 0 = off.',
        minimum=0.0, maximum=1e6),
@@ -197,6 +198,23 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('sim.duration', 600.0, 'Simulated run length (s).', minimum=0.1, maximum=1e6),
     _p('sim.seed', 0, 'Seed of the measurement noise.', minimum=0, maximum=2 ** 31 - 1),
 ]}
+
+
+# Names a params file may still carry from an older release, and what they are now.
+RENAMED: Dict[str, str] = {
+    f'ekf.{leaf}': f'estimator.{leaf}' for leaf in (
+        'filter', 'ukf_alpha', 'pf_particles', 'pf_seed', 'model', 'initial_estimate',
+        'initial_variance', 'initial_velocity_variance', 'process_noise', 'max_step_m',
+        'gate_sigma', 'weak_signal_sigma')}
+
+
+def refuse_renamed(names: Iterable[str]) -> None:
+    """Raise :class:`ParamError` naming the new name of the first renamed parameter given."""
+    for name in sorted(names):
+        if name in RENAMED:
+            raise ParamError(f'parameter {name} was renamed {RENAMED[name]}: rename it in '
+                             'the params file (the ekf.* settings configure every filter '
+                             'and now live under estimator.*)')
 
 
 def flatten(tree: Dict[str, Any], prefix: str = '') -> Dict[str, Any]:
@@ -239,6 +257,7 @@ def resolve(values: Dict[str, Any], names: Optional[Iterable[str]] = None,
             strict: bool = True) -> Dict[str, Any]:
     """Defaults overlaid with ``values``, each checked; unknown names are an error if strict."""
     names = list(PARAMS) if names is None else list(names)
+    refuse_renamed(values)
     if strict:
         unknown = sorted(set(values) - set(PARAMS) - {'use_sim_time'})
         if unknown:

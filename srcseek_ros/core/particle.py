@@ -15,7 +15,7 @@ times the cloud's spread per axis) against sample impoverishment.  The estimate 
 covariance are the weighted mean and covariance of the cloud, so guidance and the
 ``estimate`` topic are unchanged.
 
-Seeded: ``EkfConfig.pf_seed`` (with the run's seed, if given) fixes every draw.
+Seeded: ``EstimatorConfig.pf_seed`` (with the run's seed, if given) fixes every draw.
 """
 
 import math
@@ -23,7 +23,7 @@ from typing import Optional
 
 import numpy as np
 
-from srcseek_ros.core.ekf import EkfConfig, SourceFilterBase, UpdateResult
+from srcseek_ros.core.ekf import EstimatorConfig, SourceFilterBase, UpdateResult
 from srcseek_ros.core.field import GaussianField
 
 ROUGHENING = 0.2
@@ -41,7 +41,7 @@ def systematic_indexes(weights: np.ndarray, offset: float) -> np.ndarray:
 class ParticleSourceEstimator(SourceFilterBase):
     """Bootstrap particle filter with the same interface as the Kalman SourceEstimator."""
 
-    def __init__(self, field: GaussianField, config: EkfConfig = EkfConfig(),
+    def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
                  seed: Optional[int] = None):
         super().__init__(field, config)
         self._n = 2 if config.model == 'random_walk' else 4

@@ -3,7 +3,7 @@
 from dataclasses import dataclass
 from typing import Any, Dict
 
-from srcseek_ros.core.ekf import EkfConfig
+from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.guidance import GuidanceConfig
 from srcseek_ros.core.source_motion import SourceMotion
@@ -28,13 +28,14 @@ def start_pose_from(p: Dict[str, Any]) -> Pose2D:
     return Pose2D(x, y, yaw)
 
 
-def ekf_from(p: Dict[str, Any]) -> EkfConfig:
+def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
     """Build the estimator settings."""
-    return EkfConfig(p['ekf.model'], tuple(p['ekf.initial_estimate']), p['ekf.initial_variance'],
-                     p['ekf.initial_velocity_variance'], p['ekf.process_noise'],
-                     p['ekf.max_step_m'], p['ekf.gate_sigma'],
-                     p['ekf.weak_signal_sigma'], p['ekf.filter'], p['ekf.ukf_alpha'],
-                     p['ekf.pf_particles'], p['ekf.pf_seed'])
+    return EstimatorConfig(
+        p['estimator.model'], tuple(p['estimator.initial_estimate']),
+        p['estimator.initial_variance'], p['estimator.initial_velocity_variance'],
+        p['estimator.process_noise'], p['estimator.max_step_m'], p['estimator.gate_sigma'],
+        p['estimator.weak_signal_sigma'], p['estimator.filter'], p['estimator.ukf_alpha'],
+        p['estimator.pf_particles'], p['estimator.pf_seed'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
@@ -55,7 +56,7 @@ class Scenario:
     field: GaussianField
     source: SourceMotion
     start: Pose2D
-    ekf: EkfConfig
+    estimator: EstimatorConfig
     guidance: GuidanceConfig
     measurement_period: float
     control_period: float
@@ -65,6 +66,7 @@ class Scenario:
 
 def scenario_from(p: Dict[str, Any]) -> Scenario:
     """Build a full scenario from resolved parameters."""
-    return Scenario(field_from(p), source_from(p), start_pose_from(p), ekf_from(p),
+    return Scenario(field_from(p), source_from(p), start_pose_from(p),
+                    estimator_config_from(p),
                     guidance_from(p), p['sim.measurement_period'],
                     p['guidance.control_period'], p['sim.duration'], p['sim.seed'])

@@ -14,7 +14,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from srcseek_ros.core.params import ParamError, PARAMS, ParamSpec
+from srcseek_ros.core.params import ParamError, PARAMS, ParamSpec, refuse_renamed
 
 
 class StartupError(RuntimeError):
@@ -55,6 +55,10 @@ class ValidatedParams:
         self._on_change = on_change
         self._declared = False
         self.values: Dict[str, object] = {}
+        try:
+            refuse_renamed(getattr(node, '_parameter_overrides', {}))
+        except ParamError as e:
+            raise StartupError(str(e)) from None
         node.add_on_set_parameters_callback(self._validate)
         for name, spec in self.specs.items():
             default = list(spec.default) if spec.kind == 'float_array' else spec.default

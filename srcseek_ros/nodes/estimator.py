@@ -1,5 +1,5 @@
 """
-``estimator``: the source-position filter (``ekf.filter``: EKF, UKF or particle filter).
+``estimator``: the source-position filter (``estimator.filter``: EKF, UKF or particle filter).
 
 The filter is the core's (:func:`srcseek_ros.core.estimators.make_estimator`), as in the
 batch simulator.
@@ -26,8 +26,8 @@ produce (``out_of_range``: outside ``[mu_v - k sd, A + mu_v + k sd]``, k =
 ``estimator.max_stamp_skew`` from the node clock (``stamp_in_future`` /
 ``stamp_too_old``, measurements and odometry), a stamp not newer than the previous
 measurement (``duplicate_stamp``, ``out_of_order``), unpairable (``unpaired``), bad or
-out-of-order odometry, innovations outside the core's gate (``gated``, ``ekf.gate_sigma``)
-and samples skipped as uninformative (``weak_signal``, ``ekf.weak_signal_sigma``).
+out-of-order odometry, innovations outside the core's gate (``gated``, ``estimator.gate_sigma``)
+and samples skipped as uninformative (``weak_signal``, ``estimator.weak_signal_sigma``).
 
 Variance.  By default the filter uses the configured ``field.noise_variance`` (the
 paper's known R), and a message variance is only checked for sanity (finite, >= 0; 0 is
@@ -53,7 +53,7 @@ from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
-from srcseek_ros.core.scenario import ekf_from, field_from
+from srcseek_ros.core.scenario import estimator_config_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
@@ -63,8 +63,8 @@ from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnosti
                                             pose2d_from_odometry, Rejections, stamp_from_ns)
 
 NODE_NAME = 'estimator'
-# Every field and ekf parameter of the core schema (so new core options arrive by themselves).
-CORE_PARAMS = tuple(n for n in CORE_SCHEMA if n.startswith(('field.', 'ekf.')))
+# Every field and estimator parameter of the core schema (new core options arrive by themselves).
+CORE_PARAMS = tuple(n for n in CORE_SCHEMA if n.startswith(('field.', 'estimator.')))
 PARAMS = (
     ParamSpec('estimator.use_message_variance', False,
               'Use the variance of each measurement as R (must be > 0) instead of the '
@@ -111,7 +111,7 @@ class EstimatorNode(Node):
         p = self._p.values
         try:
             self._field = field_from(p)
-            self._ekf = make_estimator(self._field, ekf_from(p))
+            self._ekf = make_estimator(self._field, estimator_config_from(p))
         except ValueError as e:
             raise StartupError(str(e)) from None
         self._pairing = pairing.Pairing.from_params(p)
