@@ -20,6 +20,8 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
+from srcseek_ros.analysis.bagread import read_run
+from srcseek_ros.analysis.summary import summarize
 from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.ekf import SourceEstimator
@@ -86,8 +88,15 @@ def _vec(x, y):
     return T['geometry_msgs/msg/Vector3'](x=float(x), y=float(y), z=0.0)
 
 
-def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_every=1):
-    """Write the run as a rosbag2 MCAP bag with the graph's topics (rosbags' writer)."""
+def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_every=1,
+              switch_log_delay=None, converged=None):
+    """
+    Write the run as a rosbag2 MCAP bag with the graph's topics (rosbags' writer).
+
+    ``switch_log_delay(i)`` (s) delays the log time of switching point ``i`` past its
+    stamp (delivery order); ``converged = (stamp_s, state_log_s)`` adds guidance/converged
+    stamped ``stamp_s`` and the ``converged`` state logged at ``state_log_s``.
+    """
     rows, switches = sim['rows'], sim['run']['switches']
     msgs = []
     ns = namespace.rstrip('/')
@@ -102,6 +111,8 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
         'guidance/lambda': ('std_msgs/msg/Float64', _qos()),
         'guidance/state': ('std_msgs/msg/String', _qos(latched=True, depth=1)),
     }
+    if converged is not None:
+        topics['guidance/converged'] = ('geometry_msgs/msg/PoseStamped', _qos(latched=True))
     if not truth:
         del topics['source/truth']
     for name in skip:
@@ -143,17 +154,24 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
             twist = T['geometry_msgs/msg/Twist'](linear=_vec(0.6, 0), angular=_vec(0, w))
             add(t, 'cmd_vel', twist)
     for i, s in enumerate(switches):
-        t = s['time_s']
+        stamp = s['time_s']
+        t = stamp + (switch_log_delay(i) if switch_log_delay else 0.0)
         d = np.subtract(s['estimate'], s['agent'])
         d = d / np.linalg.norm(d)
         add(t, 'guidance/switch_point', T['geometry_msgs/msg/PoseStamped'](
-            header=_header(t), pose=T['geometry_msgs/msg/Pose'](
+            header=_header(stamp), pose=T['geometry_msgs/msg/Pose'](
                 position=_point(*s['agent']), orientation=_quat(math.atan2(d[1], d[0])))))
         add(t, 'guidance/direction', T['geometry_msgs/msg/Vector3Stamped'](
-            header=_header(t), vector=_vec(*d)))
+            header=_header(stamp), vector=_vec(*d)))
         add(t, 'guidance/lambda', T['std_msgs/msg/Float64'](data=float(s['lam'])))
         if i == 0:
             add(t, 'guidance/state', T['std_msgs/msg/String'](data='seeking'))
+    if converged is not None:
+        stamp, state_log = converged
+        add(state_log, 'guidance/state', T['std_msgs/msg/String'](data='converged'))
+        add(state_log + 0.01, 'guidance/converged', T['geometry_msgs/msg/PoseStamped'](
+            header=_header(stamp), pose=T['geometry_msgs/msg/Pose'](
+                position=_point(0.0, 0.0), orientation=_quat(0.0))))
     msgs.sort(key=lambda m: m[0])
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {}
@@ -246,6 +264,30 @@ def test_summary_matches_independent_metrics(sim, bag, tmp_path):
     for name in ('trajectory.png', 'error_vs_loop.png', 'distance_vs_loop.png', 'trace_p.png'):
         assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
         assert f']({name})' in (out / 'report.md').read_text()
+
+
+def test_run_end_and_loops_come_from_stamps_not_delivery(sim, tmp_path):
+    """
+    Switching points stamped at or before the converging one count, whatever their order.
+
+    The ``converged`` state (a String, no header) is logged before the last switching
+    points arrive, and those arrive out of order; ``guidance/converged`` carries the
+    converging switching point's stamp, and the loops and the run's end follow it.
+    """
+    switches = sim['run']['switches']
+    k = len(switches) - 3  # converge at the third-last switching point
+    t_conv = switches[k]['time_s']
+    delays = {k - 1: 0.3, k: 0.2}  # the last two that count arrive late, in reverse order
+    bag = write_bag(tmp_path / 'late', sim, converged=(t_conv, t_conv - 0.05),
+                    switch_log_delay=lambda i: delays.get(i, 0.0))
+    s = summarize(read_run(bag))
+    assert s['metrics']['loops'] == k + 1
+    assert [w['time_s'] for w in s['switches']] == pytest.approx(
+        [w['time_s'] - s['start_time_s'] for w in switches[:k + 1]])
+    assert s['metrics']['duration_s'] <= t_conv - s['start_time_s'] + 1e-9
+    # a bag from before guidance/converged: the state's log time ends the run, as it did
+    old = summarize(read_run(write_bag(tmp_path / 'old', sim)))
+    assert old['metrics']['loops'] == len(switches)
 
 
 def test_bag_without_truth_skips_what_needs_it(sim, tmp_path):

@@ -223,3 +223,79 @@ def test_never_stop_keeps_tracking():
 def test_config_rejects_bad_values(kwargs):
     with pytest.raises(ValueError):
         GuidanceConfig(**kwargs)
+
+
+def _base_z(t):
+    return -abs(t - 60.0) + 0.01 * math.sin(7.0 * t)  # rises, then falls
+
+
+def _drive_stamped(rule, delay_ticks, z_of=_base_z, seconds=200.0):
+    """
+    Zigzag towards a fixed estimate; each sample ``z_of(t)`` arrives ``delay_ticks`` late.
+
+    The samples carry their stamps, as over DDS.  Return the guidance, its events and the
+    number of ticks driven until it converged.
+    """
+    g = LoopSwitchingGuidance(FIELD, GuidanceConfig(strategy='est', switching='zigzag',
+                                                    stop_rule=rule, stop_patience=2))
+    g.set_estimate(far_target(0.5), 1.0)
+    pose, events, queue = Pose2D(0.0, 0.0, 0.0), [], []
+    for k in range(int(round(seconds / DT))):
+        t = k * DT
+        command = g.step(t, pose, DT)
+        events.extend(command.events)
+        if g.converged and not command.events:
+            return g, events, k
+        queue.append((z_of(t), t))
+        while queue and (len(queue) > delay_ticks):
+            z, stamp = queue.pop(0)
+            g.observe(z, stamp)
+        pose = propagate(pose, command.v, command.omega, DT)
+    return g, events, None
+
+
+def _spiky_z():
+    """
+    ``_base_z`` plus a spike in the last 0.45 s before the first switching point past 62 s.
+
+    Counting a late sample into the loop it arrives in, not the one it was taken in, moves
+    the spike into the next loop, which then sets the best loop mean instead.
+    """
+    _, events, _ = _drive_stamped('never', 0)
+    times = [next(e.time for e in events if e.time > 62.0)]
+
+    def z(t):
+        return _base_z(t) + (20.0 if any(0.0 < s - t <= 0.45 for s in times) else 0.0)
+    return z
+
+
+@pytest.mark.parametrize('rule', ['robust', 'paper'])
+def test_loops_are_decided_by_stamps_whatever_the_delivery_delay(rule):
+    """
+    A sample counts in the loop its stamp lies in, even if it arrives after the switch.
+
+    With samples delivered at once or up to 5 ticks late, the stop fires at the same
+    switching point (same stamp, same loop), only later in wall terms.
+    """
+    z_of = _spiky_z()
+    ref, ref_events, ref_ticks = _drive_stamped(rule, 0, z_of)
+    assert ref.converged and ref.converging_event is not None
+    assert ref.converged_time == ref.converging_event.time
+    assert ref.converging_event is ref_events[-1]
+    for delay in (1, 3, 5):
+        g, events, ticks = _drive_stamped(rule, delay, z_of)
+        assert g.converged
+        assert g.converged_time == ref.converged_time
+        assert g.converging_event.loop == ref.converging_event.loop
+        assert ticks >= ref_ticks
+        assert [e.time for e in events if e.time <= g.converged_time] == \
+            [e.time for e in ref_events]
+
+
+def test_unstamped_samples_decide_at_the_switch():
+    """Without stamps the stop rule is decided at the switching point itself."""
+    g = LoopSwitchingGuidance(FIELD, GuidanceConfig(strategy='est', switching='zigzag',
+                                                    stop_rule='robust', stop_patience=2))
+    drive(g, 200.0, z_of=lambda p: -math.hypot(p.x - 5.0, p.y - 3.0),
+          estimate=far_target(0.5))
+    assert g.converged and g.converged_time == g.last_event.time

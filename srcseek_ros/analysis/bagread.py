@@ -305,7 +305,7 @@ _EXPECTED_TYPES = {
     'estimate': 'geometry_msgs/msg/PoseWithCovarianceStamped',
     'cmd_vel': 'geometry_msgs/msg/Twist', 'switch_point': 'geometry_msgs/msg/PoseStamped',
     'direction': 'geometry_msgs/msg/Vector3Stamped', 'lambda': 'std_msgs/msg/Float64',
-    'state': 'std_msgs/msg/String',
+    'state': 'std_msgs/msg/String', 'converged': 'geometry_msgs/msg/PoseStamped',
 }
 
 
@@ -315,6 +315,7 @@ CONTRACT_TOPICS: Dict[str, str] = {
     'odom': 'odom', 'measurement': 'measurement', 'truth': 'source/truth',
     'estimate': 'estimate', 'cmd_vel': 'cmd_vel', 'switch_point': 'guidance/switch_point',
     'direction': 'guidance/direction', 'lambda': 'guidance/lambda', 'state': 'guidance/state',
+    'converged': 'guidance/converged',
 }
 
 
@@ -413,6 +414,7 @@ class RunSeries:
     lam: np.ndarray
     cmd_vel: Series
     states: List[Tuple[float, str]]
+    converged: np.ndarray
     missing: Dict[str, str]
     warnings: List[str]
 
@@ -476,15 +478,17 @@ def read_run(path, names: Optional[TopicNames] = None, allow_truncated: bool = F
     lam = rows('lambda', lambda lt, m: (lt, m.data))
     cmd = rows('cmd_vel', lambda lt, m: (lt, m.linear.x, m.angular.z))
     states = rows('state', lambda lt, m: (lt, str(m.data)))
+    converged = rows('converged', lambda lt, m: _stamp(m))
     return RunSeries(
         path=str(bag.path), topics=bag.topics, names=resolved,
         odom=Series.of(('t', 'x', 'y', 'yaw'), _sorted(odom)),
         measurement=Series.of(('t', 'z', 'variance'), _sorted(meas)),
         estimate=Series.of(('t', 'x', 'y', 'pxx', 'pxy', 'pyy'), _sorted(est)),
         truth=Series.of(('t', 'x', 'y'), _sorted(truth)) if truth else None,
-        switch=Series.of(('t', 'x', 'y', 'yaw'), switch),
-        direction=Series.of(('t', 'x', 'y'), direction),
+        switch=Series.of(('t', 'x', 'y', 'yaw'), _sorted(switch)),
+        direction=Series.of(('t', 'x', 'y'), _sorted(direction)),
         lam=np.array([v for _, v in lam], dtype=float),
         cmd_vel=Series.of(('t', 'v', 'omega'), cmd),
         states=[(float(t), s) for t, s in states],
+        converged=np.sort(np.asarray(converged, dtype=float)),
         missing=missing, warnings=list(bag.warnings))

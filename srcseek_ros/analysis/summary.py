@@ -6,7 +6,9 @@ to 2 m) and each recorded switching point :meth:`RunRecorder.on_switch`, with
 
 - time: the switching point's stamp, relative to the run's start (the earliest odometry,
   measurement or estimate stamp);
-- loop index: its position in the bag, from 1 (the core numbers loops the same way);
+- loop index: its rank by stamp, from 1 (the core numbers loops the same way); the run's
+  switching points are those stamped at or before its end (:func:`end_time`), whatever
+  order they were received in;
 - agent: the switching point's position;
 - estimate and tr(P): the latest ``estimate`` stamped at or before the switch;
 - truth: ``source/truth`` interpolated linearly at the switch stamp, held at the ends for
@@ -79,6 +81,19 @@ def _until(series: Series, t_end: float) -> Series:
     return Series({k: v[keep] for k, v in series.columns.items()})
 
 
+def end_time(run: RunSeries) -> Optional[float]:
+    """
+    Where the run ends: the stamp of the converging switching point, or None.
+
+    The batch simulator stops there too; what the bag holds after it is the graph shutting
+    down.  ``guidance/converged`` carries that stamp.  Bags older than it have only the
+    ``converged`` state, a String without a header, so its receipt (log) time stands in.
+    """
+    if len(run.converged):
+        return float(run.converged[0])
+    return next((t for t, state in run.states if state == 'converged'), None)
+
+
 def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     """
     Summary of a run: the core metrics, per-switch series and what was skipped, and why.
@@ -87,9 +102,7 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     """
     est = run.estimate if estimate is None else estimate
     t0 = run.start_time
-    # A run ends where guidance reported convergence (the batch simulator stops there
-    # too); what the bag holds after it is the graph shutting down.
-    t_end = next((t for t, state in run.states if state == 'converged'), None)
+    t_end = end_time(run)
     if t_end is not None:
         run = replace(run, odom=_until(run.odom, t_end), switch=_until(run.switch, t_end),
                       truth=None if run.truth is None else _until(run.truth, t_end))

@@ -49,7 +49,8 @@ from srcseek_ros.ros_env import claim_domain, graph_env
 SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
-            topics.STATE, topics.GUIDANCE_MARKERS, topics.CLOCK, topics.DIAGNOSTICS)
+            topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
+            topics.DIAGNOSTICS)
 STARTUP_TIMEOUT_S = 60.0
 
 

@@ -70,7 +70,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
             ekf.update(z, pose.xy)
             last_meas_t = t
             next_meas += meas_dt
-            guidance.observe(z)
+            guidance.observe(z, t)
             guidance.set_estimate(ekf.position_xy(), ekf.trace_position_covariance())
         if keep_trace:
             p = ekf.position_covariance

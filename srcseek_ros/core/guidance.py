@@ -20,11 +20,21 @@ Switching modes:
 Stopping rules: ``paper`` (stop when the measurement at a switching point is lower than at
 the previous one), ``robust`` (stop when the loop-mean measurement has not set a new best
 for ``stop_patience`` loops) and ``never`` (tracking).
+
+Loops by stamps.  A measurement given with its stamp (``observe(z, t)``) belongs to the loop
+whose stamped boundaries enclose it: loop k holds the samples stamped in ``[t_{k-1}, t_k)``,
+``t_k`` the time of its switching point, whatever order or delay they arrive with.  The
+stopping rule of a switching point is therefore decided once its loop is complete, when
+the first sample stamped at or after ``t_k`` arrives; if it fires, the run converged at
+``t_k`` (:attr:`converged_time`, :attr:`converging_event`).  The batch simulator and the
+guidance node both feed stamps, so both apply this one rule.  Without stamps
+(``observe(z)``) a sample belongs to the loop in progress and the rule is decided at the
+switch.
 """
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Sequence
+from typing import List, Optional, Sequence
 
 import numpy as np
 
@@ -113,6 +123,7 @@ class LoopSwitchingGuidance:
     def __init__(self, field: GaussianField, config: GuidanceConfig = GuidanceConfig()):
         self.field = field
         self.config = config
+        self._stamped = False  # measurements come with stamps (kept across reset)
         self.reset()
 
     def reset(self) -> None:
@@ -138,6 +149,10 @@ class LoopSwitchingGuidance:
         self._best_loop_mean = -math.inf
         self._no_improve = 0
         self._prev_switch_z = None
+        self._open: List[SwitchEvent] = []  # switching points whose loop is not complete
+        self._last_t = -math.inf
+        self.converged_time: Optional[float] = None
+        self.converging_event: Optional[SwitchEvent] = None
 
     # -- inputs --------------------------------------------------------------------------
     def set_estimate(self, position: tuple, trace_p: float) -> None:
@@ -145,10 +160,25 @@ class LoopSwitchingGuidance:
         self.estimate = position
         self.trace_p = trace_p
 
-    def observe(self, z: float) -> None:
-        """Take in a measurement made at the latest pose given to :meth:`step`."""
+    def observe(self, z: float, t: Optional[float] = None) -> None:
+        """
+        Take in a measurement made at the latest pose given to :meth:`step`.
+
+        ``t`` is the measurement's stamp: it assigns the sample to its loop (module
+        docstring); samples must come in stamp order (one older than the previous is
+        ignored by the stopping rule).
+        """
         if not math.isfinite(z):
             return
+        if t is not None:
+            self._stamped = True
+            if t < self._last_t:
+                return
+            self._last_t = t
+            while self._open and t >= self._open[0].time:
+                self._close_loop(self._open.pop(0))
+                if self.state == CONVERGED:
+                    return
         self.last_z = z
         self._loop_sum += z
         self._loop_n += 1
@@ -224,6 +254,17 @@ class LoopSwitchingGuidance:
         return Command(cfg.speed, w * turn_integral / dt if dt > 0 else 0.0, events)
 
     # -- switching -----------------------------------------------------------------------
+    def _close_loop(self, event: SwitchEvent) -> None:
+        """Decide the stop rule of the loop ending at switching point ``event`` (complete)."""
+        stop = self._stop_check()
+        self._loop_sum = 0.0
+        self._loop_n = 0
+        if stop:
+            self.state = CONVERGED
+            self.converged_time = event.time
+            self.converging_event = event
+            self._open.clear()
+
     def _stop_check(self) -> bool:
         rule = self.config.stop_rule
         if rule == 'paper':
@@ -252,9 +293,6 @@ class LoopSwitchingGuidance:
     def _switch(self, t: float, at: Pose2D, yaw_unwrapped: float) -> SwitchEvent:
         cfg = self.config
         self.loop += 1
-        stop = self._stop_check()
-        self._loop_sum = 0.0
-        self._loop_n = 0
         estimate = self.estimate if self.estimate is not None else at.xy
         trace_p = self.trace_p if math.isfinite(self.trace_p) else 0.0
         chosen = choose_direction(cfg.strategy, self.field, at.xy, estimate, trace_p,
@@ -273,9 +311,12 @@ class LoopSwitchingGuidance:
                             chosen.lam, alpha, planned, sign, self.last_z,
                             tuple(estimate), trace_p, chosen.fallback)
         self.last_event = event
-        if stop:
-            self.state = CONVERGED
-            return event
+        if self._stamped:
+            self._open.append(event)  # decided once the loop's last sample is in
+        else:
+            self._close_loop(event)
+            if self.state == CONVERGED:
+                return event
         self.state = SEEKING
         self.turn_sign = sign
         self.planned_turn = planned

@@ -201,12 +201,14 @@ class GuidanceNode(Node):
         self._history = CommandHistory()
         self._last_tick: Optional[float] = None
         self._events: List[SwitchEvent] = []
+        self._converged_reported = False
 
         self.cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, qos.COMMAND)
         self.switch_pub = self.create_publisher(PoseStamped, topics.SWITCH_POINT, qos.STREAM)
         self.direction_pub = self.create_publisher(Vector3Stamped, topics.DIRECTION, qos.STREAM)
         self.lambda_pub = self.create_publisher(Float64, topics.LAMBDA, qos.STREAM)
         self.state_pub = self.create_publisher(String, topics.STATE, qos.STATE)
+        self.converged_pub = self.create_publisher(PoseStamped, topics.CONVERGED, qos.STATE)
         self.marker_pub = self.create_publisher(MarkerArray, topics.GUIDANCE_MARKERS,
                                                 qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -292,7 +294,8 @@ class GuidanceNode(Node):
         self._meas_stamp = ns
         self._meas_t = self._now()
         self.counters['measurements'] += 1
-        self.core.observe(z)
+        self.core.observe(z, ns * 1e-9)
+        self._report_convergence()
 
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
         pos = msg.pose.pose.position
@@ -353,10 +356,26 @@ class GuidanceNode(Node):
         for event in command.events:
             self._publish_event(event)
         self._command(now, command.v, command.omega)
+        if not self._report_convergence():
+            self._set_state(self.core.state)
+
+    def _report_convergence(self) -> bool:
+        """Once per convergence: publish ``guidance/converged`` and the state; True if so."""
+        if not self.core.converged or self._converged_reported:
+            return False
+        self._converged_reported = True
+        ev = self.core.converging_event
+        msg = PoseStamped()
+        msg.header.stamp = stamp_from_sec(self.core.converged_time)
+        msg.header.frame_id = self._frame()
+        if ev is not None:
+            msg.pose.position.x, msg.pose.position.y = float(ev.position[0]), float(ev.position[1])
+            msg.pose.orientation = yaw_to_quaternion(math.atan2(ev.direction[1], ev.direction[0]))
+        self.converged_pub.publish(msg)
         self._set_state(self.core.state)
-        if self.core.converged:
-            self.get_logger().info(f'converged after {self.core.loop} loops: '
-                                   f'{self.core.stop_reason}')
+        self.get_logger().info(f'converged at switching point {ev.loop if ev else "?"} '
+                               f'(t = {self.core.converged_time:.3f} s): {self.core.stop_reason}')
+        return True
 
     def _inputs_lost(self, now: float) -> bool:
         """Hold (no measurements) or wait (no estimate); True if this tick is handled."""
@@ -400,6 +419,7 @@ class GuidanceNode(Node):
         """Start a new initial loop where the agent is, keeping the estimate."""
         self.counters['restarts'] += 1
         self.core.reset()
+        self._converged_reported = False
         if self._estimate is not None:
             self.core.set_estimate(self._estimate[:2], self._estimate[2])
         self.get_logger().info(why or 'converged, guidance.stop_on_converged is false: '

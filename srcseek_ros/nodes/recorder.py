@@ -58,12 +58,14 @@ CONTRACT: Dict[str, str] = {
     topics.DIRECTION: 'geometry_msgs/msg/Vector3Stamped',
     topics.LAMBDA: 'std_msgs/msg/Float64',
     topics.STATE: 'std_msgs/msg/String',
+    topics.CONVERGED: 'geometry_msgs/msg/PoseStamped',
     topics.GUIDANCE_MARKERS: 'visualization_msgs/msg/MarkerArray',
     topics.DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     topics.CLOCK: 'rosgraph_msgs/msg/Clock',
 }
 # Contract topics whose publishers are latched (transient_local).
-LATCHED_TOPICS = frozenset((topics.ESTIMATE_MARKERS, topics.STATE, topics.GUIDANCE_MARKERS))
+LATCHED_TOPICS = frozenset((topics.ESTIMATE_MARKERS, topics.STATE, topics.CONVERGED,
+                            topics.GUIDANCE_MARKERS))
 # Recorded by default: the whole contract except /clock (record it by listing it).
 DEFAULT_TOPICS: Tuple[str, ...] = tuple(t for t in CONTRACT if t != topics.CLOCK)
 
