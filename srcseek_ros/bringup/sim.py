@@ -31,6 +31,7 @@ import sys
 import time
 from typing import Dict, List, Optional
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 import rclpy
@@ -44,6 +45,7 @@ import yaml
 from srcseek_ros.bringup.processes import clean_exit, node_command, ProcessGroup
 from srcseek_ros.core.params import flatten, load, ParamError
 from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes.readiness import format_pairs, matched_counts, MatchReport, MatchTable
 from srcseek_ros.ros_env import claim_domain, graph_env
 
 SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
@@ -52,6 +54,17 @@ RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topic
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
             topics.DIAGNOSTICS)
 STARTUP_TIMEOUT_S = 60.0
+MONITOR = 'bringup_monitor'
+# Every endpoint pair that must be matched before simulated time starts (TOPIC, NODE):
+# each node's inputs, and everything the recorder and this monitor keep.
+GRAPH_PAIRS = (
+    [(topics.MEASUREMENT, 'estimator'), (topics.MEASUREMENT, 'guidance'),
+     (topics.ESTIMATE, 'guidance'), (topics.CMD_VEL, 'plant')]
+    + [(topics.ODOM, n) for n in ('field', 'estimator', 'guidance', 'recorder', MONITOR)]
+    + [(t, 'recorder') for t in RECORDED if t not in (topics.ODOM, topics.CLOCK,
+                                                      topics.DIAGNOSTICS)]
+    + [(t, MONITOR) for t in (topics.STATE, topics.ESTIMATE, topics.SWITCH_POINT,
+                              topics.TRUTH)])
 
 
 class Monitor(Node):
@@ -60,7 +73,7 @@ class Monitor(Node):
     def __init__(self, context, namespace: str = '', use_sim_time: bool = True,
                  cli_args: Optional[List[str]] = None, watch_truth: bool = True):
         """Subscribe to what the summary needs (relative names, so inside ``namespace``)."""
-        super().__init__('bringup_monitor', namespace=namespace or None, context=context,
+        super().__init__(MONITOR, namespace=namespace or None, context=context,
                          cli_args=cli_args, parameter_overrides=[
                              Parameter('use_sim_time', value=use_sim_time)])
         self.state = ''
@@ -77,6 +90,10 @@ class Monitor(Node):
         self.create_subscription(PoseStamped, topics.SWITCH_POINT, self._on_switch, qos.STREAM)
         if watch_truth:
             self.create_subscription(PointStamped, topics.TRUTH, self._on_truth, qos.SENSOR_IN)
+        self.matches = MatchTable()
+        self.create_subscription(DiagnosticStatus, topics.MATCHED, self.matches.on_status,
+                                 qos.MATCHED)
+        self._matched = MatchReport(self)
 
     def _on_state(self, msg: String) -> None:
         self.state = msg.data
@@ -213,8 +230,12 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
         if t == 0.0 and elapsed > STARTUP_TIMEOUT_S:
             names = {n for n, _ in monitor.get_node_names_and_namespaces()}
             missing = [n for n in expected if n not in names]
-            monitor.get_logger().error(f'simulated time never started; nodes not in the '
-                                       f'graph: {missing or "none (check the plant log)"}')
+            monitor.matches.update(MONITOR, matched_counts(monitor))
+            unmatched = monitor.matches.unmatched(GRAPH_PAIRS)
+            monitor.get_logger().error(
+                f'simulated time never started after {STARTUP_TIMEOUT_S:.0f} s; nodes not in '
+                f'the graph: {missing or "none"}; unmatched endpoint pairs: '
+                f'{", ".join(unmatched) or "none (check the plant log)"}')
             return 'startup_timeout'
 
 
@@ -346,7 +367,8 @@ def main(argv=None) -> int:
     sim_time = {'use_sim_time': True}
     plant = {'plant.publish_clock': True, 'plant.real_time_factor': args.rtf,
              # field, estimator, guidance, recorder and this monitor
-             'plant.wait_for_subscribers': 5}
+             'plant.wait_for_subscribers': 5,
+             'plant.wait_for_matched': format_pairs(GRAPH_PAIRS)}
     guidance = dict(sim_time, **({'guidance.strategy': args.strategy} if args.strategy else {}))
     # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
     # scheduling delay on a busy host would trip the defaults.  Scale them unless the

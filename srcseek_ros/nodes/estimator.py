@@ -61,6 +61,7 @@ from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
 from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnostic_array,
                                             estimate_msg, marker, ns_from_sec, ns_from_stamp,
                                             pose2d_from_odometry, Rejections, stamp_from_ns)
+from srcseek_ros.nodes.readiness import MatchReport
 
 NODE_NAME = 'estimator'
 # Every field and estimator parameter of the core schema (new core options arrive by themselves).
@@ -129,6 +130,7 @@ class EstimatorNode(Node):
                                                   qos.SENSOR_IN)
         self.create_subscription(Temperature, topics.MEASUREMENT, self._on_measurement,
                                  qos.SENSOR_IN)
+        self._matched = MatchReport(self)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = None
         self._make_diag_timer()

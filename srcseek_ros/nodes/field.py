@@ -34,6 +34,7 @@ from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
 from srcseek_ros.nodes._conversions import (diagnostic_array, ns_from_stamp, point_stamped,
                                             pose2d_from_odometry, Rejections, stamp_from_ns,
                                             temperature_msg)
+from srcseek_ros.nodes.readiness import MatchReport
 
 NODE_NAME = 'field'
 # Every field and source parameter of the core schema, and the sampling settings.
@@ -72,6 +73,7 @@ class FieldNode(Node):
         self._truth_pub = self.create_publisher(PointStamped, topics.TRUTH, qos.STREAM)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
+        self._matched = MatchReport(self)
         self._diag_timer = None
         self._make_diag_timer()
         self.get_logger().info(

@@ -55,6 +55,7 @@ from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
 from srcseek_ros.nodes._conversions import (quaternion_to_yaw, Rejections, sec_from_stamp,
                                             stamp_from_sec, yaw_to_quaternion)
+from srcseek_ros.nodes.readiness import MatchReport
 
 WAITING = 'waiting'
 HOLDING = 'holding'
@@ -217,6 +218,7 @@ class GuidanceNode(Node):
                                  qos.SENSOR_IN)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
                                  self._on_estimate, qos.STREAM)
+        self._matched = MatchReport(self)
         self._set_state(WAITING)
         self.timer = self.create_timer(self.dt, self._tick)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)

@@ -15,8 +15,10 @@ Two ways to run:
   time the plant itself publishes, so the plant keeps ``use_sim_time`` false (it is
   switched off if given: following its own ``/clock`` would only add a DDS round trip and
   CPU per tick).  Time does not start until ``plant.start_delay`` wall seconds have
-  passed and ``odom`` has ``plant.wait_for_subscribers`` subscribers; until then the start
-  pose is published at time 0 every 0.1 wall s, so every subscriber has an initial pose.
+  passed, ``odom`` has ``plant.wait_for_subscribers`` subscribers and every endpoint pair
+  listed in ``plant.wait_for_matched`` is matched (:mod:`srcseek_ros.nodes.readiness`);
+  until then the start pose is published at time 0 every 0.1 wall s, so every subscriber
+  has an initial pose.
 - ``plant.publish_clock: false``: the plant follows the node clock (wall time, or an
   external ``/clock`` with ``use_sim_time``) and integrates over the elapsed time every
   ``odom_period``.
@@ -24,7 +26,7 @@ Two ways to run:
 
 import math
 import time
-from typing import Dict, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
@@ -42,6 +44,8 @@ from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
 from srcseek_ros.nodes._conversions import (clock_msg, diagnostic_array, ns_from_sec,
                                             odometry_msg, Rejections, stamp_from_ns,
                                             twist_is_planar, unicycle_command)
+from srcseek_ros.nodes.readiness import (matched_counts, MatchTable, parse_pairs,
+                                         ReadinessError)
 
 NODE_NAME = 'plant'
 CORE_PARAMS = ('agent.start',)
@@ -74,6 +78,10 @@ PARAMS = (
     ParamSpec('plant.wait_for_subscribers', 0,
               'Start only once odom has at least this many subscribers (bring-up waits '
               'for field, estimator, guidance, recorder).', minimum=0, maximum=1000),
+    ParamSpec('plant.wait_for_matched', '',
+              'Start only once every TOPIC>NODE pair listed (comma-separated, e.g. '
+              'measurement>estimator,odom>field) reports a matched publisher on graph/matched '
+              '(the sim bring-up lists every pair of the graph); empty = do not wait.'),
     ParamSpec('plant.odom_frame', topics.ODOM_FRAME, 'Frame of the odometry pose.'),
     ParamSpec('plant.base_frame', topics.BASE_FRAME, 'Child frame of the odometry (the body).'),
     ParamSpec('plant.diagnostics_period', 1.0,
@@ -128,7 +136,17 @@ class PlantNode(Node):
         self._clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK)
                            if self._clock_mode else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd, qos.COMMAND)
+        self._cmd_sub = self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd,
+                                                 qos.COMMAND)
+        try:
+            self._pairs = parse_pairs(p['plant.wait_for_matched'])
+        except ReadinessError as e:
+            raise StartupError(f'plant.wait_for_matched: {e}') from None
+        self._matches = MatchTable()
+        if self._pairs:
+            self.create_subscription(DiagnosticStatus, topics.MATCHED, self._matches.on_status,
+                                     qos.MATCHED)
+        self._waiting_logged = 0.0
         self._wait_timer = self.create_timer(WAIT_PERIOD, self._check_start, clock=self._wall)
         self._diag_timer = None
         self._make_diag_timer()
@@ -141,18 +159,36 @@ class PlantNode(Node):
     # -- start-up ------------------------------------------------------------------------
     def _wait_text(self) -> str:
         p = self._p
-        return (f'; starting after {p["plant.start_delay"]} s and '
-                f'{p["plant.wait_for_subscribers"]} odom subscriber(s)')
+        return (f'; starting after {p["plant.start_delay"]} s, '
+                f'{p["plant.wait_for_subscribers"]} odom subscriber(s) and '
+                f'{len(self._pairs)} matched endpoint pair(s)')
 
     def _odom_subscribers(self) -> int:
         """Count odometry subscribers on the publisher's own (remapped) topic name."""
         # count_subscribers('odom') would not apply remap rules.
         return self.count_subscribers(self._odom_pub.topic_name)
 
+    def unmatched(self) -> List[str]:
+        """Return the required endpoint pairs (``plant.wait_for_matched``) not matched yet."""
+        if not self._pairs:
+            return []
+        self._matches.update(self.get_name(), matched_counts(self))
+        return self._matches.unmatched(self._pairs)
+
     def _ready(self) -> bool:
         p = self._p
-        return (time.monotonic() - self._start_wall >= p['plant.start_delay']
-                and self._odom_subscribers() >= p['plant.wait_for_subscribers'])
+        if (time.monotonic() - self._start_wall < p['plant.start_delay']
+                or self._odom_subscribers() < p['plant.wait_for_subscribers']):
+            return False
+        missing = self.unmatched()
+        if missing:
+            now = time.monotonic()
+            if now - self._waiting_logged >= 5.0:
+                self._waiting_logged = now
+                self.get_logger().info('time waits for matched endpoints: '
+                                       + ', '.join(missing))
+            return False
+        return True
 
     def _check_start(self) -> None:
         if self._started:

@@ -43,6 +43,7 @@ from srcseek_ros.nodes import topics
 from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
                                        ValidatedParams)
 from srcseek_ros.nodes._conversions import diagnostic_array
+from srcseek_ros.nodes.readiness import MatchReport
 
 NODE_NAME = 'recorder'
 
@@ -252,6 +253,7 @@ class Recorder(Node):
             self._diag_timer = self.create_timer(p['recorder.diagnostics_period'],
                                                  self._publish_diagnostics, clock=wall)
         self._discover()
+        self._matched = MatchReport(self)
         waiting = [t.name for t in self._topics.values()
                    if t.subscription is None and not t.failed]
         self.get_logger().info(

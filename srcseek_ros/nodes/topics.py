@@ -12,6 +12,7 @@ LAMBDA = 'guidance/lambda'
 STATE = 'guidance/state'
 CONVERGED = 'guidance/converged'
 GUIDANCE_MARKERS = 'guidance/markers'
+MATCHED = 'graph/matched'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 
