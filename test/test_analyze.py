@@ -89,13 +89,15 @@ def _vec(x, y):
 
 
 def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_every=1,
-              switch_log_delay=None, converged=None):
+              switch_log_delay=None, converged=None, drop=None, odom_tail=0):
     """
     Write the run as a rosbag2 MCAP bag with the graph's topics (rosbags' writer).
 
     ``switch_log_delay(i)`` (s) delays the log time of switching point ``i`` past its
     stamp (delivery order); ``converged = (stamp_s, state_log_s)`` adds guidance/converged
-    stamped ``stamp_s`` and the ``converged`` state logged at ``state_log_s``.
+    stamped ``stamp_s`` and the ``converged`` state logged at ``state_log_s``;
+    ``drop(topic, t)`` leaves a message out; ``odom_tail`` more odometry samples of the
+    last pose follow the run, 0.1 s apart, with no measurement or truth (a sensor stopped).
     """
     rows, switches = sim['rows'], sim['run']['switches']
     msgs = []
@@ -119,7 +121,7 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
         topics.pop(name, None)
 
     def add(t, name, msg):
-        if name in topics:
+        if name in topics and not (drop and drop(name, t)):
             msgs.append((int(round(t * 1e9)), name, msg))
 
     add(0.0, 'guidance/state', T['std_msgs/msg/String'](data='initial_loop'))
@@ -139,6 +141,12 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
                 covariance=np.zeros(36)))
         if k % odom_every == 0 or k == len(rows) - 1:
             add(t, 'odom', odom)
+        if k == len(rows) - 1:
+            for j in range(1, odom_tail + 1):
+                tail = TS.deserialize_cdr(TS.serialize_cdr(odom, odom.__msgtype__),
+                                          odom.__msgtype__)
+                tail.header = _header(t + j * DT)
+                add(t + j * DT, 'odom', tail)
         add(t, 'measurement', T['sensor_msgs/msg/Temperature'](
             header=_header(t, 'base_link'), temperature=r['z'], variance=0.01))
         add(t, 'source/truth', T['geometry_msgs/msg/PointStamped'](
@@ -288,6 +296,29 @@ def test_run_end_and_loops_come_from_stamps_not_delivery(sim, tmp_path):
     # a bag from before guidance/converged: the state's log time ends the run, as it did
     old = summarize(read_run(write_bag(tmp_path / 'old', sim)))
     assert old['metrics']['loops'] == len(switches)
+
+
+@pytest.mark.parametrize('case, warns', [
+    ('whole run', False),
+    ('shut-down tail', False),   # odometry after the sensor stopped: an expected edge
+    ('truth ends early', True),  # truth lost while the sensor ran on
+    ('truth starts late', True),  # the recorder missed the truth's first seconds
+])
+def test_truth_coverage_warns_only_when_something_is_lost(sim, tmp_path, case, warns):
+    """Poses without truth while the sensor ran are a warning; the run's edges are not."""
+    t_first = sim['rows'][0]['t']
+    kwargs = {
+        'whole run': {},
+        'shut-down tail': {'odom_tail': 50},
+        'truth ends early': {'drop': lambda name, t: name == 'source/truth' and t > 60},
+        'truth starts late': {'drop': lambda name, t: name == 'source/truth'
+                              and t < t_first + 10},
+    }[case]
+    s = summarize(read_run(write_bag(tmp_path / 'b', sim, **kwargs)))
+    coverage = [w for w in s['warnings'] if 'truth sample' in w]
+    assert bool(coverage) == warns, s['warnings']
+    if case == 'shut-down tail':
+        assert s['metrics']['final_distance_m'] is not None
 
 
 def test_bag_without_truth_skips_what_needs_it(sim, tmp_path):

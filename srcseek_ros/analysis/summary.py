@@ -81,6 +81,24 @@ def _until(series: Series, t_end: float) -> Series:
     return Series({k: v[keep] for k, v in series.columns.items()})
 
 
+def _poses_without_truth(odom: Series, truth_odom: Optional[np.ndarray],
+                         measurement: Series) -> int:
+    """
+    Count the poses with no truth although the sensor ran then (a gap worth a warning).
+
+    Poses before the first measurement are the graph's start-up edge (the start pose
+    repeated before time runs): expected to lie outside the truth recording, left out of
+    the distances silently; the shut-down edge after the last one is cut off the run.
+    """
+    if truth_odom is None:
+        return 0
+    missing = np.isnan(truth_odom[:, 0])
+    if len(measurement):
+        t = odom['t']
+        missing &= (t >= measurement['t'][0]) & (t <= measurement['t'][-1])
+    return int(missing.sum())
+
+
 def end_time(run: RunSeries) -> Optional[float]:
     """
     Where the run ends: the stamp of the converging switching point, or None.
@@ -103,6 +121,11 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     est = run.estimate if estimate is None else estimate
     t0 = run.start_time
     t_end = end_time(run)
+    if len(run.measurement):
+        # Poses more than TRUTH_HOLD_S after the last measurement are the shut-down edge
+        # (the sensor has stopped): not part of the run.
+        sensor_end = float(run.measurement['t'][-1]) + TRUTH_HOLD_S
+        t_end = sensor_end if t_end is None else min(t_end, sensor_end)
     if t_end is not None:
         run = replace(run, odom=_until(run.odom, t_end), switch=_until(run.switch, t_end),
                       truth=None if run.truth is None else _until(run.truth, t_end))
@@ -157,10 +180,11 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     if len(sw) and len(run.lam) != len(sw):
         warnings.append(f'{len(sw)} switching points but {len(run.lam)} lambda messages: '
                         'lambda paired by order where both exist')
-    if has_truth and truth_odom is not None and np.isnan(truth_odom[:, 0]).any():
-        n = int(np.isnan(truth_odom[:, 0]).sum())
-        warnings.append(f'{n} odometry samples lie more than {TRUTH_HOLD_S} s outside the '
-                        'truth recording; distances there are not counted')
+    n = _poses_without_truth(odom, truth_odom, run.measurement)
+    if has_truth and n:
+        warnings.append(f'{n} odometry samples taken while the sensor ran lie more than '
+                        f'{TRUTH_HOLD_S} s from any truth sample; distances there are not '
+                        'counted')
     return clean({
         'bag': run.path,
         'start_time_s': t0,

@@ -17,8 +17,10 @@ import sys
 import time
 from typing import Dict, IO, List, Optional, Sequence
 
-# Shutdown order: earlier groups are stopped (and waited for) before later ones.
-STOP_ORDER = (('guidance',), ('plant', 'field', 'estimator'), ('recorder',))
+# Shutdown order: earlier groups are stopped (and waited for) before later ones.  Guidance
+# first (it sends a zero Twist), then the plant, so simulated time stops before the sensor
+# does and the bag holds truth and measurements for every pose; the recorder last.
+STOP_ORDER = (('guidance',), ('plant',), ('field', 'estimator'), ('recorder',))
 
 
 def node_command(executable: str, params_file: Optional[str] = None,
