@@ -1,5 +1,5 @@
 """
-The closed loop in process: plant, field, EKF and guidance, seeded and deterministic.
+The closed loop in process: plant, world, estimator and guidance, seeded and deterministic.
 
 This is the batch simulator's engine; the ROS graph runs the same core objects, one per
 node, with DDS between them.
@@ -9,8 +9,6 @@ from dataclasses import replace
 import math
 import time
 from typing import Optional
-
-import numpy as np
 
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.guidance import LoopSwitchingGuidance
@@ -32,7 +30,9 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     seed = sc.seed if seed is None else seed
     gcfg = sc.guidance if strategy is None else replace(sc.guidance, strategy=strategy)
     duration = sc.duration if duration is None else duration
-    rng = np.random.default_rng(seed)
+    # The sensor measures the world (truth.*); the estimator and guidance know only the
+    # model (field.*).
+    sensor = sc.truth.sensor(seed)
     field = sc.field
     ekf = make_estimator(field, sc.estimator, seed)
     guidance = LoopSwitchingGuidance(field, gcfg)
@@ -41,10 +41,6 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     dt = sc.control_period
     meas_dt = sc.measurement_period
     steps = int(round(duration / dt))
-    # One standard-normal draw per measurement, drawn up front (same stream as one
-    # draw per call, several times faster).
-    noise = rng.standard_normal(int(duration / meas_dt) + 2).tolist()
-    n_meas = 0
     next_meas = 0.0
     last_meas_t = None
     trace = [] if keep_trace else None
@@ -63,8 +59,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
             break
         measured = t + 1e-9 >= next_meas
         if measured:
-            z = field.measure(pose.xy, truth, noise[n_meas])
-            n_meas += 1
+            z = sensor.measure(pose.xy, truth, t)
             if last_meas_t is not None:
                 ekf.predict(t - last_meas_t)
             ekf.update(z, pose.xy)

@@ -122,6 +122,39 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=1e-12, maximum=1e6),
     _p('field.noise_bias', 0.0, 'Known measurement noise mean mu_v (field units).',
        minimum=-1e6, maximum=1e6),
+    # the true field and sensor (simulation only: read by the field node, the batch
+    # simulator and the benchmark, never by the estimator or guidance).  Every default
+    # makes the truth equal to the model (field.*).
+    _p('truth.amplitude', 0.0, 'True source intensity (field units); 0 = field.amplitude.',
+       minimum=0.0, maximum=1e9),
+    _p('truth.sigma_x', 0.0, 'True spread along the axis at truth.orientation (m); 0 = field.sigma.',
+       minimum=0.0, maximum=1e6),
+    _p('truth.sigma_y', 0.0, 'True spread across that axis (m); 0 = truth sigma_x '
+       '(isotropic).', minimum=0.0, maximum=1e6),
+    _p('truth.orientation', 0.0, 'Angle of the sigma_x axis from +x (rad, '
+       'counter-clockwise).', minimum=-10.0, maximum=10.0),
+    _p('truth.background', 0.0, 'True background level added everywhere (field units).', minimum=0.0, maximum=1e9),
+    _p('truth.second.amplitude', 0.0, 'Intensity of a second, weaker source (field units, '
+       'below the main amplitude); 0 = none.', minimum=0.0, maximum=1e9),
+    _p('truth.second.sigma', 0.0, 'Spread of the second source (m, isotropic); 0 = truth '
+       'sigma_x.', minimum=0.0, maximum=1e6),
+    _p('truth.second.offset', [0.0, 0.0], 'Position of the second source relative to the '
+       'main one (m); it moves with the main source.', length=2),
+    _p('truth.sensor.bias', 0.0, 'Sensor bias the model does not know, on top of '
+       'field.noise_bias (field units).', minimum=-1e6, maximum=1e6),
+    _p('truth.sensor.drift_rate', 0.0, 'Linear drift of the sensor offset from t = 0 '
+       '(field units/s).', minimum=-1e3, maximum=1e3),
+    _p('truth.sensor.drift_walk', 0.0, 'Random-walk drift of the sensor offset, intensity '
+       '(field units^2/s; variance grows by this per second); 0 = none.',
+       minimum=0.0, maximum=1e6),
+    _p('truth.sensor.noise_variance', 0.0, 'True noise variance (field units^2); 0 = '
+       'field.noise_variance.', minimum=0.0, maximum=1e6),
+    _p('truth.sensor.noise_dof', 0.0, 'Heavy-tailed noise: Student-t degrees of freedom '
+       '(> 2), scaled to the noise variance; 0 = Gaussian.', minimum=0.0, maximum=1e6),
+    _p('truth.sensor.outlier_probability', 0.0, 'Probability that a reading carries an '
+       'outlier; 0 = none.', minimum=0.0, maximum=1.0),
+    _p('truth.sensor.outlier_scale', 20.0, 'Standard deviation of an outlier, in noise '
+       'standard deviations (sqrt of the true noise variance).', minimum=0.0, maximum=1e6),
     # true source (simulation and evaluation only)
     _p('source.motion', 'stationary', 'True source motion.',
        choices=('stationary', 'straight', 'circular')),

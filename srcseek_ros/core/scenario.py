@@ -8,12 +8,34 @@ from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.guidance import GuidanceConfig
 from srcseek_ros.core.source_motion import SourceMotion
 from srcseek_ros.core.unicycle import Pose2D
+from srcseek_ros.core.world import SensorFaults, TrueField, World
 
 
 def field_from(p: Dict[str, Any]) -> GaussianField:
     """Build the field and sensor model."""
     return GaussianField(p['field.amplitude'], p['field.sigma'], p['field.noise_variance'],
                          p['field.noise_bias'])
+
+
+def truth_from(p: Dict[str, Any]) -> World:
+    """
+    Build the true field and sensor; every ``truth.*`` default is the model (``field.*``).
+
+    Zero means "as the model" for the amplitude, ``sigma_x`` (``field.sigma``) and the
+    noise variance; ``sigma_y`` and the second source's sigma default to the true
+    ``sigma_x``; ``truth.sensor.bias`` adds to ``field.noise_bias``.
+    """
+    amplitude = p['truth.amplitude'] or p['field.amplitude']
+    sigma_x = p['truth.sigma_x'] or p['field.sigma']
+    field = TrueField(amplitude, sigma_x, p['truth.sigma_y'] or sigma_x, p['truth.orientation'],
+                      p['truth.background'], p['truth.second.amplitude'],
+                      p['truth.second.sigma'] or sigma_x, tuple(p['truth.second.offset']))
+    faults = SensorFaults(
+        p['truth.sensor.noise_variance'] or p['field.noise_variance'],
+        p['field.noise_bias'] + p['truth.sensor.bias'], p['truth.sensor.drift_rate'],
+        p['truth.sensor.drift_walk'], p['truth.sensor.noise_dof'],
+        p['truth.sensor.outlier_probability'], p['truth.sensor.outlier_scale'])
+    return World(field, faults)
 
 
 def source_from(p: Dict[str, Any]) -> SourceMotion:
@@ -51,9 +73,10 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything one closed-loop run needs."""
+    """Everything one closed-loop run needs: the world measured, the model believed."""
 
     field: GaussianField
+    truth: World
     source: SourceMotion
     start: Pose2D
     estimator: EstimatorConfig
@@ -66,7 +89,7 @@ class Scenario:
 
 def scenario_from(p: Dict[str, Any]) -> Scenario:
     """Build a full scenario from resolved parameters."""
-    return Scenario(field_from(p), source_from(p), start_pose_from(p),
+    return Scenario(field_from(p), truth_from(p), source_from(p), start_pose_from(p),
                     estimator_config_from(p),
                     guidance_from(p), p['sim.measurement_period'],
                     p['guidance.control_period'], p['sim.duration'], p['sim.seed'])
