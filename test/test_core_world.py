@@ -18,7 +18,7 @@ S = (3.0, -2.0)
 
 
 def world(**kw) -> World:
-    """A world from ``truth.*`` overrides on the default parameters (field bias 0.2)."""
+    """Build a world from ``truth.*`` overrides on the defaults (field bias 0.2)."""
     values = {'field.noise_bias': 0.2}
     values.update({f'truth.{k}': v for k, v in kw.items()})
     return truth_from(resolve(values))

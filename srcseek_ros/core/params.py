@@ -127,13 +127,14 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     # makes the truth equal to the model (field.*).
     _p('truth.amplitude', 0.0, 'True source intensity (field units); 0 = field.amplitude.',
        minimum=0.0, maximum=1e9),
-    _p('truth.sigma_x', 0.0, 'True spread along the axis at truth.orientation (m); 0 = field.sigma.',
-       minimum=0.0, maximum=1e6),
+    _p('truth.sigma_x', 0.0, 'True spread along the axis at truth.orientation (m); '
+       '0 = field.sigma.', minimum=0.0, maximum=1e6),
     _p('truth.sigma_y', 0.0, 'True spread across that axis (m); 0 = truth sigma_x '
        '(isotropic).', minimum=0.0, maximum=1e6),
     _p('truth.orientation', 0.0, 'Angle of the sigma_x axis from +x (rad, '
        'counter-clockwise).', minimum=-10.0, maximum=10.0),
-    _p('truth.background', 0.0, 'True background level added everywhere (field units).', minimum=0.0, maximum=1e9),
+    _p('truth.background', 0.0, 'True background level added everywhere (field units).',
+       minimum=0.0, maximum=1e9),
     _p('truth.second.amplitude', 0.0, 'Intensity of a second, weaker source (field units, '
        'below the main amplitude); 0 = none.', minimum=0.0, maximum=1e9),
     _p('truth.second.sigma', 0.0, 'Spread of the second source (m, isotropic); 0 = truth '

@@ -77,7 +77,7 @@ class TrueField:
 
     @property
     def isotropic(self) -> bool:
-        """True when both spreads are equal (orientation then has no effect)."""
+        """Return whether both spreads are equal (orientation then has no effect)."""
         return self.sigma_x == self.sigma_y
 
     def main_value(self, x, s) -> float:
@@ -147,12 +147,6 @@ class SensorFaults:
             raise ValueError(f'truth.sensor.outlier_scale must be finite and >= 0, got '
                              f'{self.outlier_scale}')
 
-    @property
-    def random_faults(self) -> bool:
-        """True when a reading needs draws beyond its one standard-normal draw."""
-        return (self.noise_dof > 0.0 or self.outlier_probability > 0.0
-                or self.drift_walk > 0.0)
-
 
 @dataclass(frozen=True)
 class World:
@@ -166,7 +160,7 @@ class World:
         return SimulatedSensor(self, seed)
 
     def mean_reading(self, x, s, t: float = 0.0) -> float:
-        """Expected reading at ``x`` and time ``t`` without the drift walk and noise."""
+        """Return the mean reading at ``x`` and time ``t``, without drift walk and noise."""
         return self.field.value(x, s) + self.faults.bias + self.faults.drift_rate * t
 
     def differences(self, model: GaussianField) -> List[str]:
