@@ -6,11 +6,14 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
+from ros_harness import (DiagnosticsWatch, driver, node_process, spin_for,  # noqa: F401
+                         spin_until)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Temperature
 
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.params import resolve
+from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.core.source_motion import SourceMotion
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
@@ -88,3 +91,53 @@ def test_field_samples_the_core_field_at_odometry_stamps(driver, ros_env, tmp_pa
     r = np.array(residuals)
     assert abs(r.mean()) < 5 * 0.1 / math.sqrt(len(r))
     assert 0.3 * 0.01 < r.var() < 3.0 * 0.01
+
+
+TRUTH = {'truth.amplitude': 24.0, 'truth.sigma_x': 20.0, 'truth.sigma_y': 10.0,
+         'truth.orientation': 0.4, 'truth.background': 1.0, 'truth.second.amplitude': 3.0,
+         'truth.second.offset': [6.0, 2.0], 'truth.sensor.bias': 0.3,
+         'truth.sensor.drift_rate': 0.01, 'truth.sensor.noise_dof': 5.0,
+         'truth.sensor.outlier_probability': 0.1}
+
+
+def test_field_measures_the_truth_not_the_model(driver, ros_env, tmp_path):  # noqa: F811
+    """With truth.* set, the readings are the core world's sensor, seeded as the batch's."""
+    node, ex = driver
+    meas = []
+    diag = DiagnosticsWatch(node)
+    node.create_subscription(Temperature, topics.MEASUREMENT, meas.append, qos.STREAM)
+    clock = node.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+    odom = node.create_publisher(Odometry, topics.ODOM, qos.STREAM)
+    sent = {}
+    with node_process('field', ros_env, dict(FIELD, **TRUTH), tmp_path) as proc:
+        assert spin_until(ex, lambda: odom.get_subscription_count() > 0
+                          and node.count_publishers(topics.MEASUREMENT) > 0, 20.0, proc)
+        for k in range(1, 81):
+            ns = ns_from_sec(0.05 * k)
+            pose = _pose(ns * 1e-9)
+            sent[ns] = pose
+            odom.publish(odometry_msg(stamp_from_ns(ns), pose, 1.8, 0.3, 'odom', 'base_link'))
+            clock.publish(clock_msg(ns))
+            spin_for(ex, 0.01)
+        assert spin_until(ex, lambda: len(meas) >= 30, 10.0, proc)
+        assert spin_until(ex, lambda: diag.get('field', 'truth_differs_in') is not None,
+                          10.0, proc)
+    differs = diag.get('field', 'truth_differs_in')
+    for name in ('amplitude', 'spread', 'background', 'second_source', 'noise_bias', 'drift',
+                 'heavy_tails', 'outliers'):
+        assert name in differs, name
+    sensor = truth_from(resolve(dict(FIELD, **TRUTH))).sensor(7)
+    model = GaussianField(12.0, 14.0, 0.01, 0.2)
+    source = SourceMotion('straight', (5.0, -3.0), 0.1, 0.3, 0.0)
+    stamps = [ns_from_stamp(m.header.stamp) for m in meas]
+    assert stamps == sorted(set(stamps)) and all(ns in sent for ns in stamps)
+    off_model = []
+    for m, ns in zip(meas, stamps):
+        t = ns * 1e-9
+        s = source.position(t)
+        xy = sent[ns].xy
+        assert m.temperature == pytest.approx(sensor.measure(xy, s, t), abs=1e-9)
+        assert m.variance == pytest.approx(0.01)  # the stated R, not the true one
+        off_model.append(m.temperature - model.expected_measurement(xy, s))
+    # the model is wrong by about the true excess (A 24 vs 12, background 1): far off
+    assert np.median(off_model) > 1.0

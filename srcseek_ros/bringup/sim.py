@@ -1,8 +1,8 @@
 """
 ``sim``: the whole simulated graph as separate processes over DDS, recorded and summarised.
 
-``python -m srcseek_ros sim --params FILE [--strategy S] [--duration S] [--rtf X]
-[--out DIR] [--namespace NS] [--domain-id N] [--isolated-clock]``
+``python -m srcseek_ros sim --params FILE [--set NAME=VALUE ...] [--strategy S]
+[--duration S] [--rtf X] [--out DIR] [--namespace NS] [--domain-id N] [--isolated-clock]``
 
 Starts plant, field, estimator, guidance and recorder, each its own process (what a launch
 file would do), on localhost discovery in a domain of their own (claimed unless
@@ -11,7 +11,9 @@ once every other node (and this bring-up's monitor) subscribes to ``odom``.  The
 (an in-process node on sim time) ends the run when guidance reports ``converged`` or the
 simulated duration has elapsed; then the children are stopped in order (guidance first, so
 it sends a zero Twist; recorder last, so the bag is complete) and a summary is printed and
-written to ``OUT/summary.json`` beside the bag ``OUT/bag``.
+written to ``OUT/summary.json`` beside the bag ``OUT/bag``.  ``--set`` overrides a core
+parameter of the params file as ``batch --set`` does, and goes only to the nodes that
+declare it (``truth.*`` to ``field`` alone).
 
 Several agents in one domain: give each its own ``--namespace``.  ``/clock`` is absolute,
 so two plants would both drive it; ``--isolated-clock`` remaps it to ``NS/clock`` for all
@@ -22,6 +24,7 @@ cleanly, 2 bad arguments, 3 wall-clock timeout, 130 interrupted.
 
 import argparse
 from datetime import datetime
+import importlib
 import json
 import math
 import os
@@ -29,7 +32,7 @@ from pathlib import Path
 import signal
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
@@ -41,8 +44,10 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 import yaml
 
+from srcseek_ros.batch import load_scenario_params, parse_overrides
 from srcseek_ros.bringup.processes import clean_exit, node_command, ProcessGroup
-from srcseek_ros.core.params import flatten, load, ParamError
+from srcseek_ros.core.params import flatten, ParamError
+from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.ros_env import claim_domain, graph_env
 
@@ -123,6 +128,19 @@ def read_all_params(path: str) -> Dict[str, object]:
         if isinstance(body, dict) and isinstance(body.get('ros__parameters'), dict):
             names.update(flatten(body['ros__parameters']))
     return names
+
+
+def declared_core_params(node: str) -> Tuple[str, ...]:
+    """Core parameters node ``node`` declares (its module's ``CORE_PARAMS``)."""
+    return tuple(getattr(importlib.import_module(f'srcseek_ros.nodes.{node}'),
+                         'CORE_PARAMS', ()))
+
+
+def overrides_by_node(p: Dict[str, object], overrides: Dict[str, object]
+                      ) -> Dict[str, Dict[str, object]]:
+    """``--set`` values, as checked in ``p``, for each node declaring them (truth: field)."""
+    return {name: {k: p[k] for k in overrides if k in declared_core_params(name)}
+            for name in SIM_NODES}
 
 
 def normalize_namespace(ns: Optional[str]) -> str:
@@ -301,6 +319,9 @@ def parse_args(argv) -> argparse.Namespace:
         prog='python -m srcseek_ros sim', description=__doc__.strip().split(
             '\n\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--params', required=True, help='ROS 2 params YAML (config/paper_*.yaml)')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                    help='override a core parameter of the params file, e.g. '
+                    '--set truth.amplitude=24 (as batch --set)')
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')
     ap.add_argument('--duration', type=float, help='sim seconds (default: sim.duration)')
@@ -331,12 +352,14 @@ def main(argv=None) -> int:
     claim = None
     try:
         params_file = str(Path(args.params).resolve())
-        p = load(params_file)
+        overrides = parse_overrides(args.set)
+        p = load_scenario_params(params_file, overrides)
+        truth_from(p)  # a truth the field node would refuse stops here, with its line
         duration = args.duration if args.duration is not None else p['sim.duration']
         ns = normalize_namespace(args.namespace)
         out = prepare_out(args.out if args.out is not None else default_out(ns))
         domain_id, claim = resolve_domain(args.domain_id)
-    except (ParamError, OSError, RuntimeError) as e:
+    except (ValueError, OSError, RuntimeError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 2
     remaps = [f'{topics.CLOCK}:={ns}{topics.CLOCK}'] if args.isolated_clock else []
@@ -370,10 +393,14 @@ def main(argv=None) -> int:
         'recorder': dict(sim_time, **{'recorder.output': str(bag),
                                       'recorder.topics': list(RECORDED)}),
     }
+    # --set values to the nodes that declare them (--strategy wins, as in batch).
+    for name, values in overrides_by_node(p, overrides).items():
+        node_params[name] = dict(values, **node_params[name])
     stop = Stop()
     env = graph_env(domain_id)
     summary: Dict[str, object] = {
-        'params_file': params_file, 'strategy': strategy, 'filter': p['estimator.filter'],
+        'params_file': params_file, 'overrides': {k: p[k] for k in overrides},
+        'strategy': strategy, 'filter': p['estimator.filter'],
         'namespace': ns,
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,

@@ -1,13 +1,15 @@
 """
 ``field``: the simulated scalar sensor and the ground truth of the source.
 
-Once every ``sim.measurement_period`` of odometry time it samples the core field
-(:meth:`GaussianField.sample`, noise from a generator seeded with ``sim.seed``) at the
-odometry pose that completes the period, for the source where
-:meth:`SourceMotion.position` puts it at that pose's stamp.  It publishes ``measurement``
-(sensor_msgs/Temperature: temperature = z, variance = R) and ``source/truth``, both
-stamped with the stamp of the odometry the sample was taken at, so a consumer can pair
-the sample with the exact pose.
+Once every ``sim.measurement_period`` of odometry time it reads the simulated sensor of
+the true world (:class:`~srcseek_ros.core.world.World` from ``truth.*``, the same core
+object as the batch simulator's, seeded with ``sim.seed``) at the odometry pose that
+completes the period, for the source where :meth:`SourceMotion.position` puts it at that
+pose's stamp.  It publishes ``measurement`` (sensor_msgs/Temperature: temperature = z,
+variance = the sensor's stated R, ``field.noise_variance``, not the true one) and
+``source/truth``, both stamped with the stamp of the odometry the sample was taken at, so
+a consumer can pair the sample with the exact pose.  Only this node reads ``truth.*``; by
+default the truth is the model (``field.*``).
 
 Sampling follows the odometry stamps rather than a timer, so a lagging process neither
 loses samples (a sim-time timer fires once when ``/clock`` jumps several periods) nor
@@ -21,13 +23,12 @@ from typing import Dict, Optional
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
-from srcseek_ros.core.scenario import field_from, source_from
+from srcseek_ros.core.scenario import field_from, source_from, truth_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
@@ -36,8 +37,9 @@ from srcseek_ros.nodes._conversions import (diagnostic_array, ns_from_stamp, poi
                                             temperature_msg)
 
 NODE_NAME = 'field'
-# Every field and source parameter of the core schema, and the sampling settings.
-CORE_PARAMS = tuple(n for n in CORE_SCHEMA if n.startswith(('field.', 'source.'))) + (
+# Every field, truth and source parameter of the core schema, and the sampling settings.
+CORE_PARAMS = tuple(n for n in CORE_SCHEMA
+                    if n.startswith(('field.', 'truth.', 'source.'))) + (
     'sim.measurement_period', 'sim.seed')
 PARAMS = (
     ParamSpec('field.diagnostics_period', 1.0,
@@ -56,10 +58,12 @@ class FieldNode(Node):
         p = self._p.values
         try:
             self._field = field_from(p)
+            self._truth = truth_from(p)
             self._source = source_from(p)
         except ValueError as e:
             raise StartupError(str(e)) from None
-        self._rng = np.random.default_rng(p['sim.seed'])
+        self._sensor = self._truth.sensor(p['sim.seed'])
+        self._mismatch = self._truth.differences(self._field)
         self._reject = Rejections(self.get_logger())
         self._pose: Optional[Pose2D] = None
         self._pose_ns: Optional[int] = None
@@ -76,7 +80,10 @@ class FieldNode(Node):
         self._make_diag_timer()
         self.get_logger().info(
             f'field A={self._field.amplitude}, sigma={self._field.sigma}, '
-            f'R={self._field.noise_variance}; source {self._source.motion} from '
+            f'R={self._field.noise_variance}; truth '
+            + (f'differs from the model in {", ".join(self._mismatch)} ({self._truth})'
+               if self._mismatch else 'as the model')
+            + f'; source {self._source.motion} from '
             f'{tuple(self._source.start)}; sampling every {p["sim.measurement_period"]} s '
             f'(seed {p["sim.seed"]})')
 
@@ -138,7 +145,7 @@ class FieldNode(Node):
         ns = self._pose_ns
         t = ns * 1e-9
         truth = self._source.position(t)
-        z = self._field.sample(self._pose.xy, truth, self._rng)
+        z = self._sensor.measure(self._pose.xy, truth, t)
         stamp = stamp_from_ns(ns)
         self._meas_pub.publish(temperature_msg(stamp, z, self._field.noise_variance,
                                                self._frames[1]))
@@ -151,6 +158,8 @@ class FieldNode(Node):
         if self._pose is None:
             level, message = DiagnosticStatus.WARN, 'waiting for odometry'
         values = {**self._counts, **self._reject.counts,
+                  'outliers': self._sensor.outliers,
+                  'truth_differs_in': ', '.join(self._mismatch) or 'nothing',
                   'last_stamp_s': '' if self._sampled_ns is None else
                   f'{self._sampled_ns * 1e-9:.3f}'}
         self._diag_pub.publish(diagnostic_array(
