@@ -114,3 +114,68 @@ def test_estimator_part_pairs_both_filters_on_every_motion(bench_out):
         for kind, paired in by_kind.items():
             assert paired['pairs'] == SEEDS, motion
             assert f'- {motion}, {kind}: time to 2 m over the EKF time' in text
+
+
+@pytest.fixture(scope='module')
+def mismatch_out(tmp_path_factory) -> Path:
+    """Run part 6 alone on one cell and one motion: 2 seeds (own filter), 1 for the others."""
+    out = tmp_path_factory.mktemp('bench6')
+    rc = cli.main(['--parts', '6', '--seeds', '2', '--duration', '30', '--mismatch-cells',
+                   'amplitude_x0.5', '--mismatch-motions', 'stationary', '--out', str(out)])
+    assert rc == 0
+    return out
+
+
+def test_mismatch_part_rows_report_and_figure(mismatch_out):
+    res = json.loads((mismatch_out / 'bench.json').read_text(encoding='utf-8'))
+    text = (mismatch_out / 'report.md').read_text(encoding='utf-8')
+    p6 = res['part6']
+    assert p6['configs'][0] == 'paper' and p6['default_filter']['paper'] == 'extended'
+    assert {(r['motion'], r['cell'], r['filter']) for r in p6['rows'] if
+            r['config'] == 'paper'} == {('stationary', 'amplitude_x0.5', k)
+                                        for k in ('extended', 'unscented', 'particle')}
+    runs = {r['filter']: r['runs'] for r in p6['rows'] if r['config'] == 'paper'}
+    assert runs == {'extended': 2, 'unscented': 1, 'particle': 1}
+    assert '## 6. The mismatch matrix: truth against model' in text
+    for r in p6['rows']:
+        assert 0.0 <= r['success_rate'] <= 1.0
+        row = f'| {r["motion"]} | amplitude x 0.5 |'
+        assert row in text
+    fig = res['figures']['mismatch']['paper']
+    assert Path(fig).is_file() and '![mismatch paper](mismatch_paper.png)' in text
+
+
+def test_mismatch_cells_set_the_truth_not_the_model(tmp_path):
+    from srcseek_ros.bench import mismatch
+    from srcseek_ros.bench.common import default_config_dir
+    cfg = default_config_dir()
+    cells = {c.key: c for c in mismatch.CELLS}
+    assert len(cells) == 15
+    p = mismatch.cell_params(cfg, 'paper', 'circular', cells['sigma_x0.7'], 'particle')
+    assert (p['field.sigma'], p['truth.sigma_x'], p['truth.sigma_y']) == pytest.approx(
+        (14.0, 9.8, 9.8))
+    assert p['estimator.filter'] == 'particle' and p['source.motion'] == 'circular'
+    p = mismatch.cell_params(cfg, 'paper', 'stationary', cells['background_50pct'], 'extended')
+    assert p['truth.background'] == pytest.approx(6.0) and p['truth.amplitude'] == 12.0
+    p = mismatch.cell_params(cfg, 'paper', 'stationary', cells['anisotropic'], 'extended')
+    assert p['truth.sigma_x'] == pytest.approx(2 * p['truth.sigma_y'])
+    assert p['truth.sigma_x'] * p['truth.sigma_y'] == pytest.approx(14.0 ** 2)
+    p = mismatch.cell_params(cfg, 'paper', 'straight', cells['far_start'], 'extended')
+    x0, s0 = p['agent.start'], p['source.start']
+    assert math.dist(x0[:2], s0) == pytest.approx(42.0)
+    assert p['estimator.initial_variance'] == 400.0
+    # another configuration: its own model and prior, the paper's world and motion
+    other = tmp_path / 'other.yaml'
+    other.write_text('/**:\n  ros__parameters:\n    field: {amplitude: 30.0, noise_bias: 0.5}\n'
+                     '    estimator: {filter: unscented, initial_variance: 50.0}\n')
+    p = mismatch.cell_params(cfg, str(other), 'circular', cells['amplitude_x2'], 'extended')
+    assert p['field.amplitude'] == 30.0 and p['estimator.initial_variance'] == 50.0
+    assert p['truth.amplitude'] == 24.0 and p['source.motion'] == 'circular'
+    assert p['agent.start'] == (0.0, 0.0, 0.0)
+    # the true sensor mean is the paper's (bias 0), whatever the model believes
+    from srcseek_ros.core.scenario import truth_from
+    assert truth_from(p).faults.bias == pytest.approx(0.0)
+    with pytest.raises(ValueError):
+        mismatch.select_cells(['amplitude_x3'])
+    assert [c.key for c in mismatch.select_cells(['background'])] == [
+        'background_0pct', 'background_10pct', 'background_50pct']

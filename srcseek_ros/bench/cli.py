@@ -1,13 +1,14 @@
 """
 ``bench``: the project's benchmark, to a Markdown report with figures and a JSON.
 
-    python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4,5]
+    python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4,5,6]
 
 Part 1: the paper's table over N seeds (three source motions x three strategies, the
 paper read literally and the recommended preset).  Part 2: each run against the
 Cramer-Rao bound of its own measurements, and EKF consistency (NEES).  Part 3: compute
 cost (core; and the ROS graph if it can run here).  Part 4: sensitivity sweeps and
-start poses.  Part 5: the estimator, EKF against UKF.  Progress goes to stderr.
+start poses.  Part 5: the estimator, EKF against UKF.  Part 6 (only when asked for: about
+an hour): the mismatch matrix, truth against model.  Progress goes to stderr.
 """
 
 import argparse
@@ -23,9 +24,11 @@ import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
-from srcseek_ros.bench import cost, estimators, figures, report, ros_cost, sensitivity, table
+from srcseek_ros.bench import (cost, estimators, figures, mismatch, report, ros_cost,
+                               sensitivity, table)
 from srcseek_ros.bench.common import default_config_dir, MAX_WORKERS, MOTIONS, scenario_file
 from srcseek_ros.bench.limits import NEES_HI, NEES_LO
+from srcseek_ros.core.ekf import FILTERS
 
 
 def _machine() -> dict:
@@ -53,8 +56,8 @@ def _parts(text: str) -> List[int]:
         parts = sorted({int(p) for p in text.split(',') if p.strip()})
     except ValueError:
         raise argparse.ArgumentTypeError(f'--parts expects e.g. 1,2,3,4, got {text!r}') from None
-    if not parts or any(p not in (1, 2, 3, 4, 5) for p in parts):
-        raise argparse.ArgumentTypeError(f'--parts: each part is 1 to 5, got {text!r}')
+    if not parts or any(p not in (1, 2, 3, 4, 5, 6) for p in parts):
+        raise argparse.ArgumentTypeError(f'--parts: each part is 1 to 6, got {text!r}')
     return parts
 
 
@@ -62,6 +65,20 @@ def _motions(text: str) -> List[str]:
     vals = [v.strip() for v in text.split(',') if v.strip()]
     if not vals or any(v not in MOTIONS for v in vals):
         raise argparse.ArgumentTypeError(f'expected motions from {MOTIONS}, got {text!r}')
+    return vals
+
+
+def _names(text: str) -> List[str]:
+    vals = [v.strip() for v in text.split(',') if v.strip()]
+    if not vals:
+        raise argparse.ArgumentTypeError(f'expected a comma-separated list, got {text!r}')
+    return vals
+
+
+def _filters(text: str) -> List[str]:
+    vals = _names(text)
+    if any(v not in FILTERS for v in vals):
+        raise argparse.ArgumentTypeError(f'expected filters from {FILTERS}, got {text!r}')
     return vals
 
 
@@ -81,13 +98,25 @@ def build_parser() -> argparse.ArgumentParser:
                                  description=__doc__.split('\n\n')[0])
     ap.add_argument('--quick', action='store_true',
                     help='10 seeds (unless --seeds), 3 per sensitivity point, short ROS runs')
-    ap.add_argument('--seeds', type=int, help='seeds per cell of parts 1-2 and 5 (default 100)')
+    ap.add_argument('--seeds', type=int, help='seeds per cell of parts 1-2 and 5, and of part 6 '
+                    'with the default filter (others: a fifth) (default 100)')
     ap.add_argument('--sens-seeds', type=int, help='seeds per sensitivity point (default 10)')
     ap.add_argument('--pose-seeds', type=int, help='seeds per start pose (default 2)')
     ap.add_argument('--out', type=Path, default=Path('bench_out'), help='output directory')
     ap.add_argument('--report', type=Path, help='Markdown report path (default OUT/report.md)')
     ap.add_argument('--parts', type=_parts, default=[1, 2, 3, 4, 5],
-                    help='e.g. 1,2 (default all)')
+                    help='e.g. 1,2 (default 1-5; part 6, the mismatch matrix, on request)')
+    ap.add_argument('--mismatch-configs', type=_names,
+                    help='part 6: configurations, "paper" (the paper_<motion>.yaml files) '
+                    'or params files (default paper, and CONFIG_DIR/unknown_field.yaml if '
+                    'it exists)')
+    ap.add_argument('--mismatch-cells', type=_names,
+                    help='part 6: cells or groups to run, e.g. amplitude,far_start or '
+                    'sigma_x0.7 (default all)')
+    ap.add_argument('--mismatch-motions', type=_motions, default=list(MOTIONS),
+                    help='part 6: source motions (default all three)')
+    ap.add_argument('--mismatch-filters', type=_filters, default=list(FILTERS),
+                    help='part 6: filters (default extended,unscented,particle)')
     ap.add_argument('--update', action='store_true',
                     help='rerun only --parts and merge them into the existing OUT/bench.json')
     ap.add_argument('--duration', type=float,
@@ -166,6 +195,15 @@ def _figures(res: dict, runs: List[dict], out: Path, loops: bool = True) -> None
                 figures.plot_limits(lc, f'{motion}, {preset}: error vs CRB; NEES', path,
                                     tuple(band))
                 figs['limits'][key] = str(path)
+    if 'part6' in res:
+        figs['mismatch'] = {}
+        p6 = res['part6']
+        for config in p6['configs']:
+            path = out / f'mismatch_{config}.png'
+            figures.plot_mismatch([r for r in p6['rows'] if r['config'] == config],
+                                  p6['cells'], f'{config}: success against the mismatch',
+                                  path)
+            figs['mismatch'][config] = str(path)
     if 'part4' in res:
         for sweep in res['part4']['sweeps']:
             rows = [r for r in res['part4']['rows'] if r['sweep'] == sweep['name']]
@@ -193,6 +231,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if not scenario_file(args.config_dir, motion).exists():
             print(f'error: {scenario_file(args.config_dir, motion)} not found', file=sys.stderr)
             return 2
+    try:
+        p6_cells = mismatch.select_cells(args.mismatch_cells)
+        p6_configs = [c if c == mismatch.PAPER else str(Path(c).resolve()) for c in
+                      args.mismatch_configs or mismatch.default_configs(args.config_dir)]
+        for c in p6_configs:
+            if c != mismatch.PAPER and not Path(c).is_file():
+                raise ValueError(f'--mismatch-configs: {c} not found')
+    except ValueError as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     report_path = (args.report or out / 'report.md').resolve()
@@ -241,6 +289,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if 5 in args.parts:
         res['part5'] = estimators.run_part(args.config_dir, list(range(seeds)), res['workers'],
                                            args.duration)
+        _write_json(out / 'bench.json', res)
+    if 6 in args.parts:
+        res['part6'] = mismatch.run_part(args.config_dir, p6_configs, seeds, res['workers'],
+                                         args.duration, args.mismatch_motions, p6_cells,
+                                         args.mismatch_filters)
         _write_json(out / 'bench.json', res)
     if 3 in args.parts:
         print('[part 3] compute cost ...', file=sys.stderr, flush=True)

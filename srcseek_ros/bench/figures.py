@@ -139,3 +139,51 @@ def plot_sweep(rows: List[dict], title: str, xlabel: str, path: Path, logx: bool
     ax.set_title(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+MOTION_COLORS = {'stationary': 'tab:blue', 'straight': 'tab:orange', 'circular': 'tab:green'}
+FILTER_STYLES = {'extended': '-', 'unscented': '--', 'particle': ':'}
+
+
+def plot_mismatch(rows: List[dict], cells: List[dict], title: str, path: Path) -> None:
+    """Success against each kind of mismatch, one line per source motion and filter."""
+    panels = [('amplitude', 'truth amplitude / model amplitude', True),
+              ('sigma', 'truth sigma / model sigma', True),
+              ('background', 'background, % of the peak', False),
+              ('other', '', False)]
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.6), constrained_layout=True, sharey=True)
+    by_key = {c['key']: c for c in cells}
+    other = [k for k in ('amplitude_x1', 'anisotropic', 'far_start') if k in by_key]
+    keys = sorted({(r['motion'], r['filter']) for r in rows})
+    for ax, (group, xlabel, logx) in zip(axes, panels):
+        for motion, kind in keys:
+            sel = {r['cell']: r['success_rate'] for r in rows
+                   if (r['motion'], r['filter']) == (motion, kind)}
+            if group == 'other':
+                pts = [(i, sel[k]) for i, k in enumerate(other) if sel.get(k) is not None]
+            else:
+                scale = 100.0 if group == 'background' else 1.0
+                pts = sorted((scale * by_key[k]['value'], v) for k, v in sel.items()
+                             if by_key[k]['group'] == group and v is not None)
+            if pts:
+                ax.plot([p[0] for p in pts], [100 * p[1] for p in pts],
+                        FILTER_STYLES.get(kind, '-'), marker='o', ms=3,
+                        color=MOTION_COLORS.get(motion), label=f'{motion} {kind}')
+        if group == 'other':
+            ax.set_xticks(range(len(other)))
+            ax.set_xticklabels(['matched' if k == 'amplitude_x1' else k.replace('_', ' ')
+                                for k in other])
+            ax.set_xlim(-0.5, max(len(other) - 0.5, 0.5))
+        else:
+            ax.set_xlabel(xlabel)
+            if logx:
+                ax.set_xscale('log', base=2)
+        ax.set_ylim(-5, 105)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel('success (final distance <= 3 m), %')
+    labelled = [ax for ax in axes if ax.get_legend_handles_labels()[0]]
+    if labelled:
+        labelled[-1].legend(fontsize=6, loc='lower right')
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

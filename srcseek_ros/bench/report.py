@@ -311,6 +311,47 @@ def _part5(res: dict) -> List[str]:
     return out
 
 
+def _part6(res: dict, report: Path) -> List[str]:
+    p6 = res['part6']
+    out = ['## 6. The mismatch matrix: truth against model', '',
+           'The world (`truth.*`: the field the sensor measures) differs from what the '
+           'configuration believes (`field.*`). The truth is the field of the paper scaled by the '
+           'cell, the same for every configuration; each configuration keeps its own model '
+           'and prior. Anisotropic: sigma_x = 2 sigma_y with the area of the model (sqrt(2) sigma '
+           'by sigma / sqrt(2), axes along x and y). Far start: the agent 3 sigma from the '
+           'source on the bearing of the paper start, P0 = 400 m^2. '
+           f'{p6["seeds"]} seeds per cell for the own filter of the configuration, '
+           f'{p6["other_filter_seeds"]} for the others; {p6["runs"]} runs. Columns per '
+           'filter: success (final distance <= 3 m) / median terminal error (m) / time to '
+           '2 m over the straight-line time, median.', '']
+    labels = {c['key']: c['label'] for c in p6['cells']}
+    for config in p6['configs']:
+        out += [f'### {config} (`{p6["config_files"][config]}`, own filter '
+                f'`{p6["default_filter"][config]}`)', '']
+        filters = p6['filters']
+        out += ['| source | truth | ' + ' | '.join(filters) + ' |',
+                '| --- | --- | ' + ' | '.join('---' for _ in filters) + ' |']
+        for motion in p6['motions']:
+            for cell in p6['cells']:
+                row = {r['filter']: r for r in p6['rows'] if r['config'] == config
+                       and r['motion'] == motion and r['cell'] == cell['key']}
+                if not row:
+                    continue
+                vals = []
+                for kind in filters:
+                    r = row.get(kind)
+                    vals.append('-' if r is None else
+                                f'{f(r["success_rate"], pct=True)} / '
+                                f'{f(r["terminal_error_m"]["median"])} / '
+                                f'{f(r["time_to_2m_ratio"]["median"])}')
+                out.append(f'| {motion} | {labels[cell["key"]]} | ' + ' | '.join(vals) + ' |')
+        out.append('')
+        fig = res.get('figures', {}).get('mismatch', {}).get(config)
+        if fig:
+            out += [f'![mismatch {config}]({_rel(Path(fig), report)})', '']
+    return out
+
+
 def _recommendation(res: dict) -> List[str]:
     rec = res.get('recommendation')
     if not rec:
@@ -334,6 +375,8 @@ def write_report(res: dict, path: Path) -> None:
         lines += _part4(res, path)
     if 'part5' in res:
         lines += _part5(res)
+    if 'part6' in res:
+        lines += _part6(res, path)
     lines += _recommendation(res)
     path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
 
