@@ -10,6 +10,9 @@
       sigma: 14.0              # paper: sigma (m)
       noise_variance: 0.01     # paper: R
       noise_bias: 0.0          # paper: mu_v = 0 in the runs
+    # truth:                   # the simulated world, where it differs from field.* (read by
+    #   amplitude: 24.0        # the field node, batch and bench only; every default = the
+    #   background: 1.0        # model; README "Truth and model", core/params.py truth.*)
     source:
       motion: stationary       # paper: case (1)
       start: [23.0, 23.0]      # paper: s0 (m)
