@@ -9,6 +9,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Temperature
 
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
 from srcseek_ros.nodes import qos, topics
@@ -138,3 +139,30 @@ def test_pose2d_type_is_the_core_one():
     msg = Odometry()
     msg.pose.pose.orientation.w = 1.0
     assert isinstance(pose2d_from_odometry(msg), Pose2D)
+
+
+def test_time_waits_for_matched_pairs_and_names_the_missing(driver, ros_env,  # noqa: F811
+                                                            tmp_path):
+    """
+    ``plant.wait_for_matched``: time stays at 0 until the estimator reports its inputs.
+
+    Until then the plant's log names the pair it waits for; once a real estimator's odom
+    and measurement subscriptions are matched (a test-side publisher stands in for the
+    field), time starts.
+    """
+    node, ex = driver
+    clocks = []
+    node.create_subscription(Clock, topics.CLOCK, clocks.append, qos.CLOCK)
+    meas = node.create_publisher(Temperature, topics.MEASUREMENT, qos.STREAM)  # noqa: F841
+    params = dict(PLANT, **{'plant.wait_for_subscribers': 0,
+                            'plant.wait_for_matched': 'measurement>estimator,odom>estimator'})
+    with node_process('plant', ros_env, params, tmp_path) as proc:
+        assert spin_until(ex, lambda: len(clocks) >= 5, 20.0, proc), 'no /clock at time 0'
+        spin_for(ex, 6.0)
+        assert all(ns_from_stamp(c.clock) == 0 for c in clocks)
+        log = (tmp_path / 'plant.log').read_text()
+        assert 'time waits for matched endpoints: measurement -> estimator (no report from ' \
+               'estimator), odom -> estimator (no report from estimator)' in log, log
+        with node_process('estimator', ros_env, {}, tmp_path):
+            assert spin_until(ex, lambda: ns_from_stamp(clocks[-1].clock) > 0, 30.0, proc), \
+                'time did not start once the estimator matched its inputs'
