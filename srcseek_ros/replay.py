@@ -14,11 +14,15 @@ profiles where the bag has them (best effort if any publisher was, transient_loc
 all were), else reliable/volatile, depth 10.
 
 ``--topics`` names are relative to ``--namespace`` (or absolute); without ``--topics``,
-every recorded topic under the namespace is played.  ``--wait-for-subscriber TOPIC`` holds
-playback until that topic has a subscriber (at most ``--wait-timeout`` s), so nothing is
-published before the receiving nodes are up.  ``--ros-args`` are passed to rclpy (remaps,
-``-r __node:=...``).  Exit status: 0 done, 1 the bag cannot be read, 2 bad arguments,
-3 a subscriber did not appear in time, 130 interrupted.
+every recorded topic under the namespace is played.  A bag that records which graph topic
+each contract name stood for (a ``robot`` run with remaps, see the recorder) resolves
+contract names through that map: ``--topics odom measurement`` plays ``/wheel/odometry``
+and ``/gas_sensor/reading``; ``--contract-names`` publishes them under the contract
+names instead (``odom``, ``measurement``), so a fresh estimator needs no remaps.
+``--wait-for-subscriber TOPIC`` holds playback until that topic has a subscriber (at
+most ``--wait-timeout`` s), so nothing is published before the receiving nodes are up.
+``--ros-args`` are passed to rclpy (remaps, ``-r __node:=...``).  Exit status: 0 done,
+1 the bag cannot be read, 2 bad arguments, 3 a subscriber did not appear in time, 130 interrupted.
 """
 
 import argparse
@@ -37,8 +41,9 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
-from srcseek_ros.analysis.bagread import (Bag, BagReadError, join_topic, normalize_namespace,
-                                          read_bag, TopicInfo)
+from srcseek_ros.analysis.bagread import (Bag, BagReadError, CONTRACT_TOPICS, join_topic,
+                                          normalize_namespace, read_bag, recorded_topic_map,
+                                          TopicInfo)
 
 CLOCK_TOPIC = '/clock'
 DEFAULT_DEPTH = 10
@@ -87,11 +92,29 @@ def message_class(type_name: str):
         raise ReplayError(f'message type {type_name} is not installed here') from None
 
 
+def recorded_names(bag: Bag) -> Dict[str, str]:
+    """Contract name (``odom``) -> recorded topic, from the bag's map (remapped names only)."""
+    out = {}
+    for key, topic in recorded_topic_map(bag.custom_data).items():
+        name = CONTRACT_TOPICS[key]
+        if topic in bag.topics:
+            out[name] = topic
+    return out
+
+
+def resolve_name(bag: Bag, namespace: Optional[str], name: str) -> str:
+    """Resolve a command-line topic name, through the bag's map if it names a contract topic."""
+    mapped = recorded_names(bag)
+    if namespace is None and name in mapped:
+        return mapped[name]
+    return join_topic(normalize_namespace(namespace or ''), name)
+
+
 def select_topics(bag: Bag, namespace: Optional[str], topics: Sequence[str]) -> List[str]:
     """Return the recorded topics to play: ``topics`` in ``namespace``, or all under it."""
     ns = normalize_namespace(namespace or '')
     if topics:
-        wanted = [join_topic(ns, t) for t in topics]
+        wanted = [resolve_name(bag, namespace, t) for t in topics]
         missing = [t for t in wanted if t not in bag.topics]
         if missing:
             raise ReplayError('not in the bag: ' + ', '.join(missing) + '; it has '
@@ -116,15 +139,17 @@ class Playback:
 class ReplayNode(Node):
     """Publishes a bag's messages at recorded timing and the bag's time on ``/clock``."""
 
-    def __init__(self, bag: Bag, topics: Sequence[str], clock: bool):
-        """Create one raw publisher per topic (recorded QoS) and the ``/clock`` publisher."""
+    def __init__(self, bag: Bag, topics: Sequence[str], clock: bool,
+                 rename: Optional[Dict[str, str]] = None):
+        """One raw publisher per topic (recorded QoS, under ``rename`` if given), and /clock."""
         super().__init__('replay')
         self._bag = bag
         self._pubs: Dict[str, object] = {}
+        rename = rename or {}
         for name in topics:
             info = bag.topics[name]
-            self._pubs[name] = self.create_publisher(message_class(info.type_name), name,
-                                                     qos_for(info))
+            self._pubs[name] = self.create_publisher(message_class(info.type_name),
+                                                     rename.get(name, name), qos_for(info))
         self._clock = self.create_publisher(
             Clock, CLOCK_TOPIC, QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)) \
             if clock else None
@@ -199,6 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='longest wait for subscribers, s (default 30)')
     ap.add_argument('--allow-truncated', action='store_true',
                     help='play the complete part of a truncated bag')
+    ap.add_argument('--contract-names', action='store_true',
+                    help='publish remapped robot topics under their contract names '
+                    '(odom, measurement, ...), as the bag records them')
     return ap
 
 
@@ -231,8 +259,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     signal.signal(signal.SIGINT, _interrupt)
     node = None
     try:
-        node = ReplayNode(bag, topics, args.clock_hz > 0)
-        wait = [join_topic(args.namespace or '', t) for t in args.wait_for_subscriber]
+        rename = {t: n for n, t in recorded_names(bag).items()} if args.contract_names else {}
+        node = ReplayNode(bag, topics, args.clock_hz > 0, rename)
+        wait = [node.resolve_topic_name(n) if args.contract_names and n in recorded_names(bag)
+                else resolve_name(bag, args.namespace, n) for n in args.wait_for_subscriber]
         absent = node.wait_for_subscribers(wait, args.wait_timeout)
         if absent:
             print(f'error: no subscriber on {", ".join(absent)} within {args.wait_timeout} s',

@@ -16,6 +16,7 @@ the complete records before the cut), a bag without messages, and missing topics
 """
 
 from dataclasses import dataclass, field
+import json
 import math
 from pathlib import Path
 import struct
@@ -27,6 +28,8 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import yaml
+
+from srcseek_ros.core.interfaces import CMD_VEL_BY_TYPE, SENSOR_BY_TYPE
 
 METADATA_FILE = 'metadata.yaml'
 _TRUNCATED_HINT = ('use --allow-truncated to read the complete part, or '
@@ -96,6 +99,7 @@ class Bag:
     topics: Dict[str, TopicInfo]
     messages: List[RawMessage]
     truncated: bool = False
+    custom_data: Dict[str, str] = field(default_factory=dict)
     warnings: List[str] = field(default_factory=list)
     _decoders: Dict[str, Callable[[bytes], object]] = field(default_factory=dict, repr=False)
 
@@ -278,6 +282,9 @@ def read_bag(path, topics: Optional[Iterable[str]] = None,
     root, files, meta = bag_files(path)
     wanted = None if topics is None else set(topics)
     bag = Bag(root, files, {}, [])
+    custom = (meta or {}).get('custom_data')
+    if isinstance(custom, dict):
+        bag.custom_data = {str(k): str(v) for k, v in custom.items()}
     seen: Dict[str, _ChannelInfo] = {}
     for f in files:
         _read_file(f, wanted, allow_truncated, bag, seen)
@@ -299,14 +306,17 @@ def read_bag(path, topics: Optional[Iterable[str]] = None,
     return bag
 
 
-_EXPECTED_TYPES = {
-    'odom': 'nav_msgs/msg/Odometry', 'measurement': 'sensor_msgs/msg/Temperature',
-    'truth': 'geometry_msgs/msg/PointStamped',
-    'estimate': 'geometry_msgs/msg/PoseWithCovarianceStamped',
-    'cmd_vel': 'geometry_msgs/msg/Twist', 'switch_point': 'geometry_msgs/msg/PoseStamped',
-    'direction': 'geometry_msgs/msg/Vector3Stamped', 'lambda': 'std_msgs/msg/Float64',
-    'state': 'std_msgs/msg/String',
+# Allowed types per contract key (measurement and cmd_vel from core/interfaces.py).
+_EXPECTED_TYPES: Dict[str, Tuple[str, ...]] = {
+    'odom': ('nav_msgs/msg/Odometry',), 'measurement': tuple(SENSOR_BY_TYPE),
+    'truth': ('geometry_msgs/msg/PointStamped',),
+    'estimate': ('geometry_msgs/msg/PoseWithCovarianceStamped',),
+    'cmd_vel': tuple(CMD_VEL_BY_TYPE), 'switch_point': ('geometry_msgs/msg/PoseStamped',),
+    'direction': ('geometry_msgs/msg/Vector3Stamped',), 'lambda': ('std_msgs/msg/Float64',),
+    'state': ('std_msgs/msg/String',),
 }
+# metadata.yaml custom data: contract name -> graph topic, as the recorder resolved them.
+TOPIC_MAP_KEY = 'srcseek_ros.topics'
 
 
 # -- topic names ------------------------------------------------------------------------------
@@ -331,14 +341,37 @@ def join_topic(namespace: str, name: str) -> str:
     return f'{normalize_namespace(namespace)}/{name.strip("/")}'
 
 
+def recorded_topic_map(custom_data: Dict[str, str]) -> Dict[str, str]:
+    """
+    Contract key -> graph topic as the recorder resolved it (remaps applied); {} if absent.
+
+    The recorder stores ``{relative contract name: resolved name}`` (``"odom":
+    "/wheel/odometry"``) as JSON under :data:`TOPIC_MAP_KEY` in ``metadata.yaml``.
+    """
+    text = custom_data.get(TOPIC_MAP_KEY)
+    if not text:
+        return {}
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        return {}
+    if not isinstance(doc, dict):
+        return {}
+    by_name = {name: key for key, name in CONTRACT_TOPICS.items()}
+    return {by_name[n]: str(t) for n, t in doc.items()
+            if n in by_name and isinstance(t, str) and t.startswith('/')}
+
+
 @dataclass(frozen=True)
 class TopicNames:
     """
     Where the contract's topics are in a bag: a namespace and per-topic overrides.
 
-    ``namespace=None`` detects it: the root namespace if the bag has ``/odom``, else the one
-    namespace with an ``odom`` topic (several are an error: choose one).  An override is a
-    name relative to the namespace, or absolute.
+    ``namespace=None`` uses the map the recorder wrote (remapped robot topics, see
+    :func:`recorded_topic_map`) where the bag has one, else detects the namespace: the
+    root namespace if the bag has ``/odom``, else the one namespace with an ``odom`` topic
+    (several are an error: choose one).  An override is a name relative to the namespace,
+    or absolute, and wins over the recorded map.
     """
 
     namespace: Optional[str] = None
@@ -363,14 +396,23 @@ class TopicNames:
             return ''
         suffix = '/' + odom
         found = sorted(t[:-len(suffix)] for t, info in topics.items()
-                       if t.endswith(suffix) and info.type_name == _EXPECTED_TYPES['odom'])
+                       if t.endswith(suffix) and info.type_name in _EXPECTED_TYPES['odom'])
         if len(found) > 1:
             raise BagReadError('several agents in this bag (' + ', '.join(found)
                                + '): choose one with --namespace')
         return found[0] if found else ''
 
-    def resolve(self, topics: Dict[str, 'TopicInfo']) -> Dict[str, str]:
-        """Absolute topic name of every contract key for a bag with these topics."""
+    def resolve(self, topics: Dict[str, 'TopicInfo'],
+                recorded: Optional[Dict[str, str]] = None) -> Dict[str, str]:
+        """Absolute topic name of every contract key (``recorded``: the bag's own map)."""
+        overridden = dict(self.overrides)
+        if recorded and self.namespace is None:
+            ns = ''
+            if any(k in overridden for k in CONTRACT_TOPICS):
+                ns = self.detect_namespace(topics)
+            return {key: join_topic(ns, overridden[key]) if key in overridden
+                    else recorded.get(key, join_topic(ns, CONTRACT_TOPICS[key]))
+                    for key in CONTRACT_TOPICS}
         ns = self.detect_namespace(topics)
         return {key: join_topic(ns, self.relative(key)) for key in CONTRACT_TOPICS}
 
@@ -441,15 +483,15 @@ def read_run(path, names: Optional[TopicNames] = None, allow_truncated: bool = F
     """Read the graph contract's topics of a run; ``require`` lists the keys it must have."""
     names = names or TopicNames()
     bag = read_bag(path, allow_truncated=allow_truncated)
-    resolved = names.resolve(bag.topics)
+    resolved = names.resolve(bag.topics, recorded_topic_map(bag.custom_data))
     missing: Dict[str, str] = {}
     for key, topic in resolved.items():
         info = bag.topics.get(topic)
         if info is None or info.count == 0:
             missing[key] = f'{topic} not in the bag' if info is None else f'{topic} is empty'
-        elif key in _EXPECTED_TYPES and info.type_name != _EXPECTED_TYPES[key]:
+        elif key in _EXPECTED_TYPES and info.type_name not in _EXPECTED_TYPES[key]:
             raise BagFormatError(f'{bag.path}: {topic} has type {info.type_name}, expected '
-                                 f'{_EXPECTED_TYPES[key]}')
+                                 + ' or '.join(_EXPECTED_TYPES[key]))
     absent = [k for k in require if k in missing]
     if absent:
         have = ', '.join(f'{t} ({i.type_name})' for t, i in sorted(bag.topics.items())) or 'none'
@@ -465,7 +507,13 @@ def read_run(path, names: Optional[TopicNames] = None, allow_truncated: bool = F
 
     odom = rows('odom', lambda lt, m: (_stamp(m), m.pose.pose.position.x,
                                        m.pose.pose.position.y, _yaw(m.pose.pose.orientation)))
-    meas = rows('measurement', lambda lt, m: (_stamp(m), m.temperature, m.variance))
+    sensor = SENSOR_BY_TYPE.get(bag.topics[resolved['measurement']].type_name) \
+        if 'measurement' not in missing else None
+
+    def reading(lt, m):
+        return (_stamp(m), getattr(m, sensor.value_field), getattr(m, sensor.variance_field))
+
+    meas = rows('measurement', reading)
     est = rows('estimate', lambda lt, m: (_stamp(m), m.pose.pose.position.x,
                                           m.pose.pose.position.y, m.pose.covariance[0],
                                           m.pose.covariance[1], m.pose.covariance[7]))
@@ -474,7 +522,14 @@ def read_run(path, names: Optional[TopicNames] = None, allow_truncated: bool = F
                                                  m.pose.position.y, _yaw(m.pose.orientation)))
     direction = rows('direction', lambda lt, m: (_stamp(m), m.vector.x, m.vector.y))
     lam = rows('lambda', lambda lt, m: (lt, m.data))
-    cmd = rows('cmd_vel', lambda lt, m: (lt, m.linear.x, m.angular.z))
+
+    def command(lt, m):
+        # TwistStamped: on its stamp (the control tick), like every stamped series here.
+        if hasattr(m, 'twist'):
+            return (_stamp(m) or lt, m.twist.linear.x, m.twist.angular.z)
+        return (lt, m.linear.x, m.angular.z)
+
+    cmd = rows('cmd_vel', command)
     states = rows('state', lambda lt, m: (lt, str(m.data)))
     return RunSeries(
         path=str(bag.path), topics=bag.topics, names=resolved,

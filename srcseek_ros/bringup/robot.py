@@ -35,8 +35,8 @@ from typing import Dict, List
 
 import rclpy
 
+from srcseek_ros.bringup.common import finish, prepare_out, start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
-from srcseek_ros.bringup.sim import finish, prepare_out, start_monitor, Stop
 from srcseek_ros.core.params import load, ParamError, read_params_file
 from srcseek_ros.nodes import topics
 from srcseek_ros.ros_env import graph_env

@@ -4,10 +4,13 @@ Conversions between core values and standard messages, shared by every node.
 Stamps <-> nanoseconds/seconds, yaw <-> quaternion (there is no tf2 here), Pose2D from
 Odometry/Pose, and builders for every message the graph publishes: Twist, Odometry,
 Clock, Temperature, PointStamped, PoseStamped, Vector3Stamped, the estimate's
-PoseWithCovarianceStamped, RViz markers and diagnostics.  Counted, throttled rejection
+PoseWithCovarianceStamped, RViz markers and diagnostics.  The configurable types (the
+scalar sensor messages, Twist or TwistStamped commands) come from the one table in
+:mod:`srcseek_ros.core.interfaces`.  Counted, throttled rejection
 logging lives here too, because its counters are what the diagnostics report.
 """
 
+import importlib
 import math
 import time
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
@@ -15,7 +18,8 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (Point, PointStamped, Pose, PoseStamped,
-                               PoseWithCovarianceStamped, Quaternion, Twist, Vector3Stamped)
+                               PoseWithCovarianceStamped, Quaternion, Twist, TwistStamped,
+                               Vector3Stamped)
 from nav_msgs.msg import Odometry
 import numpy as np
 from rosgraph_msgs.msg import Clock
@@ -23,6 +27,7 @@ from sensor_msgs.msg import Temperature
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker
 
+from srcseek_ros.core.interfaces import CMD_VEL_TYPES, SENSOR_TYPES, SensorType
 from srcseek_ros.core.unicycle import Pose2D
 
 NS_PER_S = 1_000_000_000
@@ -118,15 +123,44 @@ def twist_msg(v: float, omega: float) -> Twist:
     return t
 
 
-def unicycle_command(msg: Twist) -> Tuple[float, float]:
-    """``(v, omega)`` of a Twist (the other four components are not unicycle motion)."""
-    return float(msg.linear.x), float(msg.angular.z)
+def _twist(msg) -> Twist:
+    """Return the Twist of a Twist or a TwistStamped."""
+    return msg.twist if isinstance(msg, TwistStamped) else msg
 
 
-def twist_is_planar(msg: Twist, tol: float = 1e-9) -> bool:
+def unicycle_command(msg) -> Tuple[float, float]:
+    """``(v, omega)`` of a Twist or TwistStamped (the other four components are not motion)."""
+    t = _twist(msg)
+    return float(t.linear.x), float(t.angular.z)
+
+
+def twist_is_planar(msg, tol: float = 1e-9) -> bool:
     """Tell whether linear.y, linear.z, angular.x and angular.y are (near) zero."""
-    rest = (msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y)
+    t = _twist(msg)
+    rest = (t.linear.y, t.linear.z, t.angular.x, t.angular.y)
     return all(abs(v) <= tol for v in rest)
+
+
+def cmd_vel_class(kind: str):
+    """Message class of a ``cmd_vel.type`` value: Twist or TwistStamped."""
+    return TwistStamped if CMD_VEL_TYPES[kind].endswith('TwistStamped') else Twist
+
+
+def command_msg(kind: str, v: float, omega: float, stamp: Optional[Time] = None,
+                frame_id: str = ''):
+    """
+    Build a unicycle command in the configured type: Twist, or TwistStamped (stamp, frame).
+
+    The stamp of a TwistStamped is the time the command was computed (the control tick).
+    """
+    twist = twist_msg(v, omega)
+    if cmd_vel_class(kind) is Twist:
+        return twist
+    msg = TwistStamped(twist=twist)
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    return msg
 
 
 def odometry_msg(stamp: Time, pose: Pose2D, v: float, omega: float,
@@ -182,6 +216,32 @@ def temperature_msg(stamp: Time, value: float, variance: float, frame_id: str) -
     msg.temperature = float(value)
     msg.variance = float(variance)
     return msg
+
+
+def sensor_class(sensor: SensorType):
+    """Python class of a supported sensor type (``sensor_msgs.msg.Temperature``...)."""
+    return getattr(importlib.import_module(f'{sensor.package}.msg'), sensor.class_name)
+
+
+def scalar_msg(sensor: SensorType, stamp: Time, value: float, variance: float,
+               frame_id: str):
+    """Build a reading of the configured sensor type: value and variance in its fields."""
+    msg = sensor_class(sensor)()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    setattr(msg, sensor.value_field, float(value))
+    setattr(msg, sensor.variance_field, float(variance))
+    return msg
+
+
+def scalar_value(sensor: SensorType, msg) -> Tuple[float, float]:
+    """``(value, variance)`` of a reading of the configured sensor type."""
+    return float(getattr(msg, sensor.value_field)), float(getattr(msg, sensor.variance_field))
+
+
+def sensor_from_key(key: str) -> SensorType:
+    """Return the table entry of a checked ``sensor.type`` value."""
+    return SENSOR_TYPES[key]
 
 
 def estimate_msg(stamp: Time, xy: Sequence[float], cov: np.ndarray,

@@ -45,13 +45,13 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.estimators import make_estimator
+from srcseek_ros.core.interfaces import SENSOR_TYPE
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import estimator_config_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
@@ -60,7 +60,8 @@ from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
                                        ValidatedParams)
 from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnostic_array,
                                             estimate_msg, marker, ns_from_sec, ns_from_stamp,
-                                            pose2d_from_odometry, Rejections, stamp_from_ns)
+                                            pose2d_from_odometry, Rejections, scalar_value,
+                                            sensor_class, sensor_from_key, stamp_from_ns)
 
 NODE_NAME = 'estimator'
 # Every field and estimator parameter of the core schema (new core options arrive by themselves).
@@ -87,6 +88,7 @@ PARAMS = (
     ParamSpec('estimator.diagnostics_period', 1.0,
               'Wall seconds between /diagnostics reports; 0 = none.',
               minimum=0.0, maximum=3600.0),
+    SENSOR_TYPE,
 )
 LIVE = ('estimator.use_message_variance', 'estimator.pair_timeout',
         'estimator.max_extrapolation', 'estimator.pending_depth', 'estimator.marker_period',
@@ -127,14 +129,16 @@ class EstimatorNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._odom_sub = self.create_subscription(Odometry, topics.ODOM, self._on_odom,
                                                   qos.SENSOR_IN)
-        self.create_subscription(Temperature, topics.MEASUREMENT, self._on_measurement,
-                                 qos.SENSOR_IN)
+        self._sensor = sensor_from_key(p['sensor.type'])
+        self.create_subscription(sensor_class(self._sensor), topics.MEASUREMENT,
+                                 self._on_measurement, qos.SENSOR_IN)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = None
         self._make_diag_timer()
         cfg = self._ekf.config
         self.get_logger().info(
-            f'{cfg.filter_type} filter, {cfg.model} model, from '
+            f'{cfg.filter_type} filter, {cfg.model} model, measurement as '
+            f'{self._sensor.type_name}, from '
             f'{tuple(cfg.initial_estimate)}, P0={cfg.initial_variance} I; R from '
             + ('each message' if p['estimator.use_message_variance']
                else f'field.noise_variance={self._field.noise_variance}'))
@@ -204,9 +208,9 @@ class EstimatorNode(Node):
         for msg, _ in take_delivered(self._odom_sub, limit):
             self._on_odom(msg, drain=False)
 
-    def _on_measurement(self, msg: Temperature) -> None:
+    def _on_measurement(self, msg) -> None:
         self._take_delivered_odometry()
-        z, var = float(msg.temperature), float(msg.variance)
+        z, var = scalar_value(self._sensor, msg)
         ns = ns_from_stamp(msg.header.stamp)
         t = ns * 1e-9
         if not math.isfinite(z):

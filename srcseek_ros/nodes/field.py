@@ -5,7 +5,8 @@ Once every ``sim.measurement_period`` of odometry time it samples the core field
 (:meth:`GaussianField.sample`, noise from a generator seeded with ``sim.seed``) at the
 odometry pose that completes the period, for the source where
 :meth:`SourceMotion.position` puts it at that pose's stamp.  It publishes ``measurement``
-(sensor_msgs/Temperature: temperature = z, variance = R) and ``source/truth``, both
+(``sensor.type``, sensor_msgs/Temperature by default: value = z, variance = R) and
+``source/truth``, both
 stamped with the stamp of the odometry the sample was taken at, so a consumer can pair
 the sample with the exact pose.
 
@@ -24,16 +25,16 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import Temperature
 
+from srcseek_ros.core.interfaces import SENSOR_TYPE
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import field_from, source_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
 from srcseek_ros.nodes._conversions import (diagnostic_array, ns_from_stamp, point_stamped,
-                                            pose2d_from_odometry, Rejections, stamp_from_ns,
-                                            temperature_msg)
+                                            pose2d_from_odometry, Rejections, scalar_msg,
+                                            sensor_class, sensor_from_key, stamp_from_ns)
 
 NODE_NAME = 'field'
 # Every field and source parameter of the core schema, and the sampling settings.
@@ -43,6 +44,7 @@ PARAMS = (
     ParamSpec('field.diagnostics_period', 1.0,
               'Wall seconds between /diagnostics reports of the field node; 0 = none.',
               minimum=0.0, maximum=3600.0),
+    SENSOR_TYPE,
 )
 
 
@@ -68,7 +70,9 @@ class FieldNode(Node):
         self._period_ns = int(round(p['sim.measurement_period'] * 1e9))
         self._next_ns: Optional[int] = None
         self._counts: Dict[str, int] = {'odom': 0, 'measurements': 0, 'late_odometry': 0}
-        self._meas_pub = self.create_publisher(Temperature, topics.MEASUREMENT, qos.STREAM)
+        self._sensor = sensor_from_key(p['sensor.type'])
+        self._meas_pub = self.create_publisher(sensor_class(self._sensor), topics.MEASUREMENT,
+                                               qos.STREAM)
         self._truth_pub = self.create_publisher(PointStamped, topics.TRUTH, qos.STREAM)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
@@ -140,8 +144,8 @@ class FieldNode(Node):
         truth = self._source.position(t)
         z = self._field.sample(self._pose.xy, truth, self._rng)
         stamp = stamp_from_ns(ns)
-        self._meas_pub.publish(temperature_msg(stamp, z, self._field.noise_variance,
-                                               self._frames[1]))
+        self._meas_pub.publish(scalar_msg(self._sensor, stamp, z, self._field.noise_variance,
+                                          self._frames[1]))
         self._truth_pub.publish(point_stamped(stamp, truth, self._frames[0]))
         self._sampled_ns = ns
         self._counts['measurements'] += 1

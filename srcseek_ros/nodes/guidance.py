@@ -37,24 +37,26 @@ import math
 from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import (Point, PoseStamped, PoseWithCovarianceStamped, Quaternion, Twist,
+from geometry_msgs.msg import (Point, PoseStamped, PoseWithCovarianceStamped, Quaternion,
                                Vector3Stamped)
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
 from rclpy.node import Node
-from sensor_msgs.msg import Temperature
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core.guidance import LoopSwitchingGuidance, SwitchEvent
+from srcseek_ros.core.interfaces import CMD_VEL_FRAME, CMD_VEL_TYPE, SENSOR_TYPE
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.params import PARAMS, ParamSpec
 from srcseek_ros.core.scenario import field_from, guidance_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
-from srcseek_ros.nodes._conversions import (quaternion_to_yaw, Rejections, sec_from_stamp,
-                                            stamp_from_sec, yaw_to_quaternion)
+from srcseek_ros.nodes._conversions import (cmd_vel_class, command_msg, quaternion_to_yaw,
+                                            Rejections, scalar_value, sec_from_stamp,
+                                            sensor_class, sensor_from_key, stamp_from_sec,
+                                            yaw_to_quaternion)
 
 WAITING = 'waiting'
 HOLDING = 'holding'
@@ -104,6 +106,7 @@ NODE_PARAMS = (
     ParamSpec('guidance.range_sigma', 20.0,
               'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
               'model (k = this); 0 = no bound.', minimum=0.0, maximum=1e9),
+    SENSOR_TYPE, CMD_VEL_TYPE, CMD_VEL_FRAME,
 )
 
 # Changes of these take effect at the next switching point (core config field names).
@@ -202,7 +205,11 @@ class GuidanceNode(Node):
         self._last_tick: Optional[float] = None
         self._events: List[SwitchEvent] = []
 
-        self.cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, qos.COMMAND)
+        self._cmd_type = p['cmd_vel.type']
+        self._cmd_frame = p['cmd_vel.frame_id']
+        self._sensor = sensor_from_key(p['sensor.type'])
+        self.cmd_pub = self.create_publisher(cmd_vel_class(self._cmd_type), topics.CMD_VEL,
+                                             qos.COMMAND)
         self.switch_pub = self.create_publisher(PoseStamped, topics.SWITCH_POINT, qos.STREAM)
         self.direction_pub = self.create_publisher(Vector3Stamped, topics.DIRECTION, qos.STREAM)
         self.lambda_pub = self.create_publisher(Float64, topics.LAMBDA, qos.STREAM)
@@ -211,8 +218,8 @@ class GuidanceNode(Node):
                                                 qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
-        self.create_subscription(Temperature, topics.MEASUREMENT, self._on_measurement,
-                                 qos.SENSOR_IN)
+        self.create_subscription(sensor_class(self._sensor), topics.MEASUREMENT,
+                                 self._on_measurement, qos.SENSOR_IN)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
                                  self._on_estimate, qos.STREAM)
         self._set_state(WAITING)
@@ -222,7 +229,8 @@ class GuidanceNode(Node):
         self.get_logger().info(
             f'guidance: strategy={cfg.strategy} switching={cfg.switching} '
             f'stop_rule={cfg.stop_rule} u={cfg.speed} m/s omega={cfg.turn_rate} rad/s '
-            f'every {self.dt} s; waiting for odometry and an estimate')
+            f'every {self.dt} s; cmd_vel as {self._cmd_type}, measurement as '
+            f'{self._sensor.type_name}; waiting for odometry and an estimate')
 
     # -- inputs --------------------------------------------------------------------------
     def _reject(self, counter: str, why: str, reason: str = '') -> None:
@@ -268,8 +276,8 @@ class GuidanceNode(Node):
         if msg.header.frame_id:
             self._odom_frame = msg.header.frame_id
 
-    def _on_measurement(self, msg: Temperature) -> None:
-        z = msg.temperature
+    def _on_measurement(self, msg) -> None:
+        z, _ = scalar_value(self._sensor, msg)
         if not math.isfinite(z):
             self._reject('rejected_measurement', f'measurement {z!r} is not finite',
                          'measurement_non_finite')
@@ -415,12 +423,14 @@ class GuidanceNode(Node):
                 cv = cw = 0.0
             self.get_logger().warning(f'command ({v}, {omega}) clamped to ({cv}, {cw})',
                                       throttle_duration_sec=5.0)
-        msg = Twist()
-        msg.linear.x = float(cv)
-        msg.angular.z = float(cw)
-        self.cmd_pub.publish(msg)
+        self.cmd_pub.publish(self._command_msg(cv, cw, now))
         self.counters['commands'] += 1
         self._history.add(now, cv, cw, p['guidance.pose_timeout'] + _HISTORY_S)
+
+    def _command_msg(self, v: float, omega: float, now: Optional[float] = None):
+        """Build a command in the configured type (a TwistStamped on the tick time)."""
+        stamp = self.get_clock().now().to_msg() if now is None else stamp_from_sec(now)
+        return command_msg(self._cmd_type, v, omega, stamp, self._cmd_frame)
 
     def _set_state(self, state: str) -> None:
         if state != self.state:
@@ -526,11 +536,11 @@ class GuidanceNode(Node):
         self.diag_pub.publish(msg)
 
     def on_shutdown(self) -> None:
-        """Send a zero Twist (the context is still valid here) and wait for it to arrive."""
+        """Send a zero command (the context is still valid here) and wait for it to arrive."""
         self.timer.cancel()
-        self.cmd_pub.publish(Twist())
+        self.cmd_pub.publish(self._command_msg(0.0, 0.0))
         self.cmd_pub.wait_for_all_acked(Duration(seconds=1.0))
-        self.get_logger().info('shutdown: zero Twist sent')
+        self.get_logger().info(f'shutdown: zero {self._cmd_type} command sent')
 
 
 def main(argv=None) -> int:

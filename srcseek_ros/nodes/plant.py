@@ -1,7 +1,8 @@
 """
 ``plant``: the simulated unicycle base, and in simulation the graph's clock.
 
-Subscribes ``cmd_vel`` (Twist: linear.x = v, angular.z = omega), integrates the core
+Subscribes ``cmd_vel`` (Twist, or TwistStamped by ``cmd_vel.type``: linear.x = v,
+angular.z = omega), integrates the core
 unicycle exactly (:func:`srcseek_ros.core.unicycle.propagate`) and publishes ``odom``.
 Like a real base it stops when commands stop: a command older than ``plant.cmd_timeout``
 is no longer applied, and the integration is split at the instant it expires.
@@ -27,20 +28,20 @@ import time
 from typing import Dict, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from srcseek_ros.core.interfaces import CMD_VEL_TYPE
 from srcseek_ros.core.params import ParamSpec
 from srcseek_ros.core.scenario import start_pose_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
-from srcseek_ros.nodes._conversions import (clock_msg, diagnostic_array, ns_from_sec,
-                                            odometry_msg, Rejections, stamp_from_ns,
+from srcseek_ros.nodes._conversions import (clock_msg, cmd_vel_class, diagnostic_array,
+                                            ns_from_sec, odometry_msg, Rejections, stamp_from_ns,
                                             twist_is_planar, unicycle_command)
 
 NODE_NAME = 'plant'
@@ -79,6 +80,7 @@ PARAMS = (
     ParamSpec('plant.diagnostics_period', 1.0,
               'Wall seconds between /diagnostics reports; 0 = none.', minimum=0.0,
               maximum=3600.0),
+    CMD_VEL_TYPE,
 )
 # Parameters that may change while the node runs; the others are read once at start-up.
 LIVE = ('plant.real_time_factor', 'plant.cmd_timeout', 'plant.max_speed',
@@ -128,7 +130,8 @@ class PlantNode(Node):
         self._clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK)
                            if self._clock_mode else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd, qos.COMMAND)
+        self.create_subscription(cmd_vel_class(p['cmd_vel.type']), topics.CMD_VEL,
+                                 self._on_cmd, qos.COMMAND)
         self._wait_timer = self.create_timer(WAIT_PERIOD, self._check_start, clock=self._wall)
         self._diag_timer = None
         self._make_diag_timer()
@@ -208,7 +211,7 @@ class PlantNode(Node):
     def _command_time_ns(self) -> int:
         return self._now_ns if self._clock_mode else self.get_clock().now().nanoseconds
 
-    def _on_cmd(self, msg: Twist) -> None:
+    def _on_cmd(self, msg) -> None:
         v, w = unicycle_command(msg)
         if not (math.isfinite(v) and math.isfinite(w)):
             self._reject('non_finite', f'cmd_vel rejected: non-finite v={v}, omega={w}')

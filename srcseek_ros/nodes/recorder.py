@@ -15,8 +15,17 @@ topics are subscribed when a publisher shows up in the graph (polled every
 also logs ``recording N topics to PATH`` once subscribed.
 
 QoS as rosbag2 chooses it: reliable unless some publisher is best effort, transient_local
-only when every publisher is latched.  A subscription that does not match the
-publishers (a best-effort driver on ``odom``) is replaced by one that does.
+only when every publisher is latched.  The driver inputs (``odom``, ``measurement``) are
+first subscribed best effort, which matches any publisher (a ``SensorDataQoS`` driver
+sees no incompatible request), and upgraded to reliable before the first message when
+every publisher offers it; any other subscription that does not match its publishers is
+replaced by one that does.
+
+Remaps: the bag's ``metadata.yaml`` custom data ``srcseek_ros.topics`` records, as JSON,
+the graph topic each contract name resolved to in this node (``{"odom":
+"/wheel/odometry", ...}``, remap rules and namespace applied), so ``analyze``,
+``reestimate`` and ``replay`` find a robot run's topics by themselves.  The contract types
+of ``measurement`` and ``cmd_vel`` follow ``sensor.type`` and ``cmd_vel.type``.
 
 Shutdown (SIGINT/SIGTERM): messages already delivered to the subscriptions are taken and
 written, the MCAP summary and ``metadata.yaml`` are written, and a summary is logged.  A
@@ -27,6 +36,7 @@ chunks (see :mod:`srcseek_ros.bag.writer`); ``recorder.flush_period`` bounds the
 from dataclasses import dataclass, field
 import functools
 import importlib
+import json
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -38,6 +48,7 @@ from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from srcseek_ros.bag.writer import BagError, BagWriter, COMPRESSIONS, OfferedQos
+from srcseek_ros.core.interfaces import CMD_VEL_TYPE, CMD_VEL_TYPES, SENSOR_TYPE, SENSOR_TYPES
 from srcseek_ros.core.params import ParamError, ParamSpec
 from srcseek_ros.nodes import topics
 from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
@@ -62,6 +73,10 @@ CONTRACT: Dict[str, str] = {
     topics.DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     topics.CLOCK: 'rosgraph_msgs/msg/Clock',
 }
+# Contract topics that may come from a robot's drivers: first subscribed best effort.
+DRIVER_TOPICS = frozenset((topics.ODOM, topics.MEASUREMENT))
+# The metadata.yaml custom data key of the contract name -> graph topic map (JSON).
+TOPIC_MAP_KEY = 'srcseek_ros.topics'
 # Contract topics whose publishers are latched (transient_local).
 LATCHED_TOPICS = frozenset((topics.ESTIMATE_MARKERS, topics.STATE, topics.GUIDANCE_MARKERS))
 # Recorded by default: the whole contract except /clock (record it by listing it).
@@ -116,6 +131,7 @@ NODE_PARAMS: Sequence[ParamSpec] = (
     ParamSpec('recorder.queue_depth', 1000,
               'Subscription queue depth (keep_last): messages buffered while the recorder '
               'is busy.', minimum=1, maximum=100000),
+    SENSOR_TYPE, CMD_VEL_TYPE,
 )
 
 
@@ -204,8 +220,13 @@ class Recorder(Node):
         p = self.params
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._depth = p['recorder.queue_depth']
-        contract = {self._resolve(name): type_name for name, type_name in CONTRACT.items()}
+        types = dict(CONTRACT)
+        types[topics.MEASUREMENT] = SENSOR_TYPES[p['sensor.type']].type_name
+        types[topics.CMD_VEL] = CMD_VEL_TYPES[p['cmd_vel.type']]
+        topic_map = {name: self._resolve(name) for name in CONTRACT}
+        contract = {topic_map[name]: type_name for name, type_name in types.items()}
         latched = {self._resolve(name) for name in LATCHED_TOPICS}
+        drivers = {self._resolve(name) for name in DRIVER_TOPICS}
         self._latched = latched
         self._topics: Dict[str, _Topic] = {}
         for name in p['recorder.topics']:
@@ -220,7 +241,8 @@ class Recorder(Node):
                                   chunk_size=p['recorder.chunk_size'],
                                   compression=p['recorder.compression'],
                                   custom_data={'recorder': 'srcseek_ros',
-                                               'namespace': self.get_namespace()})
+                                               'namespace': self.get_namespace(),
+                                               TOPIC_MAP_KEY: json.dumps(topic_map)})
         except BagError as e:
             raise StartupError(str(e)) from None
         self._closed = False
@@ -234,9 +256,11 @@ class Recorder(Node):
                     continue
                 durability = (DurabilityPolicy.TRANSIENT_LOCAL if topic.name in latched
                               else DurabilityPolicy.VOLATILE)
+                reliability = (ReliabilityPolicy.BEST_EFFORT if topic.name in drivers
+                               else ReliabilityPolicy.RELIABLE)
                 self._subscribe(topic, QoSProfile(
                     history=HistoryPolicy.KEEP_LAST, depth=self._depth,
-                    reliability=ReliabilityPolicy.RELIABLE, durability=durability))
+                    reliability=reliability, durability=durability))
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._discovery_timer = self.create_timer(p['recorder.discovery_period'],
                                                   self._discover, clock=wall)
