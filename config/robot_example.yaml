@@ -48,6 +48,18 @@
       stop_rule: robust        # ours: loop-mean rule; "paper" stops when z falls once
       stop_patience: 5         # ours: loops without a new best loop mean
       control_period: 0.1      # ours: guidance tick (s)
+    sensor:
+      # The sensor driver's message (value field, variance field): temperature
+      # (sensor_msgs/Temperature), fluid_pressure, relative_humidity or illuminance.
+      # An unstamped std_msgs/Float64 is refused: relay it into one of these with the
+      # sampling time in header.stamp (msg_docs/README.md).
+      type: temperature
+    cmd_vel:
+      # twist = geometry_msgs/Twist; twist_stamped = geometry_msgs/TwistStamped.
+      # A ros2_control base (diff_drive_controller) on Jazzy takes only TwistStamped:
+      # pick twist_stamped and remap cmd_vel:=/diff_drive_controller/cmd_vel below.
+      type: twist
+      frame_id: base_link      # header.frame_id of a TwistStamped command
     sim:
       measurement_period: 0.1  # ours: sensor period (s) (paper: unstated)
       duration: 600.0          # batch simulator only
@@ -64,7 +76,7 @@ robot_bringup:
       # ROS remap rules FROM:=TO given to estimator, guidance and recorder.
       remaps:
         - odom:=/wheel/odometry              # nav_msgs/Odometry from the base driver
-        - cmd_vel:=/base/cmd_vel             # geometry_msgs/Twist to the base driver
-        - measurement:=/gas_sensor/reading   # sensor_msgs/Temperature from the sensor
+        - cmd_vel:=/base/cmd_vel             # cmd_vel.type (Twist here) to the base driver
+        - measurement:=/gas_sensor/reading   # sensor.type (Temperature here) from the sensor
       namespace: ''            # namespace of the three nodes ('' = none)
       exit_on_converged: true  # stop everything once guidance reports converged
