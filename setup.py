@@ -19,6 +19,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/config/viz', glob('config/viz/*')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/msg_docs', glob('msg_docs/*.md')),
     ],
     # Pure-Python dependencies only: rclpy and the message packages come from

@@ -1,7 +1,8 @@
 """
 ``robot``: the onboard nodes (estimator, guidance, recorder) against a robot's own topics.
 
-``python -m srcseek_ros robot --params FILE [--out DIR] [--use-sim-time] [--duration S]``
+``python -m srcseek_ros robot --params FILE [--out DIR] [--use-sim-time] [--duration S]
+[--strategy S]``
 
 The robot's base driver and sensor driver already publish odometry and readings and take
 velocity commands, under their own names.  The mapping from the graph's names to them is
@@ -31,7 +32,7 @@ from pathlib import Path
 import re
 import sys
 import time
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import rclpy
 
@@ -88,6 +89,21 @@ def robot_env() -> Dict[str, str]:
     return env
 
 
+def robot_node_params(remaps: List[str], bag: Path, use_sim_time: bool = False,
+                      strategy: Optional[str] = None) -> Dict[str, Dict[str, object]]:
+    """Return what ``robot`` sets for each node beyond the params file (``launch/`` too)."""
+    # The recorder is given the remapped names themselves, so it finds the drivers' topics
+    # whether or not it applies remap rules to the names it polls the graph for.
+    rules = dict(r.split(':=', 1) for r in remaps)
+    recorded = [rules.get(t, t) for t in RECORDED]
+    base = {'use_sim_time': use_sim_time}
+    guidance = dict(base, **({'guidance.strategy': strategy} if strategy else {}))
+    return {'estimator': base, 'guidance': guidance,
+            'recorder': dict(base, **{'recorder.output': str(bag),
+                                      'recorder.topics': recorded
+                                      + ([topics.CLOCK] if use_sim_time else [])})}
+
+
 def parse_args(argv) -> argparse.Namespace:
     """Command line of ``robot``."""
     ap = argparse.ArgumentParser(
@@ -98,8 +114,11 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--use-sim-time', action='store_true',
                     help='run the nodes on /clock (a simulator or bag replay)')
     ap.add_argument('--duration', type=float, default=0.0,
-                    help='stop after this many node-clock seconds (default 0: no limit)')
+                    help='stop after this many node-clock seconds from the first guidance '
+                    'state, i.e. once the nodes are up (default 0: no limit)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
+                    help='override guidance.strategy')
     args = ap.parse_args(argv)
     if not (math.isfinite(args.duration) and args.duration >= 0.0):
         ap.error('--duration must be >= 0')
@@ -121,15 +140,7 @@ def main(argv=None) -> int:
         print(f'error: {e}', file=sys.stderr)
         return 2
     bag = out / 'bag'
-    # The recorder is given the remapped names themselves, so it finds the drivers' topics
-    # whether or not it applies remap rules to the names it polls the graph for.
-    rules = dict(r.split(':=', 1) for r in cfg.remaps)
-    recorded = [rules.get(t, t) for t in RECORDED]
-    base = {'use_sim_time': bool(args.use_sim_time)}
-    node_params = {'estimator': base, 'guidance': base,
-                   'recorder': dict(base, **{'recorder.output': str(bag),
-                                             'recorder.topics': recorded
-                                             + ([topics.CLOCK] if args.use_sim_time else [])})}
+    node_params = robot_node_params(cfg.remaps, bag, bool(args.use_sim_time), args.strategy)
     names = [n for n in ROBOT_NODES if not (args.no_record and n == 'recorder')]
     summary: Dict[str, object] = {
         'params_file': params_file, 'namespace': cfg.namespace, 'remaps': cfg.remaps,
@@ -151,8 +162,8 @@ def main(argv=None) -> int:
         while not ended:
             executor.spin_once(timeout_sec=0.05)
             t = monitor.sim_time()
-            if t0 is None and t > 0.0:
-                t0 = t
+            if t0 is None and t > 0.0 and monitor.state:
+                t0 = t  # the nodes are up: guidance has reported its first state
             if stop.requested:
                 ended = 'interrupted'
             elif group.dead():

@@ -110,6 +110,43 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
             return 'startup_timeout'
 
 
+def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
+                    monitor: bool = True) -> Dict[str, Dict[str, object]]:
+    """
+    Return what ``sim`` sets for each node beyond the params file (``launch/`` uses it too).
+
+    ``monitor``: the bring-up's own monitor subscribes to ``odom`` (the plant waits for it).
+    """
+    sim_time = {'use_sim_time': True}
+    plant = {'plant.publish_clock': True, 'plant.real_time_factor': rtf,
+             # field, estimator, guidance, recorder (and this bring-up's monitor)
+             'plant.wait_for_subscribers': 4 + int(monitor)}
+    guidance = dict(sim_time, **({'guidance.strategy': strategy} if strategy else {}))
+    # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
+    # scheduling delay on a busy host would trip the defaults.  Scale them unless the
+    # params file sets them.
+    given = read_all_params(params_file)
+    if 'plant.cmd_timeout' not in given:
+        plant['plant.cmd_timeout'] = max(0.5, 0.15 * rtf)
+    if 'guidance.pose_timeout' not in given:
+        guidance['guidance.pose_timeout'] = max(1.0, 0.3 * rtf)
+    for name in ('guidance.measurement_timeout', 'guidance.estimate_timeout'):
+        if name not in given:
+            guidance[name] = max(2.0, 0.5 * rtf)
+    # Stamps lag the receiving node's clock by the processing delay times the factor.
+    skew = max(10.0, 3.0 * rtf)
+    if 'guidance.max_stamp_skew' not in given:
+        guidance['guidance.max_stamp_skew'] = skew
+    estimator = dict(sim_time)
+    if 'estimator.max_stamp_skew' not in given:
+        estimator['estimator.max_stamp_skew'] = skew
+    return {
+        'plant': plant, 'field': sim_time, 'estimator': estimator, 'guidance': guidance,
+        'recorder': dict(sim_time, **{'recorder.output': str(bag),
+                                      'recorder.topics': list(RECORDED)}),
+    }
+
+
 def parse_args(argv) -> argparse.Namespace:
     """Command line of ``sim``."""
     ap = argparse.ArgumentParser(
@@ -157,34 +194,7 @@ def main(argv=None) -> int:
     remaps = [f'{topics.CLOCK}:={ns}{topics.CLOCK}'] if args.isolated_clock else []
     strategy = args.strategy or p['guidance.strategy']
     bag = out / 'bag'
-    sim_time = {'use_sim_time': True}
-    plant = {'plant.publish_clock': True, 'plant.real_time_factor': args.rtf,
-             # field, estimator, guidance, recorder and this monitor
-             'plant.wait_for_subscribers': 5}
-    guidance = dict(sim_time, **({'guidance.strategy': args.strategy} if args.strategy else {}))
-    # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
-    # scheduling delay on a busy host would trip the defaults.  Scale them unless the
-    # params file sets them.
-    given = read_all_params(params_file)
-    if 'plant.cmd_timeout' not in given:
-        plant['plant.cmd_timeout'] = max(0.5, 0.15 * args.rtf)
-    if 'guidance.pose_timeout' not in given:
-        guidance['guidance.pose_timeout'] = max(1.0, 0.3 * args.rtf)
-    for name in ('guidance.measurement_timeout', 'guidance.estimate_timeout'):
-        if name not in given:
-            guidance[name] = max(2.0, 0.5 * args.rtf)
-    # Stamps lag the receiving node's clock by the processing delay times the factor.
-    skew = max(10.0, 3.0 * args.rtf)
-    if 'guidance.max_stamp_skew' not in given:
-        guidance['guidance.max_stamp_skew'] = skew
-    estimator = dict(sim_time)
-    if 'estimator.max_stamp_skew' not in given:
-        estimator['estimator.max_stamp_skew'] = skew
-    node_params = {
-        'plant': plant, 'field': sim_time, 'estimator': estimator, 'guidance': guidance,
-        'recorder': dict(sim_time, **{'recorder.output': str(bag),
-                                      'recorder.topics': list(RECORDED)}),
-    }
+    node_params = sim_node_params(params_file, args.rtf, args.strategy, bag)
     stop = Stop()
     env = graph_env(domain_id)
     summary: Dict[str, object] = {
