@@ -42,6 +42,13 @@ def test_ament_index_and_share_files(install):
     for name in ('paper_stationary.yaml', 'paper_straight.yaml', 'paper_circular.yaml',
                  'robot_example.yaml'):
         assert (share / 'config' / name).is_file()
+    # ros2 launch srcseek_ros sim.launch.py / robot.launch.py look in share/PKG/launch
+    for name in ('sim.launch.py', 'robot.launch.py'):
+        installed = share / 'launch' / name
+        assert installed.is_file(), name
+        assert installed.read_bytes() == (REPO / 'launch' / name).read_bytes()
+    for name in ('srcseek.rviz', 'srcseek_foxglove.json'):
+        assert (share / 'config' / 'viz' / name).is_file(), name
 
 
 def test_installed_executable_runs_from_the_install(install, tmp_path):

@@ -100,7 +100,7 @@ def _run(argv, env, timeout):
 
 
 def test_sim_with_twist_stamped_commands_converges(ros_env, tmp_path):
-    """guidance -> plant over TwistStamped: converged near the source, stamped commands."""
+    """Guidance -> plant over TwistStamped: converged near the source, stamped commands."""
     doc = yaml.safe_load(PRESET.read_text())
     doc['/**']['ros__parameters']['cmd_vel'] = {'type': 'twist_stamped'}
     params = tmp_path / 'stamped.yaml'

@@ -10,8 +10,8 @@ from rclpy.serialization import serialize_message
 
 from srcseek_ros.analysis.bagread import read_run, TopicNames
 from srcseek_ros.bag.writer import BagWriter
-from srcseek_ros.core.interfaces import (CMD_VEL_TYPES, SENSOR_TYPE, SENSOR_TYPES,
-                                         sensor_fields, sensor_type)
+from srcseek_ros.core.interfaces import (CMD_VEL_TYPES, sensor_fields, SENSOR_TYPE,
+                                         sensor_type, SENSOR_TYPES)
 from srcseek_ros.core.params import ParamError
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes._conversions import (cmd_vel_class, command_msg, odometry_msg,
