@@ -148,3 +148,14 @@ def test_robot_launch_gives_the_nodes_what_robot_gives_them(tmp_path):
         assert dst in params['recorder']['recorder.topics']
     assert params['guidance']['guidance.strategy'] == 'est'
     assert set(PARAMS['guidance.strategy'].choices) == {'est', 'info', 'joint'}
+
+
+def test_sim_and_robot_are_siblings():
+    """Robot imports what both share from bringup/common.py, nothing from bringup/sim.py."""
+    tree = ast.parse((ROOT / 'srcseek_ros' / 'bringup' / 'robot.py').read_text())
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert 'srcseek_ros.bringup.sim' not in modules
+    assert 'srcseek_ros.bringup.common' in modules
+    for name in ('finish', 'prepare_out', 'start_monitor', 'Stop', 'Monitor'):
+        assert not hasattr(sim, name) or getattr(sim, name) is getattr(
+            importlib.import_module('srcseek_ros.bringup.common'), name)

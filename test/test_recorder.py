@@ -1,5 +1,6 @@
 """The ``recorder`` node as a real process over DDS, checked through rosbags and mcap_ros2."""
 
+import json
 from pathlib import Path
 import signal
 import subprocess
@@ -251,6 +252,9 @@ def test_namespaced_run_with_default_topics(ros_env, ros_node, recorders, tmp_pa
     assert ys == sorted(ys) and set(ys) <= {0.0, 1.0, 2.0}
     info = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['custom_data']['namespace'] == '/robot1'
+    # the contract name -> graph topic map analyze reads (namespace applied)
+    topic_map = json.loads(info['custom_data']['srcseek_ros.topics'])
+    assert topic_map['odom'] == '/robot1/odom' and topic_map['/clock'] == '/clock'
     assert info['message_count'] == 14 + odom_count
 
 

@@ -32,8 +32,7 @@ from typing import Dict, List, Optional
 import rclpy
 import yaml
 
-from srcseek_ros.bringup.common import (EXIT_CODES, finish, Monitor, prepare_out,  # noqa: F401
-                                        print_summary, start_monitor, Stop)
+from srcseek_ros.bringup.common import finish, Monitor, prepare_out, start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.params import flatten, load, ParamError
 from srcseek_ros.nodes import topics
