@@ -116,3 +116,26 @@ def test_odometry_type_check_survives_the_tuple_table(tmp_path):
     from srcseek_ros.analysis.bagread import BagFormatError
     with pytest.raises(BagFormatError, match='expected sensor_msgs/msg/Temperature or'):
         read_run(bag, TopicNames())
+
+
+def test_replay_resolves_contract_names_through_the_recorded_map(tmp_path):
+    """``replay --topics odom measurement`` on a robot bag plays the remapped topics."""
+    from srcseek_ros.analysis.bagread import read_bag
+    from srcseek_ros.replay import recorded_names, select_topics
+    bag = tmp_path / 'bag'
+    topic_map = {'odom': '/wheel/odometry', 'measurement': '/gas/reading',
+                 'cmd_vel': '/base/cmd_vel'}
+    with BagWriter(bag, custom_data={'srcseek_ros.topics': json.dumps(topic_map)}) as w:
+        w.add_topic('/wheel/odometry', 'nav_msgs/msg/Odometry', [])
+        w.add_topic('/gas/reading', 'sensor_msgs/msg/Temperature', [])
+        w.write('/wheel/odometry', serialize_message(Odometry()), 1, 1)
+        w.write('/gas/reading', serialize_message(
+            scalar_msg(SENSOR_TYPES['temperature'], Time(), 1.0, 0.0, 'base_link')), 2, 2)
+    b = read_bag(bag)
+    played = select_topics(b, None, ['odom', 'measurement'])
+    assert played == ['/wheel/odometry', '/gas/reading']
+    # cmd_vel is in the map but not in the bag: not offered as a recorded name
+    assert recorded_names(b) == {'odom': '/wheel/odometry', 'measurement': '/gas/reading'}
+    # an explicit namespace keeps the plain meaning of the names
+    with pytest.raises(Exception, match='not in the bag: /odom'):
+        select_topics(b, '', ['odom'])
