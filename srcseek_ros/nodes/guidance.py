@@ -15,7 +15,10 @@ which keeps the geometric switching of the core exact to within the plant's own 
 Safety (``docs/SAFETY.md``): ``agent.speed`` / ``agent.turn_rate`` must be within
 ``guidance.max_speed`` / ``guidance.max_turn_rate`` (checked at start, and every command is
 clamped to them); a zero Twist is sent when odometry goes stale (``guidance.pose_timeout``),
-on convergence and on shutdown.  No measurement for ``guidance.measurement_timeout``: state
+on convergence and on shutdown.  Commands go out as Twist or, with ``cmd_vel.type:
+twist_stamped``, as TwistStamped stamped with the control tick's time in
+``cmd_vel.frame_id`` (every zero command too); measurements are read as ``sensor.type``
+says (``core/interfaces.py``).  No measurement for ``guidance.measurement_timeout``: state
 ``holding``, and by ``guidance.on_measurement_timeout`` either stop (zero Twist; the loop
 resumes where it stopped) or circle in place on the current turn (bounded excursion: a
 circle of radius u/omega; a new initial loop starts when measurements return).  No
