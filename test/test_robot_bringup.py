@@ -57,6 +57,12 @@ def test_robot_bringup_converges_against_remapped_drivers(tmp_path, ros_env):
     """
     doc = yaml.safe_load(PRESET.read_text())
     doc['robot_bringup'] = {'ros__parameters': {'robot': {'remaps': REMAPS}}}
+    # Sim time at 10x real time: the timeouts scaled as the sim bring-up scales them
+    # (sim_node_params), or a loaded host's delivery delay trips the 1 s-sim defaults.
+    core = doc['/**']['ros__parameters']
+    core['guidance'].update(pose_timeout=3.0, measurement_timeout=5.0, estimate_timeout=5.0,
+                            max_stamp_skew=30.0)
+    core['estimator'].update(max_stamp_skew=30.0)
     params = tmp_path / 'robot.yaml'
     params.write_text(yaml.safe_dump(doc))
     source = doc['/**']['ros__parameters']['source']['start']
