@@ -25,32 +25,23 @@ cleanly, 2 bad arguments, 3 wall-clock timeout, 130 interrupted.
 import argparse
 from datetime import datetime
 import importlib
-import json
 import math
 import os
 from pathlib import Path
-import signal
 import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
-from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
-from nav_msgs.msg import Odometry
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import String
 import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
-from srcseek_ros.bringup.processes import clean_exit, node_command, ProcessGroup
+from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, start_monitor, Stop
+from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.params import flatten, ParamError
 from srcseek_ros.core.scenario import truth_from
-from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes.readiness import format_pairs, matched_counts, MatchReport, MatchTable
+from srcseek_ros.nodes import topics
+from srcseek_ros.nodes.readiness import format_pairs, matched_counts, Pair
 from srcseek_ros.ros_env import claim_domain, graph_env
 
 SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
@@ -59,82 +50,24 @@ RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topic
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
             topics.DIAGNOSTICS)
 STARTUP_TIMEOUT_S = 60.0
-MONITOR = 'bringup_monitor'
-# Every endpoint pair that must be matched before simulated time starts (TOPIC, NODE):
-# each node's inputs, and everything the recorder and this monitor keep.
-GRAPH_PAIRS = (
-    [(topics.MEASUREMENT, 'estimator'), (topics.MEASUREMENT, 'guidance'),
-     (topics.ESTIMATE, 'guidance'), (topics.CMD_VEL, 'plant')]
-    + [(topics.ODOM, n) for n in ('field', 'estimator', 'guidance', 'recorder', MONITOR)]
-    + [(t, 'recorder') for t in RECORDED if t not in (topics.ODOM, topics.CLOCK,
-                                                      topics.DIAGNOSTICS)]
-    + [(t, MONITOR) for t in (topics.STATE, topics.ESTIMATE, topics.SWITCH_POINT,
-                              topics.TRUTH)])
 
 
-class Monitor(Node):
-    """The bring-up's own node: watches state, estimate, odometry and truth; keeps the last."""
+def graph_pairs(monitor: bool = True) -> List[Pair]:
+    """
+    Return every endpoint pair ``(TOPIC, NODE)`` matched before simulated time starts.
 
-    def __init__(self, context, namespace: str = '', use_sim_time: bool = True,
-                 cli_args: Optional[List[str]] = None, watch_truth: bool = True):
-        """Subscribe to what the summary needs (relative names, so inside ``namespace``)."""
-        super().__init__(MONITOR, namespace=namespace or None, context=context,
-                         cli_args=cli_args, parameter_overrides=[
-                             Parameter('use_sim_time', value=use_sim_time)])
-        self.state = ''
-        self.states: List[str] = []
-        self.estimate = None
-        self.pose = None
-        self.truth = None
-        self.switches = 0
-        self.first_time: Optional[float] = None
-        self.create_subscription(String, topics.STATE, self._on_state, qos.STATE)
-        self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self._on_estimate,
-                                 qos.STREAM)
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
-        self.create_subscription(PoseStamped, topics.SWITCH_POINT, self._on_switch, qos.STREAM)
-        if watch_truth:
-            self.create_subscription(PointStamped, topics.TRUTH, self._on_truth, qos.SENSOR_IN)
-        self.matches = MatchTable()
-        self.create_subscription(DiagnosticStatus, topics.MATCHED, self.matches.on_status,
-                                 qos.MATCHED)
-        self._matched = MatchReport(self)
-
-    def _on_state(self, msg: String) -> None:
-        self.state = msg.data
-        self.states.append(msg.data)
-
-    def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
-        c = msg.pose.covariance
-        self.estimate = (msg.pose.pose.position.x, msg.pose.pose.position.y, c[0] + c[7])
-
-    def _on_odom(self, msg: Odometry) -> None:
-        self.pose = (msg.pose.pose.position.x, msg.pose.pose.position.y)
-
-    def _on_truth(self, msg: PointStamped) -> None:
-        self.truth = (msg.point.x, msg.point.y)
-
-    def _on_switch(self, msg: PoseStamped) -> None:
-        self.switches += 1
-
-    def sim_time(self) -> float:
-        """Return the node clock in seconds (sim time once /clock runs)."""
-        return self.get_clock().now().nanoseconds * 1e-9
-
-    def summary(self) -> Dict[str, object]:
-        """Terminal figures from the latest messages (None where a stream never came)."""
-        out: Dict[str, object] = {
-            'loops': self.switches, 'final_state': self.state, 'states': list(self.states),
-            'final_agent': list(self.pose) if self.pose else None,
-            'final_estimate': list(self.estimate[:2]) if self.estimate else None,
-            'final_trace_p': self.estimate[2] if self.estimate else None,
-            'final_truth': list(self.truth) if self.truth else None,
-            'terminal_error_m': None, 'final_distance_m': None}
-        if self.truth and self.estimate:
-            out['terminal_error_m'] = math.dist(self.estimate[:2], self.truth)
-        if self.truth and self.pose:
-            out['final_distance_m'] = math.dist(self.pose, self.truth)
-        return out
+    Each node's inputs, everything the recorder keeps and (``monitor``) what the
+    bring-up's monitor watches.
+    """
+    pairs = [(topics.MEASUREMENT, 'estimator'), (topics.MEASUREMENT, 'guidance'),
+             (topics.ESTIMATE, 'guidance'), (topics.CMD_VEL, 'plant')]
+    pairs += [(topics.ODOM, n) for n in ('field', 'estimator', 'guidance', 'recorder')]
+    pairs += [(t, 'recorder') for t in RECORDED
+              if t not in (topics.ODOM, topics.CLOCK, topics.DIAGNOSTICS)]
+    if monitor:
+        pairs += [(t, MONITOR) for t in (topics.ODOM, topics.STATE, topics.ESTIMATE,
+                                         topics.SWITCH_POINT, topics.TRUTH)]
+    return pairs
 
 
 def read_all_params(path: str) -> Dict[str, object]:
@@ -174,28 +107,6 @@ def default_out(namespace: str = '') -> Path:
     return Path('runs') / (f'sim_{stamp}_{suffix}' if suffix else f'sim_{stamp}')
 
 
-class Stop:
-    """SIGINT/SIGTERM during the run: remember it, let the loop stop the graph in order."""
-
-    def __init__(self):
-        """Install the handlers."""
-        self.requested = False
-        signal.signal(signal.SIGINT, self._handle)
-        signal.signal(signal.SIGTERM, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        self.requested = True
-
-
-def prepare_out(out: Path) -> Path:
-    """Create the run directory; refuse one that already holds a bag."""
-    out = out.resolve()
-    if (out / 'bag').exists():
-        raise ParamError(f'{out} already holds a bag; choose a new --out directory')
-    out.mkdir(parents=True, exist_ok=True)
-    return out
-
-
 def resolve_domain(domain_id: Optional[int]):
     """Domain id from the argument, else ROS_DOMAIN_ID, else a fresh claim (returned too)."""
     if domain_id is not None:
@@ -208,23 +119,6 @@ def resolve_domain(domain_id: Optional[int]):
             raise ParamError(f'ROS_DOMAIN_ID={env_id!r} is not an integer') from None
     claim = claim_domain()
     return claim.domain_id, claim
-
-
-def start_monitor(domain_id: int, namespace: str, use_sim_time: bool,
-                  remaps: List[str], watch_truth: bool = True, confine: bool = True):
-    """Create an rclpy context in ``domain_id`` (on localhost if ``confine``), and the monitor."""
-    if confine:
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        os.environ.pop('ROS_LOCALHOST_ONLY', None)
-    os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id,
-               signal_handler_options=SignalHandlerOptions.NO)
-    cli = ['--ros-args'] + [a for r in remaps for a in ('-r', r)] if remaps else None
-    monitor = Monitor(context, namespace, use_sim_time, cli, watch_truth)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(monitor)
-    return context, monitor, executor
 
 
 def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, duration: float,
@@ -249,7 +143,7 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
             names = {n for n, _ in monitor.get_node_names_and_namespaces()}
             missing = [n for n in expected if n not in names]
             monitor.matches.update(MONITOR, matched_counts(monitor))
-            unmatched = monitor.matches.unmatched(GRAPH_PAIRS)
+            unmatched = monitor.matches.unmatched(graph_pairs())
             monitor.get_logger().error(
                 f'simulated time never started after {STARTUP_TIMEOUT_S:.0f} s; nodes not in '
                 f'the graph: {missing or "none"}; unmatched endpoint pairs: '
@@ -257,82 +151,42 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
             return 'startup_timeout'
 
 
-EXIT_CODES = {'converged': 0, 'duration': 0, 'node_died': 1, 'timeout': 3,
-              'startup_timeout': 3, 'interrupted': 130}
-
-
-METRICS = ('terminal_error_m', 'final_distance_m', 'min_distance_m', 'time_to_2m_s',
-           'path_length_m', 'loops')
-
-
-def _metrics_from_bag(summary: Dict[str, object]) -> None:
+def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
+                    monitor: bool = True) -> Dict[str, Dict[str, object]]:
     """
-    Replace the monitor's live figures with the bag analysis' (``analyze``'s definitions).
+    Return what ``sim`` sets for each node beyond the params file (``launch/`` uses it too).
 
-    One definition of every metric for the batch simulator, ``analyze`` and this summary:
-    the run ends where guidance reported convergence.  The monitor's figures stay where
-    the bag cannot be read (they are marked as such).
+    ``monitor``: the bring-up's own monitor subscribes to ``odom`` (the plant waits for it).
     """
-    bag = summary.get('bag')
-    summary['metrics_source'] = 'monitor'
-    if not bag or not Path(bag).is_dir():
-        return
-    try:
-        from srcseek_ros.analysis.bagread import BagReadError, read_run, TopicNames
-        from srcseek_ros.analysis.summary import summarize
-        metrics = summarize(read_run(bag, TopicNames(summary.get('namespace') or '')))['metrics']
-    except (BagReadError, ImportError, ValueError) as e:
-        summary['metrics_error'] = str(e)
-        return
-    summary.update({key: metrics.get(key) for key in METRICS})
-    summary['metrics_source'] = 'bag'
-
-
-def finish(group: ProcessGroup, ended: str, summary: Dict[str, object], out: Path) -> int:
-    """Stop the children in order, add their fate to the summary, write and print it."""
-    if ended == 'node_died':
-        summary['died'] = [c.name for c in group.dead()]
-        print(f'error: {group.describe_dead()}', file=sys.stderr)
-        for name in summary['died']:
-            tail = group.log_tail(name)
-            if tail:
-                print(f'--- last lines of {name} ---\n{tail}', file=sys.stderr)
-    codes = group.stop_all()
-    summary['exit_codes'] = codes
-    summary['signals'] = group.escalations()
-    unclean = [n for n, c in codes.items() if not clean_exit(c)]
-    summary['unclean_exit'] = unclean
-    code = EXIT_CODES[ended]
-    if unclean and code == 0:
-        print(f'error: did not stop cleanly: {unclean}', file=sys.stderr)
-        code = 1
-    summary['exit_code'] = code
-    _metrics_from_bag(summary)
-    (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
-    print_summary(summary)
-    return code
-
-
-def _fmt(value, unit: str = '', digits: int = 3) -> str:
-    if value is None:
-        return 'n/a'
-    if isinstance(value, float):
-        return f'{value:.{digits}f}{unit}'
-    return f'{value}{unit}'
-
-
-def print_summary(s: Dict[str, object]) -> None:
-    """Print the summary as a few readable lines."""
-    print(f'ended: {s["ended"]} (exit {s["exit_code"]})')
-    for key, label, unit in (('terminal_error_m', 'terminal estimation error', ' m'),
-                             ('final_distance_m', 'final distance to source', ' m'),
-                             ('loops', 'loops (switching points)', ''),
-                             ('sim_time_s', 'sim time', ' s'),
-                             ('wall_time_s', 'wall time', ' s')):
-        if key in s:
-            print(f'  {label:28s} {_fmt(s[key], unit)}')
-    print(f'  {"bag":28s} {s.get("bag")}')
-    print(f'  {"summary":28s} {s.get("summary")}')
+    sim_time = {'use_sim_time': True}
+    plant = {'plant.publish_clock': True, 'plant.real_time_factor': rtf,
+             # field, estimator, guidance, recorder (and this bring-up's monitor)
+             'plant.wait_for_subscribers': 4 + int(monitor),
+             'plant.wait_for_matched': format_pairs(graph_pairs(monitor))}
+    guidance = dict(sim_time, **({'guidance.strategy': strategy} if strategy else {}))
+    # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
+    # scheduling delay on a busy host would trip the defaults.  Scale them unless the
+    # params file sets them.
+    given = read_all_params(params_file)
+    if 'plant.cmd_timeout' not in given:
+        plant['plant.cmd_timeout'] = max(0.5, 0.15 * rtf)
+    if 'guidance.pose_timeout' not in given:
+        guidance['guidance.pose_timeout'] = max(1.0, 0.3 * rtf)
+    for name in ('guidance.measurement_timeout', 'guidance.estimate_timeout'):
+        if name not in given:
+            guidance[name] = max(2.0, 0.5 * rtf)
+    # Stamps lag the receiving node's clock by the processing delay times the factor.
+    skew = max(10.0, 3.0 * rtf)
+    if 'guidance.max_stamp_skew' not in given:
+        guidance['guidance.max_stamp_skew'] = skew
+    estimator = dict(sim_time)
+    if 'estimator.max_stamp_skew' not in given:
+        estimator['estimator.max_stamp_skew'] = skew
+    return {
+        'plant': plant, 'field': sim_time, 'estimator': estimator, 'guidance': guidance,
+        'recorder': dict(sim_time, **{'recorder.output': str(bag),
+                                      'recorder.topics': list(RECORDED)}),
+    }
 
 
 def parse_args(argv) -> argparse.Namespace:
@@ -387,35 +241,7 @@ def main(argv=None) -> int:
     remaps = [f'{topics.CLOCK}:={ns}{topics.CLOCK}'] if args.isolated_clock else []
     strategy = args.strategy or p['guidance.strategy']
     bag = out / 'bag'
-    sim_time = {'use_sim_time': True}
-    plant = {'plant.publish_clock': True, 'plant.real_time_factor': args.rtf,
-             # field, estimator, guidance, recorder and this monitor
-             'plant.wait_for_subscribers': 5,
-             'plant.wait_for_matched': format_pairs(GRAPH_PAIRS)}
-    guidance = dict(sim_time, **({'guidance.strategy': args.strategy} if args.strategy else {}))
-    # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
-    # scheduling delay on a busy host would trip the defaults.  Scale them unless the
-    # params file sets them.
-    given = read_all_params(params_file)
-    if 'plant.cmd_timeout' not in given:
-        plant['plant.cmd_timeout'] = max(0.5, 0.15 * args.rtf)
-    if 'guidance.pose_timeout' not in given:
-        guidance['guidance.pose_timeout'] = max(1.0, 0.3 * args.rtf)
-    for name in ('guidance.measurement_timeout', 'guidance.estimate_timeout'):
-        if name not in given:
-            guidance[name] = max(2.0, 0.5 * args.rtf)
-    # Stamps lag the receiving node's clock by the processing delay times the factor.
-    skew = max(10.0, 3.0 * args.rtf)
-    if 'guidance.max_stamp_skew' not in given:
-        guidance['guidance.max_stamp_skew'] = skew
-    estimator = dict(sim_time)
-    if 'estimator.max_stamp_skew' not in given:
-        estimator['estimator.max_stamp_skew'] = skew
-    node_params = {
-        'plant': plant, 'field': sim_time, 'estimator': estimator, 'guidance': guidance,
-        'recorder': dict(sim_time, **{'recorder.output': str(bag),
-                                      'recorder.topics': list(RECORDED)}),
-    }
+    node_params = sim_node_params(params_file, args.rtf, args.strategy, bag)
     # --set values to the nodes that declare them (--strategy wins, as in batch).
     for name, values in overrides_by_node(p, overrides).items():
         node_params[name] = dict(values, **node_params[name])
