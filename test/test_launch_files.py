@@ -20,6 +20,7 @@ from srcseek_ros.bringup.processes import node_command
 from srcseek_ros.core.params import PARAMS, read_params_file
 from srcseek_ros.executables import EXECUTABLES
 from srcseek_ros.nodes import topics
+from srcseek_ros.nodes.readiness import format_pairs
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = {'sim': ROOT / 'launch' / 'sim.launch.py', 'robot': ROOT / 'launch' / 'robot.launch.py'}
@@ -116,7 +117,7 @@ def test_launch_arguments_and_default_params_file(kind):
 
 
 def test_sim_launch_gives_the_nodes_what_sim_gives_them(tmp_path):
-    """Same parameters as the bring-up, except the plant waits for no monitor."""
+    """Same parameters as the bring-up, except the plant waits for no monitor's endpoints."""
     params_file = str(ROOT / 'config' / 'paper_stationary.yaml')
     bag = tmp_path / 'bag'
     by_sim = sim.sim_node_params(params_file, 10.0, 'info', bag)
@@ -127,6 +128,11 @@ def test_sim_launch_gives_the_nodes_what_sim_gives_them(tmp_path):
         assert not unknown, f'{name} does not declare {unknown}'
     assert by_sim['plant'].pop('plant.wait_for_subscribers') == 5
     assert by_launch['plant'].pop('plant.wait_for_subscribers') == 4
+    with_monitor = by_sim['plant'].pop('plant.wait_for_matched')
+    without = by_launch['plant'].pop('plant.wait_for_matched')
+    assert with_monitor == format_pairs(sim.graph_pairs(monitor=True))
+    assert without == format_pairs(sim.graph_pairs(monitor=False))
+    assert 'bringup_monitor' in with_monitor and 'bringup_monitor' not in without
     assert by_sim == by_launch
     assert by_launch['guidance']['guidance.strategy'] == 'info'
 
