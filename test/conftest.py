@@ -38,9 +38,12 @@ def pytest_collection_modifyitems(config, items):
     On two shared cores, DDS discovery and delivery timing occasionally starve one process
     of a sample a test needs (a best-effort sample sent while it is stopped, a node stuck
     in DDS teardown).  A real fault fails all three tries; the core's unit tests are
-    deterministic and never rerun.
+    deterministic and never rerun.  A rerun must redo the work: tests marked
+    ``shared_run`` read one graph run shared by their module and are never rerun.
     """
     for item in items:
+        if item.get_closest_marker('shared_run'):
+            continue  # a rerun would re-read the same run, not redo it: never rerun
         if _DDS_FIXTURES & set(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
 

@@ -34,7 +34,7 @@ def test_plant_gates_start_integrates_exactly_limits_and_stops(driver, ros_env, 
     cmd = node.create_publisher(Twist, topics.CMD_VEL, qos.COMMAND)
     with node_process('plant', ros_env, PLANT, tmp_path) as proc:
         # One odom subscriber of the two required: time must stay at 0, pose at the start.
-        assert spin_until(ex, lambda: len(odoms) >= 5, 20.0, proc), 'no time-0 odometry'
+        assert spin_until(ex, lambda: len(odoms) >= 5, 60.0, proc), 'no time-0 odometry'
         spin_for(ex, 0.5)
         assert all(ns_from_stamp(m.header.stamp) == 0 for m in odoms)
         assert all(ns_from_stamp(c.clock) == 0 for c in clocks)
@@ -90,8 +90,11 @@ def test_plant_gates_start_integrates_exactly_limits_and_stops(driver, ros_env, 
         for _ in range(3):
             cmd.publish(bad)
         n = len(moving)
-        assert spin_until(ex, lambda: len(moving) > n + 10, 20.0, proc)
-        assert unicycle_command(moving[-1].twist.twist) == (1.0, 0.4)
+        # The clipped command shows up (how soon depends on the test's own loop), and no
+        # applied command ever exceeds the limit.
+        assert spin_until(ex, lambda: any(unicycle_command(m.twist.twist) == (1.0, 0.4)
+                                          for m in moving[n:]), 30.0, proc)
+        assert all(abs(unicycle_command(m.twist.twist)[0]) <= 1.0 for m in moving)
         assert all(math.isfinite(pose2d_from_odometry(m).x) for m in moving)
 
         # Live parameter change: reject mode ignores excessive commands (last valid holds

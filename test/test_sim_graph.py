@@ -119,6 +119,7 @@ def graph_run(tmp_path_factory):
 
 
 @pytest.mark.ros
+@pytest.mark.shared_run
 def test_graph_converges_on_the_stationary_source(graph_run):
     """Ends converged: estimate within 1 m of the source, agent within 3 m."""
     proc, summary, _, _ = graph_run
@@ -133,6 +134,7 @@ def test_graph_converges_on_the_stationary_source(graph_run):
 
 
 @pytest.mark.ros
+@pytest.mark.shared_run
 def test_cmd_vel_within_limits_and_zero_after_shutdown(graph_run):
     """Every command (bag and live listener) is within u, omega; the last one is zero."""
     p = load(str(PRESET))
@@ -142,6 +144,10 @@ def test_cmd_vel_within_limits_and_zero_after_shutdown(graph_run):
         assert max(abs(c.linear.x) for c in cmds) <= p['agent.speed'] + 1e-9
         assert max(abs(c.angular.z) for c in cmds) <= p['agent.turn_rate'] + 1e-9
         assert cmds[-1].linear.x == 0.0 and cmds[-1].angular.z == 0.0
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def _stamp_rate(entries):
@@ -166,6 +172,7 @@ def _log_rate(entries, settle_s=5.0):
 
 
 @pytest.mark.ros
+@pytest.mark.shared_run
 def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     """
     Every topic is in the bag, at its publisher's rate in sim time.
@@ -184,7 +191,7 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     _, summary, bag, _ = graph_run
     expected = {'/odom', '/cmd_vel', '/measurement', '/source/truth', '/estimate',
                 '/guidance/switch_point', '/guidance/direction', '/guidance/lambda',
-                '/guidance/state', '/guidance/markers', '/clock'}
+                '/guidance/state', '/guidance/converged', '/guidance/markers', '/clock'}
     assert expected <= set(bag)
     assert _stamp_rate(bag['/odom']) == pytest.approx(1.0 / 0.05, rel=0.02)
     period = p['sim.measurement_period']
@@ -192,6 +199,11 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     cmd_rate = _log_rate(bag['/cmd_vel']) * p['guidance.control_period']
     assert 0.75 <= cmd_rate <= 1.02
     n = summary['loops']
+    # The run ends at the converging switching point's stamp (guidance/converged): every
+    # switching point up to it counts, whatever order the recorder received them in.
+    (_, done), = bag['/guidance/converged']
+    switch_stamps = sorted(_stamp(m) for _, m in bag['/guidance/switch_point'])
+    assert switch_stamps[-1] == _stamp(done)
     assert len(bag['/guidance/switch_point']) == len(bag['/guidance/direction']) == n
     assert len(bag['/guidance/lambda']) == len(bag['/guidance/markers']) == n
     assert [m.data for _, m in bag['/guidance/state']] == summary['states']
@@ -202,6 +214,7 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
 
 
 @pytest.mark.ros
+@pytest.mark.shared_run
 def test_graph_agrees_with_the_batch_simulator(graph_run):
     """
     Graph and batch agree: the graph run falls within the batch's spread.
