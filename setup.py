@@ -24,7 +24,7 @@ setup(
     # Pure-Python dependencies only: rclpy and the message packages come from
     # the ROS distribution (or the PyPI wheels in requirements-ros.txt).
     install_requires=['setuptools', 'numpy', 'scipy', 'filterpy', 'mcap', 'mcap-ros2-support',
-                      'PyYAML', 'matplotlib'],
+                      'PyYAML', 'matplotlib', 'distributed'],
     zip_safe=True,
     maintainer='srcseek_ros maintainers',
     maintainer_email='maintainers@srcseek.invalid',

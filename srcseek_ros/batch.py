@@ -1,8 +1,10 @@
 """
-``batch``: seeded Monte Carlo runs of the closed loop, in process, to a JSON report.
+``batch``: seeded Monte Carlo runs of the closed loop, to a JSON report.
 
 Example: ``python -m srcseek_ros batch --params config/paper_stationary.yaml
---strategy est --seeds 20 --json out.json``.
+--strategy est --seeds 20 --json out.json``.  The seeds run in this process by default,
+on a local Dask cluster with ``--workers N``, or on a running one with ``--cluster
+tcp://HOST:8786`` (:mod:`srcseek_ros.montecarlo`); the runs are the same either way.
 """
 
 import argparse
@@ -10,6 +12,7 @@ import json
 import os
 import platform
 import sys
+import functools
 import time
 from typing import Dict, List, Optional, Sequence
 
@@ -20,7 +23,8 @@ from srcseek_ros.core.directions import STRATEGIES
 from srcseek_ros.core.metrics import summarize_runs
 from srcseek_ros.core.params import (ParamError, PARAMS, read_params_file, refuse_renamed,
                                      resolve)
-from srcseek_ros.core.scenario import scenario_from
+from srcseek_ros.core.scenario import Scenario, scenario_from
+from srcseek_ros.montecarlo import ClusterError, Engine
 
 
 def parse_overrides(items: Sequence[str]) -> Dict[str, object]:
@@ -44,22 +48,25 @@ def load_scenario_params(path: str, overrides: Dict[str, object]) -> Dict[str, o
     return resolve(values, strict=False)
 
 
-def run_batch(p: Dict[str, object], seeds: List[int], progress=None) -> dict:
-    """Run the closed loop once per seed; the runs and their summary."""
+def run_seed(sc: Scenario, seed: int) -> dict:
+    """One closed-loop run (module level, so Dask and process pools can pickle it)."""
+    return closed_loop.run(sc, seed=seed)
+
+
+def run_batch(p: Dict[str, object], seeds: List[int], progress=None,
+              engine: Optional[Engine] = None) -> dict:
+    """Run the closed loop once per seed on ``engine`` (default in process); runs, summary."""
     sc = scenario_from(p)
-    runs = []
+    engine = engine or Engine()
     wall0 = time.perf_counter()
-    for i, seed in enumerate(seeds):
-        run = closed_loop.run(sc, seed=seed)
-        runs.append(run)
-        if progress is not None:
-            progress(i + 1, len(seeds), run)
+    runs = engine.map(functools.partial(run_seed, sc), seeds, progress)
     wall = time.perf_counter() - wall0
     sim = sum(r['sim_time_s'] for r in runs)
     summary = summarize_runs(runs)
     summary['sim_time_total_s'] = sim
     summary['wall_time_total_s'] = wall
     summary['realtime_factor'] = sim / wall if wall > 0 else None
+    summary['engine'] = engine.describe()
     return {'runs': runs, 'summary': summary}
 
 
@@ -84,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help='override any parameter, e.g. --set guidance.switching=literal')
     ap.add_argument('--json', help='write runs and summary to this JSON file')
     ap.add_argument('--quiet', action='store_true', help='no progress output')
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument('--workers', type=int, metavar='N',
+                       help='run the seeds on a local Dask cluster of N worker processes '
+                            '(default: in this process, no scheduler)')
+    where.add_argument('--cluster', metavar='tcp://HOST:PORT',
+                       help='run the seeds on a running Dask scheduler (see README)')
     return ap
 
 
@@ -93,6 +106,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.seeds < 1:
         print('error: --seeds must be >= 1', file=sys.stderr)
         return 2
+    if args.workers is not None and args.workers < 1:
+        print('error: --workers must be >= 1', file=sys.stderr)
+        return 2
+    try:
+        engine = Engine.from_options(args.workers, args.cluster)
+    except ClusterError as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2
+    with engine:
+        return _run(args, engine)
+
+
+def _run(args: argparse.Namespace, engine: Engine) -> int:
+    """Run the batch of ``args`` on ``engine`` and report it."""
     try:
         overrides = parse_overrides(args.set)
         if args.strategy:
@@ -101,8 +128,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             overrides['sim.duration'] = args.duration
         p = load_scenario_params(args.params, overrides)
         seeds = list(range(args.seed_start, args.seed_start + args.seeds))
-        result = run_batch(p, seeds, None if args.quiet else _progress)
-    except (ParamError, ValueError) as e:
+        if engine.mode in ('local', 'address'):
+            engine.client()  # connect (or start the cluster) outside the timed batch
+        result = run_batch(p, seeds, None if args.quiet else _progress, engine)
+    except (ParamError, ValueError, ClusterError) as e:
         print(f'error: {e}', file=sys.stderr)
         return 2
     result['params_file'] = os.path.abspath(args.params)
@@ -113,7 +142,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f'{args.params}: strategy {p["guidance.strategy"]}, {s["runs"]} run(s): median '
           f'terminal error {s["terminal_error_m"]["median"]:.3f} m, median final distance '
           f'{s["final_distance_m"]["median"]:.2f} m, success {100 * s["success_rate"]:.0f}% '
-          f'(final distance <= 3 m), {s["realtime_factor"]:.0f}x real time')
+          f'(final distance <= 3 m), {s["realtime_factor"]:.0f}x real time '
+          f'({s["wall_time_total_s"]:.1f} s wall, {s["engine"]})')
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as f:
             json.dump(result, f, indent=1)

@@ -26,6 +26,7 @@ from typing import Dict, List, Optional, Sequence
 from srcseek_ros.bench import cost, estimators, figures, report, ros_cost, sensitivity, table
 from srcseek_ros.bench.common import default_config_dir, MAX_WORKERS, MOTIONS, scenario_file
 from srcseek_ros.bench.limits import NEES_HI, NEES_LO
+from srcseek_ros.montecarlo import ClusterError, Engine
 
 
 def _machine() -> dict:
@@ -93,7 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--duration', type=float,
                     help='override sim.duration of every run (s); for smoke tests')
     ap.add_argument('--workers', type=int, default=MAX_WORKERS,
-                    help=f'worker processes (at most {MAX_WORKERS})')
+                    help=f'worker processes (pool: at most {MAX_WORKERS}; --dask: any)')
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument('--dask', action='store_true',
+                       help='run the seeds on a local Dask cluster of --workers processes '
+                            'instead of the multiprocessing pool')
+    where.add_argument('--cluster', metavar='tcp://HOST:PORT',
+                       help='run the seeds on a running Dask scheduler (see README)')
     ap.add_argument('--config-dir', type=Path, default=default_config_dir(),
                     help='directory with paper_{stationary,straight,circular}.yaml')
     ap.add_argument('--sweep-motions', type=_motions, default=list(sensitivity.SWEEP_MOTIONS),
@@ -203,6 +210,25 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         report.write_report(res, report_path)
         print(f'rewrote {report_path} from {out / "bench.json"}', file=sys.stderr)
         return 0
+    if args.workers < 1:
+        print('error: --workers must be >= 1', file=sys.stderr)
+        return 2
+    try:
+        engine = (Engine('address', address=args.cluster) if args.cluster else
+                  Engine('local', workers=args.workers) if args.dask else
+                  Engine('pool', workers=min(args.workers, MAX_WORKERS)))
+        if engine.mode != 'pool' and set(args.parts) & {1, 2, 4, 5}:
+            engine.client()  # fail fast on a bad address; start-up outside the parts
+    except ClusterError as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2
+    with engine:
+        return _run(args, argv, engine, out, report_path, seeds, sens_seeds, pose_seeds)
+
+
+def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
+         report_path: Path, seeds: int, sens_seeds: int, pose_seeds: int) -> int:
+    """Run the parts of ``args``, seeds on ``engine``; write the JSON and the report."""
     wall0 = time.perf_counter()
     command = 'python -m srcseek_ros bench ' + ' '.join(shlex.quote(a) for a in argv)
     started = datetime.datetime.now().isoformat(timespec='seconds')
@@ -215,18 +241,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         res.setdefault('updates', []).append({'command': command, 'started': started,
                                               'parts': args.parts, 'machine': _machine()})
         res['parts'] = sorted(set(res.get('parts', [])) | set(args.parts))
+        res['updates'][-1]['engine'] = engine.describe()
         previous_wall = res.get('wall_time_s', 0.0)
     else:
         res = {
             'command': command, 'started': started,
-            'machine': _machine(), 'workers': max(1, min(args.workers, MAX_WORKERS)),
+            'machine': _machine(), 'workers': engine.workers, 'engine': engine.describe(),
             'parts': args.parts, 'duration_override_s': args.duration,
             'json_name': 'bench.json', 'nees_band_2dof': [NEES_LO, NEES_HI],
         }
         previous_wall = 0.0
     runs: List[dict] = []
     if 1 in args.parts or 2 in args.parts:
-        p1 = table.run_part(args.config_dir, list(range(seeds)), res['workers'],
+        p1 = table.run_part(args.config_dir, list(range(seeds)), engine,
                             2 in args.parts, args.duration)
         runs = p1.pop('runs')
         res['part1'] = p1
@@ -235,14 +262,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         _write_json(out / 'bench.json', res)
     if 4 in args.parts:
         res['part4'] = sensitivity.run_part(args.config_dir, list(range(sens_seeds)),
-                                            list(range(pose_seeds)), res['workers'],
+                                            list(range(pose_seeds)), engine,
                                             args.duration, args.sweep_motions)
         _write_json(out / 'bench.json', res)
     if 5 in args.parts:
-        res['part5'] = estimators.run_part(args.config_dir, list(range(seeds)), res['workers'],
+        res['part5'] = estimators.run_part(args.config_dir, list(range(seeds)), engine,
                                            args.duration)
         _write_json(out / 'bench.json', res)
     if 3 in args.parts:
+        engine.close()  # part 3 measures cost on a quiet machine: no workers alive
         print('[part 3] compute cost ...', file=sys.stderr, flush=True)
         res['part3'] = cost.run_part(args.config_dir, args.duration, args.quick)
         if args.no_ros:
@@ -257,6 +285,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     # An update of parts 3/4 keeps parts 1-2's figures (their runs are not rerun).
     _figures(res, runs, out, loops=not args.update or 1 in args.parts or 2 in args.parts)
     res['recommendation'] = report.recommendation(res)
+    res['engine_start_s'] = engine.start_s
     res['wall_time_s'] = previous_wall + time.perf_counter() - wall0
     _write_json(out / 'bench.json', res)
     if runs:

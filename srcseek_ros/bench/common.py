@@ -1,16 +1,18 @@
 """Shared pieces of the benchmark: scenario presets, the worker pool, progress, statistics."""
 
 import math
-import multiprocessing
-import os
 from pathlib import Path
 import sys
 import time
-from typing import Callable, Dict, Iterable, List, Optional, Sequence
+from typing import Callable, Dict, Iterable, List, Optional, Sequence, Union
 
 import numpy as np
 
 from srcseek_ros.batch import load_scenario_params
+from srcseek_ros.montecarlo import Engine
+
+# Where a part's runs go: a pool size (multiprocessing, the default) or an engine.
+Workers = Union[int, Engine]
 
 MOTIONS = ('stationary', 'straight', 'circular')
 STRATEGIES = ('est', 'info', 'joint')
@@ -100,28 +102,17 @@ class Progress:
             print(line, file=self.stream, flush=True)
 
 
-def run_tasks(func: Callable, tasks: Sequence, workers: int, label: str) -> List:
-    """``func`` over ``tasks`` on up to :data:`MAX_WORKERS` processes, results in order."""
-    workers = max(1, min(int(workers), MAX_WORKERS, len(tasks) or 1))
+def run_tasks(func: Callable, tasks: Sequence, workers: Workers, label: str) -> List:
+    """
+    ``func`` over ``tasks``, results in order, with a progress line.
+
+    ``workers`` is a pool size (up to :data:`MAX_WORKERS` processes, the bench's default)
+    or an :class:`~srcseek_ros.montecarlo.Engine` (a Dask cluster, local or by address).
+    """
+    if not isinstance(workers, Engine):
+        workers = Engine('pool', workers=max(1, min(int(workers), MAX_WORKERS)))
     progress = Progress(label, len(tasks))
-    results: List = [None] * len(tasks)
-    if workers == 1:
-        for i, task in enumerate(tasks):
-            results[i] = func(task)
-            progress.step()
-        return results
-    ctx = multiprocessing.get_context('fork' if os.name == 'posix' else 'spawn')
-    with ctx.Pool(workers) as pool:
-        for i, res in pool.imap_unordered(_indexed, [(func, i, t) for i, t in
-                                                     enumerate(tasks)]):
-            results[i] = res
-            progress.step()
-    return results
-
-
-def _indexed(item):
-    func, i, task = item
-    return i, func(task)
+    return workers.map(func, tasks, lambda done, total, result: progress.step())
 
 
 def finite(values: Iterable) -> np.ndarray:

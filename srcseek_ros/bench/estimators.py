@@ -13,7 +13,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from srcseek_ros.bench.common import MOTIONS, preset_params, quantiles, rate, run_tasks
+from srcseek_ros.bench.common import (MOTIONS, preset_params, quantiles, rate, run_tasks,
+                                      Workers)
 from srcseek_ros.bench.table import run_one, RunTask, summarize_group, summarize_limits
 from srcseek_ros.core.ekf import FILTERS
 
@@ -39,7 +40,7 @@ def _paired(ekf: List[dict], other: List[dict]) -> dict:
     }
 
 
-def run_part(config_dir: Path, seeds: List[int], workers: int,
+def run_part(config_dir: Path, seeds: List[int], workers: Workers,
              duration: Optional[float] = None, motions: Sequence[str] = MOTIONS) -> dict:
     """Run both filters on every motion; return per-filter summaries and the pairing."""
     tasks = []

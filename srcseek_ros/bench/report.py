@@ -47,8 +47,9 @@ def _header(res: dict) -> List[str]:
         f'{res["wall_time_s"]:.0f} s.', '',
         f'Machine: {m["cpu"]}, {m["cores"]} cores (shared with other jobs; load average '
         f'{m["loadavg_start"]} at the start), {m["platform"]}, Python {m["python"]}, '
-        f'numpy {m["numpy"]}, filterpy {m["filterpy"]}. At most {res["workers"]} worker '
-        f'processes.', '',
+        f'numpy {m["numpy"]}, filterpy {m["filterpy"]}. Runs of parts 1, 2, 4 and 5 on '
+        f'{res.get("engine") or "a pool of at most " + str(res["workers"]) + " processes"}.',
+        '',
         'Every number below is in `' + res['json_name'] + '` and was measured by the command. '
         'Success = final distance agent-source <= 3 m. Time to 2 m is relative to the '
         'straight-line time |x0 - s0| / u; a run that never came within 2 m counts as '

@@ -14,7 +14,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from srcseek_ros.bench.common import preset_params, quantiles, rate, run_tasks, STRATEGIES
+from srcseek_ros.bench.common import (preset_params, quantiles, rate, run_tasks, STRATEGIES,
+                                      Workers)
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
 from srcseek_ros.core.scenario import scenario_from
@@ -111,7 +112,7 @@ def _judge(rows: List[dict], values: Sequence[float]) -> dict:
     return {'works_at': works, 'breaks_at': broken}
 
 
-def run_part(config_dir: Path, seeds: List[int], pose_seeds: List[int], workers: int,
+def run_part(config_dir: Path, seeds: List[int], pose_seeds: List[int], workers: Workers,
              duration: Optional[float] = None,
              motions: Sequence[str] = SWEEP_MOTIONS) -> dict:
     """Run every sweep; return per-point summaries and judgements."""

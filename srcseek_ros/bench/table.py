@@ -14,7 +14,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from srcseek_ros.bench.common import (finite, preset_params, quantiles, rate, run_tasks,
-                                      straight_line_time, STRATEGIES)
+                                      straight_line_time, STRATEGIES, Workers)
 from srcseek_ros.bench.limits import NEES_DOF, run_with_limits
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
@@ -142,7 +142,7 @@ def summarize_limits(runs: List[dict]) -> Optional[dict]:
     }
 
 
-def run_part(config_dir: Path, seeds: List[int], workers: int, limits: bool,
+def run_part(config_dir: Path, seeds: List[int], workers: Workers, limits: bool,
              duration: Optional[float] = None) -> dict:
     """Run every cell; return runs and per-cell summaries."""
     tasks = make_tasks(config_dir, seeds, limits, duration)
