@@ -8,11 +8,11 @@ tcp://HOST:8786`` (:mod:`srcseek_ros.montecarlo`); the runs are the same either 
 """
 
 import argparse
+import functools
 import json
 import os
 import platform
 import sys
-import functools
 import time
 from typing import Dict, List, Optional, Sequence
 
@@ -59,7 +59,7 @@ def run_batch(p: Dict[str, object], seeds: List[int], progress=None,
     sc = scenario_from(p)
     engine = engine or Engine()
     wall0 = time.perf_counter()
-    runs = engine.map(functools.partial(run_seed, sc), seeds, progress)
+    runs = engine.map_tasks(functools.partial(run_seed, sc), seeds, progress)
     wall = time.perf_counter() - wall0
     sim = sum(r['sim_time_s'] for r in runs)
     summary = summarize_runs(runs)

@@ -60,7 +60,7 @@ class Engine:
 
     def __init__(self, mode: str = 'inprocess', workers: int = 1,
                  address: Optional[str] = None):
-        """Describe the engine; nothing starts until the first :meth:`map`."""
+        """Describe the engine; nothing starts until the first :meth:`map_tasks`."""
         if mode not in ('inprocess', 'pool', 'local', 'address'):
             raise ValueError(f'unknown engine mode {mode!r}')
         if mode == 'address':
@@ -111,8 +111,8 @@ class Engine:
         self.start_s += time.perf_counter() - t0
         return self._client
 
-    def map(self, func: Callable, tasks: Sequence,
-            progress: Optional[ProgressFn] = None) -> List:
+    def map_tasks(self, func: Callable, tasks: Sequence,
+                  progress: Optional[ProgressFn] = None) -> List:
         """``func`` over ``tasks``, results in task order; ``progress(done, total, result)``."""
         tasks = list(tasks)
         if self.mode == 'inprocess' or (self.mode == 'pool' and self.workers == 1) or \
@@ -123,7 +123,7 @@ class Engine:
         return _on_dask(self.client(), func, tasks, progress)
 
     def close(self) -> None:
-        """Close the client and any local cluster (a later :meth:`map` starts anew)."""
+        """Close the client and any local cluster (a later :meth:`map_tasks` starts anew)."""
         if self._client is not None:
             self._client.close()
         if self._cluster is not None:
@@ -142,7 +142,7 @@ class Engine:
 def map_ordered(func: Callable, tasks: Sequence, engine: Optional[Engine] = None,
                 progress: Optional[ProgressFn] = None) -> List:
     """``func`` over ``tasks`` on ``engine`` (default: in this process), in task order."""
-    return (engine or Engine()).map(func, tasks, progress)
+    return (engine or Engine()).map_tasks(func, tasks, progress)
 
 
 def _check_reachable(address: str) -> None:

@@ -51,7 +51,7 @@ def test_in_process_and_pool_keep_task_order():
         [25, 1, 16, 1]
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
     with Engine('pool', workers=2) as eng:
-        assert eng.map(_square, tasks) == [25, 1, 16, 1]
+        assert eng.map_tasks(_square, tasks) == [25, 1, 16, 1]
 
 
 def test_local_cluster_equals_in_process_seed_for_seed(params, in_process):

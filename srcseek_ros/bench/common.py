@@ -112,7 +112,7 @@ def run_tasks(func: Callable, tasks: Sequence, workers: Workers, label: str) -> 
     if not isinstance(workers, Engine):
         workers = Engine('pool', workers=max(1, min(int(workers), MAX_WORKERS)))
     progress = Progress(label, len(tasks))
-    return workers.map(func, tasks, lambda done, total, result: progress.step())
+    return workers.map_tasks(func, tasks, lambda done, total, result: progress.step())
 
 
 def finite(values: Iterable) -> np.ndarray:

@@ -1,6 +1,10 @@
 """
 Part 3b - the ROS graph: real-time factors, dropped measurements, latency, CPU per node.
 
+Part 3c - latency per hop at microsecond resolution: the same runs with a probe
+subscriber (:mod:`srcseek_ros.bench.latency_probe`) beside the graph, analysed by
+:mod:`srcseek_ros.bench.latency`.
+
 Each run is ``python -m srcseek_ros sim`` in a child process, in a domain id claimed for
 it (``claim_domain``) with localhost-only discovery (``graph_env``).  CPU per node is read
 from ``/proc/<pid>/stat`` of the bring-up's children; message counts and stamps from the
@@ -8,9 +12,11 @@ bag it records.
 """
 
 import importlib.util
+import json
 import math
 import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import time
@@ -121,11 +127,41 @@ def _window_figures(data: dict, t_end: float, period: float) -> dict:
             'dropped': max(0, expected - len(meas)) + len(unfused), 'latency_sim_s': lat}
 
 
-def run_one(params: Path, rtf: float, duration: float, out: Path) -> dict:
-    """One ``sim`` run at ``rtf``: counts, drops, latency, CPU per node."""
+def _start_probe(env: dict, log_path: Path, out_json: Path) -> subprocess.Popen:
+    """Start the latency probe in the graph's domain; return once it has subscribed."""
+    log = open(log_path, 'w', encoding='utf-8')
+    proc = subprocess.Popen([sys.executable, '-m', 'srcseek_ros.bench.latency_probe',
+                             '--out', str(out_json)], env=env, stdout=subprocess.PIPE,
+                            stderr=log, text=True)
+    line = proc.stdout.readline()  # 'latency_probe: subscribed' (or EOF if it died)
+    log.write(line)
+    log.close()
+    return proc
+
+
+def _stop_probe(proc: subprocess.Popen, out_json: Path) -> Optional[dict]:
+    """Stop the probe (SIGTERM); its receipt log, or ``None`` if it wrote none."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    if proc.stdout is not None:
+        proc.stdout.close()
+    if not out_json.exists():
+        return None
+    return json.loads(out_json.read_text(encoding='utf-8'))
+
+
+def run_one(params: Path, rtf: float, duration: float, out: Path,
+            probe: bool = False) -> dict:
+    """One ``sim`` run at ``rtf``: counts, drops, latency, CPU per node (and probe log)."""
     from srcseek_ros.core.params import load
     from srcseek_ros.ros_env import claim_domain, graph_env
-    period = load(str(params))['sim.measurement_period']
+    loaded = load(str(params))
+    period = loaded['sim.measurement_period']
     claim = claim_domain()
     env = graph_env(claim.domain_id)
     cmd = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(params), '--rtf',
@@ -133,8 +169,12 @@ def run_one(params: Path, rtf: float, duration: float, out: Path) -> dict:
            str(claim.domain_id)]
     ticks: Dict[int, int] = {}
     names: Dict[int, str] = {}
-    wall0 = time.monotonic()
+    probe_proc = None
+    probe_json = out.parent / f'{out.name}.probe.json'
     try:
+        if probe:
+            probe_proc = _start_probe(env, out.parent / f'{out.name}.probe.log', probe_json)
+        wall0 = time.monotonic()
         with open(out.parent / f'{out.name}.log', 'w', encoding='utf-8') as log:
             proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
             while proc.poll() is None:
@@ -148,9 +188,13 @@ def run_one(params: Path, rtf: float, duration: float, out: Path) -> dict:
                         ticks[child] = t
                 time.sleep(0.25)
             code = proc.returncode
+        wall = time.monotonic() - wall0
+        probe_log = _stop_probe(probe_proc, probe_json) if probe_proc else None
     finally:
+        if probe_proc is not None and probe_proc.poll() is None:
+            probe_proc.kill()
+            probe_proc.wait()
         claim.release()
-    wall = time.monotonic() - wall0
     hz = os.sysconf('SC_CLK_TCK')
     cpu_s: Dict[str, float] = {}
     for pid, t in ticks.items():
@@ -159,7 +203,6 @@ def run_one(params: Path, rtf: float, duration: float, out: Path) -> dict:
               'cpu_s': cpu_s, 'cpu_pct': {k: 100.0 * v / wall for k, v in cpu_s.items()}}
     summary_path = out / 'summary.json'
     if summary_path.exists():
-        import json
         s = json.loads(summary_path.read_text(encoding='utf-8'))
         result.update({k: s.get(k) for k in ('ended', 'sim_time_s', 'wall_time_s',
                                              'terminal_error_m', 'final_distance_m')})
@@ -175,6 +218,11 @@ def run_one(params: Path, rtf: float, duration: float, out: Path) -> dict:
             p50, p99 = float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
             result['latency_sim_s'] = {'p50': p50, 'p99': p99, 'n': int(arr.size)}
             result['latency_wall_ms'] = {'p50': 1e3 * p50 / rtf, 'p99': 1e3 * p99 / rtf}
+    if probe:
+        from srcseek_ros.bench.latency import analyse
+        end = min(result.get('sim_time_s') or duration, duration)
+        result['probe'] = (analyse(probe_log, loaded['guidance.control_period'], 0.0, end)
+                           if probe_log else {'error': 'the probe wrote no log'})
     return result
 
 
@@ -209,3 +257,35 @@ def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
                     f'are tolerated. Latency = recorder receipt '
                     f'of the first cmd_vel after the estimate minus the measurement stamp, in '
                     f'sim time divided by the RTF; it includes the guidance tick (0.1 s sim).'}
+
+
+def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path) -> dict:
+    """Part 3c: runs with the latency probe at each RTF; per-hop p50 / p99 / max (wall ms)."""
+    reason = available()
+    if reason:
+        return {'available': False, 'reason': reason}
+    from srcseek_ros.core.params import load
+    out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for rtf in rtfs:
+        print(f'[part 3c] sim with latency probe at rtf {rtf:g} for {duration:g} sim s ...',
+              file=sys.stderr, flush=True)
+        stamp = time.strftime('%H%M%S')
+        try:
+            r = run_one(params, rtf, duration, out / f'probe_rtf_{rtf:g}_{stamp}', probe=True)
+        except Exception as e:  # noqa: BLE001 - one failed run must not end the benchmark
+            r = {'rtf': rtf, 'ended': 'bench_error', 'error': f'{type(e).__name__}: {e}'}
+        keys = ('rtf', 'ended', 'exit_code', 'sim_time_s', 'wall_time_total_s', 'dropped',
+                'probe', 'error')
+        runs.append({k: r[k] for k in keys if k in r})
+    p = load(str(params))
+    return {'available': True, 'params': str(params), 'duration_s': duration,
+            'control_period_s': p['guidance.control_period'],
+            'measurement_period_s': p['sim.measurement_period'], 'runs': runs,
+            'note': "receipt = the probe's time.monotonic_ns() at callback entry; source = "
+                    "the DDS source timestamp of each sample (its publisher's publish "
+                    'time). The tick of a cmd_vel is the last guidance tick (sim time, '
+                    'phase + k * control_period) at or before the newest /clock published '
+                    'before it; its wall time is the first /clock at or past that tick. '
+                    'estimate -> cmd_vel = estimate -> tick (the wait) + tick -> cmd_vel '
+                    '(beyond the wait).'}

@@ -1,0 +1,148 @@
+"""
+Part 3c's latency probe: the matching on synthetic receipt logs, and the probe over DDS.
+
+The synthetic graph: /clock every 50 ms of sim time at RTF 1, a measurement stamped
+``100 k + 50`` ms, its estimate, and guidance's tick at ``100 k`` ms; every delay is
+known, so every hop is known exactly on each time base.
+"""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from srcseek_ros.bench.latency import analyse, CLOCK, CMD, EST, MEAS, tick_phase
+
+MS = 1_000_000
+W0 = 10_000 * MS  # wall (publish) time of sim 0
+SYS0 = 5_000 * MS  # the probe's monotonic clock is offset from the system clock
+
+
+def _log(n_ticks=40, phase=0, received=True):
+    """Publish times from the schedule; callback = publish + a delay per topic."""
+    delay = {MEAS: 1.0, EST: 1.2, CMD: 1.5, CLOCK: 0.8}  # probe callback delay (ms)
+    rx = {MEAS: 0.3, EST: 0.4, CMD: 0.2, CLOCK: 0.1}  # DDS reception delay (ms)
+
+    def times(key, pub):
+        cb = int(pub + delay[key] * MS) - SYS0
+        return [cb, pub, int(pub + rx[key] * MS) if received else 0]
+
+    log = {MEAS: [], EST: [], CMD: [], CLOCK: []}
+    for i in range(2 * n_ticks + 2):
+        sim = i * 50 * MS
+        pub = times(CLOCK, W0 + sim)
+        log[CLOCK].append([pub[0], sim] + pub[1:])
+    for k in range(n_ticks):
+        m = k * 100 * MS + 50 * MS
+        mt = times(MEAS, W0 + m + MS // 2)
+        log[MEAS].append([mt[0], m] + mt[1:])
+        if k != 7:  # measurement 7 never fused
+            et = times(EST, W0 + m + 3 * MS)
+            log[EST].append([et[0], m] + et[1:])
+        log[CMD].append(times(CMD, W0 + k * 100 * MS + phase + int(0.7 * MS)))
+    return log
+
+
+def _check(hops, m2e, e2c, wait, beyond, n_est):
+    for key, want in (('measurement_to_estimate_ms', m2e), ('estimate_to_cmd_vel_ms', e2c),
+                      ('estimate_to_tick_ms', wait),
+                      ('estimate_to_cmd_vel_beyond_tick_ms', beyond)):
+        q = hops[key]
+        assert q['p50'] == pytest.approx(want, abs=1e-6), key
+        assert q['max'] == pytest.approx(want, abs=1e-6), key
+        assert q['n'] == (n_est + 1 if key.startswith('measurement') else n_est), key
+
+
+def test_hops_on_every_time_base():
+    res = analyse(_log(), 0.1)
+    assert res['ticks_from'] == 'publish' and res['tick_phase_ms'] == 0.0
+    assert res['counts'] == {MEAS: 40, EST: 39, CMD: 40, CLOCK: 82}
+    # the last estimate (stamp 3950 ms) has no later command: 38 matched
+    _check(res['publish'], 2.5, 47.7, 47.0, 0.7, 38)
+    _check(res['callback'], 2.7, 48.0, 46.6, 1.4, 38)
+    _check(res['dds_receipt'], 2.6, 47.5, 46.7, 0.8, 38)
+    assert res['publish']['measurement_to_estimate_ms']['n'] == 39
+    assert res['publish']['tick_to_cmd_vel_ms']['p50'] == pytest.approx(0.7)
+
+
+def test_no_reception_stamps_and_a_window():
+    res = analyse(_log(received=False), 0.1, start_s=1.0, end_s=2.0)
+    assert 'dds_receipt' not in res and 'publish' in res
+    assert res['counts'][EST] == 10  # stamps 1050 ... 1950 ms
+    assert res['publish']['estimate_to_cmd_vel_ms']['n'] == 10
+
+
+def test_tick_phase_is_found():
+    """Guidance ticks 50 ms off the /clock's 100 ms grid: the wait shrinks to match."""
+    res = analyse(_log(phase=50 * MS), 0.1)
+    assert res['tick_phase_ms'] == 50.0
+    # estimate at 100 k + 53 ms, next tick at 100 (k + 1) + 50 ms
+    assert res['publish']['estimate_to_tick_ms']['p50'] == pytest.approx(97.0)
+    assert res['publish']['estimate_to_cmd_vel_beyond_tick_ms']['p50'] == pytest.approx(0.7)
+    assert tick_phase(__import__('numpy').array([150, 250, 260, 350]), 100) == 50
+
+
+def test_empty_log_gives_empty_figures():
+    res = analyse({}, 0.1)
+    assert res['callback']['estimate_to_cmd_vel_ms'] == {'p50': None, 'p99': None,
+                                                         'max': None, 'n': 0}
+
+
+@pytest.mark.ros
+def test_probe_logs_a_real_graph_over_dds(ros_env, in_process_ros, tmp_path):
+    """The probe process receives what an rclpy node publishes, with stamps and DDS times."""
+    import rclpy
+    from geometry_msgs.msg import PoseWithCovarianceStamped, Twist
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Temperature
+
+    from srcseek_ros.bench.latency_probe import PROBE
+
+    out = tmp_path / 'probe.json'
+    probe = subprocess.Popen([sys.executable, '-m', 'srcseek_ros.bench.latency_probe',
+                              '--out', str(out)], env=ros_env, stdout=subprocess.PIPE,
+                             text=True)
+    assert probe.stdout.readline().startswith('latency_probe: subscribed')
+    rclpy.init()
+    node = rclpy.create_node('fake_graph')
+    pubs = {'m': node.create_publisher(Temperature, 'measurement', PROBE),
+            'e': node.create_publisher(PoseWithCovarianceStamped, 'estimate', PROBE),
+            'c': node.create_publisher(Twist, 'cmd_vel', PROBE),
+            'k': node.create_publisher(Clock, '/clock', PROBE)}
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0
+                                                  for p in pubs.values()):
+            time.sleep(0.1)
+        assert all(p.get_subscription_count() for p in pubs.values())
+        for k in range(1, 21):
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = k // 10, (k % 10) * 100_000_000
+            pubs['k'].publish(clock)
+            m = Temperature()
+            m.header.stamp = clock.clock
+            pubs['m'].publish(m)
+            e = PoseWithCovarianceStamped()
+            e.header.stamp = clock.clock
+            pubs['e'].publish(e)
+            pubs['c'].publish(Twist())
+            time.sleep(0.01)
+        time.sleep(1.0)  # reliable delivery to the probe (order is checked by stamp)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        probe.send_signal(signal.SIGTERM)
+        probe.wait(timeout=60)
+    assert probe.returncode == 0
+    log = json.loads(out.read_text())
+    stamps = sorted(row[1] for row in log[EST])
+    assert stamps == [k * 100_000_000 for k in range(1, 21)]
+    assert sorted(row[1] for row in log[MEAS]) == stamps
+    assert len(log[CMD]) == 20 and len(log[CLOCK]) == 20
+    assert all(row[2] > 0 for row in log[EST])  # DDS source timestamps present
+    res = analyse(log, 0.1)
+    assert res['publish']['measurement_to_estimate_ms']['n'] == 20
+    assert res['callback']['measurement_to_estimate_ms']['n'] == 20
