@@ -48,6 +48,7 @@ def _log(n_ticks=40, phase=0, received=True):
 
 def _check(hops, m2e, e2c, wait, beyond, n_est):
     for key, want in (('measurement_to_estimate_ms', m2e), ('estimate_to_cmd_vel_ms', e2c),
+                      ('estimate_to_next_tick_cmd_vel_ms', e2c),
                       ('estimate_to_tick_ms', wait),
                       ('estimate_to_cmd_vel_beyond_tick_ms', beyond)):
         q = hops[key]
@@ -58,14 +59,26 @@ def _check(hops, m2e, e2c, wait, beyond, n_est):
 
 def test_hops_on_every_time_base():
     res = analyse(_log(), 0.1)
-    assert res['ticks_from'] == 'publish' and res['tick_phase_ms'] == 0.0
+    assert res['tick_phase_ms'] == 0.0 and res['tick_phase_seen_ms'] == 0.0
     assert res['counts'] == {MEAS: 40, EST: 39, CMD: 40, CLOCK: 82}
     # the last estimate (stamp 3950 ms) has no later command: 38 matched
     _check(res['publish'], 2.5, 47.7, 47.0, 0.7, 38)
     _check(res['callback'], 2.7, 48.0, 46.6, 1.4, 38)
     _check(res['dds_receipt'], 2.6, 47.5, 46.7, 0.8, 38)
     assert res['publish']['measurement_to_estimate_ms']['n'] == 39
-    assert res['publish']['tick_to_cmd_vel_ms']['p50'] == pytest.approx(0.7)
+
+
+def test_a_command_sent_before_the_estimate_arrived_is_not_the_one_using_it():
+    """Guidance answers its tick 60 ms late: the first cmd_vel after an estimate is stale."""
+    log = _log()
+    log[CMD] = [[c + 60 * MS, s + 60 * MS, r + 60 * MS] for c, s, r in log[CMD]]
+    res = analyse(log, 0.1)['publish']
+    # estimate at 100 k + 53: the command of tick 100 k arrives at 100 k + 60.7 (first
+    # after it, 7.7 ms), the one of tick 100 (k + 1) at 100 k + 160.7
+    assert res['estimate_to_cmd_vel_ms']['p50'] == pytest.approx(7.7)
+    assert res['estimate_to_tick_ms']['p50'] == pytest.approx(47.0)
+    assert res['estimate_to_next_tick_cmd_vel_ms']['p50'] == pytest.approx(107.7)
+    assert res['estimate_to_cmd_vel_beyond_tick_ms']['p50'] == pytest.approx(60.7)
 
 
 def test_no_reception_stamps_and_a_window():
@@ -77,8 +90,8 @@ def test_no_reception_stamps_and_a_window():
 
 def test_tick_phase_is_found():
     """Guidance ticks 50 ms off the /clock's 100 ms grid: the wait shrinks to match."""
-    res = analyse(_log(phase=50 * MS), 0.1)
-    assert res['tick_phase_ms'] == 50.0
+    res = analyse(_log(phase=50 * MS), 0.1, phase_s=0.05)
+    assert res['tick_phase_ms'] == 50.0 and res['tick_phase_seen_ms'] == 50.0
     # estimate at 100 k + 53 ms, next tick at 100 (k + 1) + 50 ms
     assert res['publish']['estimate_to_tick_ms']['p50'] == pytest.approx(97.0)
     assert res['publish']['estimate_to_cmd_vel_beyond_tick_ms']['p50'] == pytest.approx(0.7)

@@ -6,8 +6,9 @@
 Part 1: the paper's table over N seeds (three source motions x three strategies, the
 paper read literally and the recommended preset).  Part 2: each run against the
 Cramer-Rao bound of its own measurements, and EKF consistency (NEES).  Part 3: compute
-cost (core; and the ROS graph if it can run here).  Part 4: sensitivity sweeps and
-start poses.  Part 5: the estimator, EKF against UKF.  Progress goes to stderr.
+cost (core; and the ROS graph if it can run here, with per-hop latency from a probe).
+Part 4: sensitivity sweeps and start poses.  Part 5: the estimator, EKF against UKF.
+Progress goes to stderr.
 """
 
 import argparse
@@ -111,6 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--ros-rtf', type=_floats, help='real-time factors to try '
                     '(default 1,5,10,20,40; --quick 5)')
     ap.add_argument('--ros-duration', type=float, help='sim seconds per ROS run (default 30)')
+    ap.add_argument('--latency-rtf', type=_floats,
+                    help='real-time factors of part 3c, the latency probe (default 1,10,20)')
+    ap.add_argument('--latency-duration', type=float,
+                    help='sim seconds per latency run (default 20; --quick 10)')
     ap.add_argument('--ros-dir', type=Path,
                     help='where the ROS runs (bags, logs) go (default: a new temp directory)')
     return ap
@@ -275,6 +280,7 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         res['part3'] = cost.run_part(args.config_dir, args.duration, args.quick)
         if args.no_ros:
             res['part3b'] = {'available': False, 'reason': 'skipped (--no-ros)'}
+            res['part3c'] = {'available': False, 'reason': 'skipped (--no-ros)'}
         else:
             rtfs = args.ros_rtf or ([5.0] if args.quick else [1.0, 5.0, 10.0, 20.0, 40.0])
             dur = args.ros_duration or (10.0 if args.quick else 30.0)
@@ -282,6 +288,10 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
             res['part3b'] = ros_cost.run_part(scenario_file(args.config_dir, 'stationary'),
                                               rtfs, dur, ros_dir)
             res['part3b']['runs_dir'] = str(ros_dir)
+            res['part3c'] = ros_cost.run_latency_part(
+                scenario_file(args.config_dir, 'stationary'),
+                args.latency_rtf or [1.0, 10.0, 20.0],
+                args.latency_duration or (10.0 if args.quick else 20.0), ros_dir)
     # An update of parts 3/4 keeps parts 1-2's figures (their runs are not rerun).
     _figures(res, runs, out, loops=not args.update or 1 in args.parts or 2 in args.parts)
     res['recommendation'] = report.recommendation(res)

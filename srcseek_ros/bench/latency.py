@@ -10,18 +10,20 @@ a time:
 - measurement -> estimate: the estimate whose header stamp equals the measurement's
   (the estimator stamps an estimate with its measurement's stamp);
 - estimate -> cmd_vel: the first ``cmd_vel`` received after the estimate;
-- the control tick: guidance's timer runs on sim time at ``phase + k * period``.  The tick
-  that sent a ``cmd_vel`` is the last tick at or before the newest ``/clock`` received
-  before that command; the tick's wall time is the receipt of the first ``/clock`` that
-  reached it.  ``estimate -> tick`` is the wait for the tick, ``tick -> cmd_vel`` the part
-  beyond it (guidance's ``/clock`` hop, its tick's work and the ``cmd_vel`` hop).
+- the control tick: guidance's timer runs on sim time at ``phase + k * period``.  The
+  first tick after an estimate is the first on that schedule past the sim time of the
+  newest ``/clock`` before the estimate; its wall time is that of the first ``/clock``
+  that reached it, and the first ``cmd_vel`` at or after that is the first command that
+  can use the estimate.  ``estimate -> tick`` is the wait for the tick, ``tick ->
+  cmd_vel`` the part beyond it (guidance's ``/clock`` hop, its tick's work and the
+  ``cmd_vel`` hop; a tick guidance merges into the next shows here as one period more).
 
 The same matching on source timestamps gives the hops between the publishers' own publish
 times (field, estimator, plant's ``/clock``, guidance), free of the probe's own delay;
 on reception times, free of the probe's executor queue.
 """
 
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -48,67 +50,66 @@ def tick_phase(cmd_sim_ns: np.ndarray, period_ns: int) -> int:
     return int(values[int(np.argmax(counts))])
 
 
-def command_ticks(cmd_t: np.ndarray, clock: np.ndarray,
-                  period_ns: int) -> Tuple[np.ndarray, int]:
+def seen_phase(cmd_t: np.ndarray, clock: np.ndarray, period_ns: int) -> int:
     """
-    Return the sim time of the tick that sent each command (-1: before any ``/clock``).
+    Return the schedule phase the commands suggest (ns): the newest clocks before them.
 
-    ``cmd_t`` are command times and ``clock`` ``(time, sim time)`` rows on one time base;
-    a command belongs to the last tick at or before the newest ``/clock`` preceding it.
-    Also returns the schedule's phase (ns).
+    A check on the assumed phase; it is right while guidance answers a tick within one
+    ``/clock`` step of wall time, and drifts to a later clock step beyond that.
     """
+    if not cmd_t.size or not clock.size:
+        return 0
     order = np.argsort(clock[:, 0], kind='stable')
-    clk_t, clk_sim = clock[order, 0], clock[order, 1]
-    ci = np.searchsorted(clk_t, cmd_t, side='right') - 1
-    ok = ci >= 0
-    sim = clk_sim[np.maximum(ci, 0)] if clk_sim.size else np.zeros(cmd_t.size, np.int64)
-    phase = tick_phase(sim[ok], period_ns)
-    return np.where(ok, (sim - phase) // period_ns * period_ns + phase, -1), phase
+    ci = np.searchsorted(clock[order, 0], cmd_t, side='right') - 1
+    return tick_phase(clock[order, 1][ci[ci >= 0]], period_ns)
 
 
-def _tick_times(tick_sim: np.ndarray, clock: np.ndarray) -> np.ndarray:
-    """Time of the first ``/clock`` row ``(time, sim)`` at or past each tick (-1: none)."""
-    out = np.full(tick_sim.size, -1, dtype=np.int64)
-    if not clock.size:
-        return out
-    clock = clock[np.argsort(clock[:, 0], kind='stable')]
-    reached = np.maximum.accumulate(clock[:, 1])
-    ti = np.searchsorted(reached, tick_sim, side='left')
-    valid = (tick_sim >= 0) & (ti < clock.shape[0])
-    out[valid] = clock[ti[valid], 0]
-    return out
-
-
-def _hops(meas: np.ndarray, est: np.ndarray, cmd_t: np.ndarray, tick_sim: np.ndarray,
-          clock: np.ndarray) -> dict:
+def _hops(meas: np.ndarray, est: np.ndarray, cmd_t: np.ndarray, clock: np.ndarray,
+          period_ns: int, phase_ns: int) -> dict:
     """
     All hops on one time base.
 
     ``meas``, ``est`` and ``clock`` are ``(time, stamp or sim time)`` rows and ``cmd_t``
-    command times, all on that base; ``tick_sim`` is the tick of each command.
+    command times, all on that base.  For an estimate at time ``t``: the sim time then is
+    that of the newest ``/clock`` at or before ``t``; the next tick is the first
+    ``phase + k * period`` after it; the tick's time is that of the first ``/clock`` at or
+    past the tick; the command that can use the estimate is the first one at or after
+    the tick's time.
     """
     meas_t: Dict[int, int] = {}
     for t, stamp in meas:
         meas_t.setdefault(int(stamp), int(t))
     m2e = [int(t) - meas_t[int(stamp)] for t, stamp in est if int(stamp) in meas_t]
-    order = np.argsort(cmd_t, kind='stable')
-    cmd_t, tick_sim = cmd_t[order], tick_sim[order]
-    tick_t = _tick_times(tick_sim, clock)
-    e2c, wait, beyond = [], [], []
+    cmd_t = np.sort(cmd_t)
+    clock = clock[np.argsort(clock[:, 0], kind='stable')]
+    clk_t, reached = clock[:, 0], np.maximum.accumulate(clock[:, 1]) if clock.size else \
+        np.zeros(0, dtype=np.int64)
+    first, wait, beyond, total = [], [], [], []
     for t, _ in est:
+        t = int(t)
         j = int(np.searchsorted(cmd_t, t, side='right'))
+        if j < cmd_t.size:
+            first.append(int(cmd_t[j]) - t)
+        ci = int(np.searchsorted(clk_t, t, side='right')) - 1
+        if ci < 0:
+            continue
+        sim = int(reached[ci])
+        tick = (sim - phase_ns) // period_ns * period_ns + phase_ns + period_ns
+        ti = int(np.searchsorted(reached, tick, side='left'))
+        if ti >= clk_t.size:
+            continue
+        tick_t = int(clk_t[ti])
+        j = int(np.searchsorted(cmd_t, tick_t, side='left'))
         if j >= cmd_t.size:
             continue
-        e2c.append(int(cmd_t[j]) - int(t))
-        if tick_t[j] >= 0:
-            wait.append(int(tick_t[j]) - int(t))
-            beyond.append(int(cmd_t[j]) - int(tick_t[j]))
-    tick_to_cmd = [int(c - k) for c, k in zip(cmd_t, tick_t) if k >= 0]
+        wait.append(tick_t - t)
+        beyond.append(int(cmd_t[j]) - tick_t)
+        total.append(int(cmd_t[j]) - t)
     return {'measurement_to_estimate_ms': quantiles_ms(m2e),
-            'estimate_to_cmd_vel_ms': quantiles_ms(e2c),
+            'estimate_to_cmd_vel_ms': quantiles_ms(first),
+            'estimate_to_next_tick_cmd_vel_ms': quantiles_ms(total),
             'estimate_to_tick_ms': quantiles_ms(wait),
-            'estimate_to_cmd_vel_beyond_tick_ms': quantiles_ms(beyond),
-            'tick_to_cmd_vel_ms': quantiles_ms(tick_to_cmd)}
+            'estimate_to_cmd_vel_beyond_tick_ms': quantiles_ms(beyond)}
 
 
 def _array(rows: List[List[int]], width: int) -> np.ndarray:
@@ -117,20 +118,24 @@ def _array(rows: List[List[int]], width: int) -> np.ndarray:
 
 
 def analyse(log: Dict[str, List[List[int]]], period_s: float, start_s: float = 0.0,
-            end_s: float = float('inf')) -> dict:
+            end_s: float = float('inf'), phase_s: float = 0.0) -> dict:
     """
     Latency figures of one probe log on each time base the log has.
 
     Time bases: ``callback`` (the probe's monotonic clock at callback entry),
     ``dds_receipt`` (the middleware's reception time at the probe) and ``publish`` (the
     publishers' source timestamps); the last two are left out when the middleware gave
-    none (zeros).  Estimates count if stamped in ``(start_s, end_s]`` sim seconds.
+    none (zeros).  Estimates count if stamped in ``(start_s, end_s]`` sim seconds.  The
+    tick schedule is ``phase_s + k * period_s`` of sim time (guidance's timer starts with
+    sim time 0, before the first ``/clock``).
     """
     period_ns = int(round(period_s * 1e9))
+    phase_ns = int(round(phase_s * 1e9))
     meas, est = _array(log.get(MEAS, []), 4), _array(log.get(EST, []), 4)
     cmd, clock = _array(log.get(CMD, []), 3), _array(log.get(CLOCK, []), 4)
     est = est[(est[:, 1] > int(start_s * 1e9)) & (est[:, 1] <= min(end_s * 1e9, 2 ** 62))]
-    out: dict = {'counts': {MEAS: len(meas), EST: len(est), CMD: len(cmd), CLOCK: len(clock)}}
+    out: dict = {'counts': {MEAS: len(meas), EST: len(est), CMD: len(cmd), CLOCK: len(clock)},
+                 'tick_phase_ms': phase_ns * 1e-6}
     # columns of each time base: (stamped rows, command rows)
     bases = {'callback': (0, 0), 'publish': (2, 1), 'dds_receipt': (3, 2)}
 
@@ -138,17 +143,11 @@ def analyse(log: Dict[str, List[List[int]]], period_s: float, start_s: float = 0
         c, k = bases[base]
         return all(a.size and np.all(a[:, col] > 0)
                    for a, col in ((meas, c), (est, c), (cmd, k), (clock, c)))
-    present = ['callback'] + [b for b in ('publish', 'dds_receipt') if has(b)]
-    # Which tick sent each command: from publish times if there are any (causal: the plant
-    # published the /clock before guidance's tick published the command), else receipts.
-    first = next(b for b in ('publish', 'dds_receipt', 'callback') if b in present)
-    c, k = bases[first]
-    tick_sim, phase = command_ticks(cmd[:, k], clock[:, [c, 1]], period_ns)
-    out['tick_phase_ms'] = phase * 1e-6
-    out['ticks_from'] = first
     for base in ('callback', 'dds_receipt', 'publish'):
-        if base in present:
+        if base == 'callback' or has(base):
             c, k = bases[base]
-            out[base] = _hops(meas[:, [c, 1]], est[:, [c, 1]], cmd[:, k], tick_sim,
-                              clock[:, [c, 1]])
+            out[base] = _hops(meas[:, [c, 1]], est[:, [c, 1]], cmd[:, k], clock[:, [c, 1]],
+                              period_ns, phase_ns)
+    c, k = bases['publish' if 'publish' in out else 'callback']
+    out['tick_phase_seen_ms'] = seen_phase(cmd[:, k], clock[:, [c, 1]], period_ns) * 1e-6
     return out

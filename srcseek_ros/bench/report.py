@@ -191,7 +191,7 @@ def _part3(res: dict) -> List[str]:
     out += ['### 3b. ROS graph (`sim` bring-up over DDS)', '']
     if not ros or not ros.get('available'):
         out += [f'Not measured: {ros.get("reason") if ros else "part 3b not run"}.', '']
-        return out
+        return out + _part3c(res)
     out += [f'Source: {ros["params"]}, {ros["duration_s"]} s simulated per run, one run per '
             f'real-time factor; counts from the bag and summary.json. Measurement '
             f'period {ros["measurement_period_s"]} s.', '',
@@ -218,6 +218,62 @@ def _part3(res: dict) -> List[str]:
             'Long runs: `python -m srcseek_ros soak` runs the graph for a simulated hour and '
             'reports memory growth per node, dropped messages and convergence; its measured '
             'results and command are in [SOAK.md](SOAK.md).', '']
+    return out + _part3c(res)
+
+
+HOPS = (('measurement_to_estimate_ms', 'measurement -> estimate'),
+        ('estimate_to_cmd_vel_ms', 'estimate -> first cmd_vel received after it'),
+        ('estimate_to_next_tick_cmd_vel_ms', 'estimate -> first cmd_vel of a later tick'),
+        ('estimate_to_tick_ms', '  of which: wait for the tick'),
+        ('estimate_to_cmd_vel_beyond_tick_ms', '  of which: beyond the tick'))
+BASES = (('callback', 'probe callback'), ('dds_receipt', 'DDS reception at the probe'),
+         ('publish', "publishers' source stamps"))
+
+
+def _q3(q: Optional[dict]) -> str:
+    if not q or not q.get('n'):
+        return '-'
+    return f'{f(q["p50"], 2)} / {f(q["p99"], 2)} / {f(q["max"], 2)}'
+
+
+def _part3c(res: dict) -> List[str]:
+    lat = res.get('part3c')
+    out = ['### 3c. Latency per hop (probe subscriber, wall clock, microsecond resolution)',
+           '']
+    if not lat or not lat.get('available'):
+        out += [f'Not measured: {lat.get("reason") if lat else "part 3c not run"}.', '']
+        return out
+    out += [f'Source: {lat["params"]}, {lat["duration_s"]} s simulated per run, guidance '
+            f'control period {lat["control_period_s"]} s, measurement period '
+            f'{lat["measurement_period_s"]} s. Each cell: p50 / p99 / max in wall ms.', '']
+    for r in lat['runs']:
+        pr = r.get('probe') or {}
+        bases = [(b, label) for b, label in BASES if b in pr]
+        out.append(f'RTF {f(r["rtf"], 0)}: ended {r.get("ended")}, sim '
+                   f'{f(r.get("sim_time_s"), 1)} s, dropped {r.get("dropped")}; probe '
+                   f'received {pr.get("counts")}, the bag {r.get("bag_counts")}; tick phase '
+                   f'{f(pr.get("tick_phase_ms"), 1)} ms (the commands suggest '
+                   f'{f(pr.get("tick_phase_seen_ms"), 1)}).'
+                   + (f' Error: {r.get("error") or pr.get("error")}.'
+                      if r.get('error') or pr.get('error') else ''))
+        if not bases:
+            out.append('')
+            continue
+        out += ['', '| hop | ' + ' | '.join(label for _, label in bases) + ' |',
+                '| --- |' + ' --- |' * len(bases)]
+        for key, label in HOPS:
+            out.append(f'| {label} | ' + ' | '.join(_q3(pr[b].get(key)) for b, _ in bases)
+                       + ' |')
+        wait = pr['publish' if 'publish' in pr else 'callback']
+        w = wait['estimate_to_tick_ms'].get('p50')
+        t = wait['estimate_to_next_tick_cmd_vel_ms'].get('p50')
+        if w is not None and t:
+            out += ['', f'At RTF {f(r["rtf"], 0)} the wait for the tick is {100 * w / t:.0f}% '
+                        f'of the median estimate -> cmd_vel of a later tick ({f(w, 1)} of '
+                        f'{f(t, 1)} ms, publish times): what acting on an estimate at once '
+                        f'would save.']
+        out.append('')
+    out += [lat.get('note', ''), '']
     return out
 
 

@@ -276,16 +276,22 @@ def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path
         except Exception as e:  # noqa: BLE001 - one failed run must not end the benchmark
             r = {'rtf': rtf, 'ended': 'bench_error', 'error': f'{type(e).__name__}: {e}'}
         keys = ('rtf', 'ended', 'exit_code', 'sim_time_s', 'wall_time_total_s', 'dropped',
-                'probe', 'error')
+                'bag_counts', 'cpu_pct', 'probe', 'error')
         runs.append({k: r[k] for k in keys if k in r})
     p = load(str(params))
     return {'available': True, 'params': str(params), 'duration_s': duration,
             'control_period_s': p['guidance.control_period'],
             'measurement_period_s': p['sim.measurement_period'], 'runs': runs,
-            'note': "receipt = the probe's time.monotonic_ns() at callback entry; source = "
-                    "the DDS source timestamp of each sample (its publisher's publish "
-                    'time). The tick of a cmd_vel is the last guidance tick (sim time, '
-                    'phase + k * control_period) at or before the newest /clock published '
-                    'before it; its wall time is the first /clock at or past that tick. '
-                    'estimate -> cmd_vel = estimate -> tick (the wait) + tick -> cmd_vel '
-                    '(beyond the wait).'}
+            'note': "Time bases: probe callback = time.monotonic_ns() at the probe's "
+                    "callback entry (includes the probe's own executor queue, which under "
+                    "load reorders topics); DDS reception = the middleware's reception "
+                    "time at the probe; publish = each sample's DDS source timestamp, its "
+                    "publisher's publish time (free of the probe). Guidance ticks at sim "
+                    'times k * control_period (its timer starts with sim time 0); the tick '
+                    'after an estimate is the first past the newest /clock before it, its '
+                    'time that of the first /clock at or past it, and the first cmd_vel at or '
+                    'after that is the first command that can use the estimate (exact while '
+                    'guidance answers a tick within one control period of wall time). '
+                    'estimate -> cmd_vel of a later tick = the wait for the tick + beyond '
+                    "it (guidance's /clock hop, its tick, the cmd_vel hop; a merged tick "
+                    'adds a period).'}
