@@ -45,7 +45,8 @@ def test_outputs_exist(bench_out):
 def test_report_structure_and_figures(bench_out):
     text = (bench_out / 'report.md').read_text(encoding='utf-8')
     for heading in ('# Benchmarks', "## 1. The paper's table", '## 2. Against the limit',
-                    '## 3. Compute cost', '### 3b. ROS graph', '## 4. Sensitivity',
+                    '## 3. Compute cost', '### 3b. ROS graph', '### 3c. Latency per hop',
+                    '## 4. Sensitivity',
                     '## 5. The estimator: EKF, UKF and particle filter', '## Recommendation'):
         assert heading in text, heading
     assert 'python -m srcseek_ros bench' in text and 'Machine:' in text

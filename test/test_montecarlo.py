@@ -104,3 +104,18 @@ def test_bad_cluster_address_one_line_exit_2(address, tmp_path):
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith('error:'), done.stderr
         assert 'Traceback' not in done.stderr
+
+
+def test_bench_part_on_a_local_cluster_equals_the_pool(tmp_path):
+    """``bench --dask`` gives part 1 run for run as the default pool (wall time aside)."""
+    import json
+
+    from srcseek_ros.bench import cli
+    common = ['--parts', '1', '--seeds', '1', '--duration', '10', '--no-ros']
+    assert cli.main(common + ['--workers', '1', '--out', str(tmp_path / 'pool')]) == 0
+    assert cli.main(common + ['--dask', '--workers', '2', '--out', str(tmp_path / 'dask')]) == 0
+    pool, dask = ([json.loads((tmp_path / d / name).read_text()) for name in
+                   ('runs.json', 'bench.json')] for d in ('pool', 'dask'))
+    assert len(pool[0]) > 0 and run_differences(pool[0], dask[0]) == []
+    assert run_differences([pool[1]['part1']], [dask[1]['part1']]) == []
+    assert dask[1]['engine'].startswith('local Dask cluster of 2')

@@ -112,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--ros-rtf', type=_floats, help='real-time factors to try '
                     '(default 1,5,10,20,40; --quick 5)')
     ap.add_argument('--ros-duration', type=float, help='sim seconds per ROS run (default 30)')
+    ap.add_argument('--latency-only', action='store_true',
+                    help='of part 3 run only 3c, the latency probe (with --update: merged)')
     ap.add_argument('--latency-rtf', type=_floats,
                     help='real-time factors of part 3c, the latency probe (default 1,10,20)')
     ap.add_argument('--latency-duration', type=float,
@@ -276,22 +278,25 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         _write_json(out / 'bench.json', res)
     if 3 in args.parts:
         engine.close()  # part 3 measures cost on a quiet machine: no workers alive
-        print('[part 3] compute cost ...', file=sys.stderr, flush=True)
-        res['part3'] = cost.run_part(args.config_dir, args.duration, args.quick)
+        ros_dir = args.ros_dir or Path(tempfile.mkdtemp(prefix='srcseek_bench_ros_'))
+        if not args.latency_only:
+            print('[part 3] compute cost ...', file=sys.stderr, flush=True)
+            res['part3'] = cost.run_part(args.config_dir, args.duration, args.quick)
         if args.no_ros:
             res['part3b'] = {'available': False, 'reason': 'skipped (--no-ros)'}
             res['part3c'] = {'available': False, 'reason': 'skipped (--no-ros)'}
         else:
-            rtfs = args.ros_rtf or ([5.0] if args.quick else [1.0, 5.0, 10.0, 20.0, 40.0])
-            dur = args.ros_duration or (10.0 if args.quick else 30.0)
-            ros_dir = args.ros_dir or Path(tempfile.mkdtemp(prefix='srcseek_bench_ros_'))
-            res['part3b'] = ros_cost.run_part(scenario_file(args.config_dir, 'stationary'),
-                                              rtfs, dur, ros_dir)
-            res['part3b']['runs_dir'] = str(ros_dir)
+            if not args.latency_only:
+                rtfs = args.ros_rtf or ([5.0] if args.quick else [1.0, 5.0, 10.0, 20.0, 40.0])
+                dur = args.ros_duration or (10.0 if args.quick else 30.0)
+                res['part3b'] = ros_cost.run_part(scenario_file(args.config_dir, 'stationary'),
+                                                  rtfs, dur, ros_dir)
+                res['part3b']['runs_dir'] = str(ros_dir)
             res['part3c'] = ros_cost.run_latency_part(
                 scenario_file(args.config_dir, 'stationary'),
                 args.latency_rtf or [1.0, 10.0, 20.0],
                 args.latency_duration or (10.0 if args.quick else 20.0), ros_dir)
+            res['part3c']['runs_dir'] = str(ros_dir)
     # An update of parts 3/4 keeps parts 1-2's figures (their runs are not rerun).
     _figures(res, runs, out, loops=not args.update or 1 in args.parts or 2 in args.parts)
     res['recommendation'] = report.recommendation(res)

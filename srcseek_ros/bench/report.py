@@ -249,10 +249,14 @@ def _part3c(res: dict) -> List[str]:
     for r in lat['runs']:
         pr = r.get('probe') or {}
         bases = [(b, label) for b, label in BASES if b in pr]
+        c, b = pr.get('counts') or {}, r.get('bag_counts') or {}
         out.append(f'RTF {f(r["rtf"], 0)}: ended {r.get("ended")}, sim '
-                   f'{f(r.get("sim_time_s"), 1)} s, dropped {r.get("dropped")}; probe '
-                   f'received {pr.get("counts")}, the bag {r.get("bag_counts")}; tick phase '
-                   f'{f(pr.get("tick_phase_ms"), 1)} ms (the commands suggest '
+                   f'{f(r.get("sim_time_s"), 1)} s, dropped {r.get("dropped")}; the probe '
+                   f'received {c.get("measurement")} measurements, {c.get("estimate")} '
+                   f'estimates stamped in (0, {lat["duration_s"]}] s, {c.get("cmd_vel")} '
+                   f'cmd_vel, {c.get("clock")} /clock (the bag: {b.get("measurement")} / '
+                   f'{b.get("estimate")} / {b.get("cmd_vel")} of the first three, whole run); '
+                   f'tick phase {f(pr.get("tick_phase_ms"), 1)} ms (the commands suggest '
                    f'{f(pr.get("tick_phase_seen_ms"), 1)}).'
                    + (f' Error: {r.get("error") or pr.get("error")}.'
                       if r.get('error') or pr.get('error') else ''))
@@ -387,6 +391,8 @@ def write_report(res: dict, path: Path) -> None:
         lines += _part2(res, path)
     if 'part3' in res:
         lines += _part3(res)
+    elif 'part3c' in res:
+        lines += ['## 3. Compute cost', ''] + _part3c(res)
     if 'part4' in res:
         lines += _part4(res, path)
     if 'part5' in res:
