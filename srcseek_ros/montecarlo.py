@@ -21,6 +21,9 @@ from urllib.parse import urlsplit
 # How long to wait for an existing scheduler before giving up (s).
 CONNECT_TIMEOUT_S = 5.0
 
+# How long a scheduler may be without workers before giving up (s).
+WORKER_TIMEOUT_S = 30.0
+
 # Run fields that measure the machine, not the run: they may differ between engines.
 WALL_FIELDS = frozenset({'wall_time_s', 'realtime_factor', 'wall_time_total_s',
                          'us_per_step'})
@@ -106,8 +109,22 @@ class Engine:
                 raise ClusterError(f'cannot reach the Dask scheduler at {self.address} within '
                                    f'{CONNECT_TIMEOUT_S:g} s ({type(e).__name__}); is '
                                    f'`dask scheduler` running there?') from None
-        # Import the closed loop on every worker now, not inside the first timed task.
-        self._client.run(importlib.import_module, WARM_MODULE)
+            try:
+                self._client.wait_for_workers(1, timeout=WORKER_TIMEOUT_S)
+            except (OSError, TimeoutError):
+                self.close()
+                raise ClusterError(f'the Dask scheduler at {self.address} has no workers '
+                                   f'(none joined within {WORKER_TIMEOUT_S:g} s); start '
+                                   f'`dask worker {self.address}` on the worker hosts') from None
+        # Import the closed loop on every worker now, not inside the first timed task; a
+        # worker without the package fails here with one line, not in every task.
+        try:
+            self._client.run(importlib.import_module, WARM_MODULE)
+        except ImportError as e:
+            where = self.describe()
+            self.close()
+            raise ClusterError(f'a worker of the {where} cannot import {WARM_MODULE} ({e}); '
+                               f'install srcseek_ros on every worker host') from None
         self.start_s += time.perf_counter() - t0
         return self._client
 
@@ -192,7 +209,14 @@ def _on_dask(client, func: Callable, tasks: List, progress: Optional[ProgressFn]
     results: List = [None] * len(tasks)
     try:
         for done, fut in enumerate(as_completed(futures), start=1):
-            results[index[fut.key]] = fut.result()
+            try:
+                results[index[fut.key]] = fut.result()
+            except RuntimeError as e:
+                if 'deserializ' not in str(e):
+                    raise
+                raise ClusterError(f'the Dask scheduler cannot unpickle the tasks '
+                                   f'({str(e).splitlines()[0]}); install srcseek_ros on the '
+                                   f'scheduler host too') from None
             if progress is not None:
                 progress(done, len(tasks), results[index[fut.key]])
     finally:

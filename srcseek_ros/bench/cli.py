@@ -230,7 +230,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'error: {e}', file=sys.stderr)
         return 2
     with engine:
-        return _run(args, argv, engine, out, report_path, seeds, sens_seeds, pose_seeds)
+        try:
+            return _run(args, argv, engine, out, report_path, seeds, sens_seeds, pose_seeds)
+        except ClusterError as e:
+            print(f'error: {e}', file=sys.stderr)
+            return 2
 
 
 def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,

@@ -250,7 +250,8 @@ def _part3c(res: dict) -> List[str]:
         pr = r.get('probe') or {}
         bases = [(b, label) for b, label in BASES if b in pr]
         c, b = pr.get('counts') or {}, r.get('bag_counts') or {}
-        out.append(f'RTF {f(r["rtf"], 0)}: ended {r.get("ended")}, sim '
+        out.append(f'RTF {f(r["rtf"], 0)}: ended {r.get("ended")} (attempt '
+                   f'{r.get("attempts", 1)}), sim '
                    f'{f(r.get("sim_time_s"), 1)} s, dropped {r.get("dropped")}; the probe '
                    f'received {c.get("measurement")} measurements, {c.get("estimate")} '
                    f'estimates stamped in (0, {lat["duration_s"]}] s, {c.get("cmd_vel")} '
@@ -260,7 +261,7 @@ def _part3c(res: dict) -> List[str]:
                    f'{f(pr.get("tick_phase_seen_ms"), 1)}).'
                    + (f' Error: {r.get("error") or pr.get("error")}.'
                       if r.get('error') or pr.get('error') else ''))
-        if not bases:
+        if not bases or not c.get('estimate'):
             out.append('')
             continue
         out += ['', '| hop | ' + ' | '.join(label for _, label in bases) + ' |',

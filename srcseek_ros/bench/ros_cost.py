@@ -259,8 +259,14 @@ def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
                     f'sim time divided by the RTF; it includes the guidance tick (0.1 s sim).'}
 
 
-def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path) -> dict:
-    """Part 3c: runs with the latency probe at each RTF; per-hop p50 / p99 / max (wall ms)."""
+def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path,
+                     retries: int = 1) -> dict:
+    """
+    Part 3c: runs with the latency probe at each RTF; per-hop p50 / p99 / max (wall ms).
+
+    A run whose graph did not start (``startup_timeout``: a loaded host) is tried again up
+    to ``retries`` times; ``attempts`` says how often.
+    """
     reason = available()
     if reason:
         return {'available': False, 'reason': reason}
@@ -270,13 +276,20 @@ def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path
     for rtf in rtfs:
         print(f'[part 3c] sim with latency probe at rtf {rtf:g} for {duration:g} sim s ...',
               file=sys.stderr, flush=True)
-        stamp = time.strftime('%H%M%S')
-        try:
-            r = run_one(params, rtf, duration, out / f'probe_rtf_{rtf:g}_{stamp}', probe=True)
-        except Exception as e:  # noqa: BLE001 - one failed run must not end the benchmark
-            r = {'rtf': rtf, 'ended': 'bench_error', 'error': f'{type(e).__name__}: {e}'}
-        keys = ('rtf', 'ended', 'exit_code', 'sim_time_s', 'wall_time_total_s', 'dropped',
-                'bag_counts', 'cpu_pct', 'probe', 'error')
+        for attempt in range(1 + retries):
+            stamp = time.strftime('%H%M%S')
+            try:
+                r = run_one(params, rtf, duration, out / f'probe_rtf_{rtf:g}_{stamp}',
+                            probe=True)
+            except Exception as e:  # noqa: BLE001 - one failed run must not end the bench
+                r = {'rtf': rtf, 'ended': 'bench_error', 'error': f'{type(e).__name__}: {e}'}
+            r['attempts'] = attempt + 1
+            if r.get('ended') != 'startup_timeout':
+                break
+            print(f'[part 3c] rtf {rtf:g}: the graph did not start (startup_timeout)'
+                  + ('; once more' if attempt < retries else ''), file=sys.stderr, flush=True)
+        keys = ('rtf', 'ended', 'attempts', 'exit_code', 'sim_time_s', 'wall_time_total_s',
+                'dropped', 'bag_counts', 'cpu_pct', 'probe', 'error')
         runs.append({k: r[k] for k in keys if k in r})
     p = load(str(params))
     return {'available': True, 'params': str(params), 'duration_s': duration,
