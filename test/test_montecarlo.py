@@ -111,7 +111,7 @@ def test_bench_part_on_a_local_cluster_equals_the_pool(tmp_path):
     import json
 
     from srcseek_ros.bench import cli
-    common = ['--parts', '1', '--seeds', '1', '--duration', '10', '--no-ros']
+    common = ['--parts', '1', '--seeds', '2', '--duration', '20', '--no-ros']
     assert cli.main(common + ['--workers', '1', '--out', str(tmp_path / 'pool')]) == 0
     assert cli.main(common + ['--dask', '--workers', '2', '--out', str(tmp_path / 'dask')]) == 0
     pool, dask = ([json.loads((tmp_path / d / name).read_text()) for name in
@@ -119,3 +119,15 @@ def test_bench_part_on_a_local_cluster_equals_the_pool(tmp_path):
     assert len(pool[0]) > 0 and run_differences(pool[0], dask[0]) == []
     assert run_differences([pool[1]['part1']], [dask[1]['part1']]) == []
     assert dask[1]['engine'].startswith('local Dask cluster of 2')
+
+
+def test_a_scheduler_without_workers_is_one_clear_error(monkeypatch):
+    from distributed import LocalCluster
+
+    from srcseek_ros import montecarlo
+    monkeypatch.setattr(montecarlo, 'WORKER_TIMEOUT_S', 1.0)
+    with LocalCluster(n_workers=0, host='127.0.0.1', scheduler_port=0,
+                      dashboard_address=None) as cluster:
+        with pytest.raises(ClusterError, match='has no workers'):
+            with Engine('address', address=cluster.scheduler_address) as eng:
+                eng.map_tasks(_square, [1, 2])
