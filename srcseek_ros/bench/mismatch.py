@@ -177,7 +177,7 @@ def summarize(runs: List[dict]) -> dict:
     }
 
 
-def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers: int,
+def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers,
              duration: Optional[float] = None, motions: Sequence[str] = MOTIONS,
              cells: Optional[Sequence[Cell]] = None,
              filters: Sequence[str] = FILTERS) -> dict:

@@ -47,8 +47,9 @@ def _header(res: dict) -> List[str]:
         f'{res["wall_time_s"]:.0f} s.', '',
         f'Machine: {m["cpu"]}, {m["cores"]} cores (shared with other jobs; load average '
         f'{m["loadavg_start"]} at the start), {m["platform"]}, Python {m["python"]}, '
-        f'numpy {m["numpy"]}, filterpy {m["filterpy"]}. At most {res["workers"]} worker '
-        f'processes.', '',
+        f'numpy {m["numpy"]}, filterpy {m["filterpy"]}. Runs of parts 1, 2, 4 and 5 on '
+        f'{res.get("engine") or "a pool of at most " + str(res["workers"]) + " processes"}.',
+        '',
         'Every number below is in `' + res['json_name'] + '` and was measured by the command. '
         'Success = final distance agent-source <= 3 m. Time to 2 m is relative to the '
         'straight-line time |x0 - s0| / u; a run that never came within 2 m counts as '
@@ -190,7 +191,7 @@ def _part3(res: dict) -> List[str]:
     out += ['### 3b. ROS graph (`sim` bring-up over DDS)', '']
     if not ros or not ros.get('available'):
         out += [f'Not measured: {ros.get("reason") if ros else "part 3b not run"}.', '']
-        return out
+        return out + _part3c(res)
     out += [f'Source: {ros["params"]}, {ros["duration_s"]} s simulated per run, one run per '
             f'real-time factor; counts from the bag and summary.json. Measurement '
             f'period {ros["measurement_period_s"]} s.', '',
@@ -217,6 +218,67 @@ def _part3(res: dict) -> List[str]:
             'Long runs: `python -m srcseek_ros soak` runs the graph for a simulated hour and '
             'reports memory growth per node, dropped messages and convergence; its measured '
             'results and command are in [SOAK.md](SOAK.md).', '']
+    return out + _part3c(res)
+
+
+HOPS = (('measurement_to_estimate_ms', 'measurement -> estimate'),
+        ('estimate_to_cmd_vel_ms', 'estimate -> first cmd_vel received after it'),
+        ('estimate_to_next_tick_cmd_vel_ms', 'estimate -> first cmd_vel of a later tick'),
+        ('estimate_to_tick_ms', '  of which: wait for the tick'),
+        ('estimate_to_cmd_vel_beyond_tick_ms', '  of which: beyond the tick'))
+BASES = (('callback', 'probe callback'), ('dds_receipt', 'DDS reception at the probe'),
+         ('publish', "publishers' source stamps"))
+
+
+def _q3(q: Optional[dict]) -> str:
+    if not q or not q.get('n'):
+        return '-'
+    return f'{f(q["p50"], 2)} / {f(q["p99"], 2)} / {f(q["max"], 2)}'
+
+
+def _part3c(res: dict) -> List[str]:
+    lat = res.get('part3c')
+    out = ['### 3c. Latency per hop (probe subscriber, wall clock, microsecond resolution)',
+           '']
+    if not lat or not lat.get('available'):
+        out += [f'Not measured: {lat.get("reason") if lat else "part 3c not run"}.', '']
+        return out
+    out += [f'Source: {lat["params"]}, {lat["duration_s"]} s simulated per run, guidance '
+            f'control period {lat["control_period_s"]} s, measurement period '
+            f'{lat["measurement_period_s"]} s. Each cell: p50 / p99 / max in wall ms.', '']
+    for r in lat['runs']:
+        pr = r.get('probe') or {}
+        bases = [(b, label) for b, label in BASES if b in pr]
+        c, b = pr.get('counts') or {}, r.get('bag_counts') or {}
+        out.append(f'RTF {f(r["rtf"], 0)}: ended {r.get("ended")} (attempt '
+                   f'{r.get("attempts", 1)}), sim '
+                   f'{f(r.get("sim_time_s"), 1)} s, dropped {r.get("dropped")}; the probe '
+                   f'received {c.get("measurement")} measurements, {c.get("estimate")} '
+                   f'estimates stamped in (0, {lat["duration_s"]}] s, {c.get("cmd_vel")} '
+                   f'cmd_vel, {c.get("clock")} /clock (the bag: {b.get("measurement")} / '
+                   f'{b.get("estimate")} / {b.get("cmd_vel")} of the first three, whole run); '
+                   f'tick phase {f(pr.get("tick_phase_ms"), 1)} ms (the commands suggest '
+                   f'{f(pr.get("tick_phase_seen_ms"), 1)}).'
+                   + (f' Error: {r.get("error") or pr.get("error")}.'
+                      if r.get('error') or pr.get('error') else ''))
+        if not bases or not c.get('estimate'):
+            out.append('')
+            continue
+        out += ['', '| hop | ' + ' | '.join(label for _, label in bases) + ' |',
+                '| --- |' + ' --- |' * len(bases)]
+        for key, label in HOPS:
+            out.append(f'| {label} | ' + ' | '.join(_q3(pr[b].get(key)) for b, _ in bases)
+                       + ' |')
+        wait = pr['publish' if 'publish' in pr else 'callback']
+        w = wait['estimate_to_tick_ms'].get('p50')
+        t = wait['estimate_to_next_tick_cmd_vel_ms'].get('p50')
+        if w is not None and t:
+            out += ['', f'At RTF {f(r["rtf"], 0)} the wait for the tick is {100 * w / t:.0f}% '
+                        f'of the median estimate -> cmd_vel of a later tick ({f(w, 1)} of '
+                        f'{f(t, 1)} ms, publish times): what acting on an estimate at once '
+                        f'would save.']
+        out.append('')
+    out += [lat.get('note', ''), '']
     return out
 
 
@@ -371,6 +433,8 @@ def write_report(res: dict, path: Path) -> None:
         lines += _part2(res, path)
     if 'part3' in res:
         lines += _part3(res)
+    elif 'part3c' in res:
+        lines += ['## 3. Compute cost', ''] + _part3c(res)
     if 'part4' in res:
         lines += _part4(res, path)
     if 'part5' in res:
