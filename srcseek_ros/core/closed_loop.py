@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 
 from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.guidance import LoopSwitchingGuidance
+from srcseek_ros.core.guidance import estimator_inputs, LoopSwitchingGuidance
 from srcseek_ros.core.metrics import final_metrics, RunRecorder
 from srcseek_ros.core.scenario import Scenario
 from srcseek_ros.core.unicycle import propagate
@@ -71,7 +71,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
             last_meas_t = t
             next_meas += meas_dt
             guidance.observe(z)
-            guidance.set_estimate(ekf.position_xy(), ekf.trace_position_covariance())
+            guidance.set_estimate(**estimator_inputs(ekf))
         if keep_trace:
             p = ekf.position_covariance
             trace.append((t, pose.x, pose.y, pose.yaw, truth[0], truth[1],

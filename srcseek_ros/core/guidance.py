@@ -19,7 +19,20 @@ Switching modes:
 
 Stopping rules: ``paper`` (stop when the measurement at a switching point is lower than at
 the previous one), ``robust`` (stop when the loop-mean measurement has not set a new best
-for ``stop_patience`` loops) and ``never`` (tracking).
+for ``stop_patience`` loops), ``never`` (tracking) and ``auto`` (the robust rule, but only
+once the source is judged stationary from the estimator's motion estimate,
+:func:`judged_stationary`; a moving source, or one the estimator cannot judge, is tracked).
+
+Scale-free settings (issue 10): ``scale`` names the problem's own length ``s`` (``sigma``:
+the estimated spread, else the configured one; ``loop_radius``: ``u / omega``), against
+which ``lambda_mode: scaled`` and ``zigzag_width: adaptive`` measure ``tr(P)``.  The
+arrival cost: ``initial_loop: arc`` replaces the full initial loop by a turn of
+``initial_arc_deg`` (0: the first switching point is the start), and ``zigzag_width:
+adaptive`` narrows the zigzag's overshoot from ``zigzag_angle_deg`` (lost) towards
+``zigzag_min_deg`` (confident).  When the estimator reports no signal above the noise,
+``on_no_signal`` says what to do: ``chase`` (follow the estimate, as before), ``explore``
+(loops along the direction to the prior mean - the first estimate received - then on
+along the last direction, at the widest zigzag) or ``hold`` (zero command until a signal).
 """
 
 from dataclasses import dataclass
@@ -28,12 +41,19 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from srcseek_ros.core.directions import choose_direction, LAMBDA_MODES, STRATEGIES
+from srcseek_ros.core.directions import (choose_direction, d_est, INFO_DIRECTIONS,
+                                         LAMBDA_MODES, STRATEGIES)
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.information import FieldModel
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
 
 SWITCHING_MODES = ('literal', 'zigzag')
-STOP_RULES = ('paper', 'robust', 'never')
+STOP_RULES = ('paper', 'robust', 'never', 'auto')
+SCALES = ('sigma', 'loop_radius')
+INITIAL_LOOPS = ('full', 'arc')
+ZIGZAG_WIDTHS = ('fixed', 'adaptive')
+NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
+SIGNAL_STATES = ('none', 'weak', 'ok')
 TWO_PI = 2.0 * math.pi
 
 INITIAL_LOOP = 'initial_loop'
@@ -57,6 +77,17 @@ class GuidanceConfig:
     stop_rule: str = 'paper'
     stop_patience: int = 5
     max_switches_per_tick: int = 4
+    info_direction: str = 'paper'
+    scale: str = 'sigma'
+    initial_loop: str = 'full'
+    initial_arc_deg: float = 0.0
+    zigzag_width: str = 'fixed'
+    zigzag_min_deg: float = 20.0
+    zigzag_c: float = 1.0
+    stationary_probability: float = 0.9
+    stationary_speed: float = 0.02
+    stationary_chi2: float = 5.991
+    on_no_signal: str = 'chase'
 
     def __post_init__(self):
         checks = [
@@ -73,10 +104,101 @@ class GuidanceConfig:
             (0.0 < self.zigzag_angle_deg < 180.0, 'zigzag_angle_deg must be in (0, 180)'),
             (self.stop_patience >= 1, 'stop_patience must be >= 1'),
             (self.max_switches_per_tick >= 1, 'max_switches_per_tick must be >= 1'),
+            (self.info_direction in INFO_DIRECTIONS,
+             f'info_direction must be one of {INFO_DIRECTIONS}'),
+            (self.scale in SCALES, f'scale must be one of {SCALES}'),
+            (self.initial_loop in INITIAL_LOOPS, f'initial_loop must be one of {INITIAL_LOOPS}'),
+            (0.0 <= self.initial_arc_deg < 360.0, 'initial_arc_deg must be in [0, 360)'),
+            (self.zigzag_width in ZIGZAG_WIDTHS, f'zigzag_width must be one of {ZIGZAG_WIDTHS}'),
+            (0.0 < self.zigzag_min_deg <= self.zigzag_angle_deg,
+             'zigzag_min_deg must be in (0, zigzag_angle_deg]'),
+            (math.isfinite(self.zigzag_c) and self.zigzag_c > 0.0, 'zigzag_c must be > 0'),
+            (0.0 < self.stationary_probability < 1.0,
+             'stationary_probability must be in (0, 1)'),
+            (math.isfinite(self.stationary_speed) and self.stationary_speed > 0.0,
+             'stationary_speed must be > 0'),
+            (math.isfinite(self.stationary_chi2) and self.stationary_chi2 > 0.0,
+             'stationary_chi2 must be > 0'),
+            (self.on_no_signal in NO_SIGNAL_ACTIONS,
+             f'on_no_signal must be one of {NO_SIGNAL_ACTIONS}'),
         ]
         for ok, message in checks:
             if not ok:
                 raise ValueError(f'guidance {message}')
+
+
+def judged_stationary(stationary_probability: Optional[float] = None, velocity=None,
+                      velocity_cov=None, probability: float = 0.9, max_speed: float = 0.02,
+                      chi2: float = 5.991) -> bool:
+    """
+    Whether the estimator's own motion estimate says the source stands still.
+
+    A motion-model bank's probability of the stationary model above ``probability``
+    decides; else a velocity estimate that is insignificant: ``v^T C^-1 v`` under the
+    chi-square bound ``chi2`` (2 degrees of freedom; 5.991 = 95 %) *and* ``|v|`` under
+    ``max_speed``.  With neither (an estimator without a motion estimate) nothing is
+    judged: False, so the source is tracked.
+    """
+    if stationary_probability is not None and math.isfinite(stationary_probability):
+        return stationary_probability > probability
+    if velocity is None or velocity_cov is None:
+        return False
+    v = np.asarray(velocity, dtype=float).reshape(2)
+    c = np.asarray(velocity_cov, dtype=float).reshape(2, 2)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(c))):
+        return False
+    if math.hypot(v[0], v[1]) >= max_speed:
+        return False
+    try:
+        m2 = float(v @ np.linalg.solve(c, v))
+    except np.linalg.LinAlgError:
+        return False
+    return 0.0 <= m2 < chi2
+
+
+def believed_field(field: GaussianField, estimate=None) -> GaussianField:
+    """
+    Return the field guidance works with: ``field`` with the estimated amplitude, spread.
+
+    ``estimate`` (the estimator's ``field_estimate()``: ``amplitude``, ``sigma``,
+    ``background``) replaces the configured values; its background adds to the known
+    noise bias (both shift every reading alike).  ``None``: ``field`` as configured.
+    """
+    if estimate is None:
+        return field
+    return GaussianField(float(estimate.amplitude), float(estimate.sigma),
+                         field.noise_variance,
+                         field.noise_bias + float(getattr(estimate, 'background', 0.0)))
+
+
+def field_model(field: GaussianField, estimate=None) -> FieldModel:
+    """Return the information model: the believed field with the estimate's deviations."""
+    f = believed_field(field, estimate)
+    sd = (lambda name: float(getattr(estimate, name, 0.0) or 0.0)) if estimate else (
+        lambda name: 0.0)
+    return FieldModel(f.amplitude, f.sigma, f.noise_variance, f.noise_bias - field.noise_bias,
+                      sd('amplitude_sd'), sd('sigma_sd'), sd('background_sd'))
+
+
+def estimator_inputs(estimator) -> dict:
+    """
+    Keyword arguments of :meth:`LoopSwitchingGuidance.set_estimate` from a core estimator.
+
+    Optional parts (field estimate, velocity, stationary probability, signal state) are
+    asked for only where the estimator provides them; absent ones stay ``None``.
+    """
+    def ask(name):
+        fn = getattr(estimator, name, None)
+        return fn() if callable(fn) else None
+
+    out = {'position': estimator.position_xy(),
+           'trace_p': estimator.trace_position_covariance(),
+           'covariance': np.asarray(estimator.position_covariance, dtype=float)[:2, :2],
+           'field': ask('field_estimate'), 'velocity': ask('velocity'),
+           'velocity_cov': ask('velocity_covariance'),
+           'stationary_probability': ask('stationary_probability'),
+           'signal': ask('signal_state')}
+    return out
 
 
 @dataclass(frozen=True)
@@ -113,6 +235,13 @@ class LoopSwitchingGuidance:
     def __init__(self, field: GaussianField, config: GuidanceConfig = GuidanceConfig()):
         self.field = field
         self.config = config
+        self.anchor: Optional[tuple] = None   # the first estimate received: the prior mean
+        self.covariance = None
+        self.field_estimate = None
+        self.velocity = None
+        self.velocity_cov = None
+        self.stationary_probability: Optional[float] = None
+        self.signal: Optional[str] = None
         self.reset()
 
     def reset(self) -> None:
@@ -140,10 +269,50 @@ class LoopSwitchingGuidance:
         self._prev_switch_z = None
 
     # -- inputs --------------------------------------------------------------------------
-    def set_estimate(self, position: tuple, trace_p: float) -> None:
-        """Latest source estimate ``(x, y)`` and ``tr(P)`` of its position block."""
+    def set_estimate(self, position: tuple, trace_p: float, covariance=None, field=None,
+                     velocity=None, velocity_cov=None, signal: Optional[str] = None,
+                     stationary_probability: Optional[float] = None) -> None:
+        """
+        Latest source estimate ``(x, y)``, ``tr(P)`` of its position block, and the rest.
+
+        Optional (``None``: not provided, behave as with the position alone): the 2x2
+        position ``covariance`` (d_optimal), the ``field`` estimate (amplitude, sigma,
+        background and their ``*_sd``: the believed field and the augmented state), the
+        source ``velocity`` and its covariance and the motion bank's
+        ``stationary_probability`` (stop rule ``auto``), and the estimator's ``signal``
+        state (``none``/``weak``/``ok``: ``on_no_signal``).
+        """
+        if signal is not None and signal not in SIGNAL_STATES:
+            raise ValueError(f'signal must be one of {SIGNAL_STATES}, got {signal!r}')
+        if field is not None:
+            field_model(self.field, field)   # raises ValueError on a nonsense estimate
         self.estimate = position
         self.trace_p = trace_p
+        if self.anchor is None:
+            self.anchor = (float(position[0]), float(position[1]))
+        self.covariance = covariance
+        self.field_estimate = field
+        self.velocity = velocity
+        self.velocity_cov = velocity_cov
+        self.signal = signal
+        self.stationary_probability = stationary_probability
+
+    @property
+    def scale(self) -> float:
+        """The problem's own length ``s`` (m): estimated spread, or the loop radius."""
+        if self.config.scale == 'loop_radius':
+            return self.config.speed / self.config.turn_rate
+        return believed_field(self.field, self.field_estimate).sigma
+
+    def zigzag_angle(self, trace_p: float) -> float:
+        """Overshoot past ``d`` (rad): fixed, or narrowing with ``tr(P) / s^2``."""
+        cfg = self.config
+        if cfg.zigzag_width == 'fixed':
+            return math.radians(cfg.zigzag_angle_deg)
+        cs2 = cfg.zigzag_c * self.scale ** 2
+        lost = trace_p / (trace_p + cs2)
+        return math.radians(cfg.zigzag_min_deg
+                            + (cfg.zigzag_angle_deg - cfg.zigzag_min_deg) * lost)
 
     def observe(self, z: float) -> None:
         """Take in a measurement made at the latest pose given to :meth:`step`."""
@@ -152,7 +321,8 @@ class LoopSwitchingGuidance:
         self.last_z = z
         self._loop_sum += z
         self._loop_n += 1
-        if self.state == INITIAL_LOOP and self._yaw_unwrapped is not None:
+        if self.state == INITIAL_LOOP and self._yaw_unwrapped is not None \
+                and self.config.initial_loop == 'full':
             turned = self._turned()
             if turned <= TWO_PI and z > self._max_z:
                 self._max_z = z
@@ -194,9 +364,13 @@ class LoopSwitchingGuidance:
         if self.state == CONVERGED:
             return Command(0.0, 0.0)
         self._track_yaw(pose.yaw)
+        if self.signal == 'none' and self.config.on_no_signal == 'hold':
+            return Command(0.0, 0.0)
         if self.state == INITIAL_LOOP and self.origin is None:
             self.origin = pose.xy
-            if self.planned_turn == math.inf:
+            if self.config.initial_loop == 'arc':
+                self.planned_turn = math.radians(self.config.initial_arc_deg)
+            elif self.planned_turn == math.inf:
                 self.planned_turn = TWO_PI
         cfg = self.config
         w = cfg.turn_rate
@@ -234,20 +408,43 @@ class LoopSwitchingGuidance:
                 self.stop_reason = f'measurement at switching point fell ({z:.3f} < {prev:.3f})'
                 return True
             return False
-        if rule == 'robust':
-            if self._loop_n == 0:
+        if rule == 'auto':
+            robust = self._robust_stop()
+            if robust and not self.judged_stationary():
+                self.stop_reason = ''
                 return False
-            mean = self._loop_sum / self._loop_n
-            if mean > self._best_loop_mean:
-                self._best_loop_mean = mean
-                self._no_improve = 0
-            else:
-                self._no_improve += 1
-            if self._no_improve >= self.config.stop_patience:
-                self.stop_reason = (f'loop-mean measurement set no new best for '
-                                    f'{self._no_improve} loops')
-                return True
+            return robust
+        if rule == 'robust':
+            return self._robust_stop()
         return False
+
+    def judged_stationary(self) -> bool:
+        """:func:`judged_stationary` on the latest motion estimate, with the config's bounds."""
+        cfg = self.config
+        return judged_stationary(self.stationary_probability, self.velocity,
+                                 self.velocity_cov, cfg.stationary_probability,
+                                 cfg.stationary_speed, cfg.stationary_chi2)
+
+    def _robust_stop(self) -> bool:
+        if self._loop_n == 0:
+            return False
+        mean = self._loop_sum / self._loop_n
+        if mean > self._best_loop_mean:
+            self._best_loop_mean = mean
+            self._no_improve = 0
+        else:
+            self._no_improve += 1
+        if self._no_improve >= self.config.stop_patience:
+            self.stop_reason = (f'loop-mean measurement set no new best for '
+                                f'{self._no_improve} loops')
+            return True
+        return False
+
+    def _explore_direction(self, x) -> Optional[np.ndarray]:
+        """``on_no_signal: explore``: towards the prior mean, then on the way it went."""
+        if self.anchor is not None and math.dist(x, self.anchor) > self.scale:
+            return d_est(x, self.anchor)
+        return self.direction
 
     def _switch(self, t: float, at: Pose2D, yaw_unwrapped: float) -> SwitchEvent:
         cfg = self.config
@@ -257,9 +454,19 @@ class LoopSwitchingGuidance:
         self._loop_n = 0
         estimate = self.estimate if self.estimate is not None else at.xy
         trace_p = self.trace_p if math.isfinite(self.trace_p) else 0.0
-        chosen = choose_direction(cfg.strategy, self.field, at.xy, estimate, trace_p,
-                                  cfg.lambda_c, cfg.lambda_mode, at.yaw)
+        field = believed_field(self.field, self.field_estimate)
+        model = field_model(self.field, self.field_estimate) \
+            if cfg.info_direction == 'd_optimal' else None
+        chosen = choose_direction(cfg.strategy, field, at.xy, estimate, trace_p,
+                                  cfg.lambda_c, cfg.lambda_mode, at.yaw, cfg.info_direction,
+                                  self.covariance, model, self.scale)
         d = chosen.vector
+        overshoot = self.zigzag_angle(trace_p)
+        if self.signal == 'none' and cfg.on_no_signal == 'explore':
+            explore = self._explore_direction(at.xy)
+            d = explore if explore is not None else np.array([math.cos(at.yaw),
+                                                              math.sin(at.yaw)])
+            overshoot = math.radians(cfg.zigzag_angle_deg)
         alpha = wrap_angle(math.atan2(d[1], d[0]) - at.yaw)
         if cfg.switching == 'literal':
             sign = -self.turn_sign
@@ -268,7 +475,7 @@ class LoopSwitchingGuidance:
             planned = max(planned, math.radians(cfg.min_turn_deg))
         else:
             sign = (1 if alpha > 0.0 else -1) if alpha != 0.0 else -self.turn_sign
-            planned = abs(alpha) + math.radians(cfg.zigzag_angle_deg)
+            planned = abs(alpha) + overshoot
         event = SwitchEvent(t, self.loop, at.xy, at.yaw, (float(d[0]), float(d[1])),
                             chosen.lam, alpha, planned, sign, self.last_z,
                             tuple(estimate), trace_p, chosen.fallback)

@@ -46,7 +46,14 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         turn_rate=p['agent.turn_rate'], initial_turn=p['agent.initial_turn'],
         switching=p['guidance.switching'], min_turn_deg=p['guidance.min_turn_deg'],
         zigzag_angle_deg=p['guidance.zigzag_angle_deg'], stop_rule=p['guidance.stop_rule'],
-        stop_patience=p['guidance.stop_patience'])
+        stop_patience=p['guidance.stop_patience'],
+        info_direction=p['guidance.info_direction'], scale=p['guidance.scale'],
+        initial_loop=p['guidance.initial_loop'], initial_arc_deg=p['guidance.initial_arc_deg'],
+        zigzag_width=p['guidance.zigzag_width'], zigzag_min_deg=p['guidance.zigzag_min_deg'],
+        zigzag_c=p['guidance.zigzag_c'],
+        stationary_probability=p['guidance.stationary_probability'],
+        stationary_speed=p['guidance.stationary_speed'],
+        stationary_chi2=p['guidance.stationary_chi2'], on_no_signal=p['guidance.on_no_signal'])
 
 
 @dataclass(frozen=True)
