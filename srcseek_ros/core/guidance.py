@@ -45,6 +45,7 @@ from srcseek_ros.core.directions import (choose_direction, d_est, INFO_DIRECTION
                                          LAMBDA_MODES, STRATEGIES)
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.information import FieldModel
+from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
 
 SWITCHING_MODES = ('literal', 'zigzag')
@@ -55,6 +56,7 @@ ZIGZAG_WIDTHS = ('fixed', 'adaptive')
 NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
 SIGNAL_STATES = ('none', 'weak', 'ok')
 TWO_PI = 2.0 * math.pi
+GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))   # 137.5 deg: search legs never repeat
 
 INITIAL_LOOP = 'initial_loop'
 SEEKING = 'seeking'
@@ -156,6 +158,23 @@ def judged_stationary(stationary_probability: Optional[float] = None, velocity=N
     return 0.0 <= m2 < chi2
 
 
+@dataclass(frozen=True)
+class FieldParameters:
+    """
+    A field estimate as guidance takes it (the estimator's ``field_estimate()`` is one too).
+
+    ``amplitude`` (field units), ``sigma`` (m), ``background`` (field units) and their
+    standard deviations (0 = known, not part of the estimated state).
+    """
+
+    amplitude: float
+    sigma: float
+    background: float = 0.0
+    amplitude_sd: float = 0.0
+    sigma_sd: float = 0.0
+    background_sd: float = 0.0
+
+
 def believed_field(field: GaussianField, estimate=None) -> GaussianField:
     """
     Return the field guidance works with: ``field`` with the estimated amplitude, spread.
@@ -169,6 +188,25 @@ def believed_field(field: GaussianField, estimate=None) -> GaussianField:
     return GaussianField(float(estimate.amplitude), float(estimate.sigma),
                          field.noise_variance,
                          field.noise_bias + float(getattr(estimate, 'background', 0.0)))
+
+
+def measurement_range(field: GaussianField, estimate=None, n_sigma: float = 20.0):
+    """
+    Return ``[lo, hi]``: readings the believed field can produce, widened by ``n_sigma`` sd.
+
+    Without an estimate: ``[mu_v - n sd, A + mu_v + n sd]`` of the configured model
+    (:func:`~srcseek_ros.core.pairing.plausible_range`).  With one, its amplitude and
+    background (each widened by 3 of its own sd) replace the configured values, so a field
+    stronger than the prior is not refused for being strong.  ``n_sigma`` 0: no bound.
+    """
+    if estimate is None or n_sigma <= 0.0:
+        return plausible_range(field, n_sigma)
+    sd_v = math.sqrt(field.noise_variance)
+    a = float(estimate.amplitude) + 3.0 * float(getattr(estimate, 'amplitude_sd', 0.0))
+    b = float(getattr(estimate, 'background', 0.0))
+    sd_b = 3.0 * float(getattr(estimate, 'background_sd', 0.0))
+    lo = field.noise_bias + min(0.0, b - sd_b) - n_sigma * sd_v
+    return lo, field.noise_bias + b + sd_b + a + n_sigma * sd_v
 
 
 def field_model(field: GaussianField, estimate=None) -> FieldModel:
@@ -267,6 +305,8 @@ class LoopSwitchingGuidance:
         self._best_loop_mean = -math.inf
         self._no_improve = 0
         self._prev_switch_z = None
+        self._explore_out: Optional[np.ndarray] = None
+        self._explore_leg = 0
 
     # -- inputs --------------------------------------------------------------------------
     def set_estimate(self, position: tuple, trace_p: float, covariance=None, field=None,
@@ -441,10 +481,30 @@ class LoopSwitchingGuidance:
         return False
 
     def _explore_direction(self, x) -> Optional[np.ndarray]:
-        """``on_no_signal: explore``: towards the prior mean, then on the way it went."""
-        if self.anchor is not None and math.dist(x, self.anchor) > self.scale:
-            return d_est(x, self.anchor)
-        return self.direction
+        """
+        ``on_no_signal: explore``: a widening star search centred on the prior mean.
+
+        Loops towards the prior mean; within ``s`` of it, out along a new leg (the last
+        one turned by the golden angle, 137.5 deg, so the legs never repeat) until
+        ``(k + 1) s`` from it on leg ``k``, then back through it: each leg reaches further.
+        """
+        if self.anchor is None:
+            return None
+        dist = math.dist(x, self.anchor)
+        s = self.scale
+        if self._explore_out is not None and dist > (self._explore_leg + 1) * s:
+            self._explore_out = None
+        if self._explore_out is None:
+            if dist > s:
+                return d_est(x, self.anchor)
+            base = self.direction if self.direction is not None else d_est(x, self.anchor)
+            if base is None:
+                base = np.array([1.0, 0.0])
+            c, sn = math.cos(GOLDEN_ANGLE), math.sin(GOLDEN_ANGLE)
+            self._explore_out = np.array([c * base[0] - sn * base[1],
+                                          sn * base[0] + c * base[1]])
+            self._explore_leg += 1
+        return self._explore_out
 
     def _switch(self, t: float, at: Pose2D, yaw_unwrapped: float) -> SwitchEvent:
         cfg = self.config

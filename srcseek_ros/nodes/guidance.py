@@ -5,7 +5,11 @@ A thin wrapper over :class:`~srcseek_ros.core.guidance.LoopSwitchingGuidance`, d
 way the batch simulator drives it (``core/closed_loop.py``): every control tick
 (``guidance.control_period``, on the node clock, so sim time under ``use_sim_time``) calls
 ``step(t, pose, dt)`` with the latest odometry pose, each measurement is passed to
-``observe(z)`` and each estimate to ``set_estimate(position, tr P)``.
+``observe(z)`` and each estimate to ``set_estimate(position, tr P, ...)`` together with the
+latest field estimate (``estimate/field`` and ``estimate/field_sd``: the believed field's
+spread sets the scale of the scale-free settings, and amplitude and background the
+measurement range check) and source velocity (``estimate/velocity``: stop rule ``auto``).
+Without them (an estimator that publishes neither) guidance works as before.
 
 Odometry lags the tick by up to one odometry period plus transport.  The pose handed to
 the core is therefore the latest odometry pose carried forward to the tick time along the
@@ -28,8 +32,9 @@ warned at most every 2 s per reason and reported on ``/diagnostics``, never fata
 
 Run-time ``set_parameters`` of the strategy settings (``guidance.strategy``,
 ``lambda_mode``, ``lambda_c``, ``switching``, ``min_turn_deg``, ``zigzag_angle_deg``,
-``stop_rule``, ``stop_patience``) are validated and take effect at the next switching
-point: the loop in progress keeps its planned turn; nothing else of the state is lost.
+``stop_rule``, ``stop_patience`` and the scale-free ones of ``STRATEGY_FIELDS``) are
+validated and take effect at the next switching point: the loop in progress keeps its
+planned turn; nothing else of the state is lost.
 """
 
 from dataclasses import replace
@@ -38,7 +43,7 @@ from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (Point, PoseStamped, PoseWithCovarianceStamped, Quaternion, Twist,
-                               Vector3Stamped)
+                               TwistWithCovarianceStamped, Vector3Stamped)
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -46,8 +51,8 @@ from sensor_msgs.msg import Temperature
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from srcseek_ros.core.guidance import LoopSwitchingGuidance, SwitchEvent
-from srcseek_ros.core.pairing import plausible_range
+from srcseek_ros.core.guidance import (FieldParameters, LoopSwitchingGuidance,
+                                       measurement_range, SwitchEvent)
 from srcseek_ros.core.params import PARAMS, ParamSpec
 from srcseek_ros.core.scenario import field_from, guidance_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
@@ -103,7 +108,8 @@ NODE_PARAMS = (
               minimum=0.0, maximum=1e9),
     ParamSpec('guidance.range_sigma', 20.0,
               'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
-              'model (k = this); 0 = no bound.', minimum=0.0, maximum=1e9),
+              'model (k = this; A and the background from estimate/field once one arrives, '
+              'widened by 3 of their sd); 0 = no bound.', minimum=0.0, maximum=1e9),
 )
 
 # Changes of these take effect at the next switching point (core config field names).
@@ -112,6 +118,12 @@ STRATEGY_FIELDS = {
     'guidance.lambda_c': 'lambda_c', 'guidance.switching': 'switching',
     'guidance.min_turn_deg': 'min_turn_deg', 'guidance.zigzag_angle_deg': 'zigzag_angle_deg',
     'guidance.stop_rule': 'stop_rule', 'guidance.stop_patience': 'stop_patience',
+    'guidance.info_direction': 'info_direction', 'guidance.scale': 'scale',
+    'guidance.zigzag_width': 'zigzag_width', 'guidance.zigzag_min_deg': 'zigzag_min_deg',
+    'guidance.zigzag_c': 'zigzag_c', 'guidance.on_no_signal': 'on_no_signal',
+    'guidance.stationary_probability': 'stationary_probability',
+    'guidance.stationary_speed': 'stationary_speed',
+    'guidance.stationary_chi2': 'stationary_chi2',
 }
 # Node settings that may change at any time.
 LIVE_PARAMS = ('guidance.stop_on_converged', 'guidance.pose_timeout',
@@ -185,7 +197,8 @@ class GuidanceNode(Node):
         self.counters: Dict[str, int] = dict.fromkeys(
             ('rejected_odom', 'rejected_measurement', 'rejected_estimate', 'stale_ticks',
              'clamped_commands', 'switches', 'restarts', 'commands', 'measurements',
-             'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost'), 0)
+             'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost',
+             'field_estimates', 'velocity_estimates'), 0)
         self.rejections = Rejections(self.get_logger())
         self._meas_t = self._now()
         self._meas_stamp: Optional[int] = None
@@ -198,6 +211,10 @@ class GuidanceNode(Node):
         self._odom_frame = topics.ODOM_FRAME
         self._have_estimate = False
         self._estimate: Optional[Tuple[float, float, float]] = None
+        self._estimate_inputs: dict = {}
+        self._field_mean: Optional[Tuple[float, float, float]] = None
+        self._field_sd = (0.0, 0.0, 0.0)
+        self._velocity = None
         self._history = CommandHistory()
         self._last_tick: Optional[float] = None
         self._events: List[SwitchEvent] = []
@@ -215,6 +232,12 @@ class GuidanceNode(Node):
                                  qos.SENSOR_IN)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
                                  self._on_estimate, qos.STREAM)
+        self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD, self._on_field,
+                                 qos.STREAM)
+        self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD_SD, self._on_field_sd,
+                                 qos.STREAM)
+        self.create_subscription(TwistWithCovarianceStamped, topics.ESTIMATE_VELOCITY,
+                                 self._on_velocity, qos.STREAM)
         self._set_state(WAITING)
         self.timer = self.create_timer(self.dt, self._tick)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
@@ -274,7 +297,8 @@ class GuidanceNode(Node):
             self._reject('rejected_measurement', f'measurement {z!r} is not finite',
                          'measurement_non_finite')
             return
-        lo, hi = plausible_range(self._field, self.params['guidance.range_sigma'])
+        lo, hi = measurement_range(self._field, self.field_estimate(),
+                                   self.params['guidance.range_sigma'])
         if not lo <= z <= hi:
             self._reject('rejected_measurement', f'measurement {z:.6g} outside [{lo:.6g}, '
                          f'{hi:.6g}] of the field model (guidance.range_sigma)',
@@ -311,7 +335,54 @@ class GuidanceNode(Node):
         self._estimate = (pos.x, pos.y, trace_p)
         self._est_t = self._now()
         self.counters['estimates'] += 1
-        self.core.set_estimate((pos.x, pos.y), trace_p)
+        velocity, velocity_cov = self._velocity if self._velocity is not None else (None, None)
+        self._estimate_inputs = {
+            'position': (pos.x, pos.y), 'trace_p': trace_p,
+            'covariance': ((cov[0], cov[1]), (cov[6], cov[7])), 'field': self.field_estimate(),
+            'velocity': velocity, 'velocity_cov': velocity_cov}
+        self.core.set_estimate(**self._estimate_inputs)
+
+    def field_estimate(self) -> Optional[FieldParameters]:
+        """Return the latest estimate/field with estimate/field_sd (sd 0 until one arrives)."""
+        if self._field_mean is None:
+            return None
+        return FieldParameters(*self._field_mean, *self._field_sd)
+
+    def _on_field(self, msg: Vector3Stamped) -> None:
+        a, sigma, b = msg.vector.x, msg.vector.y, msg.vector.z
+        if not (math.isfinite(a) and math.isfinite(sigma) and math.isfinite(b)
+                and a > 0.0 and sigma > 0.0):
+            self._reject('rejected_estimate', f'field estimate (A {a!r}, sigma {sigma!r}, '
+                         f'b {b!r}) not finite and positive', 'field_estimate_invalid')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_estimate'):
+            return
+        self._field_mean = (a, sigma, b)
+        self.counters['field_estimates'] += 1
+
+    def _on_field_sd(self, msg: Vector3Stamped) -> None:
+        sd = (msg.vector.x, msg.vector.y, msg.vector.z)
+        if not all(math.isfinite(v) and v >= 0.0 for v in sd):
+            self._reject('rejected_estimate', f'field estimate sd {sd!r} not finite and >= 0',
+                         'field_sd_invalid')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_sd'):
+            return
+        self._field_sd = sd
+
+    def _on_velocity(self, msg: TwistWithCovarianceStamped) -> None:
+        v = (msg.twist.twist.linear.x, msg.twist.twist.linear.y)
+        c = msg.twist.covariance
+        cov = ((c[0], c[1]), (c[6], c[7]))
+        if not (all(math.isfinite(x) for x in v + cov[0] + cov[1]) and c[0] >= 0.0
+                and c[7] >= 0.0):
+            self._reject('rejected_estimate', 'velocity estimate with a non-finite value or '
+                         'a negative variance', 'velocity_estimate_invalid')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'velocity_estimate'):
+            return
+        self._velocity = (v, cov)
+        self.counters['velocity_estimates'] += 1
 
     # -- the tick ------------------------------------------------------------------------
     def _now(self) -> float:
@@ -401,7 +472,7 @@ class GuidanceNode(Node):
         self.counters['restarts'] += 1
         self.core.reset()
         if self._estimate is not None:
-            self.core.set_estimate(self._estimate[:2], self._estimate[2])
+            self.core.set_estimate(**self._estimate_inputs)
         self.get_logger().info(why or 'converged, guidance.stop_on_converged is false: '
                                'starting a new initial loop')
 

@@ -1,0 +1,149 @@
+"""
+The guidance node takes the estimator's field and velocity estimates over real DDS.
+
+A published ``estimate/field`` sets the scale of ``lambda_mode: scaled`` (the lambda of the
+first switching point) and widens the measurement range check to the estimated amplitude;
+``estimate/velocity`` reaches the core for ``stop_rule: auto``; bad ones are counted.
+"""
+
+import math
+
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, \
+    Vector3Stamped
+from nav_msgs.msg import Odometry
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Temperature
+from std_msgs.msg import Float64
+
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._conversions import stamp_from_sec, yaw_to_quaternion
+from srcseek_ros.nodes.guidance import GuidanceNode
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def ros_context(in_process_ros):
+    """Give the test an rclpy context of its own, in its own domain."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def _spin_until(executor, cond, limit=1000):
+    for _ in range(limit):
+        if cond():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def _vector(t, x, y, z):
+    msg = Vector3Stamped()
+    msg.header.stamp = stamp_from_sec(t)
+    msg.header.frame_id = topics.ODOM_FRAME
+    msg.vector.x, msg.vector.y, msg.vector.z = x, y, z
+    return msg
+
+
+def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
+    ctx = ros_context
+    g = GuidanceNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in {
+        'use_sim_time': True, 'guidance.strategy': 'joint', 'guidance.lambda_mode': 'scaled',
+        'guidance.lambda_c': 1.0, 'guidance.switching': 'zigzag',
+        'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 0.0,
+        'guidance.stop_rule': 'auto', 'guidance.measurement_timeout': 0.0}.items()])
+    d = rclpy.create_node('guidance_field_driver', context=ctx)
+    pubs = {name: d.create_publisher(kind, name, qos.CLOCK if name == topics.CLOCK
+                                     else qos.STREAM)
+            for name, kind in ((topics.CLOCK, Clock), (topics.ODOM, Odometry),
+                               (topics.MEASUREMENT, Temperature),
+                               (topics.ESTIMATE, PoseWithCovarianceStamped),
+                               (topics.ESTIMATE_FIELD, Vector3Stamped),
+                               (topics.ESTIMATE_FIELD_SD, Vector3Stamped),
+                               (topics.ESTIMATE_VELOCITY, TwistWithCovarianceStamped))}
+    lams = []
+    d.create_subscription(Float64, topics.LAMBDA, lambda m: lams.append(m.data), qos.STREAM)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(g)
+    ex.add_node(d)
+    t = 1.0
+
+    def measurement(z):
+        msg = Temperature()
+        msg.header.stamp = stamp_from_sec(t)
+        msg.temperature, msg.variance = z, 0.01
+        pubs[topics.MEASUREMENT].publish(msg)
+
+    try:
+        assert _spin_until(ex, lambda: all(p.get_subscription_count() > 0
+                                           for p in pubs.values()))
+        pubs[topics.CLOCK].publish(Clock(clock=stamp_from_sec(t)))
+        assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds == int(t * 1e9))
+        # before any field estimate: a reading of 40 is above the configured A = 12
+        measurement(40.0)
+        assert _spin_until(ex, lambda: g.rejections.counts.get('measurement_out_of_range'))
+        assert g.counters['measurements'] == 0
+
+        # a bad field estimate is counted and ignored; a good one is taken
+        pubs[topics.ESTIMATE_FIELD].publish(_vector(t, 50.0, -1.0, 1.0))
+        assert _spin_until(ex, lambda: g.rejections.counts.get('field_estimate_invalid'))
+        pubs[topics.ESTIMATE_FIELD].publish(_vector(t, 50.0, 5.0, 1.0))
+        pubs[topics.ESTIMATE_FIELD_SD].publish(_vector(t, 2.0, 0.5, 0.1))
+        vel = TwistWithCovarianceStamped()
+        vel.header.stamp = stamp_from_sec(t)
+        vel.twist.twist.linear.x = 0.1
+        vel.twist.covariance[0] = vel.twist.covariance[7] = 1e-4
+        pubs[topics.ESTIMATE_VELOCITY].publish(vel)
+        assert _spin_until(ex, lambda: g.counters['field_estimates'] == 1
+                           and g._field_sd == (2.0, 0.5, 0.1)
+                           and g.counters['velocity_estimates'] == 1)
+
+        # ... so 40 is now a plausible reading (A_hat 50)
+        t += 0.1
+        measurement(40.0)
+        assert _spin_until(ex, lambda: g.counters['measurements'] == 1)
+
+        odom = Odometry()
+        odom.header.stamp = stamp_from_sec(t)
+        odom.header.frame_id = topics.ODOM_FRAME
+        odom.pose.pose.orientation = yaw_to_quaternion(0.0)
+        pubs[topics.ODOM].publish(odom)
+        est = PoseWithCovarianceStamped()
+        est.header.stamp = stamp_from_sec(t)
+        est.pose.pose.position.x, est.pose.pose.position.y = 10.0, 5.0
+        est.pose.pose.orientation.w = 1.0
+        est.pose.covariance[0] = est.pose.covariance[7] = 1.0   # tr P = 2
+        pubs[topics.ESTIMATE].publish(est)
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        assert g.core.field_estimate.sigma == 5.0 and g.core.scale == 5.0
+        assert g.core.velocity == (0.1, 0.0)
+        assert not g.core.judged_stationary()   # 0.1 m/s, 10 sd: a moving source
+
+        # the first switching point (initial arc of 0 deg) weighs d_est by c s^2/(tr P + c s^2)
+        # with s the *estimated* sigma (5 m), not the configured 14 m
+        for _ in range(5):
+            t += 0.1
+            pubs[topics.CLOCK].publish(Clock(clock=stamp_from_sec(t)))
+            if _spin_until(ex, lambda: lams, limit=100):
+                break
+        assert lams and lams[0] == pytest.approx(25.0 / 27.0)
+
+        # the scale-free settings change at run time, validated
+        ok = g.set_parameters([Parameter('guidance.zigzag_width', value='adaptive'),
+                               Parameter('guidance.info_direction', value='d_optimal')])[0]
+        assert ok.successful
+        assert g.core.config.zigzag_width == 'adaptive'
+        assert g.core.config.info_direction == 'd_optimal'
+        bad = g.set_parameters([Parameter('guidance.zigzag_min_deg', value=90.0)])[0]
+        assert not bad.successful and 'zigzag_min_deg' in bad.reason
+        assert math.isclose(g.core.config.zigzag_min_deg, 20.0)
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.destroy_node()
