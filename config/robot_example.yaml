@@ -47,6 +47,19 @@
       min_turn_deg: 0.0        # literal rule only
       stop_rule: robust        # ours: loop-mean rule; "paper" stops when z falls once
       stop_patience: 5         # ours: loops without a new best loop mean
+      # Scale-free and arrival options (issue 10; README "Scale-free guidance"); the
+      # values below are the paper set-up's (off / as before):
+      info_direction: paper    # paper = grad tr J; d_optimal = grad log det(P^-1 + J)
+      scale: sigma             # s of the scaled settings: sigma (estimated) | loop_radius
+      initial_loop: full       # full = the paper's initial loop; arc = initial_arc_deg
+      initial_arc_deg: 0.0     # arc only: turn before the first switching point (deg)
+      zigzag_width: fixed      # adaptive: from zigzag_min_deg (confident) to
+      zigzag_min_deg: 20.0     #   zigzag_angle_deg (lost) by tr(P)/(tr(P)+zigzag_c s^2)
+      zigzag_c: 1.0            # dimensionless
+      on_no_signal: chase      # estimator says no signal: chase | explore | hold
+      stationary_probability: 0.9  # stop_rule auto: judged stationary above this ...
+      stationary_speed: 0.02   # ... or |v| below this (m/s) and
+      stationary_chi2: 5.991   # ... v^T C^-1 v below this (95 %, 2 dof)
       control_period: 0.1      # ours: guidance tick (s)
     sim:
       measurement_period: 0.1  # ours: sensor period (s) (paper: unstated)

@@ -119,6 +119,15 @@ def test_initial_arc_switches_after_the_configured_turn(arc_deg):
     assert g.state == SEEKING
 
 
+def test_initial_arc_waits_for_the_first_estimate():
+    g = LoopSwitchingGuidance(FIELD, zigzag(initial_loop='arc'))
+    _, pose, _ = drive(g, 1.0)
+    assert g.loop == 0
+    events, _, _ = drive(g, 0.2, pose=pose,
+                         estimate_of=lambda t: {'position': (0.0, 50.0), 'trace_p': 1.0})
+    assert len(events) == 1 and events[0].direction == pytest.approx((0.0, 1.0), abs=0.05)
+
+
 def test_full_initial_loop_is_unchanged_by_the_new_options():
     g = LoopSwitchingGuidance(FIELD, zigzag())
     events, _, _ = drive(g, 12.0, estimate_of=lambda t: {'position': (0.0, 50.0), 'trace_p': 1.0},

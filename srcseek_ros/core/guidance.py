@@ -420,9 +420,11 @@ class LoopSwitchingGuidance:
         virtual = pose
         yaw_virtual = self._yaw_unwrapped
         turned = self._turned()
+        # An initial arc ends no sooner than the first estimate: its direction needs one.
+        wait = self.state == INITIAL_LOOP and cfg.initial_loop == 'arc' and self.estimate is None
         while left > 0.0:
             needed = (self.planned_turn - turned) / w
-            if needed >= left or len(events) >= cfg.max_switches_per_tick:
+            if needed >= left or len(events) >= cfg.max_switches_per_tick or wait:
                 turn_integral += self.turn_sign * left
                 break
             needed = max(needed, 0.0)
