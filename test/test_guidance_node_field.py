@@ -20,6 +20,7 @@ from sensor_msgs.msg import Temperature
 from std_msgs.msg import Float64
 
 from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._common import StartupError
 from srcseek_ros.nodes._conversions import stamp_from_sec, yaw_to_quaternion
 from srcseek_ros.nodes.guidance import GuidanceNode
 
@@ -147,3 +148,11 @@ def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
         ex.shutdown()
         g.destroy_node()
         d.destroy_node()
+
+
+def test_refuses_to_start_on_inconsistent_scale_free_settings(ros_context):
+    """A zigzag minimum above its maximum or an unknown info direction: one-line refusal."""
+    for name, value, match in (('guidance.zigzag_min_deg', 90.0, 'zigzag_min_deg'),
+                               ('guidance.info_direction', 'e_optimal', 'info_direction')):
+        with pytest.raises(StartupError, match=match):
+            GuidanceNode(context=ros_context, parameter_overrides=[Parameter(name, value=value)])

@@ -339,7 +339,7 @@ class LoopSwitchingGuidance:
 
     @property
     def scale(self) -> float:
-        """The problem's own length ``s`` (m): estimated spread, or the loop radius."""
+        """Return the problem's own length ``s`` (m): estimated spread, or the loop radius."""
         if self.config.scale == 'loop_radius':
             return self.config.speed / self.config.turn_rate
         return believed_field(self.field, self.field_estimate).sigma
