@@ -273,3 +273,39 @@ def test_scale_free_file_reaches_the_source_with_either_prior(case):
         out = closed_loop.run(scenario_from(p), seed=3, duration=300.0)
         assert out['time_to_2m_s'] is not None, p0
         assert out['time_to_2m_s'] < 2.0 * 32.53 / 0.6
+
+
+class StubBankEstimator:
+    """The estimator interface of issue 10: field, velocity, stationary probability, signal."""
+
+    position_covariance = np.diag([1.0, 2.0])
+
+    def position_xy(self):
+        return (4.0, 5.0)
+
+    def trace_position_covariance(self):
+        return 3.0
+
+    def field_estimate(self):
+        return StubFieldEstimate(20.0, 7.0, 0.5, 1.0, 0.5, 0.1)
+
+    def velocity(self):
+        return np.array([0.001, 0.0])
+
+    def velocity_covariance(self):
+        return np.eye(2) * 1e-4
+
+    def stationary_probability(self):
+        return 0.97
+
+    def signal_state(self):
+        return 'ok'
+
+
+def test_estimator_inputs_pass_the_whole_estimate_to_guidance():
+    g = LoopSwitchingGuidance(FIELD, GuidanceConfig(stop_rule='auto'))
+    g.set_estimate(**estimator_inputs(StubBankEstimator()))
+    assert g.estimate == (4.0, 5.0) and g.trace_p == 3.0
+    assert g.covariance == pytest.approx(np.diag([1.0, 2.0]))
+    assert g.scale == 7.0 and g.signal == 'ok'
+    assert g.stationary_probability == 0.97 and g.judged_stationary()

@@ -225,9 +225,9 @@ def estimator_inputs(estimator) -> dict:
     Optional parts (field estimate, velocity, stationary probability, signal state) are
     asked for only where the estimator provides them; absent ones stay ``None``.
     """
-    def ask(name):
-        fn = getattr(estimator, name, None)
-        return fn() if callable(fn) else None
+    def ask(name):   # a method (the estimator interface) or a plain attribute / property
+        value = getattr(estimator, name, None)
+        return value() if callable(value) else value
 
     out = {'position': estimator.position_xy(),
            'trace_p': estimator.trace_position_covariance(),
