@@ -263,11 +263,15 @@ def test_estimator_inputs_of_a_position_only_estimator_leave_the_rest_absent():
 
 @pytest.mark.parametrize('case', ['stationary', 'straight'])
 def test_scale_free_file_reaches_the_source_with_either_prior(case):
-    """One set of scale-free options, P0 = 30 and 400 m^2, joint + d_optimal: arrives."""
+    """
+    One set of scale-free options, P0 = 30 and 400 m^2, joint + d_optimal: arrives.
+
+    (The EKF's covariance collapses within seconds, so the adaptive zigzag would narrow at
+    once and starve it of lateral excitation: measured, README; not used with the EKF.)
+    """
     p = load(f'config/paper_{case}.yaml')
     p.update({'guidance.lambda_mode': 'scaled', 'guidance.lambda_c': 1.0,
-              'guidance.info_direction': 'd_optimal', 'guidance.initial_loop': 'arc',
-              'guidance.zigzag_width': 'adaptive'})
+              'guidance.info_direction': 'd_optimal', 'guidance.initial_loop': 'arc'})
     for p0 in (30.0, 400.0):
         p['estimator.initial_variance'] = p0
         out = closed_loop.run(scenario_from(p), seed=3, duration=300.0)
