@@ -13,7 +13,7 @@ from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.guidance import (believed_field, CONVERGED, estimator_inputs,
                                        GuidanceConfig, judged_stationary,
-                                       LoopSwitchingGuidance, SEEKING)
+                                       LoopSwitchingGuidance, measurement_range, SEEKING)
 from srcseek_ros.core.params import load
 from srcseek_ros.core.scenario import scenario_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
@@ -313,3 +313,12 @@ def test_estimator_inputs_pass_the_whole_estimate_to_guidance():
     assert g.covariance == pytest.approx(np.diag([1.0, 2.0]))
     assert g.scale == 7.0 and g.signal == 'ok'
     assert g.stationary_probability == 0.97 and g.judged_stationary()
+
+
+def test_measurement_range_follows_the_field_estimate():
+    """A field twice the prior is not refused for being strong; without one: the model's."""
+    assert measurement_range(FIELD, None, 20.0) == pytest.approx((-2.0, 14.0))
+    lo, hi = measurement_range(FIELD, StubFieldEstimate(24.0, 14.0, 1.0, 2.0, 0.0, 0.5), 20.0)
+    assert (lo, hi) == pytest.approx((-2.5, 1.0 + 1.5 + 24.0 + 6.0 + 2.0))
+    assert measurement_range(FIELD, StubFieldEstimate(24.0, 14.0), 0.0) == (-math.inf,
+                                                                            math.inf)
