@@ -84,7 +84,7 @@ def test_constant_velocity_model_follows_moving_source(kind):
             ekf.predict(dt)
         ekf.update(FIELD.sample(x, source.position(t), rng), x)
     assert np.linalg.norm(ekf.position - source.position(2999 * dt)) < 1.0
-    np.testing.assert_allclose(ekf.velocity, [0.1, 0.0], atol=0.03)
+    np.testing.assert_allclose(ekf.velocity(), [0.1, 0.0], atol=0.03)
 
 
 @FILTERS
@@ -204,5 +204,5 @@ def test_ukf_state_is_flat_and_accessors_agree():
             ekf.predict(0.1)
             ekf.update(1.0, (3.0, 4.0))
             assert ekf.position_xy() == tuple(ekf.position)
-            shapes.add((ekf.position.shape, ekf.velocity.shape, ekf.covariance.shape))
+            shapes.add((ekf.position.shape, ekf.velocity().shape, ekf.covariance.shape))
         assert len(shapes) == 1

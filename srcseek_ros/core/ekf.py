@@ -16,6 +16,15 @@ Two process models, selected by ``model``:
   ``Q = q dt I`` with ``q`` in m^2/s.
 - ``constant_velocity``: state ``[sx, sy, vx, vy]``, white-noise acceleration of
   spectral density ``q`` (m^2/s^3); follows a moving source without lag.
+- ``bank`` (:mod:`srcseek_ros.core.bank`): stationary, random-walk and constant-velocity
+  filters side by side, weighted by their likelihoods.
+
+Field parameters (:mod:`srcseek_ros.core.field_model`).  Each of ``log A``, ``log sigma``
+and the background ``b`` that ``field_model`` marks ``estimated`` is appended to the
+state (in that order), with a random-walk process noise of its own; the EKF's Jacobian is
+analytic over the whole augmented state, the UKF's sigma points span it (kappa = 0 for an
+augmented state, 3 - n would make the centre weight negative).  With every parameter
+``known`` (the default) the state and every computation are exactly the paper's.
 
 filterpy's EKF update is the Joseph form; the covariance is re-symmetrised after every
 step.
@@ -33,8 +42,11 @@ import numpy as np
 import scipy.linalg
 
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate, \
+    FieldModelConfig, known_estimate, PARAMETERS
+from srcseek_ros.core.signal_monitor import Observability, SignalMonitor
 
-MODELS = ('random_walk', 'constant_velocity')
+MODELS = ('random_walk', 'constant_velocity', 'bank')
 FILTERS = ('extended', 'unscented', 'particle')
 # Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
 # prior), kappa = 3 - n (fourth moments of a Gaussian matched along each axis).
@@ -57,6 +69,11 @@ class EstimatorConfig:
     ukf_alpha: float = 1.0
     pf_particles: int = 2000
     pf_seed: int = 0
+    field_model: FieldModelConfig = FieldModelConfig()
+    bank_stationary_noise: float = 1e-5
+    bank_cv_noise: float = 1e-4
+    bank_switch_rate: float = 0.01
+    bank_floor: float = 0.01
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -81,10 +98,15 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'estimator {name} must be finite and > 0, got {value}')
-        for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma'):
+        for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma',
+                     'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')
+        if not (math.isfinite(self.bank_floor) and 0.0 <= self.bank_floor < 1.0 / 3.0):
+            raise ValueError(f'estimator bank_floor must be in [0, 1/3), got {self.bank_floor}')
+        if not isinstance(self.field_model, FieldModelConfig):
+            raise ValueError('estimator field_model must be a FieldModelConfig')
 
 
 @dataclass(frozen=True)
@@ -96,6 +118,7 @@ class UpdateResult:
     nis: float
     clipped: bool = False
     uninformative: bool = False
+    variance: float = math.nan  # innovation variance S (field units^2)
 
 
 class _SmallMatrixLinalg:
@@ -133,10 +156,10 @@ def _identity(x, _dt):
 
 class SourceFilterBase:
     """
-    What every source filter shares: input checks and the two measurement screens.
+    What every source filter shares: input checks, screens, field parameters, signal.
 
-    A subclass predicts the measurement (field value without the bias, and the innovation
-    variance ``S``) and hands them to :meth:`_screen` before it fuses anything.
+    A subclass predicts the measurement (field value without background and bias, and the
+    innovation variance ``S``) and hands them to :meth:`_screen` before it fuses anything.
     """
 
     def __init__(self, field: GaussianField, config: EstimatorConfig):
@@ -146,11 +169,26 @@ class SourceFilterBase:
         self._sigma2 = field.sigma ** 2
         self._bias = field.noise_bias
         self._noise_std = math.sqrt(field.noise_variance)
+        self._motion_n = 2 if config.model == 'random_walk' else 4
+        names, means, sds, qs = config.field_model.state_prior()
+        self._pidx = {name: self._motion_n + i for i, name in enumerate(names)}
+        self._p_mean = np.array(means, dtype=float)
+        self._p_sd = np.array(sds, dtype=float)
+        self._p_q = np.array(qs, dtype=float)
+        self._augmented = bool(names)
+        self._ia = self._pidx.get('amplitude')
+        self._is = self._pidx.get('sigma')
+        self._ib = self._pidx.get('background')
+        self._monitor = SignalMonitor(self._noise_std)
+        self.parameter_resets = dict.fromkeys(PARAMETERS, 0)
 
     def _reset_counters(self) -> None:
         self.updates = 0
         self.rejected = 0
         self.skipped_weak = 0
+        self._monitor.reset()
+        for name in self.parameter_resets:
+            self.parameter_resets[name] = 0
 
     @staticmethod
     def _inputs(z: float, agent_xy, variance: Optional[float]) -> tuple:
@@ -165,48 +203,105 @@ class SourceFilterBase:
             raise ValueError(f'measurement variance must be finite and > 0, got {variance}')
         return ax, ay
 
-    def _screen(self, z: float, value: float, s: float) -> tuple:
+    def _screen(self, z: float, value: float, s: float, background: float = 0.0) -> tuple:
         """
         Return ``(innovation, nis, refusal)``: refusal is an UpdateResult or None.
 
-        ``value`` is the predicted field value (no bias), ``s`` the innovation variance.
+        ``value`` is the predicted field value above the background (no bias),
+        ``background`` the predicted background, ``s`` the innovation variance.
         """
-        innovation = z - (value + self._bias)
+        self._monitor.observe(z - self._bias - background)
+        innovation = z - (value + background + self._bias)
         nis = innovation * innovation / s
         weak = self.config.weak_signal_sigma
         if weak > 0.0:
             floor = weak * self._noise_std
-            if value < floor and z - self._bias < floor:
+            if value < floor and z - self._bias - background < floor:
                 # Neither the measurement nor the prediction rises above the noise: the
                 # sample carries no usable information, and fusing it only lets the
                 # filter drift away (the weak-field runaway).
                 self.skipped_weak += 1
-                return innovation, nis, UpdateResult(False, innovation, nis, uninformative=True)
+                return innovation, nis, UpdateResult(False, innovation, nis, uninformative=True,
+                                                     variance=s)
         gate = self.config.gate_sigma
         if gate > 0.0 and nis > gate * gate:
             self.rejected += 1
-            return innovation, nis, UpdateResult(False, innovation, nis)
+            return innovation, nis, UpdateResult(False, innovation, nis, variance=s)
         return innovation, nis, None
+
+    def _field_rows(self, ax: float, ay: float, x: np.ndarray) -> tuple:
+        """Field above background and background for each row of augmented states ``x``."""
+        d2 = (ax - x[:, 0]) ** 2 + (ay - x[:, 1]) ** 2
+        a = self.field.amplitude if self._ia is None else np.exp(x[:, self._ia])
+        s2 = self._sigma2 if self._is is None else np.exp(2.0 * x[:, self._is])
+        g = a * np.exp(-d2 / (2.0 * s2))
+        b = 0.0 if self._ib is None else x[:, self._ib]
+        return g, b
+
+    def _implausible_parameters(self, mean: np.ndarray) -> list:
+        """Names of the estimated parameters whose state value left its plausible range."""
+        fm = self.config.field_model
+        bad = [name for name, i in self._pidx.items() if not fm.plausible(name, float(mean[i]))]
+        for name in bad:
+            self.parameter_resets[name] += 1
+        return bad
+
+    # -- the core API every estimator offers ------------------------------------------
+    def state_mean(self) -> np.ndarray:
+        """Return the full state mean (position, velocity if any, field parameters if any)."""
+        raise NotImplementedError
+
+    def velocity(self) -> np.ndarray:
+        """Estimate of the source velocity, m/s; zero for the random-walk model."""
+        if self._motion_n == 2:
+            return np.zeros(2)
+        return self.state_mean()[2:4].copy()
+
+    def velocity_covariance(self) -> np.ndarray:
+        """2x2 covariance of the velocity estimate ((m/s)^2); zero without a velocity state."""
+        if self._motion_n == 2:
+            return np.zeros((2, 2))
+        return self.covariance[2:4, 2:4].copy()
+
+    def field_estimate(self) -> FieldEstimate:
+        """Return the current field parameters and their sds (0 for a known parameter)."""
+        if not self._augmented:
+            return known_estimate(self.field)
+        return estimate_from_state(self.field, self._pidx, self.state_mean(), self.covariance)
+
+    def stationary_probability(self) -> Optional[float]:
+        """Probability that the source stands still: None, one motion model has no opinion."""
+        return None
+
+    def signal_state(self) -> str:
+        """``none``, ``weak`` or ``ok``: recent readings above the noise (signal_monitor)."""
+        return self._monitor.state()
+
+    def observability(self) -> Observability:
+        """Return the signal state with the counts behind it."""
+        return self._monitor.observability()
 
 
 class SourceEstimator(SourceFilterBase):
     """Kalman filter of the source position from scalar field samples at known positions."""
 
     def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig()):
-        if config.filter_type not in ('extended', 'unscented'):
-            raise ValueError(f'SourceEstimator is a Kalman filter, not {config.filter_type!r}; '
-                             'build estimators with srcseek_ros.core.estimators.make_estimator')
+        if config.filter_type not in ('extended', 'unscented') or config.model == 'bank':
+            raise ValueError(f'SourceEstimator is one Kalman filter, not {config.filter_type!r}'
+                             f' / {config.model!r}; build estimators with '
+                             'srcseek_ros.core.estimators.make_estimator')
         super().__init__(field, config)
-        n = 2 if config.model == 'random_walk' else 4
+        n = self._motion_n + len(self._pidx)
         self._n = n
         self._unscented = config.filter_type == 'unscented'
         self._agent = (0.0, 0.0)  # where the measurement being fused was taken (UKF's h)
         if self._unscented:
+            kappa = 0.0 if self._augmented else 3.0 - n
             points = MerweScaledSigmaPoints(n, alpha=config.ukf_alpha, beta=UKF_BETA,
-                                            kappa=3.0 - n)
+                                            kappa=kappa)
+            fx = _identity if self._motion_n == 2 else self._cv_fx
             self._kf = UnscentedKalmanFilter(dim_x=n, dim_z=1, dt=0.1, hx=self._ukf_hx,
-                                             fx=_identity if n == 2 else self._cv_fx,
-                                             points=points)
+                                             fx=fx, points=points)
         else:
             self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
         self._kf.R = np.array([[field.noise_variance]])
@@ -219,8 +314,11 @@ class SourceEstimator(SourceFilterBase):
         x = np.zeros(self._n) if self._unscented else np.zeros((self._n, 1))
         x[0], x[1] = c.initial_estimate
         p = np.eye(self._n) * c.initial_variance
-        if self._n == 4:
+        if self._motion_n == 4:
             p[2, 2] = p[3, 3] = c.initial_velocity_variance
+        for k, i in enumerate(self._pidx.values()):
+            x[i] = self._p_mean[k]
+            p[i, i] = self._p_sd[k] ** 2
         self._kf.x = x
         self._kf.P = p
         self._reset_counters()
@@ -238,12 +336,9 @@ class SourceEstimator(SourceFilterBase):
             return (float(x[0]), float(x[1]))
         return (float(x[0, 0]), float(x[1, 0]))
 
-    @property
-    def velocity(self) -> np.ndarray:
-        """Estimate of the source velocity, m/s; zero for the random-walk model."""
-        if self._n == 2:
-            return np.zeros(2)
-        return self._kf.x[2:].reshape(-1).copy()
+    def state_mean(self) -> np.ndarray:
+        """Return the full state mean."""
+        return self._kf.x.reshape(-1).copy()
 
     @property
     def position_covariance(self) -> np.ndarray:
@@ -265,18 +360,27 @@ class SourceEstimator(SourceFilterBase):
         if self._cache_dt is not None and abs(dt - self._cache_dt) < 1e-12:
             return
         q = self.config.process_noise
-        if self._n == 2:
-            self._kf.F = np.eye(2)
-            self._kf.Q = np.eye(2) * (q * dt)
+        if self._motion_n == 2:
+            f = np.eye(2)
+            qm = np.eye(2) * (q * dt)
         else:
             f = np.eye(4)
             f[0, 2] = f[1, 3] = dt
-            self._kf.F = f
             q11 = q * dt ** 3 / 3.0
             q12 = q * dt ** 2 / 2.0
             q22 = q * dt
-            self._kf.Q = np.array([[q11, 0, q12, 0], [0, q11, 0, q12],
-                                   [q12, 0, q22, 0], [0, q12, 0, q22]])
+            qm = np.array([[q11, 0, q12, 0], [0, q11, 0, q12],
+                           [q12, 0, q22, 0], [0, q12, 0, q22]])
+        if self._augmented:
+            m = self._motion_n
+            full_f = np.eye(self._n)
+            full_f[:m, :m] = f
+            full_q = np.zeros((self._n, self._n))
+            full_q[:m, :m] = qm
+            full_q[m:, m:] = np.diag(self._p_q * dt)
+            f, qm = full_f, full_q
+        self._kf.F = f
+        self._kf.Q = qm
         self._cache_dt = dt
 
     def predict(self, dt: float) -> None:
@@ -286,7 +390,7 @@ class SourceEstimator(SourceFilterBase):
         if dt == 0.0:
             return
         self._set_dt(dt)
-        if self._n == 2:
+        if self._motion_n == 2:
             # F = I: filterpy's predict would compute I x and I P I^T + Q at ten times
             # the cost of the one addition it amounts to (the unscented transform of the
             # identity is exact, so the same holds for the UKF).
@@ -300,20 +404,56 @@ class SourceEstimator(SourceFilterBase):
 
     def _ukf_hx(self, x) -> np.ndarray:
         """Return the expected measurement of source state ``x`` at the agent position."""
+        if self._augmented:
+            g, b = self._field_rows(self._agent[0], self._agent[1], np.asarray(x)[None, :])
+            return np.array([float(g[0]) + (0.0 if self._ib is None else float(b[0]))
+                             + self._bias])
         return np.array([self.field.value(self._agent, (x[0], x[1])) + self._bias])
 
     def _cv_fx(self, x, dt: float) -> np.ndarray:
-        """Constant-velocity motion of the source state over ``dt``."""
+        """Constant-velocity motion of the source state over ``dt`` (parameters unchanged)."""
+        if self._augmented:
+            out = np.array(x, dtype=float)
+            out[0] += dt * x[2]
+            out[1] += dt * x[3]
+            return out
         return np.array([x[0] + dt * x[2], x[1] + dt * x[3], x[2], x[3]])
 
     def _predicted_unscented(self, ax: float, ay: float, r: float) -> tuple:
-        """Sigma points of the prior; return (predicted field value, innovation variance)."""
+        """Sigma points of the prior; return (field value, background, innovation variance)."""
         kf = self._kf
         kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
+        if self._augmented:
+            g, b = self._field_rows(ax, ay, kf.sigmas_f)
+            zs = (g + b)[:, None]
+            mean, cov = unscented_transform(zs, kf.Wm, kf.Wc, np.array([[r]]))
+            background = 0.0 if self._ib is None else float(kf.Wm @ b)
+            return float(mean[0]) - background, background, float(cov[0, 0])
         d2 = (ax - kf.sigmas_f[:, 0]) ** 2 + (ay - kf.sigmas_f[:, 1]) ** 2
         zs = (self.field.amplitude * np.exp(-d2 / (2.0 * self._sigma2)))[:, None]
         mean, cov = unscented_transform(zs, kf.Wm, kf.Wc, np.array([[r]]))
-        return float(mean[0]), float(cov[0, 0])
+        return float(mean[0]), 0.0, float(cov[0, 0])
+
+    def _augmented_jacobian(self, ax: float, ay: float) -> tuple:
+        """EKF: (field value, background, H) over the augmented state at the estimate."""
+        x = self._kf.x[:, 0]
+        g, b = self._field_rows(ax, ay, x[None, :])
+        g = float(g[0])
+        s2 = self._sigma2 if self._is is None else math.exp(2.0 * x[self._is])
+        h = np.zeros((1, self._n))
+        k = g / s2
+        h[0, 0] = k * (ax - x[0])
+        h[0, 1] = k * (ay - x[1])
+        if self._ia is not None:
+            h[0, self._ia] = g                       # d h / d log A
+        if self._is is not None:
+            d2 = (ax - x[0]) ** 2 + (ay - x[1]) ** 2
+            h[0, self._is] = g * d2 / s2             # d h / d log sigma
+        background = 0.0
+        if self._ib is not None:
+            h[0, self._ib] = 1.0
+            background = float(b[0])
+        return g, background, h
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
@@ -325,8 +465,12 @@ class SourceEstimator(SourceFilterBase):
         else:
             r = float(variance)
             r_matrix = np.array([[r]])
+        background = 0.0
         if self._unscented:
-            value, s = self._predicted_unscented(ax, ay, r)
+            value, background, s = self._predicted_unscented(ax, ay, r)
+        elif self._augmented:
+            value, background, h = self._augmented_jacobian(ax, ay)
+            s = float((h @ kf.P @ h.T)[0, 0]) + r
         else:
             # H and h(x, s_hat) are computed once (from one field evaluation) and handed
             # to filterpy's update, which would otherwise evaluate them again.
@@ -339,7 +483,7 @@ class SourceEstimator(SourceFilterBase):
             h1 = k * (ay - sy)
             # H is zero outside the position block, so S needs only P[:2, :2].
             s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + r
-        innovation, nis, refused = self._screen(z, value, s)
+        innovation, nis, refused = self._screen(z, value, s, background)
         if refused is not None:
             return refused
         prior = kf.x
@@ -347,22 +491,47 @@ class SourceEstimator(SourceFilterBase):
             self._agent = (ax, ay)
             kf.update(np.array([z]), R=r_matrix)
         else:
-            h = np.zeros((1, self._n))
-            h[0, 0] = h0
-            h[0, 1] = h1
+            if not self._augmented:
+                h = np.zeros((1, self._n))
+                h[0, 0] = h0
+                h[0, 1] = h1
             kf.update(np.array([[z]]), _constant, _constant, R=r_matrix, args=(h,),
-                      hx_args=(np.array([[value + self._bias]]),))
+                      hx_args=(np.array([[value + background + self._bias]]),))
         clipped = False
         step = self.config.max_step_m
         if step > 0.0:
             delta = (kf.x - prior).reshape(-1)
             norm = math.hypot(delta[0], delta[1])
             if norm > step:
-                kf.x = prior + delta * (step / norm)
+                if self._augmented:
+                    # only the source state is clipped; the field parameters keep their step
+                    scale = np.ones(self._n)
+                    scale[:self._motion_n] = step / norm
+                    kf.x = prior + (delta * scale).reshape(prior.shape)
+                else:
+                    kf.x = prior + delta * (step / norm)
                 clipped = True
         self._symmetrize()
+        if self._augmented:
+            self._reset_implausible()
         self.updates += 1
-        return UpdateResult(True, innovation, nis, clipped)
+        return UpdateResult(True, innovation, nis, clipped, variance=s)
+
+    def _reset_implausible(self) -> None:
+        """Return a field parameter that left its plausible range to its prior."""
+        kf = self._kf
+        bad = self._implausible_parameters(kf.x.reshape(-1))
+        for name in bad:
+            i = self._pidx[name]
+            k = i - self._motion_n
+            x = kf.x.copy()
+            x[i] = self._p_mean[k]
+            kf.x = x
+            p = kf.P.copy()
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = self._p_sd[k] ** 2
+            kf.P = p
 
     def _symmetrize(self) -> None:
         p = self._kf.P

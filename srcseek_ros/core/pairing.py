@@ -18,11 +18,11 @@ No rclpy here: the ``estimator`` node and ``reestimate`` (offline, on a bag) use
 
 from collections import deque
 from dataclasses import dataclass
-import math
 from typing import Any, Deque, List, Optional, Tuple
 
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.field_model import FieldEstimate, measurement_range
 from srcseek_ros.core.params import ParamSpec
 from srcseek_ros.core.unicycle import Pose2D
 
@@ -156,16 +156,15 @@ class Pairing:
         return out
 
 
-def plausible_range(field: GaussianField, n_sigma: float) -> Tuple[float, float]:
+def plausible_range(field: GaussianField, n_sigma: float,
+                    estimate: Optional[FieldEstimate] = None) -> Tuple[float, float]:
     """
     Measurement values the field model can produce, widened by ``n_sigma`` noise std.
 
-    ``z = h + mu_v + v`` with ``0 <= h <= A``: a value outside
-    ``[mu_v - n sigma_v, A + mu_v + n sigma_v]`` is a sensor fault, not a reading.
-    ``n_sigma`` 0 means no bound.
+    ``z = b + h + mu_v + v`` with ``0 <= h <= A``: a value outside
+    ``[mu_v + b - n sd, A + b + mu_v + n sd]`` is a sensor fault, not a reading.  With a
+    field ``estimate`` (an estimator's ``field_estimate()``) the band follows it, and
+    while the amplitude is estimated there is no upper bound
+    (:func:`srcseek_ros.core.field_model.measurement_range`).  ``n_sigma`` 0 means no bound.
     """
-    if n_sigma <= 0.0:
-        return -math.inf, math.inf
-    sd = math.sqrt(field.noise_variance)
-    return (field.noise_bias - n_sigma * sd,
-            field.amplitude + field.noise_bias + n_sigma * sd)
+    return measurement_range(field, n_sigma, estimate)

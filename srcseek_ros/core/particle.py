@@ -5,7 +5,8 @@ Far from the source one scalar sample constrains only the distance to it, so the
 posterior is a curved ridge; the EKF and UKF squeeze it into an ellipse and become
 overconfident (docs/BENCHMARKS.md, parts 2 and 5).  Here ``pf_particles`` samples of the
 state carry it as it is.  Predict moves every particle by the process model and draws its
-noise (random walk ``q dt I``; constant velocity, the white-acceleration ``Q``); update
+noise (random walk ``q dt I``; constant velocity, the white-acceleration ``Q``; estimated
+field parameters, their own random walk); update
 weights each particle by the Gaussian likelihood of the measurement; when the effective
 sample size drops below half, the cloud is resampled systematically (the algorithm of
 ``filterpy.monte_carlo.systematic_resample``, vectorised and drawing its offset from the
@@ -43,8 +44,11 @@ class ParticleSourceEstimator(SourceFilterBase):
 
     def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
                  seed: Optional[int] = None):
+        if config.model == 'bank':
+            raise ValueError('ParticleSourceEstimator is one motion model, not a bank; build '
+                             'estimators with srcseek_ros.core.estimators.make_estimator')
         super().__init__(field, config)
-        self._n = 2 if config.model == 'random_walk' else 4
+        self._n = self._motion_n + len(self._pidx)
         self._count = config.pf_particles
         # With a run seed, its own stream (pf_seed, seed): never the measurement noise's.
         self._rng = np.random.default_rng(
@@ -58,10 +62,13 @@ class ParticleSourceEstimator(SourceFilterBase):
         """Draw a fresh cloud from the prior."""
         c = self.config
         sd = np.full(self._n, math.sqrt(c.initial_variance))
-        if self._n == 4:
-            sd[2:] = math.sqrt(c.initial_velocity_variance)
+        if self._motion_n == 4:
+            sd[2:4] = math.sqrt(c.initial_velocity_variance)
         mean = np.zeros(self._n)
         mean[:2] = c.initial_estimate
+        m = self._motion_n
+        sd[m:] = self._p_sd
+        mean[m:] = self._p_mean
         self._x = mean + self._rng.standard_normal((self._count, self._n)) * sd
         self._w = np.full(self._count, 1.0 / self._count)
         self._moments()
@@ -83,12 +90,9 @@ class ParticleSourceEstimator(SourceFilterBase):
         """Return the estimated source position as a plain ``(x, y)`` tuple."""
         return (float(self._mean[0]), float(self._mean[1]))
 
-    @property
-    def velocity(self) -> np.ndarray:
-        """Weighted mean velocity, m/s; zero for the random-walk model."""
-        if self._n == 2:
-            return np.zeros(2)
-        return self._mean[2:].copy()
+    def state_mean(self) -> np.ndarray:
+        """Weighted mean of the whole state."""
+        return self._mean.copy()
 
     @property
     def position_covariance(self) -> np.ndarray:
@@ -115,12 +119,18 @@ class ParticleSourceEstimator(SourceFilterBase):
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f'predict dt must be finite and >= 0, got {dt}')
         q = self.config.process_noise
-        if dt == 0.0 or (q == 0.0 and self._n == 2):
+        if self._augmented and dt > 0.0:
+            m = self._motion_n
+            self._x[:, m:] += self._rng.standard_normal((self._count, self._n - m)) \
+                * np.sqrt(self._p_q * dt)
+        if dt == 0.0 or (q == 0.0 and self._motion_n == 2):
+            if self._augmented and dt > 0.0:
+                self._moments()
             return
-        if self._n == 2:
-            self._x += self._rng.standard_normal((self._count, 2)) * math.sqrt(q * dt)
+        if self._motion_n == 2:
+            self._x[:, :2] += self._rng.standard_normal((self._count, 2)) * math.sqrt(q * dt)
         else:
-            self._x[:, :2] += dt * self._x[:, 2:]
+            self._x[:, :2] += dt * self._x[:, 2:4]
             if q > 0.0:
                 if self._q_dt != dt:
                     q11, q12, q22 = q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt
@@ -138,11 +148,21 @@ class ParticleSourceEstimator(SourceFilterBase):
         """Weight the particles by measurement ``z`` at ``agent_xy``; ``variance`` sets R once."""
         ax, ay = self._inputs(z, agent_xy, variance)
         r = self._r if variance is None else float(variance)
-        d2 = (ax - self._x[:, 0]) ** 2 + (ay - self._x[:, 1]) ** 2
-        h = self.field.amplitude * np.exp(-d2 / (2.0 * self._sigma2))
-        value = float(self._w @ h)
-        spread = float(self._w @ (h - value) ** 2)
-        innovation, nis, refused = self._screen(z, value, spread + r)
+        background = 0.0
+        if self._augmented:
+            g, b = self._field_rows(ax, ay, self._x)
+            h = g + b
+            if self._ib is not None:
+                background = float(self._w @ b)
+            total = float(self._w @ h)
+            value = total - background
+            spread = float(self._w @ (h - total) ** 2)
+        else:
+            d2 = (ax - self._x[:, 0]) ** 2 + (ay - self._x[:, 1]) ** 2
+            h = self.field.amplitude * np.exp(-d2 / (2.0 * self._sigma2))
+            value = float(self._w @ h)
+            spread = float(self._w @ (h - value) ** 2)
+        innovation, nis, refused = self._screen(z, value, spread + r, background)
         if refused is not None:
             return refused
         log_w = np.log(np.maximum(self._w, 1e-300)) - 0.5 * (z - self._bias - h) ** 2 / r
@@ -162,8 +182,22 @@ class ParticleSourceEstimator(SourceFilterBase):
                 self._x[:, :2] -= delta * (1.0 - step / norm)
                 self._moments()
                 clipped = True
+        if self._augmented:
+            self._reset_implausible()
         self.updates += 1
-        return UpdateResult(True, innovation, nis, clipped)
+        return UpdateResult(True, innovation, nis, clipped, variance=spread + r)
+
+    def _reset_implausible(self) -> None:
+        """Redraw a field parameter whose cloud mean left its plausible range from its prior."""
+        bad = self._implausible_parameters(self._mean)
+        if not bad:
+            return
+        for name in bad:
+            i = self._pidx[name]
+            k = i - self._motion_n
+            self._x[:, i] = self._p_mean[k] + self._rng.standard_normal(self._count) \
+                * self._p_sd[k]
+        self._moments()
 
     def _resample(self) -> None:
         self._moments()

@@ -5,6 +5,7 @@ from typing import Any, Dict
 
 from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
 from srcseek_ros.core.guidance import GuidanceConfig
 from srcseek_ros.core.source_motion import SourceMotion
 from srcseek_ros.core.unicycle import Pose2D
@@ -28,6 +29,18 @@ def start_pose_from(p: Dict[str, Any]) -> Pose2D:
     return Pose2D(x, y, yaw)
 
 
+def _prior(p: Dict[str, Any], name: str) -> ParameterPrior:
+    return ParameterPrior(p[f'estimator.{name}.mode'], p[f'estimator.{name}.prior_mean'],
+                          p[f'estimator.{name}.prior_sd'],
+                          p[f'estimator.{name}.process_noise'])
+
+
+def field_model_from(p: Dict[str, Any]) -> FieldModelConfig:
+    """Build the estimator's field model (which parameters are known, which estimated)."""
+    return FieldModelConfig(_prior(p, 'amplitude'), _prior(p, 'sigma'),
+                            _prior(p, 'background'))
+
+
 def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
     """Build the estimator settings."""
     return EstimatorConfig(
@@ -35,7 +48,9 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         p['estimator.initial_variance'], p['estimator.initial_velocity_variance'],
         p['estimator.process_noise'], p['estimator.max_step_m'], p['estimator.gate_sigma'],
         p['estimator.weak_signal_sigma'], p['estimator.filter'], p['estimator.ukf_alpha'],
-        p['estimator.pf_particles'], p['estimator.pf_seed'])
+        p['estimator.pf_particles'], p['estimator.pf_seed'], field_model_from(p),
+        p['estimator.bank_stationary_noise'], p['estimator.bank_cv_noise'],
+        p['estimator.bank_switch_rate'], p['estimator.bank_floor'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
