@@ -241,3 +241,61 @@ def test_estimator_message_variance_and_reset(driver, ros_env, tmp_path):  # noq
         assert estimate_from_msg(h.estimates[first])[0] == pytest.approx(want[first][0],
                                                                          abs=1e-6)
     assert proc.returncode == 0
+
+
+def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  # noqa: F811
+                                                             tmp_path):
+    """Estimated field: estimate/field, estimate/field_sd, estimate/velocity are the core's."""
+    from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
+    from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
+    node, ex = driver
+    h = Harness(node, ex)
+    got = {'field': {}, 'field_sd': {}, 'velocity': {}}
+    for key, topic, kind in (('field', topics.ESTIMATE_FIELD, Vector3Stamped),
+                             ('field_sd', topics.ESTIMATE_FIELD_SD, Vector3Stamped),
+                             ('velocity', topics.ESTIMATE_VELOCITY, TwistWithCovarianceStamped)):
+        node.create_subscription(kind, topic, lambda m, k=key: got[k].__setitem__(
+            ns_from_stamp(m.header.stamp), m), qos.STREAM)
+    params = dict(PARAMS, **{'estimator.amplitude.mode': 'estimated',
+                             'estimator.sigma.mode': 'estimated',
+                             'estimator.background.mode': 'estimated'})
+    truth = GaussianField(amplitude=20.0)  # stronger than the prior mean 12: never refused
+    config = EstimatorConfig(field_model=FieldModelConfig(
+        ParameterPrior('estimated', 12.0, 1.0), ParameterPrior('estimated', 14.0, 0.5),
+        ParameterPrior('estimated', 0.0, 1.0)))
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        assert spin_until(ex, lambda: all(node.count_publishers(t) > 0 for t in (
+            topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD, topics.ESTIMATE_VELOCITY)),
+            20.0, proc)
+        sent = _stream(h, proc, truth, np.random.default_rng(7), 120)
+        assert len(h.estimates) >= 115
+        assert spin_until(ex, lambda: all(set(h.estimates) <= set(v) for v in got.values()),
+                          10.0, proc)
+        ekf = make_estimator(GaussianField(), config)
+        ekf.reset()
+        last, want = None, {}
+        for ns, z, pose in sent:
+            if ns not in h.estimates:
+                continue
+            if last is not None:
+                ekf.predict((ns - last) * 1e-9)
+            ekf.update(z, pose.xy)
+            last = ns
+            want[ns] = (ekf.position, ekf.position_covariance)
+            fe = ekf.field_estimate()
+            f, sd, v = got['field'][ns], got['field_sd'][ns], got['velocity'][ns]
+            assert f.header.frame_id == 'odom' and sd.header.frame_id == 'odom'
+            assert (f.vector.x, f.vector.y, f.vector.z) == pytest.approx(
+                (fe.amplitude, fe.sigma, fe.background), abs=1e-9)
+            assert (sd.vector.x, sd.vector.y, sd.vector.z) == pytest.approx(
+                (fe.amplitude_sd, fe.sigma_sd, fe.background_sd), abs=1e-9)
+            assert (v.twist.twist.linear.x, v.twist.twist.linear.y) == (0.0, 0.0)
+            assert list(v.twist.covariance) == [0.0] * 36
+        _assert_same_estimates(h.estimates, want)
+        assert got['field'][last].vector.x > 15.0  # learning the stronger field
+        assert h.wait_diag({'estimates': len(h.estimates)}, proc), h.diag
+        assert h.diag['signal'] == 'ok' and h.diag.get('out_of_range') is None, h.diag
+        assert float(h.diag['amplitude']) == pytest.approx(got['field'][last].vector.x,
+                                                           rel=1e-4)
+    assert proc.returncode == 0

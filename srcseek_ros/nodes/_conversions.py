@@ -4,7 +4,8 @@ Conversions between core values and standard messages, shared by every node.
 Stamps <-> nanoseconds/seconds, yaw <-> quaternion (there is no tf2 here), Pose2D from
 Odometry/Pose, and builders for every message the graph publishes: Twist, Odometry,
 Clock, Temperature, PointStamped, PoseStamped, Vector3Stamped, the estimate's
-PoseWithCovarianceStamped, RViz markers and diagnostics.  Counted, throttled rejection
+PoseWithCovarianceStamped, its field parameters (Vector3Stamped) and source velocity
+(TwistWithCovarianceStamped), RViz markers and diagnostics.  Counted, throttled rejection
 logging lives here too, because its counters are what the diagnostics report.
 """
 
@@ -15,7 +16,8 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (Point, PointStamped, Pose, PoseStamped,
-                               PoseWithCovarianceStamped, Quaternion, Twist, Vector3Stamped)
+                               PoseWithCovarianceStamped, Quaternion, Twist,
+                               TwistWithCovarianceStamped, Vector3, Vector3Stamped)
 from nav_msgs.msg import Odometry
 import numpy as np
 from rosgraph_msgs.msg import Clock
@@ -201,6 +203,42 @@ def estimate_msg(stamp: Time, xy: Sequence[float], cov: np.ndarray,
     c[0], c[1] = float(cov[0][0]), float(cov[0][1])
     c[6], c[7] = float(cov[1][0]), float(cov[1][1])
     msg.pose.covariance = c
+    return msg
+
+
+def field_msgs(stamp: Time, estimate, frame_id: str) -> Tuple[Vector3Stamped, Vector3Stamped]:
+    """
+    Build ``estimate/field`` and ``estimate/field_sd`` from a core FieldEstimate.
+
+    x = amplitude (field units), y = sigma (m), z = background (field units); the second
+    message holds their standard deviations (0 for a known parameter).
+    """
+    def one(x, y, z):
+        msg = Vector3Stamped()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        msg.vector = Vector3(x=float(x), y=float(y), z=float(z))
+        return msg
+    e = estimate
+    return (one(e.amplitude, e.sigma, e.background),
+            one(e.amplitude_sd, e.sigma_sd, e.background_sd))
+
+
+def velocity_msg(stamp: Time, velocity: Sequence[float], cov: np.ndarray,
+                 frame_id: str) -> TwistWithCovarianceStamped:
+    """
+    Build ``estimate/velocity``: source velocity (m/s) in twist.linear x, y.
+
+    Covariance 6x6 row-major: [0]=Vxx, [1]=Vxy, [6]=Vyx, [7]=Vyy ((m/s)^2), others 0.
+    """
+    msg = TwistWithCovarianceStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.twist.twist.linear = Vector3(x=float(velocity[0]), y=float(velocity[1]), z=0.0)
+    c = [0.0] * 36
+    c[0], c[1] = float(cov[0][0]), float(cov[0][1])
+    c[6], c[7] = float(cov[1][0]), float(cov[1][1])
+    msg.twist.covariance = c
     return msg
 
 

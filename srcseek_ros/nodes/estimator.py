@@ -8,8 +8,19 @@ Odometry goes into a :class:`PoseBuffer`; each ``measurement`` is paired with th
 pose *at the measurement's stamp* (interpolated between the neighbouring odometry
 samples), the filter predicts by the stamp difference to the previous fused measurement
 and then updates, exactly as the batch loop does.  Every accepted update publishes
-``estimate`` (PoseWithCovarianceStamped, stamp = measurement stamp) and, at most every
-``estimator.marker_period``, ``estimate/markers``.
+``estimate`` (PoseWithCovarianceStamped, stamp = measurement stamp), the field
+parameters ``estimate/field`` and their standard deviations ``estimate/field_sd``
+(Vector3Stamped: x = amplitude, y = sigma, z = background; sd 0 for a known parameter),
+the source velocity ``estimate/velocity`` (TwistWithCovarianceStamped; zero for a
+random-walk model) and, at most every ``estimator.marker_period``, ``estimate/markers``.
+
+Field model and signal.  With ``estimator.<amplitude|sigma|background>.mode: estimated``
+the range check follows the current field estimate (no upper bound while the amplitude
+is estimated, :func:`srcseek_ros.core.pairing.plausible_range`).  A parameter estimate
+that leaves its plausible range is reset to its prior by the core, and counted and
+warned here (``reset_amplitude``, ``reset_sigma``, ``reset_background``).  The
+diagnostics carry ``signal`` (none / weak / ok, the core's ``signal_state()``) and, with
+``signal`` none, level WARN and the message "no signal above noise".
 
 Pairing (:class:`srcseek_ros.core.pairing.Pairing`, shared with ``reestimate``).  A
 measurement newer than the newest odometry waits in a small FIFO until odometry passes
@@ -41,7 +52,8 @@ import math
 from typing import Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, \
+    Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -59,8 +71,9 @@ from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
                                        ValidatedParams)
 from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnostic_array,
-                                            estimate_msg, marker, ns_from_sec, ns_from_stamp,
-                                            pose2d_from_odometry, Rejections, stamp_from_ns)
+                                            estimate_msg, field_msgs, marker, ns_from_sec,
+                                            ns_from_stamp, pose2d_from_odometry, Rejections,
+                                            stamp_from_ns, velocity_msg)
 
 NODE_NAME = 'estimator'
 # Every field and estimator parameter of the core schema (new core options arrive by themselves).
@@ -122,6 +135,12 @@ class EstimatorNode(Node):
         self.reset()
         self._est_pub = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE,
                                               qos.STREAM)
+        self._field_pub = self.create_publisher(Vector3Stamped, topics.ESTIMATE_FIELD,
+                                                qos.STREAM)
+        self._field_sd_pub = self.create_publisher(Vector3Stamped, topics.ESTIMATE_FIELD_SD,
+                                                   qos.STREAM)
+        self._velocity_pub = self.create_publisher(TwistWithCovarianceStamped,
+                                                   topics.ESTIMATE_VELOCITY, qos.STREAM)
         self._marker_pub = self.create_publisher(MarkerArray, topics.ESTIMATE_MARKERS,
                                                  qos.LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -149,6 +168,7 @@ class EstimatorNode(Node):
         self._last_marker_ns: Optional[int] = None
         self._counts.update(odom=0, measurements=0, estimates=0, interpolated=0,
                             exact=0, extrapolated=0, weak_signal=0)
+        self._resets_seen = dict(self._ekf.parameter_resets)
         self._reject.counts.clear()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
@@ -212,10 +232,11 @@ class EstimatorNode(Node):
         if not math.isfinite(z):
             self._reject('non_finite', f'measurement at {t:.3f} s rejected: value {z}')
             return
-        lo, hi = pairing.plausible_range(self._field, self._p['estimator.range_sigma'])
+        lo, hi = pairing.plausible_range(self._field, self._p['estimator.range_sigma'],
+                                         self._ekf.field_estimate())
         if not lo <= z <= hi:
             self._reject('out_of_range', f'measurement at {t:.3f} s rejected: value {z:.6g} '
-                         f'outside [{lo:.6g}, {hi:.6g}] of the field model '
+                         f'outside [{lo:.6g}, {hi:.6g}] of the field estimate '
                          '(estimator.range_sigma)')
             return
         use_var = self._p['estimator.use_message_variance']
@@ -274,6 +295,7 @@ class EstimatorNode(Node):
         except ValueError as e:
             self._reject('ekf_error', f'measurement at {m.ns * 1e-9:.3f} s not fused: {e}')
             return
+        self._report_parameter_resets(m.ns)
         if not result.accepted and result.uninformative:
             self._counts['weak_signal'] += 1
             return
@@ -286,10 +308,24 @@ class EstimatorNode(Node):
         position = ekf.position
         cov = ekf.position_covariance
         self._est_pub.publish(estimate_msg(stamp, position, cov, self._frame))
+        field, field_sd = field_msgs(stamp, ekf.field_estimate(), self._frame)
+        self._field_pub.publish(field)
+        self._field_sd_pub.publish(field_sd)
+        self._velocity_pub.publish(velocity_msg(stamp, ekf.velocity(),
+                                                ekf.velocity_covariance(), self._frame))
         period = ns_from_sec(self._p['estimator.marker_period'])
         if self._last_marker_ns is None or m.ns - self._last_marker_ns >= period:
             self._last_marker_ns = m.ns
             self._marker_pub.publish(self._markers(stamp, position, cov))
+
+    def _report_parameter_resets(self, ns: int) -> None:
+        """Warn and count each field parameter the core reset to its prior."""
+        now = dict(self._ekf.parameter_resets)
+        for name, count in now.items():
+            for _ in range(count - self._resets_seen.get(name, 0)):
+                self._reject(f'reset_{name}', f'{name} estimate left its plausible range at '
+                             f'{ns * 1e-9:.3f} s: reset to its prior')
+        self._resets_seen = now
 
     def _update(self, z: float, xy, variance: Optional[float]):
         """Core update, with this measurement's variance as R when one is given."""
@@ -307,7 +343,7 @@ class EstimatorNode(Node):
                    (0.05, 0.0, 0.0), points=covariance_ellipse(
                        position, cov, self._p['estimator.marker_sigma'])),
         ]
-        velocity = self._ekf.velocity
+        velocity = self._ekf.velocity()
         if self._ekf.config.model != 'random_walk':
             tip = position + velocity * 10.0
             out.append(marker(stamp, frame, 'estimate', 2, Marker.ARROW,
@@ -326,14 +362,26 @@ class EstimatorNode(Node):
                 period, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _publish_diagnostics(self) -> None:
+        ekf = self._ekf
+        signal = ekf.signal_state()
         level, message = DiagnosticStatus.OK, 'estimating'
         if self._counts['estimates'] == 0:
             level, message = DiagnosticStatus.WARN, 'no estimate yet'
-        x, y = self._ekf.position
+        elif signal == 'none':
+            # Readings are noise: nothing about the source is observable (guidance acts on
+            # the core's signal_state(); this says so to the operator).
+            level, message = DiagnosticStatus.WARN, 'no signal above noise'
+        x, y = ekf.position
+        fe = ekf.field_estimate()
         values = {**self._counts, **self._reject.counts, 'pending': len(self._pairing),
                   'pose_buffer': len(self._poses), 'x': f'{x:.4f}', 'y': f'{y:.4f}',
-                  'trace_p': f'{self._ekf.trace_position_covariance():.6g}',
-                  'filter': self._ekf.config.filter_type}
+                  'trace_p': f'{ekf.trace_position_covariance():.6g}',
+                  'filter': ekf.config.filter_type, 'model': ekf.config.model,
+                  'signal': signal, 'amplitude': f'{fe.amplitude:.6g}',
+                  'sigma': f'{fe.sigma:.6g}', 'background': f'{fe.background:.6g}'}
+        p_stationary = ekf.stationary_probability()
+        if p_stationary is not None:
+            values['stationary_probability'] = f'{p_stationary:.4f}'
         if self._ekf.config.filter_type == 'particle':
             # A cloud that keeps collapsing (resampled on most updates, effective size far
             # below the count) needs more particles or more process noise.

@@ -1,0 +1,204 @@
+"""Estimated field parameters, the motion-model bank, the signal monitor and bad priors."""
+
+from dataclasses import replace
+import math
+import subprocess
+import sys
+
+import field_loop
+import numpy as np
+import pytest
+
+from srcseek_ros.core import closed_loop, params as core_params
+from srcseek_ros.core.bank import MotionModelBank
+from srcseek_ros.core.ekf import EstimatorConfig
+from srcseek_ros.core.estimators import make_estimator
+from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.field_model import FieldModelConfig, measurement_range, ParameterPrior
+from srcseek_ros.core.pairing import plausible_range
+from srcseek_ros.core.scenario import scenario_from
+
+FIELD = GaussianField()
+STATIONARY = 'config/paper_stationary.yaml'
+UNKNOWN = 'config/unknown_field.yaml'
+ESTIMATED = FieldModelConfig(ParameterPrior('estimated', 12.0, 1.0),
+                             ParameterPrior('estimated', 14.0, 0.5),
+                             ParameterPrior('estimated', 0.0, 1.0))
+
+
+def _scenario(path, **overrides):
+    values = core_params.read_params_file(path)
+    values.update(overrides)
+    return scenario_from(core_params.resolve(values, strict=False))
+
+
+# The paper_stationary run of seed 0 before the field model existed (batch --seeds 5 of
+# commit 67c98a4, identical for all seeds and filters): the defaults must not move a bit.
+BEFORE = {'extended': [22.937030936064467, 22.71403363783802],
+          'unscented': [23.201350422510142, 23.06790623606021],
+          'particle': [22.815571127738124, 23.03937910651346]}
+
+
+@pytest.mark.parametrize('kind', sorted(BEFORE))
+def test_known_field_reproduces_the_numbers_from_before(kind):
+    sc = _scenario(STATIONARY, **{'estimator.filter': kind})
+    assert not sc.estimator.field_model.any_estimated
+    assert closed_loop.run(sc, seed=0)['final_estimate'] == BEFORE[kind]
+
+
+@pytest.mark.parametrize('kind', ['extended', 'unscented'])
+def test_each_estimated_parameter_converges_in_a_closed_loop(kind):
+    """Truth: amplitude x2, sigma x0.8 and a background of 1.5; the model starts at the prior."""
+    sc = _scenario(UNKNOWN, **{'estimator.filter': kind, 'estimator.model': 'random_walk'})
+    truth = replace(sc.field, amplitude=24.0, sigma=11.2)
+    out = field_loop.run(sc, truth, background=1.5, seed=1, duration=300.0)
+    fe = out['field']
+    assert out['final_distance_m'] < 3.0
+    assert out['terminal_error_m'] < 1.0
+    assert fe.amplitude == pytest.approx(24.0, rel=0.15)
+    if kind == 'unscented':
+        # The UKF gets the peak (A + b) right but trades sigma against b in this loop (the
+        # loops stay near the source, where b and A/sigma^2 are what the data fix).
+        assert fe.amplitude + fe.background == pytest.approx(25.5, rel=0.03)
+        return
+    assert fe.sigma == pytest.approx(11.2, rel=0.1)
+    assert fe.background == pytest.approx(1.5, abs=0.3)
+    assert 0.0 < fe.amplitude_sd < 5.0 and 0.0 < fe.sigma_sd < 2.0 and 0.0 < fe.background_sd
+    # the sds shrank from the prior's
+    assert fe.log_amplitude_sd < 1.0 and fe.log_sigma_sd < 0.5 and fe.background_sd < 1.0
+
+
+def test_particle_filter_estimates_the_field_parameters():
+    """
+    The particle filter on a path through the field: position and peak converge.
+
+    Only the peak (A + b) is checked: with fixed parameters the cloud impoverishes in the
+    parameter dimensions (a known limit of particle filters on static parameters; the
+    roughening keeps it from collapsing, not from settling on a trade of sigma against b).
+    """
+    cfg = EstimatorConfig(field_model=ESTIMATED, filter_type='particle', pf_particles=3000,
+                          initial_estimate=(20.0, 20.0), initial_variance=10.0)
+    est = make_estimator(FIELD, cfg, seed=3)
+    truth, b, src = GaussianField(amplitude=20.0, sigma=12.0), 1.0, (23.0, 23.0)
+    rng = np.random.default_rng(3)
+    for k in range(900):
+        a, r = 0.05 * k, 4.0 + 26.0 * (k % 300) / 300.0
+        xy = (src[0] + r * math.cos(a), src[1] + r * math.sin(a))
+        est.predict(0.1)
+        est.update(truth.sample(xy, src, rng) + b, xy)
+    fe = est.field_estimate()
+    assert math.dist(est.position_xy(), src) < 1.0
+    assert fe.amplitude + fe.background == pytest.approx(21.0, rel=0.1)
+    assert fe.amplitude == pytest.approx(20.0, rel=0.15)
+    assert 0.0 < fe.sigma_sd and 0.0 < fe.background_sd and 0.0 < fe.amplitude_sd
+
+
+def test_known_estimators_report_the_configured_field_and_no_opinions():
+    for kind in ('extended', 'unscented', 'particle'):
+        est = make_estimator(FIELD, EstimatorConfig(filter_type=kind, pf_particles=100))
+        fe = est.field_estimate()
+        assert (fe.amplitude, fe.sigma, fe.background) == (12.0, 14.0, 0.0)
+        assert (fe.amplitude_sd, fe.sigma_sd, fe.background_sd) == (0.0, 0.0, 0.0)
+        assert est.stationary_probability() is None
+        assert est.velocity().shape == (2,) and est.velocity_covariance().shape == (2, 2)
+        assert est.signal_state() == 'none'  # nothing seen yet
+
+
+@pytest.mark.parametrize('motion, winner', [('stationary', 'stationary'),
+                                            ('straight', 'constant_velocity')])
+def test_bank_judges_whether_the_source_moves(motion, winner):
+    over = {'estimator.model': 'bank', 'guidance.stop_rule': 'never',
+            'source.motion': motion, 'source.speed': 0.1 if motion == 'straight' else 0.0}
+    sc = _scenario(UNKNOWN, **over)
+    out = field_loop.run(sc, sc.field, seed=0, duration=400.0)
+    bank = out['estimator']
+    assert isinstance(bank, MotionModelBank)
+    probs = bank.model_probabilities()
+    assert max(probs, key=probs.get) == winner, probs
+    assert bank.stationary_probability() == probs['stationary']
+    v = bank.velocity()
+    if winner == 'constant_velocity':
+        assert v == pytest.approx([0.1, 0.0], abs=0.04)
+        assert probs['constant_velocity'] > 0.8
+    else:
+        assert probs['stationary'] > 0.5
+        assert np.hypot(*v) < 0.03
+    assert out['terminal_error_m'] < 1.0
+    assert np.all(np.linalg.eigvalsh(bank.velocity_covariance()) >= 0.0)
+
+
+def test_range_follows_the_field_estimate():
+    field = GaussianField(noise_bias=0.5)
+    assert plausible_range(field, 20.0) == pytest.approx((0.5 - 2.0, 12.0 + 0.5 + 2.0))
+    est = make_estimator(field, EstimatorConfig(field_model=ESTIMATED))
+    lo, hi = plausible_range(field, 20.0, est.field_estimate())
+    assert hi == math.inf  # a field stronger than the prior is never refused for strength
+    assert lo == pytest.approx(0.5 - 20.0 * math.sqrt(0.01 + 1.0))
+    known_b = replace(ESTIMATED, amplitude=ParameterPrior())
+    est = make_estimator(field, EstimatorConfig(field_model=known_b))
+    lo, hi = measurement_range(field, 20.0, est.field_estimate())
+    assert hi == pytest.approx(12.0 + 0.5 + 20.0 * math.sqrt(1.01))
+
+
+def test_parameter_leaving_its_range_is_reset_to_the_prior():
+    for kind in ('extended', 'unscented', 'particle'):
+        est = make_estimator(FIELD, EstimatorConfig(field_model=ESTIMATED, filter_type=kind,
+                                                    initial_estimate=(0.0, 0.0),
+                                                    initial_variance=1.0, pf_particles=500))
+        est.update(1e9, (0.0, 0.0))  # a sensor fault no gate stops
+        fe = est.field_estimate()
+        if kind != 'particle':  # the particles cannot leave the prior's support at once
+            assert est.parameter_resets['amplitude'] >= 1, kind
+        assert math.isfinite(fe.amplitude) and 12e-3 <= fe.amplitude <= 12e3, (kind, fe)
+        assert math.isfinite(fe.background) and abs(fe.background) <= 1e3, (kind, fe)
+
+
+def test_no_signal_is_reported_and_the_estimate_stays_put():
+    """Far out (pure noise) the signal is none and weak-signal skipping holds the estimate."""
+    sc = _scenario(UNKNOWN)
+    for kind in ('extended', 'unscented'):
+        est = make_estimator(sc.field, replace(sc.estimator, filter_type=kind))
+        start = est.position_xy()
+        rng = np.random.default_rng(4)
+        for k in range(300):
+            xy = (-200.0 + 3.0 * math.cos(0.1 * k), -200.0 + 3.0 * math.sin(0.1 * k))
+            est.predict(0.1)
+            est.update(0.1 * float(rng.standard_normal()), xy)
+        assert est.signal_state() == 'none'
+        obs = est.observability()
+        assert obs.samples == 50 and obs.above_noise <= 2
+        assert math.dist(est.position_xy(), start) < 0.5
+        # next to the source the signal is back
+        for k in range(60):
+            xy = (23.0 + 5.0 * math.cos(0.1 * k), 23.0 + 5.0 * math.sin(0.1 * k))
+            est.predict(0.1)
+            est.update(FIELD.sample(xy, (23.0, 23.0), rng), xy)
+        assert est.signal_state() == 'ok'
+
+
+@pytest.mark.parametrize('prior, match', [
+    ({'amplitude': ParameterPrior('estimated', 0.0, 1.0)}, 'estimator.amplitude.prior_mean'),
+    ({'sigma': ParameterPrior('estimated', -3.0, 1.0)}, 'estimator.sigma.prior_mean'),
+    ({'sigma': ParameterPrior('estimated', 14.0, 0.0)}, 'estimator.sigma.prior_sd'),
+    ({'background': ParameterPrior('estimated', math.nan, 1.0)},
+     'estimator.background.prior_mean'),
+    ({'amplitude': ParameterPrior('estimated', 12.0, math.inf)},
+     'estimator.amplitude.prior_sd'),
+    ({'amplitude': ParameterPrior('guessed', 12.0, 1.0)}, 'estimator.amplitude.mode'),
+])
+def test_nonsense_prior_is_refused_naming_the_parameter(prior, match):
+    with pytest.raises(ValueError, match=match):
+        FieldModelConfig(**prior)
+
+
+@pytest.mark.parametrize('setting, name', [
+    ('estimator.amplitude.prior_sd=0', 'estimator.amplitude.prior_sd'),
+    ('estimator.sigma.prior_mean=-1', 'estimator.sigma.prior_mean'),
+    ('estimator.background.prior_sd=.nan', 'estimator.background.prior_sd'),
+])
+def test_batch_refuses_a_nonsense_prior_with_one_line(setting, name):
+    done = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'batch', '--params', UNKNOWN,
+                           '--set', setting], capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert done.returncode == 2
+    assert len(lines) == 1 and lines[0].startswith('error:') and name in lines[0], lines
