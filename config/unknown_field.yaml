@@ -8,7 +8,9 @@
 # the paper leaves open, documented here and in docs/BENCHMARKS.md.
 /**:
   ros__parameters:
-    field:
+    field:                     # amplitude and sigma: what the batch simulator generates
+                               # (until the world model has its own truth); the estimator
+                               # estimates them from the priors under estimator.*
       amplitude: 12.0          # paper: A
       sigma: 14.0              # paper: sigma (m)
       noise_variance: 0.01     # paper: R

@@ -53,11 +53,11 @@ class Harness:
             if s.name.endswith('estimator'):
                 self.diag = {kv.key: kv.value for kv in s.values}
 
-    def ready(self, proc):
+    def ready(self, proc, timeout=20.0):
         """Wait until the estimator's subscriptions and publisher are matched."""
         return spin_until(self.ex, lambda: self.odom_pub.get_subscription_count() > 0
                           and self.meas_pub.get_subscription_count() > 0
-                          and self.node.count_publishers(topics.ESTIMATE) > 0, 20.0, proc)
+                          and self.node.count_publishers(topics.ESTIMATE) > 0, timeout, proc)
 
     def odom(self, ns, pose):
         """Publish one odometry sample."""
@@ -264,7 +264,7 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
         ParameterPrior('estimated', 12.0, 1.0), ParameterPrior('estimated', 14.0, 0.5),
         ParameterPrior('estimated', 0.0, 1.0)))
     with node_process('estimator', ros_env, params, tmp_path) as proc:
-        assert h.ready(proc)
+        assert h.ready(proc, 120.0)  # a loaded host imports scipy slowly
         assert spin_until(ex, lambda: all(node.count_publishers(t) > 0 for t in (
             topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD, topics.ESTIMATE_VELOCITY)),
             20.0, proc)

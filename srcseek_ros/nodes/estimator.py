@@ -88,8 +88,9 @@ PARAMS = (
               'into the future or the past; 0 = no bound (not checked before the clock '
               'runs).', minimum=0.0, maximum=1e9),
     ParamSpec('estimator.range_sigma', 20.0,
-              'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
-              'model (k = this, sd = sqrt(field.noise_variance)); 0 = no bound.',
+              'Reject a measurement outside [mu_v + b - k sd, A + b + mu_v + k sd] of the '
+              'current field estimate (k = this, sd = sqrt(field.noise_variance + sd_b^2); '
+              'no upper bound while A is estimated); 0 = no bound.',
               minimum=0.0, maximum=1e9),
     ParamSpec('estimator.marker_period', 0.5,
               'Least stamp time (s) between estimate/markers; 0 = with every estimate.',
