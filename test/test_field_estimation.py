@@ -202,3 +202,16 @@ def test_batch_refuses_a_nonsense_prior_with_one_line(setting, name):
     lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
     assert done.returncode == 2
     assert len(lines) == 1 and lines[0].startswith('error:') and name in lines[0], lines
+
+
+@pytest.mark.parametrize('kind', ['extended', 'unscented'])
+def test_step_clip_keeps_the_state_shape_and_direction(kind):
+    """The EKF's column state once became an n x n matrix when a step was clipped."""
+    est = make_estimator(FIELD, EstimatorConfig(max_step_m=0.01, initial_estimate=(5.0, 5.0),
+                                                filter_type=kind))
+    shape = est.state_mean().shape
+    assert est.update(5.0, (0.0, 0.0)).clipped
+    assert est.state_mean().shape == shape
+    x, y = est.position_xy()
+    assert math.hypot(x - 5.0, y - 5.0) == pytest.approx(0.01)
+    assert x == pytest.approx(y)  # the agent is on the diagonal: the step is along it

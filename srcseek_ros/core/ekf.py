@@ -509,7 +509,8 @@ class SourceEstimator(SourceFilterBase):
                     scale[:self._motion_n] = step / norm
                     kf.x = prior + (delta * scale).reshape(prior.shape)
                 else:
-                    kf.x = prior + delta * (step / norm)
+                    # (delta is flat; the EKF's x is a column: keep the column shape)
+                    kf.x = prior + (delta * (step / norm)).reshape(prior.shape)
                 clipped = True
         self._symmetrize()
         if self._augmented:
