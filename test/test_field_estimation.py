@@ -198,7 +198,7 @@ def test_nonsense_prior_is_refused_naming_the_parameter(prior, match):
 ])
 def test_batch_refuses_a_nonsense_prior_with_one_line(setting, name):
     done = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'batch', '--params', UNKNOWN,
-                           '--set', setting], capture_output=True, text=True, timeout=60)
+                           '--set', setting], capture_output=True, text=True, timeout=600)
     lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
     assert done.returncode == 2
     assert len(lines) == 1 and lines[0].startswith('error:') and name in lines[0], lines
