@@ -13,16 +13,21 @@ from typing import Optional
 import numpy as np
 
 from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.guidance import LoopSwitchingGuidance
+from srcseek_ros.core.methods import make_method, uses_estimate
 from srcseek_ros.core.metrics import final_metrics, RunRecorder
 from srcseek_ros.core.scenario import Scenario
 from srcseek_ros.core.unicycle import propagate
 
 
 def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] = None,
-        duration: Optional[float] = None, keep_trace: bool = False) -> dict:
+        duration: Optional[float] = None, keep_trace: bool = False,
+        method: Optional[str] = None) -> dict:
     """
     Run the closed loop once; return its metrics (and, if asked, its trajectory).
+
+    ``method`` overrides ``scenario.method`` (``guidance.method``).  The estimator runs only
+    for methods that steer by it (``switched_turn``, ``fim_gradient``); for the others the
+    estimate fields are ``None`` (NaN in the trace).
 
     ``keep_trace`` adds ``trace``: one row per control step, ``(t, x, y, yaw, truth_x,
     truth_y, est_x, est_y, tr_p, p_xx, p_xy, p_yy, measured)`` - the estimate and its
@@ -34,8 +39,9 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     duration = sc.duration if duration is None else duration
     rng = np.random.default_rng(seed)
     field = sc.field
-    ekf = make_estimator(field, sc.estimator, seed)
-    guidance = LoopSwitchingGuidance(field, gcfg)
+    method = sc.method if method is None else method
+    ekf = make_estimator(field, sc.estimator, seed) if uses_estimate(method) else None
+    guidance = make_method(method, field, gcfg, sc.peers)
     rec = RunRecorder()
     pose = sc.start
     dt = sc.control_period
@@ -56,6 +62,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         truth = sc.source.position(t)
         rec.on_pose(t, pose.xy, truth)
         command = guidance.step(t, pose, dt)
+        rec.on_command(command.v, command.omega)
         for ev in command.events:
             rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
                           sc.source.position(ev.time), ev.trace_p, ev.lam)
@@ -65,18 +72,23 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         if measured:
             z = field.measure(pose.xy, truth, noise[n_meas])
             n_meas += 1
-            if last_meas_t is not None:
-                ekf.predict(t - last_meas_t)
-            ekf.update(z, pose.xy)
+            if ekf is not None:
+                if last_meas_t is not None:
+                    ekf.predict(t - last_meas_t)
+                ekf.update(z, pose.xy)
             last_meas_t = t
             next_meas += meas_dt
             guidance.observe(z)
-            guidance.set_estimate(ekf.position_xy(), ekf.trace_position_covariance())
+            if ekf is not None:
+                guidance.set_estimate(ekf.position_xy(), ekf.trace_position_covariance())
         if keep_trace:
-            p = ekf.position_covariance
-            trace.append((t, pose.x, pose.y, pose.yaw, truth[0], truth[1],
-                          *ekf.position, ekf.trace_position_covariance(),
-                          p[0, 0], p[0, 1], p[1, 1], measured))
+            if ekf is not None:
+                p = ekf.position_covariance
+                est = (*ekf.position, ekf.trace_position_covariance(), p[0, 0], p[0, 1],
+                       p[1, 1])
+            else:
+                est = (math.nan,) * 6
+            trace.append((t, pose.x, pose.y, pose.yaw, truth[0], truth[1], *est, measured))
         pose = propagate(pose, command.v, command.omega, dt)
         t = (k + 1) * dt
     else:
@@ -86,16 +98,17 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     out = {
         'seed': seed,
         'strategy': gcfg.strategy,
-        **final_metrics(rec, pose.xy, ekf.position, truth),
+        **final_metrics(rec, pose.xy, None if ekf is None else ekf.position, truth),
         'stopped_early': guidance.converged,
         'stop_reason': guidance.stop_reason,
         'sim_time_s': t,
         'wall_time_s': wall,
         'final_agent': [pose.x, pose.y],
-        'final_estimate': [float(v) for v in ekf.position],
+        'final_estimate': None if ekf is None else [float(v) for v in ekf.position],
         'final_truth': [float(truth[0]), float(truth[1])],
-        'final_trace_p': ekf.trace_position_covariance(),
-        'ekf_rejected': ekf.rejected,
+        'final_trace_p': None if ekf is None else ekf.trace_position_covariance(),
+        'ekf_rejected': 0 if ekf is None else ekf.rejected,
+        'method': method,
     }
     out['realtime_factor'] = t / wall if wall > 0 else math.inf
     out['switches'] = rec.series()

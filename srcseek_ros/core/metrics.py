@@ -38,30 +38,54 @@ class RunRecorder:
     min_distance_m: float = math.inf
     time_to_2m_s: Optional[float] = None
     switches: List[SwitchRecord] = dc_field(default_factory=list)
+    max_abs_omega: float = 0.0
+    max_omega_change: float = 0.0
+    max_speed_change: float = 0.0
+    time_after_2m_s: float = 0.0
+    time_within_3m_after_2m_s: float = 0.0
     _last_xy: Optional[tuple] = None
+    _last_cmd: Optional[tuple] = None
+    _last_t: Optional[float] = None
+    _last_within: bool = False
 
     def on_pose(self, t: float, xy, truth) -> None:
         """Record the agent at ``xy`` and the source at ``truth`` at time ``t``."""
         if self._last_xy is not None:
             self.path_length_m += math.hypot(xy[0] - self._last_xy[0], xy[1] - self._last_xy[1])
         self._last_xy = (xy[0], xy[1])
+        if self.time_to_2m_s is not None and self._last_t is not None:
+            span = t - self._last_t
+            self.time_after_2m_s += span
+            if self._last_within:
+                self.time_within_3m_after_2m_s += span
+        self._last_t = t
         if truth is not None:
             d = math.hypot(xy[0] - truth[0], xy[1] - truth[1])
             if d < self.min_distance_m:
                 self.min_distance_m = d
             if self.time_to_2m_s is None and d <= NEAR_DISTANCE_M:
                 self.time_to_2m_s = t
+            self._last_within = d <= SUCCESS_DISTANCE_M
+
+    def on_command(self, v: float, omega: float) -> None:
+        """Record a command: the largest turn rate and the largest change from the last."""
+        self.max_abs_omega = max(self.max_abs_omega, abs(omega))
+        if self._last_cmd is not None:
+            self.max_speed_change = max(self.max_speed_change, abs(v - self._last_cmd[0]))
+            self.max_omega_change = max(self.max_omega_change, abs(omega - self._last_cmd[1]))
+        self._last_cmd = (v, omega)
 
     def on_switch(self, t: float, loop: int, agent, estimate, truth, trace_p: float,
                   lam: float) -> None:
         """Record one switching point."""
         err = dist = None
         if truth is not None:
-            err = math.hypot(estimate[0] - truth[0], estimate[1] - truth[1])
+            if estimate is not None:
+                err = math.hypot(estimate[0] - truth[0], estimate[1] - truth[1])
             dist = math.hypot(agent[0] - truth[0], agent[1] - truth[1])
         self.switches.append(SwitchRecord(
             t, loop, (float(agent[0]), float(agent[1])),
-            (float(estimate[0]), float(estimate[1])),
+            None if estimate is None else (float(estimate[0]), float(estimate[1])),
             None if truth is None else (float(truth[0]), float(truth[1])),
             err, dist, float(trace_p), float(lam)))
 
@@ -71,7 +95,16 @@ class RunRecorder:
 
 
 def final_metrics(recorder: RunRecorder, agent_xy, estimate_xy, truth_xy) -> dict:
-    """Terminal figures of a run: errors at its end, and the recorder's aggregates."""
+    """
+    Terminal figures of a run: errors at its end, and the recorder's aggregates.
+
+    ``estimate_xy`` is ``None`` for a method without an estimate (no terminal error).
+    ``stay_within_3m_share`` is the share of the time after first reaching 2 m spent
+    within 3 m (``None`` if 2 m was never reached); the command figures are the largest
+    ``|omega|`` commanded and the largest change of ``omega`` and ``v`` from one tick to
+    the next.
+    """
+    after = recorder.time_after_2m_s
     out = {
         'loops': len(recorder.switches),
         'path_length_m': recorder.path_length_m,
@@ -80,10 +113,16 @@ def final_metrics(recorder: RunRecorder, agent_xy, estimate_xy, truth_xy) -> dic
         else recorder.min_distance_m,
         'terminal_error_m': None,
         'final_distance_m': None,
+        'stay_within_3m_share': (recorder.time_within_3m_after_2m_s / after if after > 0.0
+                                 else (None if recorder.time_to_2m_s is None else 1.0)),
+        'max_abs_omega_rad_s': recorder.max_abs_omega,
+        'max_omega_change_rad_s': recorder.max_omega_change,
+        'max_speed_change_m_s': recorder.max_speed_change,
     }
     if truth_xy is not None:
-        out['terminal_error_m'] = math.hypot(estimate_xy[0] - truth_xy[0],
-                                             estimate_xy[1] - truth_xy[1])
+        if estimate_xy is not None:
+            out['terminal_error_m'] = math.hypot(estimate_xy[0] - truth_xy[0],
+                                                 estimate_xy[1] - truth_xy[1])
         out['final_distance_m'] = math.hypot(agent_xy[0] - truth_xy[0],
                                              agent_xy[1] - truth_xy[1])
     return out

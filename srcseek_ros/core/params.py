@@ -173,6 +173,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'standard deviations (no information; stops the weak-field runaway); 0 = off.',
        minimum=0.0, maximum=1e6),
     # guidance
+    _p('guidance.method', 'switched_turn',
+       'Seeker: switched_turn = the paper\'s loops (guidance.strategy); the peers mts = '
+       'Maxima Turn Switching, gdts = Gradient Direction Turn Switching, esc = extremum '
+       'seeking at constant speed, fim_gradient = EKF and Fisher-information gradient.',
+       choices=('switched_turn', 'mts', 'gdts', 'esc', 'fim_gradient')),
     _p('guidance.strategy', 'joint', 'Switching direction: est, info or joint.',
        choices=('est', 'info', 'joint')),
     _p('guidance.lambda_mode', 'paper',
@@ -193,6 +198,41 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=1, maximum=1000),
     _p('guidance.control_period', 0.1, 'Period of the guidance command ticks (s).',
        minimum=1e-3, maximum=10.0),
+    # peer seekers (guidance.method); defaults = tuned once on paper_stationary.yaml
+    # (config/peers_tuned.yaml, docs/BENCHMARKS.md part 7)
+    _p('mts.smoothing_samples', 5,
+       'mts: readings in the centred moving average whose maximum marks a loop\'s '
+       'switching point (1 = raw readings).', minimum=1, maximum=1001),
+    _p('mts.stop_patience', 5,
+       'mts: stop after this many loops without a new best loop maximum; 0 = never (track).',
+       minimum=0, maximum=1000),
+    _p('gdts.min_samples', 30,
+       'gdts: fewest readings (the latest) the least-squares gradient plane is fitted to.',
+       minimum=3, maximum=100000),
+    _p('gdts.min_turn_deg', 30.0, 'gdts: smallest planned turn of a loop (deg).',
+       minimum=0.0, maximum=359.0),
+    _p('gdts.stop_patience', 5,
+       'gdts: stop after this many loops without a new best loop-mean reading; 0 = never.',
+       minimum=0, maximum=1000),
+    _p('esc.dither_amplitude', 1.0, 'esc: dither amplitude a of omega = a w cos(w t) + ... '
+       '(rad).', minimum=1e-3, maximum=3.14159),
+    _p('esc.dither_frequency', 0.5, 'esc: dither frequency w (rad/s).',
+       minimum=1e-3, maximum=100.0),
+    _p('esc.gain', 10.0, 'esc: demodulation gain c of c xi sin(w t) (rad/s per field unit).',
+       minimum=1e-6, maximum=1e6),
+    _p('esc.highpass_cutoff', 0.1, 'esc: washout filter corner h, xi = s/(s+h) [z] (rad/s).',
+       minimum=1e-4, maximum=100.0),
+    _p('fim_gradient.approach_weight', 2.0,
+       'fim_gradient: weight beta of the unit vector to the estimate added to the unit '
+       'gradient of tr J (0 = the pure information gradient).', minimum=0.0, maximum=1e6),
+    _p('fim_gradient.heading_gain', 1.0,
+       'fim_gradient: heading controller gain k, omega = k (theta_ref - theta) (1/s).',
+       minimum=1e-3, maximum=1e3),
+    _p('fim_gradient.stop_radius', 1.0,
+       'fim_gradient: stop within this distance of the estimate (m); 0 = never (track).',
+       minimum=0.0, maximum=1e6),
+    _p('fim_gradient.stop_trace_p', 1.0,
+       'fim_gradient: ... once tr(P) is at most this (m^2).', minimum=1e-9, maximum=1e12),
     # simulation
     _p('sim.measurement_period', 0.1, 'Sensor sampling period (s).', minimum=1e-3, maximum=10.0),
     _p('sim.duration', 600.0, 'Simulated run length (s).', minimum=0.1, maximum=1e6),

@@ -6,6 +6,11 @@ from typing import Any, Dict
 from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.guidance import GuidanceConfig
+from srcseek_ros.core.methods import PeerConfigs
+from srcseek_ros.core.methods.esc import EscConfig
+from srcseek_ros.core.methods.fim_gradient import FimGradientConfig
+from srcseek_ros.core.methods.gdts import GdtsConfig
+from srcseek_ros.core.methods.mts import MtsConfig
 from srcseek_ros.core.source_motion import SourceMotion
 from srcseek_ros.core.unicycle import Pose2D
 
@@ -49,6 +54,14 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         stop_patience=p['guidance.stop_patience'])
 
 
+def peers_from(p: Dict[str, Any]) -> PeerConfigs:
+    """Build the peer seekers' own settings (their bounds come from the guidance config)."""
+    def own(prefix: str) -> Dict[str, Any]:
+        return {n[len(prefix):]: v for n, v in p.items() if n.startswith(prefix)}
+    return PeerConfigs(MtsConfig(**own('mts.')), GdtsConfig(**own('gdts.')),
+                       EscConfig(**own('esc.')), FimGradientConfig(**own('fim_gradient.')))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything one closed-loop run needs."""
@@ -62,6 +75,8 @@ class Scenario:
     control_period: float
     duration: float
     seed: int
+    method: str = 'switched_turn'
+    peers: PeerConfigs = PeerConfigs()
 
 
 def scenario_from(p: Dict[str, Any]) -> Scenario:
@@ -69,4 +84,5 @@ def scenario_from(p: Dict[str, Any]) -> Scenario:
     return Scenario(field_from(p), source_from(p), start_pose_from(p),
                     estimator_config_from(p),
                     guidance_from(p), p['sim.measurement_period'],
-                    p['guidance.control_period'], p['sim.duration'], p['sim.seed'])
+                    p['guidance.control_period'], p['sim.duration'], p['sim.seed'],
+                    p['guidance.method'], peers_from(p))

@@ -1,0 +1,153 @@
+"""
+MTS, Maxima Turn Switching (upasana2019maxima), as the seed paper describes it.
+
+Taken from the seed paper (introduction and Section III; the MTS paper itself was not
+available): the agent drives constant-curvature loops (``agent.speed`` at
+``agent.turn_rate``) and "the turn switching event [is] passage through the maximum
+signal point of the loop"; the paper's own initial loop is this rule once.
+
+Choices the description leaves open, made the way the idea implies:
+
+- a loop is one full turn (360 deg) of the current circle: only then is its maximum known;
+  the agent keeps turning and switches the turn sense as it passes that point again
+  (after ``2 pi + theta_max`` of turn; on a circle the same turn angle is the same point),
+  at the exact crossing inside the control tick (the tick's turn rate is the time average,
+  as in the switched-turn core);
+- the maximum is taken over a centred moving average of ``mts.smoothing_samples``
+  readings (1 = the raw readings), because a single noisy reading is a poor maximum;
+- stopping: when ``mts.stop_patience`` loops in a row set no new best loop maximum
+  (0 = never stop: tracking).  The agent then stops on a loop's maximum point.
+
+No field model and no estimate are used.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+import math
+from typing import Deque, List, Optional, Tuple
+
+from srcseek_ros.core.guidance import Command, CONVERGED, INITIAL_LOOP, SEEKING, SwitchEvent
+from srcseek_ros.core.methods._loops import check, motion_checks, YawTracker
+from srcseek_ros.core.unicycle import Pose2D, propagate
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class MtsConfig:
+    """MTS settings: the shared unicycle bounds and the method's own parameters."""
+
+    speed: float = 0.6
+    turn_rate: float = 0.6
+    initial_turn: int = 1
+    smoothing_samples: int = 5
+    stop_patience: int = 5
+
+    def __post_init__(self):
+        check('mts', motion_checks(self.speed, self.turn_rate, self.initial_turn) + [
+            (1 <= self.smoothing_samples <= 1001, 'smoothing_samples must be in [1, 1001]'),
+            (self.stop_patience >= 0, 'stop_patience must be >= 0 (0 = never stop)')])
+
+
+class MaximaTurnSwitching:
+    """Loops switched at the point of the highest (smoothed) reading of each loop."""
+
+    uses_estimate = False
+
+    def __init__(self, config: MtsConfig = MtsConfig()):
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Start over with a first loop at the current pose."""
+        self.state = INITIAL_LOOP
+        self.loop = 0
+        self.turn_sign = self.config.initial_turn
+        self.stop_reason = ''
+        self.last_event: Optional[SwitchEvent] = None
+        self._yaw = YawTracker()
+        self._turned_now: Optional[float] = None
+        self._best = -math.inf
+        self._no_improve = 0
+        self._new_loop()
+
+    def _new_loop(self) -> None:
+        self.planned_turn = math.inf
+        self._window: Deque[Tuple[float, float]] = deque(maxlen=self.config.smoothing_samples)
+        self._max_z = -math.inf
+        self._max_turn = 0.0
+
+    @property
+    def converged(self) -> bool:
+        """Whether the stopping rule has fired."""
+        return self.state == CONVERGED
+
+    def set_estimate(self, position, trace_p: float) -> None:
+        """MTS uses no estimate (accepted and ignored, so any method can be fed alike)."""
+
+    def observe(self, z: float) -> None:
+        """Take in a reading made at the latest pose given to :meth:`step`."""
+        if not math.isfinite(z) or self._turned_now is None or self.converged:
+            return
+        turned = self._turned_now
+        self._window.append((turned, z))
+        k = self.config.smoothing_samples
+        if len(self._window) == k:
+            centre = self._window[k // 2][0]
+            mean = sum(v for _, v in self._window) / k
+            if centre < TWO_PI and mean > self._max_z:
+                self._max_z = mean
+                self._max_turn = max(centre, 0.0)
+        if self.planned_turn == math.inf and turned >= TWO_PI:
+            # One full circle seen: switch as the agent passes its maximum again.
+            self.planned_turn = TWO_PI + self._max_turn
+
+    def step(self, t: float, pose: Pose2D, dt: float) -> Command:
+        """Command for the next ``dt`` seconds from ``pose`` at time ``t``."""
+        if self.converged:
+            return Command(0.0, 0.0)
+        cfg = self.config
+        w = cfg.turn_rate
+        yaw_virtual = self._yaw.update(pose.yaw)
+        turned = self._yaw.turned(self.turn_sign)
+        self._turned_now = turned
+        events: List[SwitchEvent] = []
+        left, integral, virtual = dt, 0.0, pose
+        while left > 0.0:
+            needed = (self.planned_turn - turned) / w
+            if needed >= left:
+                integral += self.turn_sign * left
+                break
+            needed = max(needed, 0.0)
+            virtual = propagate(virtual, cfg.speed, self.turn_sign * w, needed)
+            yaw_virtual += self.turn_sign * w * needed
+            integral += self.turn_sign * needed
+            left -= needed
+            events.append(self._switch(t + dt - left, virtual, yaw_virtual))
+            if self.converged:
+                return Command(0.0, 0.0, events)
+            turned = 0.0
+        if events:
+            self._turned_now = None   # the reading at this pose belongs to the old loop
+        return Command(cfg.speed, w * integral / dt if dt > 0 else 0.0, events)
+
+    def _switch(self, t: float, at: Pose2D, yaw_unwrapped: float) -> SwitchEvent:
+        self.loop += 1
+        z = self._max_z
+        if z > self._best:
+            self._best, self._no_improve = z, 0
+        else:
+            self._no_improve += 1
+        event = SwitchEvent(t, self.loop, at.xy, at.yaw, (math.cos(at.yaw), math.sin(at.yaw)),
+                            0.0, 0.0, TWO_PI, -self.turn_sign, z, None, 0.0, False)
+        self.last_event = event
+        patience = self.config.stop_patience
+        if patience and self._no_improve >= patience:
+            self.state = CONVERGED
+            self.stop_reason = f'loop maximum set no new best for {self._no_improve} loops'
+            return event
+        self.state = SEEKING
+        self.turn_sign = -self.turn_sign
+        self._yaw.ref = yaw_unwrapped
+        self._new_loop()
+        return event
