@@ -2,7 +2,8 @@
 ``batch``: seeded Monte Carlo runs of the closed loop, in process, to a JSON report.
 
 Example: ``python -m srcseek_ros batch --params config/paper_stationary.yaml
---strategy est --seeds 20 --json out.json``.
+--strategy est --seeds 20 --json out.json``; ``--method esc`` (or ``--set
+guidance.method=esc``) runs a peer seeker instead of the paper's switched turns.
 """
 
 import argparse
@@ -17,6 +18,7 @@ import yaml
 
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.directions import STRATEGIES
+from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.metrics import summarize_runs
 from srcseek_ros.core.params import (ParamError, PARAMS, read_params_file, refuse_renamed,
                                      resolve)
@@ -63,10 +65,14 @@ def run_batch(p: Dict[str, object], seeds: List[int], progress=None) -> dict:
     return {'runs': runs, 'summary': summary}
 
 
+def _m(v) -> str:
+    return 'n/a' if v is None else f'{v:.2f} m'
+
+
 def _progress(done: int, total: int, run: dict) -> None:
     err = run['terminal_error_m']
     dist = run['final_distance_m']
-    print(f'\r[{done}/{total}] seed {run["seed"]}: error {err:.2f} m, distance {dist:.2f} m, '
+    print(f'\r[{done}/{total}] seed {run["seed"]}: error {_m(err)}, distance {_m(dist)}, '
           f'{run["loops"]} loops, {run["realtime_factor"]:.0f}x real time   ',
           end='' if done < total else '\n', file=sys.stderr, flush=True)
 
@@ -77,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  description=__doc__.strip().splitlines()[0])
     ap.add_argument('--params', required=True, help='ROS 2 params YAML (config/paper_*.yaml)')
     ap.add_argument('--strategy', choices=STRATEGIES, help='override guidance.strategy')
+    ap.add_argument('--method', choices=METHODS, help='override guidance.method')
     ap.add_argument('--seeds', type=int, default=1, help='number of seeded runs (default 1)')
     ap.add_argument('--seed-start', type=int, default=0, help='first seed (default 0)')
     ap.add_argument('--duration', type=float, help='override sim.duration (s)')
@@ -97,6 +104,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         overrides = parse_overrides(args.set)
         if args.strategy:
             overrides['guidance.strategy'] = args.strategy
+        if args.method:
+            overrides['guidance.method'] = args.method
         if args.duration is not None:
             overrides['sim.duration'] = args.duration
         p = load_scenario_params(args.params, overrides)
@@ -110,8 +119,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     result['machine'] = {'python': platform.python_version(), 'platform': platform.platform(),
                          'processor': platform.processor() or platform.machine()}
     s = result['summary']
-    print(f'{args.params}: strategy {p["guidance.strategy"]}, {s["runs"]} run(s): median '
-          f'terminal error {s["terminal_error_m"]["median"]:.3f} m, median final distance '
+    method = p['guidance.method']
+    what = (f'strategy {p["guidance.strategy"]}' if method == 'switched_turn'
+            else f'method {method}')
+    err = s['terminal_error_m']['median']
+    print(f'{args.params}: {what}, {s["runs"]} run(s): median '
+          f'terminal error {"n/a" if err is None else f"{err:.3f} m"}, median final distance '
           f'{s["final_distance_m"]["median"]:.2f} m, success {100 * s["success_rate"]:.0f}% '
           f'(final distance <= 3 m), {s["realtime_factor"]:.0f}x real time')
     if args.json:

@@ -222,6 +222,12 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=1e-6, maximum=1e6),
     _p('esc.highpass_cutoff', 0.1, 'esc: washout filter corner h, xi = s/(s+h) [z] (rad/s).',
        minimum=1e-4, maximum=100.0),
+    _p('esc.reading', 'raw',
+       'esc: the map J the law climbs: raw = the reading; log = ln(max(reading, '
+       'esc.log_floor)), quadratic in the distance for a Gaussian field.',
+       choices=('raw', 'log')),
+    _p('esc.log_floor', 0.01, 'esc: floor of the reading before the log (field units).',
+       minimum=1e-12, maximum=1e6),
     _p('fim_gradient.approach_weight', 2.0,
        'fim_gradient: weight beta of the unit vector to the estimate added to the unit '
        'gradient of tr J (0 = the pure information gradient).', minimum=0.0, maximum=1e6),

@@ -1,7 +1,9 @@
 """
-The ``guidance`` node: the switched-turn state machine driving ``cmd_vel``.
+The ``guidance`` node: a guidance method (``guidance.method``) driving ``cmd_vel``.
 
-A thin wrapper over :class:`~srcseek_ros.core.guidance.LoopSwitchingGuidance`, driven the
+A thin wrapper over the method :func:`~srcseek_ros.core.methods.make_method` builds (the
+paper's :class:`~srcseek_ros.core.guidance.LoopSwitchingGuidance` by default, or a peer
+seeker: ``mts``, ``gdts``, ``esc``, ``fim_gradient``), driven the
 way the batch simulator drives it (``core/closed_loop.py``): every control tick
 (``guidance.control_period``, on the node clock, so sim time under ``use_sim_time``) calls
 ``step(t, pose, dt)`` with the latest odometry pose, each measurement is passed to
@@ -26,7 +28,11 @@ measurement outside the field model's range or not newer than the last, stamps f
 than ``guidance.max_stamp_skew`` from the node clock) is rejected, counted per reason,
 warned at most every 2 s per reason and reported on ``/diagnostics``, never fatal.
 
-Run-time ``set_parameters`` of the strategy settings (``guidance.strategy``,
+Methods without an estimate (``mts``, ``gdts``, ``esc``) do not wait for one and have no
+estimate timeout; switching-point topics are published only by methods with switching
+points (``switched_turn``, ``mts``, ``gdts``; ``guidance/lambda`` by ``switched_turn``).
+
+Run-time ``set_parameters`` of the switched-turn strategy settings (``guidance.strategy``,
 ``lambda_mode``, ``lambda_c``, ``switching``, ``min_turn_deg``, ``zigzag_angle_deg``,
 ``stop_rule``, ``stop_patience``) are validated and take effect at the next switching
 point: the loop in progress keeps its planned turn; nothing else of the state is lost.
@@ -46,10 +52,11 @@ from sensor_msgs.msg import Temperature
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from srcseek_ros.core.guidance import LoopSwitchingGuidance, SwitchEvent
+from srcseek_ros.core.guidance import SwitchEvent
+from srcseek_ros.core.methods import has_switching_points, make_method, uses_estimate
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.params import PARAMS, ParamSpec
-from srcseek_ros.core.scenario import field_from, guidance_from
+from srcseek_ros.core.scenario import field_from, guidance_from, peers_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
@@ -62,7 +69,8 @@ NODE_NAME = 'guidance'
 
 # Every guidance.* and field.* name of the core schema (so options the core gains are
 # declared too), and the agent's loop speed, turn rate and initial turn.
-CORE_PARAMS = tuple(n for n in PARAMS if n.startswith(('guidance.', 'field.'))) + (
+CORE_PARAMS = tuple(n for n in PARAMS if n.startswith(
+    ('guidance.', 'field.', 'mts.', 'gdts.', 'esc.', 'fim_gradient.'))) + (
     'agent.speed', 'agent.turn_rate', 'agent.initial_turn')
 
 NODE_PARAMS = (
@@ -178,7 +186,9 @@ class GuidanceNode(Node):
                                    f'{unit}: lower {value} or raise the limit')
         try:
             self._field = field_from(p.values)
-            self.core = LoopSwitchingGuidance(self._field, guidance_from(p.values))
+            self.method = p['guidance.method']
+            self.core = make_method(self.method, self._field, guidance_from(p.values),
+                                    peers_from(p.values))
         except ValueError as e:
             raise StartupError(str(e)) from None
         self.dt = p['guidance.control_period']
@@ -197,6 +207,7 @@ class GuidanceNode(Node):
         self._pose_t = -math.inf
         self._odom_frame = topics.ODOM_FRAME
         self._have_estimate = False
+        self._needs_estimate = uses_estimate(self.method)
         self._estimate: Optional[Tuple[float, float, float]] = None
         self._history = CommandHistory()
         self._last_tick: Optional[float] = None
@@ -219,10 +230,11 @@ class GuidanceNode(Node):
         self.timer = self.create_timer(self.dt, self._tick)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         cfg = self.core.config
+        how = (f'strategy={cfg.strategy} switching={cfg.switching} stop_rule={cfg.stop_rule}'
+               if self.method == 'switched_turn' else f'method={self.method}')
         self.get_logger().info(
-            f'guidance: strategy={cfg.strategy} switching={cfg.switching} '
-            f'stop_rule={cfg.stop_rule} u={cfg.speed} m/s omega={cfg.turn_rate} rad/s '
-            f'every {self.dt} s; waiting for odometry and an estimate')
+            f'guidance: {how} u={cfg.speed} m/s omega={cfg.turn_rate} rad/s every {self.dt} '
+            f's; waiting for odometry{" and an estimate" if self._needs_estimate else ""}')
 
     # -- inputs --------------------------------------------------------------------------
     def _reject(self, counter: str, why: str, reason: str = '') -> None:
@@ -327,7 +339,7 @@ class GuidanceNode(Node):
             self._meas_t = self._est_t = now
             self._meas_stamp = None
         self._last_tick = now
-        if self._pose is None or self._estimate is None:
+        if self._pose is None or (self._estimate is None and self._needs_estimate):
             self._set_state(WAITING)
             if self.counters['commands']:
                 self._command(now, 0.0, 0.0)  # had moved: hold still while waiting
@@ -350,8 +362,9 @@ class GuidanceNode(Node):
         if self.params['guidance.extrapolate_pose']:
             pose = self._history.carry(pose, self._pose_t, now)
         command = self.core.step(now, pose, self.dt)
-        for event in command.events:
-            self._publish_event(event)
+        if has_switching_points(self.method):
+            for event in command.events:
+                self._publish_event(event)
         self._command(now, command.v, command.omega)
         self._set_state(self.core.state)
         if self.core.converged:
@@ -384,7 +397,7 @@ class GuidanceNode(Node):
                 self._circled = False
                 self._restart('measurements are back after circling: starting a new '
                               'initial loop')
-        e_timeout = p['guidance.estimate_timeout']
+        e_timeout = p['guidance.estimate_timeout'] if self._needs_estimate else 0.0
         if e_timeout > 0.0 and now - max(self._est_t, self._resumed_t) > e_timeout:
             self.counters['estimate_lost'] += 1
             self.get_logger().warning(f'no estimate for {now - self._est_t:.2f} s while '
@@ -446,7 +459,8 @@ class GuidanceNode(Node):
         d.header = sp.header
         d.vector.x, d.vector.y = float(ev.direction[0]), float(ev.direction[1])
         self.direction_pub.publish(d)
-        self.lambda_pub.publish(Float64(data=float(ev.lam)))
+        if self.method == 'switched_turn':
+            self.lambda_pub.publish(Float64(data=float(ev.lam)))
         self._events.append(ev)
         del self._events[:-self.params['guidance.marker_history']]
         self.marker_pub.publish(self._markers(stamp, frame))
@@ -482,6 +496,9 @@ class GuidanceNode(Node):
         if fixed:
             return (f'{", ".join(fixed)} cannot change while guidance runs '
                     f'(restart the node with the new value)')
+        if self.method != 'switched_turn' and any(n in STRATEGY_FIELDS for n in changed):
+            return (f'guidance.method is {self.method}: the switched-turn settings do not '
+                    'apply to it')
         strategy = {STRATEGY_FIELDS[n]: v for n, v in changed.items() if n in STRATEGY_FIELDS}
         if strategy:
             try:
@@ -514,8 +531,11 @@ class GuidanceNode(Node):
         status.message = '; '.join([self.state] + problems)
         status.values = [KeyValue(key='state', value=self.state),
                          KeyValue(key='loop', value=str(self.core.loop)),
-                         KeyValue(key='strategy', value=self.core.config.strategy),
-                         KeyValue(key='lambda_c', value=str(self.core.config.lambda_c)),
+                         KeyValue(key='method', value=self.method),
+                         KeyValue(key='strategy', value=str(getattr(self.core.config,
+                                                                    'strategy', ''))),
+                         KeyValue(key='lambda_c', value=str(getattr(self.core.config,
+                                                                    'lambda_c', ''))),
                          KeyValue(key='measurement_age_s', value=f'{now - self._meas_t:.3f}'),
                          KeyValue(key='estimate_age_s', value=f'{now - self._est_t:.3f}')]
         status.values += [KeyValue(key=k, value=str(v)) for k, v in c.items()]

@@ -28,6 +28,8 @@ from srcseek_ros.core.guidance import Command, SEEKING
 from srcseek_ros.core.methods._loops import check, motion_checks
 from srcseek_ros.core.unicycle import Pose2D
 
+READINGS = ('raw', 'log')
+
 
 @dataclass(frozen=True)
 class EscConfig:
@@ -40,6 +42,8 @@ class EscConfig:
     dither_frequency: float = 0.5
     gain: float = 10.0
     highpass_cutoff: float = 0.1
+    reading: str = 'raw'
+    log_floor: float = 0.01
 
     def __post_init__(self):
         check('esc', motion_checks(self.speed, self.turn_rate, self.initial_turn) + [
@@ -49,7 +53,9 @@ class EscConfig:
              'dither_frequency must be in (0, 100] rad/s'),
             (math.isfinite(self.gain) and 0.0 < self.gain <= 1e6, 'gain must be in (0, 1e6]'),
             (math.isfinite(self.highpass_cutoff) and 0.0 < self.highpass_cutoff <= 100.0,
-             'highpass_cutoff must be in (0, 100] rad/s')])
+             'highpass_cutoff must be in (0, 100] rad/s'),
+            (self.reading in READINGS, f'reading must be one of {READINGS}'),
+            (math.isfinite(self.log_floor) and self.log_floor > 0.0, 'log_floor must be > 0')])
 
 
 class ExtremumSeeking:
@@ -86,6 +92,8 @@ class ExtremumSeeking:
         """Washout-filter a reading made at the latest tick."""
         if not math.isfinite(z) or self._t is None:
             return
+        if self.config.reading == 'log':
+            z = math.log(max(z, self.config.log_floor))
         if self._eta is None:
             self._eta = z
         else:

@@ -74,6 +74,37 @@ def fit_gradient(xy: Sequence[Tuple[float, float]], z: Sequence[float]) -> Optio
     return coef[1:]
 
 
+class _PlaneSums:
+    """Running sums of a least-squares plane fit (positions relative to the first one)."""
+
+    def __init__(self):
+        self.n = 0
+        self.origin = (0.0, 0.0)
+        self.s = [0.0] * 8   # x, y, z, xx, xy, yy, xz, yz
+
+    def add(self, x: float, y: float, z: float) -> None:
+        if self.n == 0:
+            self.origin = (x, y)
+        x -= self.origin[0]
+        y -= self.origin[1]
+        self.n += 1
+        for i, v in enumerate((x, y, z, x * x, x * y, y * y, x * z, y * z)):
+            self.s[i] += v
+
+    def gradient(self) -> Optional[np.ndarray]:
+        """The plane's slope, or ``None`` if the positions do not span the plane."""
+        n = self.n
+        if n < 3:
+            return None
+        sx, sy, sz, sxx, sxy, syy, sxz, syz = self.s
+        cxx, cxy, cyy = sxx - sx * sx / n, sxy - sx * sy / n, syy - sy * sy / n
+        bx, by = sxz - sx * sz / n, syz - sy * sz / n
+        det = cxx * cyy - cxy * cxy
+        if not det > 1e-9 * (cxx + cyy) ** 2:
+            return None
+        return np.array([(cyy * bx - cxy * by) / det, (cxx * by - cxy * bx) / det])
+
+
 class GradientDirectionTurnSwitching:
     """Switched-turn loops whose direction is the loop's least-squares field gradient."""
 
@@ -92,8 +123,7 @@ class GradientDirectionTurnSwitching:
     def reset(self) -> None:
         """Start over with a first loop at the current pose."""
         self._core.reset()
-        self._loop_xy: list = []
-        self._loop_z: list = []
+        self._loop = _PlaneSums()
         self._recent: Deque[Tuple[float, float, float]] = deque(maxlen=self.config.min_samples)
         self._pose: Optional[Pose2D] = None
         self.gradient: Optional[np.ndarray] = None
@@ -114,13 +144,12 @@ class GradientDirectionTurnSwitching:
             return
         self._core.observe(z)
         xy = self._pose.xy
-        self._loop_xy.append(xy)
-        self._loop_z.append(z)
+        self._loop.add(xy[0], xy[1], z)
         self._recent.append((xy[0], xy[1], z))
 
     def _fit(self) -> Optional[np.ndarray]:
-        if len(self._loop_z) >= self.config.min_samples:
-            return fit_gradient(self._loop_xy, self._loop_z)
+        if self._loop.n >= self.config.min_samples:
+            return self._loop.gradient()
         return fit_gradient([(x, y) for x, y, _ in self._recent],
                             [z for _, _, z in self._recent])
 
@@ -135,7 +164,7 @@ class GradientDirectionTurnSwitching:
         self._core.set_estimate((pose.x + _FAR_M * d[0], pose.y + _FAR_M * d[1]), 0.0)
         command = self._core.step(t, pose, dt)
         if command.events:
-            self._loop_xy, self._loop_z = [], []
+            self._loop = _PlaneSums()
             command.events = [replace(ev, estimate=None, lam=0.0) for ev in command.events]
         return command
 
