@@ -114,3 +114,33 @@ def test_estimator_part_pairs_both_filters_on_every_motion(bench_out):
         for kind, paired in by_kind.items():
             assert paired['pairs'] == SEEDS, motion
             assert f'- {motion}, {kind}: time to 2 m over the EKF time' in text
+
+
+def test_peers_part_runs_every_method_on_every_cell(bench_out):
+    """Part 7: every method on the paper's three cases, a report row each, the figure."""
+    res = json.loads((bench_out / 'bench.json').read_text(encoding='utf-8'))
+    text = (bench_out / 'report.md').read_text(encoding='utf-8')
+    p7 = res['part7']
+    methods = ('switched_turn', 'mts', 'gdts', 'esc', 'fim_gradient')
+    assert {(r['cell'], r['method']) for r in p7['rows']} == {
+        (c, m) for c in ('stationary', 'straight', 'circular') for m in methods}
+    assert "## 7. The paper's method against its peers" in text
+    for r in p7['rows']:
+        assert r['runs'] == SEEDS
+        assert r['max_abs_omega_rad_s'] <= 0.6 + 1e-9
+        assert (r['terminal_error_m'] is None) == (r['method'] in ('mts', 'gdts', 'esc'))
+        assert f'| {r["cell"]} | {r["method"]} | {f(r["success_rate"], pct=True)} |' in text
+    assert set(p7['paths']) == set(methods)
+    assert (bench_out / 'peers.png').is_file()
+
+
+def test_peers_part_takes_cells_of_truth_overrides(tmp_path):
+    """A cell is a motion plus truth overrides: the mismatch matrix plugs in as cells."""
+    from srcseek_ros.bench import peers
+    cells = [{'name': 'wide', 'motion': 'stationary', 'truth': {'source.start': [5.0, 5.0]}}]
+    part = peers.run_part(cli.default_config_dir(), [0], 1, 30.0, cells, ('mts', 'esc'))
+    assert [r['cell'] for r in part['rows']] == ['wide', 'wide']
+    p = peers.cell_params(cli.default_config_dir(), cells[0], 'esc', 30.0)
+    assert p['source.start'] == (5.0, 5.0) and p['guidance.method'] == 'esc'
+    peers.plot(part, tmp_path / 'p.png')
+    assert (tmp_path / 'p.png').is_file()

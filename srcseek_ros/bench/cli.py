@@ -1,13 +1,14 @@
 """
 ``bench``: the project's benchmark, to a Markdown report with figures and a JSON.
 
-    python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4,5]
+    python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4,5,7]
 
 Part 1: the paper's table over N seeds (three source motions x three strategies, the
 paper read literally and the recommended preset).  Part 2: each run against the
 Cramer-Rao bound of its own measurements, and EKF consistency (NEES).  Part 3: compute
 cost (core; and the ROS graph if it can run here).  Part 4: sensitivity sweeps and
-start poses.  Part 5: the estimator, EKF against UKF.  Progress goes to stderr.
+start poses.  Part 5: the estimator, EKF against UKF.  Part 7: the paper's method
+against its peers (MTS, GDTS, ESC, FIM gradient).  Progress goes to stderr.
 """
 
 import argparse
@@ -23,9 +24,12 @@ import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
-from srcseek_ros.bench import cost, estimators, figures, report, ros_cost, sensitivity, table
+from srcseek_ros.bench import (cost, estimators, figures, peers, report, ros_cost,
+                               sensitivity, table)
 from srcseek_ros.bench.common import default_config_dir, MAX_WORKERS, MOTIONS, scenario_file
 from srcseek_ros.bench.limits import NEES_HI, NEES_LO
+
+PARTS = (1, 2, 3, 4, 5, 7)
 
 
 def _machine() -> dict:
@@ -53,8 +57,8 @@ def _parts(text: str) -> List[int]:
         parts = sorted({int(p) for p in text.split(',') if p.strip()})
     except ValueError:
         raise argparse.ArgumentTypeError(f'--parts expects e.g. 1,2,3,4, got {text!r}') from None
-    if not parts or any(p not in (1, 2, 3, 4, 5) for p in parts):
-        raise argparse.ArgumentTypeError(f'--parts: each part is 1 to 5, got {text!r}')
+    if not parts or any(p not in PARTS for p in parts):
+        raise argparse.ArgumentTypeError(f'--parts: each part is one of {PARTS}, got {text!r}')
     return parts
 
 
@@ -81,12 +85,13 @@ def build_parser() -> argparse.ArgumentParser:
                                  description=__doc__.split('\n\n')[0])
     ap.add_argument('--quick', action='store_true',
                     help='10 seeds (unless --seeds), 3 per sensitivity point, short ROS runs')
-    ap.add_argument('--seeds', type=int, help='seeds per cell of parts 1-2 and 5 (default 100)')
+    ap.add_argument('--seeds', type=int,
+                    help='seeds per cell of parts 1-2, 5 and 7 (default 100)')
     ap.add_argument('--sens-seeds', type=int, help='seeds per sensitivity point (default 10)')
     ap.add_argument('--pose-seeds', type=int, help='seeds per start pose (default 2)')
     ap.add_argument('--out', type=Path, default=Path('bench_out'), help='output directory')
     ap.add_argument('--report', type=Path, help='Markdown report path (default OUT/report.md)')
-    ap.add_argument('--parts', type=_parts, default=[1, 2, 3, 4, 5],
+    ap.add_argument('--parts', type=_parts, default=list(PARTS),
                     help='e.g. 1,2 (default all)')
     ap.add_argument('--update', action='store_true',
                     help='rerun only --parts and merge them into the existing OUT/bench.json')
@@ -241,6 +246,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if 5 in args.parts:
         res['part5'] = estimators.run_part(args.config_dir, list(range(seeds)), res['workers'],
                                            args.duration)
+        _write_json(out / 'bench.json', res)
+    if 7 in args.parts:
+        res['part7'] = peers.run_part(args.config_dir, list(range(seeds)), res['workers'],
+                                      args.duration)
+        path = out / 'peers.png'
+        peers.plot(res['part7'], path)
+        res['part7']['figure'] = str(path)
         _write_json(out / 'bench.json', res)
     if 3 in args.parts:
         print('[part 3] compute cost ...', file=sys.stderr, flush=True)

@@ -311,6 +311,44 @@ def _part5(res: dict) -> List[str]:
     return out
 
 
+def _part7(res: dict, report: Path) -> List[str]:
+    p7 = res['part7']
+    out = ['## 7. The paper\'s method against its peers', '',
+           f'Every method on the same cells, {len(p7["seeds"])} seeds each, the same seeds, '
+           'unicycle bounds (agent.speed, agent.turn_rate) and sensor; no method sees the '
+           'truth. switched_turn = the paper\'s loops with the config file\'s settings '
+           '(strategy joint); the peers\' own parameters were tuned once on the stationary '
+           'case (config/peers_tuned.yaml) and frozen; on moving sources every method '
+           'tracks (no stop). Success: final distance <= 3 m. "Stays within 3 m": share of '
+           'the time after first reaching 2 m spent within 3 m (median). Terminal error only '
+           'where the method has an estimate. Largest omega: over all runs; largest change '
+           'of omega per tick: median over runs (p90).', '',
+           '| cell | method | success | time to 2 m / straight-line, median (p90) | '
+           'stays within 3 m | path length median (m) | final distance median (p90) (m) | '
+           'terminal error median (m) | largest omega (rad/s) | largest change of omega '
+           'per tick (rad/s) |',
+           '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    for r in p7['rows']:
+        err = r['terminal_error_m']
+        out.append(
+            f'| {r["cell"]} | {r["method"]} | {f(r["success_rate"], pct=True)} | '
+            f'{f(r["time_to_2m_ratio"]["median"])} ({f(r["time_to_2m_ratio"]["p90"])}) | '
+            f'{f(r["stay_within_3m_share"]["median"], pct=True)} | '
+            f'{f(r["path_length_m"]["median"], 0)} | '
+            f'{f(r["final_distance_m"]["median"])} ({f(r["final_distance_m"]["p90"])}) | '
+            f'{"-" if err is None else f(err["median"])} | '
+            f'{f(r["max_abs_omega_rad_s"])} | '
+            f'{f(r["max_omega_change_rad_s"]["median"])} '
+            f'({f(r["max_omega_change_rad_s"]["p90"])}) |')
+    if p7.get('figure'):
+        out += ['', f'![one path per method, success per method]'
+                    f'({_rel(Path(p7["figure"]), report)})']
+    out += ['', 'Frozen peer parameters: ' + '; '.join(
+        f'{m}: ' + ', '.join(f'{k}={v}' for k, v in params.items())
+        for m, params in p7['tuning'].items()) + '.', '']
+    return out
+
+
 def _recommendation(res: dict) -> List[str]:
     rec = res.get('recommendation')
     if not rec:
@@ -334,6 +372,8 @@ def write_report(res: dict, path: Path) -> None:
         lines += _part4(res, path)
     if 'part5' in res:
         lines += _part5(res)
+    if 'part7' in res:
+        lines += _part7(res, path)
     lines += _recommendation(res)
     path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
 
