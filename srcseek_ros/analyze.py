@@ -24,6 +24,7 @@ from srcseek_ros.analysis.bagread import (BagReadError, CONTRACT_TOPICS, read_ru
                                           TopicNames)
 from srcseek_ros.analysis.summary import loop_curve, NO_ESTIMATE, NO_SWITCHES, NO_TRUTH, \
     summarize
+from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.metrics import summarize_runs
 
 
@@ -133,15 +134,27 @@ def _entry(path: str, names: TopicNames, allow_truncated: bool) -> dict:
     if path.endswith('.json'):
         doc = load_batch_json(path)
         p = doc.get('parameters') or {}
-        label = p.get('guidance.strategy') or Path(path).stem
         runs = doc['runs']
-        return {'label': str(label), 'source': path, 'switches': [r['switches'] for r in runs],
-                'summary': summarize_runs(runs)}
+        method = p.get('guidance.method') or runs[0].get('method') or 'switched_turn'
+        # The paper's method is labelled by its strategy (as before peers existed); a
+        # peer by its method name.
+        label = (p.get('guidance.strategy') or Path(path).stem) if method == 'switched_turn' \
+            else method
+        return {'label': str(label), 'source': path, 'method': method,
+                'strategy': p.get('guidance.strategy'),
+                'switches': [r['switches'] for r in runs], 'summary': summarize_runs(runs)}
     s = summarize(read_run(path, names, allow_truncated=allow_truncated))
     if 'terminal_error_m' in s['skipped'] and s['skipped']['terminal_error_m'] == NO_TRUTH:
         raise AnalysisError(f'{path}: {NO_TRUTH}; the comparison needs it')
     return {'label': default_out(path).name[:-len('_analysis')], 'source': path,
+            'method': None, 'strategy': None,
             'switches': [s['switches']], 'summary': summarize_runs([s['metrics']])}
+
+
+def _method_order(entry: dict) -> int:
+    """Position of an entry's method in :data:`METHODS` (bags: unknown, last)."""
+    m = entry.get('method')
+    return METHODS.index(m) if m in METHODS else len(METHODS)
 
 
 def compare(inputs: Sequence[str], labels: Sequence[str], out: Path, names: TopicNames,
@@ -153,6 +166,8 @@ def compare(inputs: Sequence[str], labels: Sequence[str], out: Path, names: Topi
             raise AnalysisError(f'{len(labels)} --label for {len(entries)} inputs')
         for e, label in zip(entries, labels):
             e['label'] = label
+    # Grouped by method (the paper's first, then the peers), inputs of one method in order.
+    entries.sort(key=_method_order)
     seen: Dict[str, int] = {}
     for e in entries:
         n = seen[e['label']] = seen.get(e['label'], 0) + 1
@@ -162,7 +177,8 @@ def compare(inputs: Sequence[str], labels: Sequence[str], out: Path, names: Topi
                            for k in ('estimation_error_m', 'distance_m')} for e in entries}
     out = _prepare_out(out)
     fig = figures.comparison(curves, out / 'comparison.png').name
-    doc = {'inputs': [{'label': e['label'], 'source': e['source'], 'summary': e['summary']}
+    doc = {'inputs': [{'label': e['label'], 'source': e['source'], 'method': e['method'],
+                       'strategy': e['strategy'], 'summary': e['summary']}
                       for e in entries],
            'curves': curves, 'figure': fig}
     with open(out / 'comparison.json', 'w', encoding='utf-8') as f:

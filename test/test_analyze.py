@@ -369,6 +369,29 @@ def test_comparison_of_batch_json_and_bags(sim, bag, tmp_path):
     _assert_clean_failure(run_cli('analyze', bad, '--out', tmp_path / 'z'), 'not a batch report')
 
 
+def test_comparison_groups_batch_files_by_method_then_strategy(tmp_path):
+    """Peers' batch files beside the paper's: grouped by method, labelled by method."""
+    jsons = []
+    for extra in (['--method', 'esc'], ['--strategy', 'est'], ['--method', 'mts'],
+                  ['--strategy', 'joint']):
+        path = tmp_path / f'{extra[1]}.json'
+        res = run_cli('batch', '--params', ROOT / 'config' / 'paper_stationary.yaml', *extra,
+                      '--seeds', '2', '--duration', '40', '--quiet', '--json', path)
+        assert res.returncode == 0, res.stderr
+        jsons.append(path)
+    out = tmp_path / 'cmp'
+    res = run_cli('analyze', *jsons, '--out', out)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((out / 'comparison.json').read_text())
+    assert [(e['label'], e['method']) for e in doc['inputs']] == [
+        ('est', 'switched_turn'), ('joint', 'switched_turn'), ('mts', 'mts'), ('esc', 'esc')]
+    esc = json.loads(jsons[0].read_text())
+    assert doc['inputs'][3]['summary']['runs'] == len(esc['runs']) == 2
+    assert doc['inputs'][3]['summary']['terminal_error_m']['n'] == 0   # no estimate
+    text = (out / 'report.md').read_text()
+    assert '| esc | esc |' in text and '| est | switched_turn (est) |' in text
+
+
 @pytest.mark.ros
 def test_bag_recorded_by_the_real_graph(tmp_path, ros_env, ros_domain):
     """``sim`` records the DDS graph; analyze agrees with the bag read by rosbags' reader."""

@@ -89,10 +89,14 @@ def comparison_report(entries: List[dict], figure: Optional[str]) -> str:
     rows = []
     for e in entries:
         s = e['summary']
-        rows.append((e['label'], f'`{e["source"]}`', str(s['runs']),
+        method = e.get('method') or '-'
+        if method == 'switched_turn' and e.get('strategy'):
+            method = f'switched_turn ({e["strategy"]})'
+        rows.append((e['label'], method, f'`{e["source"]}`', str(s['runs']),
                      fmt(s['terminal_error_m']['median']), fmt(s['final_distance_m']['median']),
+                     fmt(s['time_to_2m_s']['median'], 1),
                      fmt(s['success_rate'], 2), fmt(s['loops']['median'], 1)))
-    lines += _table(('input', 'source', 'runs', 'median terminal error (m)',
-                     'median final distance (m)', 'success rate (<= 3 m)', 'median loops'),
-                    rows)
+    lines += _table(('input', 'method', 'source', 'runs', 'median terminal error (m)',
+                     'median final distance (m)', 'median time to 2 m (s)',
+                     'success rate (<= 3 m)', 'median loops'), rows)
     return '\n'.join(lines) + '\n'

@@ -1,7 +1,7 @@
 """
 ``sim``: the whole simulated graph as separate processes over DDS, recorded and summarised.
 
-``python -m srcseek_ros sim --params FILE [--strategy S] [--duration S] [--rtf X]
+``python -m srcseek_ros sim --params FILE [--strategy S] [--method M] [--duration S] [--rtf X]
 [--out DIR] [--namespace NS] [--domain-id N] [--isolated-clock]``
 
 Starts plant, field, estimator, guidance and recorder, each its own process (what a launch
@@ -42,6 +42,7 @@ from std_msgs.msg import String
 import yaml
 
 from srcseek_ros.bringup.processes import clean_exit, node_command, ProcessGroup
+from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.params import flatten, load, ParamError
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.ros_env import claim_domain, graph_env
@@ -303,6 +304,8 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--params', required=True, help='ROS 2 params YAML (config/paper_*.yaml)')
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')
+    ap.add_argument('--method', choices=METHODS,
+                    help='override guidance.method (the paper\'s switched_turn or a peer)')
     ap.add_argument('--duration', type=float, help='sim seconds (default: sim.duration)')
     ap.add_argument('--rtf', type=float, default=10.0, help='real-time factor (default 10)')
     ap.add_argument('--out', type=Path, help='run directory (default runs/sim_<time>)')
@@ -347,6 +350,8 @@ def main(argv=None) -> int:
              # field, estimator, guidance, recorder and this monitor
              'plant.wait_for_subscribers': 5}
     guidance = dict(sim_time, **({'guidance.strategy': args.strategy} if args.strategy else {}))
+    if args.method:
+        guidance['guidance.method'] = args.method
     # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
     # scheduling delay on a busy host would trip the defaults.  Scale them unless the
     # params file sets them.
@@ -374,6 +379,7 @@ def main(argv=None) -> int:
     env = graph_env(domain_id)
     summary: Dict[str, object] = {
         'params_file': params_file, 'strategy': strategy, 'filter': p['estimator.filter'],
+        'method': args.method or p['guidance.method'],
         'namespace': ns,
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,

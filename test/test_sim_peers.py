@@ -1,0 +1,60 @@
+"""
+Peer seekers over DDS: ``sim --method esc`` and ``sim --method mts`` on the stationary case.
+
+The guidance node runs the method through the same factory as the batch simulator; each
+run must reach the source (MTS: stops there by its own rule, within 3 m; ESC, which never
+stops and circles the source, must come within 2 m) with every command within the bounds.
+"""
+
+from pathlib import Path
+import sys
+
+import pytest
+import yaml
+
+from srcseek_ros.ros_env import claim_domain, graph_env
+
+ROOT = Path(__file__).resolve().parent.parent
+PRESET = ROOT / 'config' / 'paper_stationary.yaml'
+RTF = 10.0
+DURATIONS = {'mts': 600.0, 'esc': 200.0}
+
+
+def _bag_commands(bag: Path):
+    from rosbags.highlevel import AnyReader
+    out = []
+    with AnyReader([bag]) as reader:
+        for con, _, raw in reader.messages():
+            if con.topic == '/cmd_vel':
+                out.append(reader.deserialize(raw, con.msgtype))
+    return out
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('method', ['mts', 'esc'])
+def test_sim_with_a_peer_method_reaches_the_stationary_source(method, tmp_path):
+    from test_sim_graph import _run_sim
+    out = tmp_path / 'run'
+    duration = DURATIONS[method]
+    with claim_domain() as claim:
+        proc = _run_sim(
+            [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
+             '--method', method, '--rtf', str(RTF), '--duration', str(duration),
+             '--out', str(out), '--domain-id', str(claim.domain_id)],
+            graph_env(claim.domain_id), 60 + 6 * duration / RTF)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = yaml.safe_load((out / 'summary.json').read_text())
+    assert summary['method'] == method
+    assert summary['time_to_2m_s'] is not None, summary
+    if method == 'mts':
+        assert summary['ended'] == 'converged', summary
+        assert summary['final_distance_m'] <= 3.0, summary
+        assert summary['loops'] >= 3
+    else:
+        assert summary['ended'] == 'duration'
+        assert summary['min_distance_m'] <= 2.0
+    p = yaml.safe_load(PRESET.read_text())['/**']['ros__parameters']['agent']
+    cmds = _bag_commands(out / 'bag')
+    assert cmds
+    assert all(abs(c.angular.z) <= p['turn_rate'] + 1e-9 for c in cmds)
+    assert all(c.linear.x in (0.0, pytest.approx(p['speed'])) for c in cmds)
