@@ -279,3 +279,53 @@ def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context):
         ex.shutdown()
         g.destroy_node()
         d.node.destroy_node()
+
+
+@pytest.mark.ros
+def test_peer_method_drives_without_an_estimate_and_without_switching_topics(ros_context):
+    """
+    ``guidance.method: esc`` through the same node: no estimate needed, every command at
+    agent.speed within the turn-rate bound, no switching-point topics, the switched-turn
+    settings refused at run time; a bad ESC parameter refuses to start.
+    """
+    with pytest.raises(StartupError, match='esc.gain'):
+        _guidance(ros_context, **{'guidance.method': 'esc', 'esc.gain': -1.0})
+    g = _guidance(ros_context, **{'guidance.method': 'esc'})
+    d = Driver(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
+                           and d.clock_pub.get_subscription_count() > 0
+                           and d.odom_pub.get_subscription_count() > 0
+                           and d.states == ['waiting'])
+        d.clock()
+        for _ in range(3):   # the timer runs (no odometry yet: no command)
+            d.t += CLOCK_STEP
+            d.clock()
+            _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1)
+        assert d.cmds == []
+        for _ in range(int(8.0 / CLOCK_STEP)):
+            d.odom()
+            d.measurement()
+            d.t += CLOCK_STEP
+            n_sent = g.counters['commands']
+            d.clock()
+            tick_due = g._last_tick is None or d.t - g._last_tick >= g.dt - 1e-6
+            assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1
+                               and (not tick_due or g.counters['commands'] > n_sent)
+                               and len(d.cmds) == g.counters['commands'])
+            cmd = d.cmds[-1] if d.cmds else Twist()
+            d.pose = propagate(d.pose, cmd.linear.x, cmd.angular.z, CLOCK_STEP)
+        assert len(d.cmds) >= 50
+        assert all(c.linear.x == pytest.approx(SPEED) for c in d.cmds)
+        assert all(abs(c.angular.z) <= TURN_RATE + 1e-9 for c in d.cmds)
+        assert len({round(c.angular.z, 6) for c in d.cmds}) > 10     # the dither
+        assert d.switches == [] and d.lams == [] and g.counters['switches'] == 0
+        assert g.state == 'seeking'
+        res = g.set_parameters([Parameter('guidance.strategy', value='info')])[0]
+        assert not res.successful and 'guidance.method is esc' in res.reason
+    finally:
+        g.destroy_node()
+        d.node.destroy_node()
