@@ -187,3 +187,14 @@ def test_closed_loop_runs_every_peer_with_its_metrics(method):
     assert r['max_abs_omega_rad_s'] <= p['agent.turn_rate'] + 1e-12
     assert r['max_omega_change_rad_s'] <= 2 * p['agent.turn_rate'] + 1e-12
     assert (r['terminal_error_m'] is None) == (method != 'fim_gradient')
+
+
+def test_tuned_file_equals_the_schema_defaults():
+    from pathlib import Path
+    from srcseek_ros.core.params import read_params_file
+    path = Path(__file__).resolve().parent.parent / 'config' / 'peers_tuned.yaml'
+    tuned = read_params_file(str(path))
+    peers = {n for n in PARAMS if n.split('.')[0] in ('mts', 'gdts', 'esc', 'fim_gradient')}
+    assert set(tuned) == peers
+    for name, value in tuned.items():
+        assert PARAMS[name].check(value) == PARAMS[name].default, name

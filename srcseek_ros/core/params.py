@@ -200,7 +200,7 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=1e-3, maximum=10.0),
     # peer seekers (guidance.method); defaults = tuned once on paper_stationary.yaml
     # (config/peers_tuned.yaml, docs/BENCHMARKS.md part 7)
-    _p('mts.smoothing_samples', 5,
+    _p('mts.smoothing_samples', 11,
        'mts: readings in the centred moving average whose maximum marks a loop\'s '
        'switching point (1 = raw readings).', minimum=1, maximum=1001),
     _p('mts.stop_patience', 5,
@@ -220,7 +220,7 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=1e-3, maximum=100.0),
     _p('esc.gain', 10.0, 'esc: demodulation gain c of c xi sin(w t) (rad/s per field unit).',
        minimum=1e-6, maximum=1e6),
-    _p('esc.highpass_cutoff', 0.1, 'esc: washout filter corner h, xi = s/(s+h) [z] (rad/s).',
+    _p('esc.highpass_cutoff', 1.0, 'esc: washout filter corner h, xi = s/(s+h) [z] (rad/s).',
        minimum=1e-4, maximum=100.0),
     _p('esc.reading', 'raw',
        'esc: the map J the law climbs: raw = the reading; log = ln(max(reading, '
@@ -228,10 +228,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        choices=('raw', 'log')),
     _p('esc.log_floor', 0.01, 'esc: floor of the reading before the log (field units).',
        minimum=1e-12, maximum=1e6),
-    _p('fim_gradient.approach_weight', 2.0,
+    _p('fim_gradient.approach_weight', 1.5,
        'fim_gradient: weight beta of the unit vector to the estimate added to the unit '
        'gradient of tr J (0 = the pure information gradient).', minimum=0.0, maximum=1e6),
-    _p('fim_gradient.heading_gain', 1.0,
+    _p('fim_gradient.heading_gain', 0.3,
        'fim_gradient: heading controller gain k, omega = k (theta_ref - theta) (1/s).',
        minimum=1e-3, maximum=1e3),
     _p('fim_gradient.stop_radius', 1.0,

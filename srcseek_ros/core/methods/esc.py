@@ -41,7 +41,7 @@ class EscConfig:
     dither_amplitude: float = 1.0
     dither_frequency: float = 0.5
     gain: float = 10.0
-    highpass_cutoff: float = 0.1
+    highpass_cutoff: float = 1.0
     reading: str = 'raw'
     log_floor: float = 0.01
 

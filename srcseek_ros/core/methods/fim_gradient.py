@@ -47,8 +47,8 @@ class FimGradientConfig:
     speed: float = 0.6
     turn_rate: float = 0.6
     initial_turn: int = 1
-    approach_weight: float = 2.0
-    heading_gain: float = 1.0
+    approach_weight: float = 1.5
+    heading_gain: float = 0.3
     stop_radius: float = 1.0
     stop_trace_p: float = 1.0
 

@@ -40,7 +40,7 @@ class MtsConfig:
     speed: float = 0.6
     turn_rate: float = 0.6
     initial_turn: int = 1
-    smoothing_samples: int = 5
+    smoothing_samples: int = 11
     stop_patience: int = 5
 
     def __post_init__(self):
