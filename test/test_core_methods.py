@@ -58,7 +58,6 @@ def test_mts_switches_at_the_maximum_of_a_loop():
 
 
 def test_mts_smoothing_keeps_the_maximum_and_stops_without_progress():
-    peak = np.array([0.0, 2.0])
     mts = MaximaTurnSwitching(MtsConfig(smoothing_samples=5, stop_patience=2))
     rng = np.random.default_rng(0)
     events, _, _ = drive(mts, 300.0, lambda p: 1.0 + 0.001 * rng.standard_normal())

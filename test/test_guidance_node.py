@@ -284,9 +284,11 @@ def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context):
 @pytest.mark.ros
 def test_peer_method_drives_without_an_estimate_and_without_switching_topics(ros_context):
     """
-    ``guidance.method: esc`` through the same node: no estimate needed, every command at
-    agent.speed within the turn-rate bound, no switching-point topics, the switched-turn
-    settings refused at run time; a bad ESC parameter refuses to start.
+    A peer method (``esc``) through the same node, within the same bounds.
+
+    No estimate needed, every command at agent.speed within the turn-rate bound, no
+    switching-point topics, the switched-turn settings refused at run time; a bad ESC
+    parameter refuses to start.
     """
     with pytest.raises(StartupError, match='esc.gain'):
         _guidance(ros_context, **{'guidance.method': 'esc', 'esc.gain': -1.0})

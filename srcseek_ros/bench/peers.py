@@ -54,7 +54,7 @@ class PeerTask:
 
 def cell_params(config_dir: Path, cell: dict, method: str,
                 duration: Optional[float] = None, extra: Optional[dict] = None) -> dict:
-    """Resolved parameters of ``method`` in ``cell`` (truth overrides, frozen tuning)."""
+    """Resolve the parameters of ``method`` in ``cell`` (truth overrides, frozen tuning)."""
     overrides = {'guidance.method': method, **cell.get('truth', {})}
     if cell['motion'] != 'stationary':
         overrides.update(NO_STOP)
@@ -80,7 +80,7 @@ def run_peer(task: PeerTask) -> dict:
 
 
 def summarize(group: List[dict], method: str) -> dict:
-    """The part 7 columns over the runs of one method in one cell."""
+    """Summarise the runs of one method in one cell into the part 7 columns."""
     finals = [r['final_distance_m'] for r in group]
     return {
         'runs': len(group),

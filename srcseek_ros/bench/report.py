@@ -313,11 +313,11 @@ def _part5(res: dict) -> List[str]:
 
 def _part7(res: dict, report: Path) -> List[str]:
     p7 = res['part7']
-    out = ['## 7. The paper\'s method against its peers', '',
+    out = ["## 7. The paper's method against its peers", '',
            f'Every method on the same cells, {len(p7["seeds"])} seeds each, the same seeds, '
            'unicycle bounds (agent.speed, agent.turn_rate) and sensor; no method sees the '
-           'truth. switched_turn = the paper\'s loops with the config file\'s settings '
-           '(strategy joint); the peers\' own parameters were tuned once on the stationary '
+           "truth. switched_turn = the paper's loops with the config file's settings "
+           "(strategy joint); the peers' own parameters were tuned once on the stationary "
            'case (config/peers_tuned.yaml) and frozen; on moving sources every method '
            'tracks (no stop). Success: final distance <= 3 m. "Stays within 3 m": share of '
            'the time after first reaching 2 m spent within 3 m (median). Terminal error only '

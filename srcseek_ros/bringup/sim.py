@@ -305,7 +305,7 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')
     ap.add_argument('--method', choices=METHODS,
-                    help='override guidance.method (the paper\'s switched_turn or a peer)')
+                    help="override guidance.method (the paper's switched_turn or a peer)")
     ap.add_argument('--duration', type=float, help='sim seconds (default: sim.duration)')
     ap.add_argument('--rtf', type=float, default=10.0, help='real-time factor (default 10)')
     ap.add_argument('--out', type=Path, help='run directory (default runs/sim_<time>)')

@@ -174,7 +174,7 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=0.0, maximum=1e6),
     # guidance
     _p('guidance.method', 'switched_turn',
-       'Seeker: switched_turn = the paper\'s loops (guidance.strategy); the peers mts = '
+       "Seeker: switched_turn = the paper's loops (guidance.strategy); the peers mts = "
        'Maxima Turn Switching, gdts = Gradient Direction Turn Switching, esc = extremum '
        'seeking at constant speed, fim_gradient = EKF and Fisher-information gradient.',
        choices=('switched_turn', 'mts', 'gdts', 'esc', 'fim_gradient')),
@@ -201,7 +201,7 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     # peer seekers (guidance.method); defaults = tuned once on paper_stationary.yaml
     # (config/peers_tuned.yaml, docs/BENCHMARKS.md part 7)
     _p('mts.smoothing_samples', 11,
-       'mts: readings in the centred moving average whose maximum marks a loop\'s '
+       "mts: readings in the centred moving average whose maximum marks a loop's "
        'switching point (1 = raw readings).', minimum=1, maximum=1001),
     _p('mts.stop_patience', 5,
        'mts: stop after this many loops without a new best loop maximum; 0 = never (track).',

@@ -45,10 +45,10 @@ class GuidanceMethod(Protocol):
         """Start over where the agent is."""
 
     def observe(self, z: float) -> None:
-        """A reading made at the latest pose given to ``step``."""
+        """Take in a reading made at the latest pose given to ``step``."""
 
     def set_estimate(self, position: tuple, trace_p: float) -> None:
-        """The latest source estimate and ``tr(P)``."""
+        """Take in the latest source estimate and ``tr(P)``."""
 
     def step(self, t: float, pose: Pose2D, dt: float) -> Command:
         """Command for the next ``dt`` seconds."""
@@ -84,8 +84,8 @@ def make_method(name: str, field: GaussianField, config: GuidanceConfig,
     peers = peers or PeerConfigs()
     if name == 'switched_turn':
         return LoopSwitchingGuidance(field, config)
-    bounds = dict(speed=config.speed, turn_rate=config.turn_rate,
-                  initial_turn=config.initial_turn)
+    bounds = {'speed': config.speed, 'turn_rate': config.turn_rate,
+              'initial_turn': config.initial_turn}
     if name == 'mts':
         return MaximaTurnSwitching(replace(peers.mts, **bounds))
     if name == 'gdts':

@@ -18,7 +18,7 @@ def check(prefix: str, checks: Iterable[Tuple[bool, str]]) -> None:
 
 
 def motion_checks(speed: float, turn_rate: float, initial_turn: int):
-    """Checks of the unicycle bounds every method shares."""
+    """Return the checks of the unicycle bounds every method shares."""
     return [(math.isfinite(speed) and speed > 0.0, 'speed must be > 0'),
             (math.isfinite(turn_rate) and turn_rate > 0.0, 'turn_rate must be > 0'),
             (initial_turn in (1, -1), 'initial_turn must be +1 (left) or -1 (right)')]

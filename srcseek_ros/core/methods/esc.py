@@ -103,7 +103,7 @@ class ExtremumSeeking:
         self.xi = z - self._eta
 
     def turn_rate_at(self, t: float) -> float:
-        """The law's turn rate at ``t`` (s since the first tick), saturated."""
+        """Return the law's turn rate at ``t`` (s since the first tick), saturated."""
         cfg = self.config
         w = cfg.dither_frequency
         omega = cfg.dither_amplitude * w * math.cos(w * t) + cfg.gain * self.xi * math.sin(w * t)

@@ -108,7 +108,7 @@ class FimGradient:
         self.trace_p = trace_p
 
     def observe(self, z: float) -> None:
-        """The readings reach this method through the estimator (:meth:`set_estimate`)."""
+        """Ignore a reading: readings reach this method through the estimator."""
 
     def step(self, t: float, pose: Pose2D, dt: float) -> Command:
         """Command for the next ``dt`` seconds from ``pose`` at time ``t``."""

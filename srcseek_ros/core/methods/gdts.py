@@ -92,7 +92,7 @@ class _PlaneSums:
             self.s[i] += v
 
     def gradient(self) -> Optional[np.ndarray]:
-        """The plane's slope, or ``None`` if the positions do not span the plane."""
+        """Return the plane's slope, or ``None`` if the positions do not span the plane."""
         n = self.n
         if n < 3:
             return None
