@@ -170,5 +170,5 @@ class GradientDirectionTurnSwitching:
 
     @property
     def last_event(self):
-        """The latest switching point."""
+        """Return the latest switching point."""
         return self._core.last_event
