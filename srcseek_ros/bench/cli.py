@@ -1,7 +1,7 @@
 """
 ``bench``: the project's benchmark, to a Markdown report with figures and a JSON.
 
-    python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4,5,6]
+    python -m srcseek_ros bench [--quick] [--seeds N] [--out DIR] [--parts 1,2,3,4,5,6,7]
 
 Part 1: the paper's table over N seeds (three source motions x three strategies, the
 paper read literally and the recommended preset).  Part 2: each run against the
@@ -9,7 +9,8 @@ Cramer-Rao bound of its own measurements, and EKF consistency (NEES).  Part 3: c
 cost (core; and the ROS graph if it can run here, with per-hop latency from a probe).
 Part 4: sensitivity sweeps and start poses.  Part 5: the estimator, EKF against UKF.
 Part 6 (only when asked for: about an hour): the mismatch matrix, truth against model.
-Progress goes to stderr.
+Part 7: the paper's method against its peers (MTS, GDTS, ESC, FIM gradient).  Progress
+goes to stderr.
 """
 
 import argparse
@@ -25,12 +26,15 @@ import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
-from srcseek_ros.bench import (cost, estimators, figures, mismatch, report, ros_cost,
+from srcseek_ros.bench import (cost, estimators, figures, mismatch, peers, report, ros_cost,
                                sensitivity, table)
 from srcseek_ros.bench.common import default_config_dir, MAX_WORKERS, MOTIONS, scenario_file
 from srcseek_ros.bench.limits import NEES_HI, NEES_LO
 from srcseek_ros.core.ekf import FILTERS
 from srcseek_ros.montecarlo import ClusterError, Engine
+
+PARTS = (1, 2, 3, 4, 5, 7)  # the default parts
+ALL_PARTS = (1, 2, 3, 4, 5, 6, 7)  # part 6 (about an hour) only on request
 
 
 def _machine() -> dict:
@@ -58,8 +62,9 @@ def _parts(text: str) -> List[int]:
         parts = sorted({int(p) for p in text.split(',') if p.strip()})
     except ValueError:
         raise argparse.ArgumentTypeError(f'--parts expects e.g. 1,2,3,4, got {text!r}') from None
-    if not parts or any(p not in (1, 2, 3, 4, 5, 6) for p in parts):
-        raise argparse.ArgumentTypeError(f'--parts: each part is 1 to 6, got {text!r}')
+    if not parts or any(p not in ALL_PARTS for p in parts):
+        raise argparse.ArgumentTypeError(f'--parts: each part is one of {ALL_PARTS}, '
+                                         f'got {text!r}')
     return parts
 
 
@@ -100,14 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
                                  description=__doc__.split('\n\n')[0])
     ap.add_argument('--quick', action='store_true',
                     help='10 seeds (unless --seeds), 3 per sensitivity point, short ROS runs')
-    ap.add_argument('--seeds', type=int, help='seeds per cell of parts 1-2 and 5, and of part 6 '
-                    'with the default filter (others: a fifth) (default 100)')
+    ap.add_argument('--seeds', type=int, help='seeds per cell of parts 1-2, 5 and 7, and of '
+                    'part 6 with the default filter (others: a fifth) (default 100)')
     ap.add_argument('--sens-seeds', type=int, help='seeds per sensitivity point (default 10)')
     ap.add_argument('--pose-seeds', type=int, help='seeds per start pose (default 2)')
     ap.add_argument('--out', type=Path, default=Path('bench_out'), help='output directory')
     ap.add_argument('--report', type=Path, help='Markdown report path (default OUT/report.md)')
-    ap.add_argument('--parts', type=_parts, default=[1, 2, 3, 4, 5],
-                    help='e.g. 1,2 (default 1-5; part 6, the mismatch matrix, on request)')
+    ap.add_argument('--parts', type=_parts, default=list(PARTS),
+                    help='e.g. 1,2 (default 1-5 and 7; part 6, the mismatch matrix, on '
+                    'request)')
     ap.add_argument('--mismatch-configs', type=_names,
                     help='part 6: configurations, "paper" (the paper_<motion>.yaml files) '
                     'or params files (default paper, and CONFIG_DIR/unknown_field.yaml if '
@@ -339,6 +345,13 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         res['part6'] = mismatch.run_part(args.config_dir, p6_configs, seeds, engine,
                                          args.duration, args.mismatch_motions, p6_cells,
                                          args.mismatch_filters)
+        _write_json(out / 'bench.json', res)
+    if 7 in args.parts:
+        res['part7'] = peers.run_part(args.config_dir, list(range(seeds)), engine,
+                                      args.duration)
+        path = out / 'peers.png'
+        peers.plot(res['part7'], path)
+        res['part7']['figure'] = str(path)
         _write_json(out / 'bench.json', res)
     if 3 in args.parts:
         engine.close()  # part 3 measures cost on a quiet machine: no workers alive

@@ -2,7 +2,8 @@
 ``sim``: the whole simulated graph as separate processes over DDS, recorded and summarised.
 
 ``python -m srcseek_ros sim --params FILE [--set NAME=VALUE ...] [--strategy S]
-[--duration S] [--rtf X] [--out DIR] [--namespace NS] [--domain-id N] [--isolated-clock]``
+[--method M] [--duration S] [--rtf X] [--out DIR] [--namespace NS] [--domain-id N]
+[--isolated-clock]``
 
 Starts plant, field, estimator, guidance and recorder, each its own process (what a launch
 file would do), on localhost discovery in a domain of their own (claimed unless
@@ -38,6 +39,7 @@ import yaml
 from srcseek_ros.batch import load_scenario_params, parse_overrides
 from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
+from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.params import flatten, ParamError
 from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.nodes import topics
@@ -200,6 +202,8 @@ def parse_args(argv) -> argparse.Namespace:
                     '--set truth.amplitude=24 (as batch --set)')
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')
+    ap.add_argument('--method', choices=METHODS,
+                    help="override guidance.method (the paper's switched_turn or a peer)")
     ap.add_argument('--duration', type=float, help='sim seconds (default: sim.duration)')
     ap.add_argument('--rtf', type=float, default=10.0, help='real-time factor (default 10)')
     ap.add_argument('--out', type=Path, help='run directory (default runs/sim_<time>)')
@@ -242,6 +246,8 @@ def main(argv=None) -> int:
     strategy = args.strategy or p['guidance.strategy']
     bag = out / 'bag'
     node_params = sim_node_params(params_file, args.rtf, args.strategy, bag)
+    if args.method:
+        node_params['guidance']['guidance.method'] = args.method
     # --set values to the nodes that declare them (--strategy wins, as in batch).
     for name, values in overrides_by_node(p, overrides).items():
         node_params[name] = dict(values, **node_params[name])
@@ -250,6 +256,7 @@ def main(argv=None) -> int:
     summary: Dict[str, object] = {
         'params_file': params_file, 'overrides': {k: p[k] for k in overrides},
         'strategy': strategy, 'filter': p['estimator.filter'],
+        'method': args.method or p['guidance.method'],
         'namespace': ns,
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,

@@ -7,6 +7,11 @@ from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
 from srcseek_ros.core.guidance import GuidanceConfig
+from srcseek_ros.core.methods import PeerConfigs
+from srcseek_ros.core.methods.esc import EscConfig
+from srcseek_ros.core.methods.fim_gradient import FimGradientConfig
+from srcseek_ros.core.methods.gdts import GdtsConfig
+from srcseek_ros.core.methods.mts import MtsConfig
 from srcseek_ros.core.source_motion import SourceMotion
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.core.world import SensorFaults, TrueField, World
@@ -93,6 +98,14 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         stationary_chi2=p['guidance.stationary_chi2'], on_no_signal=p['guidance.on_no_signal'])
 
 
+def peers_from(p: Dict[str, Any]) -> PeerConfigs:
+    """Build the peer seekers' own settings (their bounds come from the guidance config)."""
+    def own(prefix: str) -> Dict[str, Any]:
+        return {n[len(prefix):]: v for n, v in p.items() if n.startswith(prefix)}
+    return PeerConfigs(MtsConfig(**own('mts.')), GdtsConfig(**own('gdts.')),
+                       EscConfig(**own('esc.')), FimGradientConfig(**own('fim_gradient.')))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything one closed-loop run needs: the world measured, the model believed."""
@@ -107,6 +120,8 @@ class Scenario:
     control_period: float
     duration: float
     seed: int
+    method: str = 'switched_turn'
+    peers: PeerConfigs = PeerConfigs()
 
 
 def scenario_from(p: Dict[str, Any]) -> Scenario:
@@ -114,4 +129,5 @@ def scenario_from(p: Dict[str, Any]) -> Scenario:
     return Scenario(field_from(p), truth_from(p), source_from(p), start_pose_from(p),
                     estimator_config_from(p),
                     guidance_from(p), p['sim.measurement_period'],
-                    p['guidance.control_period'], p['sim.duration'], p['sim.seed'])
+                    p['guidance.control_period'], p['sim.duration'], p['sim.seed'],
+                    p['guidance.method'], peers_from(p))
