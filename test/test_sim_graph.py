@@ -32,10 +32,9 @@ PRESET = ROOT / 'config' / 'paper_stationary.yaml'
 RTF = 10.0
 DURATION = 250.0
 BATCH_SEEDS = 50
-# How far outside the batch's min-max the one graph run may fall (see the test).
-LOOP_MARGIN = 4
-LOOP_FLOOR_FACTOR = 0.75
-ERROR_FACTOR = 1.5
+# How far outside the batch's min-max the one graph run may fall (measured: see the test).
+LOOP_FLOOR_FACTOR = 0.8
+ERROR_FACTOR = 1.0
 
 
 def _read_bag(path: Path):
@@ -220,16 +219,20 @@ def test_graph_agrees_with_the_batch_simulator(graph_run):
     Graph and batch agree: the graph run falls within the batch's spread.
 
     The reference is 50 seeded ``closed_loop.run`` runs of the same scenario and duration.
-    The graph differs from the batch only in what cannot be seeded identically: the
-    measurement noise stream, and DDS and scheduling delays (guidance starts on the first
-    estimate, ticks merge under load).  So it is one more sample of a nearly identical
-    distribution, not of the same one.  A bare min-max test would fail a correct graph
-    now and then: 2 / 51 of the time for a sample of the very same distribution, and more
-    when the delays shift the loop count.  For example, 200 batch seeds never stop in
-    fewer than 31 loops, while graph runs stopped after 29 and 26 (an open discrepancy, see
-    the notes).  So the loop count may go down to LOOP_FLOOR_FACTOR times the batch's
-    fewest and LOOP_MARGIN loops above its most (patience is 5 loops), and the
-    terminal error may be up to ERROR_FACTOR times the batch's largest.  A graph that
+    Both apply one stopping rule, by stamps (a loop holds the samples stamped between its
+    switching points, decided once the loop is complete); they differ only in what cannot
+    be seeded identically: the measurement noise stream, and DDS and scheduling delays.
+    Measured (``sim --params config/paper_stationary.yaml --rtf 10 --duration 250``, 17
+    runs: 8 on an idle host, 9 with the load average above 20; and 200 batch seeds):
+
+    - loops: graph 26-39 (idle 30-35), batch 31-48 (median 37; the first 50 seeds 31-47).
+      The graph stops a few loops sooner than the batch's median, an open difference (see
+      the notes), but within 0.84x the batch's fewest even under heavy load;
+    - terminal error: graph 0.03-0.37 m, batch 0.02-0.59 m (the first 50 seeds at most
+      0.48 m).
+
+    So the loop count must lie between LOOP_FLOOR_FACTOR x the batch's fewest and its
+    most, and the terminal error at most ERROR_FACTOR x the batch's largest.  A graph that
     switches or estimates wrongly misses these by far.
     """
     _, summary, _, _ = graph_run
@@ -239,7 +242,7 @@ def test_graph_agrees_with_the_batch_simulator(graph_run):
     loops = [r['loops'] for r in runs]
     assert all(r['stopped_early'] for r in runs)
     assert 0.0 <= summary['terminal_error_m'] <= ERROR_FACTOR * max(errors), (errors, summary)
-    assert LOOP_FLOOR_FACTOR * min(loops) <= summary['loops'] <= max(loops) + LOOP_MARGIN, (
+    assert LOOP_FLOOR_FACTOR * min(loops) <= summary['loops'] <= max(loops), (
         loops, summary['loops'])
 
 
