@@ -32,7 +32,7 @@ demo: $(STAMP)
 	$(PY) -m srcseek_ros demo
 
 test: $(STAMP)
-	$(PY) -m pytest -q -rfER test
+	$(PY) -m pytest -q -rfER --durations=25 test
 
 lint: $(STAMP)
 	$(PY) -m pytest -q test/test_flake8.py test/test_pep257.py
