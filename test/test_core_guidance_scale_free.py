@@ -253,12 +253,27 @@ def test_no_signal_hold_commands_zero_until_a_signal_returns():
 
 # -- closed loop ----------------------------------------------------------------------------
 def test_estimator_inputs_of_a_position_only_estimator_leave_the_rest_absent():
-    ekf = make_estimator(FIELD, EstimatorConfig(), 0)
-    got = estimator_inputs(ekf)
-    assert got['position'] == ekf.position_xy()
+    class PositionOnly:
+        """An estimator with nothing but a position estimate."""
+
+        position_covariance = np.eye(2) * 30.0
+
+        def position_xy(self):
+            return (15.0, 15.0)
+
+        def trace_position_covariance(self):
+            return 60.0
+
+    got = estimator_inputs(PositionOnly())
+    assert got['position'] == (15.0, 15.0) and got['trace_p'] == 60.0
     assert got['covariance'] == pytest.approx(np.eye(2) * 30.0)
     for key in ('field', 'velocity', 'velocity_cov', 'stationary_probability', 'signal'):
-        assert got[key] is None or key.startswith('velocity')
+        assert got[key] is None
+    # the package's EKF with a known field: its field estimate is the configured model
+    ekf = make_estimator(FIELD, EstimatorConfig(), 0)
+    field = estimator_inputs(ekf)['field']
+    assert (field.amplitude, field.sigma, field.background) == (12.0, 14.0, 0.0)
+    assert field.amplitude_sd == field.sigma_sd == field.background_sd == 0.0
 
 
 @pytest.mark.parametrize('case', ['stationary', 'straight'])

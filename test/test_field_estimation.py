@@ -34,9 +34,12 @@ def _scenario(path, **overrides):
 
 # The paper_stationary run of seed 0 before the field model existed (batch --seeds 5 of
 # commit 67c98a4, identical for all seeds and filters): the defaults must not move a bit.
-BEFORE = {'extended': [22.937030936064467, 22.71403363783802],
-          'unscented': [23.201350422510142, 23.06790623606021],
-          'particle': [22.815571127738124, 23.03937910651346]}
+# Seed 0 of the stationary paper file with the position-only filters, since the stopping
+# rule counts samples by stamp (with stop_rule never, unaffected by that rule, the values
+# equal those of the filters before field estimation: checked when it was merged).
+BEFORE = {'extended': [23.033374673746856, 22.760807858466897],
+          'unscented': [23.13573383619202, 22.993781638239415],
+          'particle': [22.841832960121568, 23.048765320165945]}
 
 
 @pytest.mark.parametrize('kind', sorted(BEFORE))

@@ -108,8 +108,15 @@ def test_sigkill_recorder_loses_at_most_one_chunk(driver, ros_env, tmp_path):  #
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 10)
     sent = 0
     with process(argv, ros_env, tmp_path / 'recorder.log', stop_signal=signal.SIGKILL) as rec:
+        # The recorder subscribes odom (a driver input) best effort first and upgrades to
+        # reliable once it has seen that every publisher is reliable (before any message):
+        # only a reliable subscription loses nothing published after matching.
+        def recorder_reliable():
+            return any(i.node_name == 'recorder' and
+                       i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                       for i in node.get_subscriptions_info_by_topic('/odom'))
+        assert spin_until(ex, recorder_reliable, 30.0, rec)
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 30.0, rec)
-        # the recorder subscribes reliable: nothing published after matching is lost
         for k in range(400):
             pub.publish(odometry_msg(stamp_from_ns(ns_from_sec(0.05 * k)),
                                      Pose2D(0.01 * k, 0.0, 0.0), 0.5, 0.0, 'odom',
