@@ -37,7 +37,7 @@ def _nodes(context):
     out = LaunchConfiguration('out').perform(context) or os.path.join(
         'runs', f'launch_sim_{datetime.now():%Y%m%d_%H%M%S}')
     params = sim_node_params(params_file, rtf, strategy, Path(out).resolve() / 'bag',
-                             monitor=False)
+                             monitor=False, namespace=namespace)
     return [Node(package=PACKAGE, executable=name, name=name, namespace=namespace or None,
                  parameters=[params_file, params[name]], output='screen')
             for name in SIM_NODES]

@@ -112,14 +112,19 @@ class Closed:
         return msg
 
     def step(self):
-        """Publish inputs, advance the clock 0.1 s and wait for the tick's command."""
+        """
+        Publish inputs, advance the clock 0.1 s and wait for the tick's command.
+
+        With ticks on odometry the odometry runs the tick (its command may arrive before
+        the clock moves), with ticks on the timer the clock does: count from before both.
+        """
+        n = len(self.cmds)
         stamp = stamp_from_ns(self.ns)
         self.odom.publish(odometry_msg(stamp, self.pose, 1.0, 0.0, 'odom', 'base_link'))
         self.meas.publish(temperature_msg(stamp, 1.0 + 1e-3 * (self.ns // 10 ** 8), 0.01,
                                           'base_link'))
         self.est.publish(self.estimate_msg())
         spin_for(self.ex, 0.005)
-        n = len(self.cmds)
         self.ns += ns_from_sec(0.1)
         self.clock.publish(clock_msg(self.ns))
         got = spin_until(self.ex, lambda: len(self.cmds) > n, 10.0, self.proc)

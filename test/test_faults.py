@@ -24,10 +24,11 @@ from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import String
-from test_guidance_node import _guidance, _spin_until, CLOCK_STEP, Driver, ros_context  # noqa
+from test_guidance_node import (_guidance, _spin_until, _step, CLOCK_STEP, Driver,  # noqa
+                                ros_context)
 import yaml
 
-from srcseek_ros.core.unicycle import Pose2D, propagate
+from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._conversions import (ns_from_sec, ns_from_stamp, odometry_msg,
                                             stamp_from_ns, temperature_msg)
@@ -55,25 +56,17 @@ class Loop:
         self.d.clock()
 
     def step(self, odom=True, measurement=True, estimate=True):
-        """Publish the chosen inputs, advance the clock one step, apply the command."""
-        d, g = self.d, self.g
-        if odom:
-            d.odom()
-        if measurement:
-            d.measurement()
-        if estimate:
-            d.estimate()
-        d.t += CLOCK_STEP
-        n_sent = g.counters['commands']
-        d.clock()
-        tick_due = g._last_tick is None or d.t - g._last_tick >= g.dt - 1e-6
-        assert _spin_until(self.ex, lambda: g.get_clock().now().nanoseconds
-                           >= int(d.t * 1e9) - 1
-                           and (not tick_due or g.counters['commands'] > n_sent
-                                or g.state == 'waiting')
-                           and len(d.cmds) == g.counters['commands'])
-        cmd = d.cmds[-1] if d.cmds else Twist()
-        d.pose = propagate(d.pose, cmd.linear.x, cmd.angular.z, CLOCK_STEP)
+        """Publish the chosen inputs, let the due tick run, apply the command (``_step``)."""
+        d = self.d
+
+        def publish():
+            if measurement:
+                d.measurement()
+            if estimate:
+                d.estimate()
+            if odom:
+                d.odom()
+        _step(self.ex, self.g, d, publish, odom=odom)
 
     def run(self, seconds, **inputs):
         """Step for ``seconds`` of simulated time."""
@@ -92,7 +85,8 @@ def _cmd(c):
 
 
 def _moving(c):
-    return (c.linear.x, abs(c.angular.z)) == pytest.approx((1.0, 2.0))
+    """Forward at agent.speed, turning at most agent.turn_rate (less in a split tick)."""
+    return c.linear.x == pytest.approx(1.0) and abs(c.angular.z) <= 2.0 + 1e-9
 
 
 def test_no_measurements_stop_hold_and_resume(ros_context):  # noqa: F811

@@ -9,7 +9,8 @@ import math
 import subprocess
 import sys
 
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Twist, Vector3Stamped
+from geometry_msgs.msg import (PoseStamped, PoseWithCovarianceStamped, Twist, TwistStamped,
+                               Vector3Stamped)
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -99,7 +100,7 @@ def test_main_exits_2_with_a_message_on_a_bad_limit(ros_env):
 class Driver:
     """The test side: clock, unicycle plant, noise-free sensor, fixed estimate."""
 
-    def __init__(self, ctx):
+    def __init__(self, ctx, cmd_type=Twist):
         """Create the driver node with its publishers and recording subscriptions."""
         self.node = rclpy.create_node('guidance_test_driver', context=ctx)
         n = self.node
@@ -110,7 +111,7 @@ class Driver:
                                           qos.STREAM)
         self.cmds, self.states, self.switches, self.dirs, self.lams = [], [], [], [], []
         self.markers = None
-        n.create_subscription(Twist, topics.CMD_VEL, self.cmds.append, qos.COMMAND)
+        n.create_subscription(cmd_type, topics.CMD_VEL, self.cmds.append, qos.COMMAND)
         n.create_subscription(String, topics.STATE, lambda m: self.states.append(m.data),
                               qos.STATE)
         n.create_subscription(PoseStamped, topics.SWITCH_POINT, self.switches.append,
@@ -172,17 +173,68 @@ def _spin_until(executor, cond, limit=400):
     return cond()
 
 
+def _step(ex, g, d, publish, odom=True):
+    """
+    One clock step of the test world: ``publish()`` the inputs, run the due tick, move.
+
+    Ticks on the timer: the inputs are stamped ``t``, then the clock moves to ``t + step``
+    and the timer's tick is due once a control period has passed since the last one.
+    Ticks on odometry: the clock moves to ``t`` first and the inputs follow, odometry last;
+    the tick is due when that odometry is the first of a new control period.  Either way the
+    step waits for exactly that tick (the ``ticks`` counter) and for its command to arrive,
+    then moves the plant by the newest command.  A step without odometry (``odom`` false)
+    on odometry ticks leaves the tick to the watchdog timer: the step waits for the clock,
+    lets the timer run and for every command sent to arrive.
+    """
+    n_ticks = g.counters['ticks']
+    if g._on_odometry:
+        d.clock()
+        tick_due = odom and (g._period is None
+                             or round(d.t * 1e9) // g._period_ns > g._period)
+        publish()
+    else:
+        publish()
+        d.t += CLOCK_STEP
+        d.clock()
+        tick_due = g._last_tick is None or d.t - g._last_tick >= g.dt - 1e-6
+    watchdog = g._on_odometry and not odom
+    assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1
+                       and (watchdog or g.counters['ticks'] == n_ticks + tick_due)
+                       and len(d.cmds) == g.counters['commands'])
+    if watchdog:
+        for _ in range(5):
+            ex.spin_once(timeout_sec=0.01)
+        assert _spin_until(ex, lambda: len(d.cmds) == g.counters['commands'])
+    cmd = d.cmds[-1] if d.cmds else Twist()
+    cmd = getattr(cmd, 'twist', cmd)    # a TwistStamped's twist
+    d.pose = propagate(d.pose, cmd.linear.x, cmd.angular.z, CLOCK_STEP)
+    if g._on_odometry:
+        d.t += CLOCK_STEP
+    return tick_due
+
+
+def _inputs(d, estimate=True):
+    """Publish a measurement (and the estimate) at the driver's time, odometry last."""
+    def publish():
+        d.measurement()
+        if estimate:
+            d.estimate()
+        d.odom()
+    return publish
+
+
 @pytest.mark.ros
-def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context):
+@pytest.mark.parametrize('tick_source', ['odometry', 'timer'])
+def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context, tick_source):
     """
     Against a unicycle plant: states, switching points, limits, rejections, zero stop.
 
     With ``est`` towards a fixed estimate the node must turn one full initial loop, then
     zigzag towards the estimate; every command stays within the limits; bad inputs are
     counted, not fatal; a strategy change takes effect at the next switching point;
-    shutdown sends a zero Twist.
+    shutdown sends a zero Twist.  Both tick sources.
     """
-    g = _guidance(ros_context)
+    g = _guidance(ros_context, **{'guidance.tick_source': tick_source})
     d = Driver(ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(g)
@@ -211,18 +263,7 @@ def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context):
 
         strategy_changed_at = None
         for k in range(int(16.0 / CLOCK_STEP)):
-            d.odom()
-            d.measurement()
-            d.estimate()
-            d.t += CLOCK_STEP
-            n_sent = g.counters['commands']
-            d.clock()
-            tick_due = g._last_tick is None or d.t - g._last_tick >= g.dt - 1e-6
-            assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1
-                               and (not tick_due or g.counters['commands'] > n_sent)
-                               and len(d.cmds) == g.counters['commands'])
-            cmd = d.cmds[-1] if d.cmds else Twist()
-            d.pose = propagate(d.pose, cmd.linear.x, cmd.angular.z, CLOCK_STEP)
+            _step(ex, g, d, _inputs(d))
             if strategy_changed_at is None and len(d.switches) >= 3:
                 loop = g.core.loop
                 ok = g.set_parameters([Parameter('guidance.strategy', value='info')])[0]
@@ -309,17 +350,7 @@ def test_peer_method_drives_without_an_estimate_and_without_switching_topics(ros
             _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1)
         assert d.cmds == []
         for _ in range(int(8.0 / CLOCK_STEP)):
-            d.odom()
-            d.measurement()
-            d.t += CLOCK_STEP
-            n_sent = g.counters['commands']
-            d.clock()
-            tick_due = g._last_tick is None or d.t - g._last_tick >= g.dt - 1e-6
-            assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1
-                               and (not tick_due or g.counters['commands'] > n_sent)
-                               and len(d.cmds) == g.counters['commands'])
-            cmd = d.cmds[-1] if d.cmds else Twist()
-            d.pose = propagate(d.pose, cmd.linear.x, cmd.angular.z, CLOCK_STEP)
+            _step(ex, g, d, _inputs(d, estimate=False))
         assert len(d.cmds) >= 50
         assert all(c.linear.x == pytest.approx(SPEED) for c in d.cmds)
         assert all(abs(c.angular.z) <= TURN_RATE + 1e-9 for c in d.cmds)
@@ -329,5 +360,64 @@ def test_peer_method_drives_without_an_estimate_and_without_switching_topics(ros
         res = g.set_parameters([Parameter('guidance.strategy', value='info')])[0]
         assert not res.successful and 'guidance.method is esc' in res.reason
     finally:
+        g.destroy_node()
+        d.node.destroy_node()
+
+
+@pytest.mark.ros
+def test_odometry_ticks_one_command_per_period_and_a_watchdog_without_odometry(ros_context):
+    """
+    Ticks on odometry: one command per control period odometry reaches, none merged.
+
+    Odometry every 0.05 s and a 0.1 s control period: every second odometry message is the
+    first of its period and runs the tick at its stamp (the commands' count is the periods
+    elapsed, exactly).  Odometry that skips three periods is counted as three merged ticks.
+    Odometry that stops: the watchdog commands zero once it is older than
+    ``guidance.pose_timeout`` although no odometry arrives to run a tick.
+    """
+    g = _guidance(ros_context, **{'cmd_vel.type': 'twist_stamped', 'guidance.pose_timeout': 0.5})
+    d = Driver(ros_context, cmd_type=TwistStamped)
+    stamped = d.cmds
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
+                           and d.clock_pub.get_subscription_count() > 0
+                           and d.odom_pub.get_subscription_count() > 0
+                           and d.est_pub.get_subscription_count() > 0
+                           and d.states == ['waiting'])
+        d.estimate()
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        steps = 80
+        for _ in range(steps):
+            _step(ex, g, d, _inputs(d))
+        periods = steps // 2                        # t = 0, 0.05, ..., 3.95 s
+        assert g.counters['ticks'] == g.counters['commands'] == len(stamped) == periods
+        assert g.counters['merged_ticks'] == 0
+        # each command is stamped with its period's first odometry stamp: 0, 0.1, 0.2, ...
+        ticks = [c.header.stamp.sec + c.header.stamp.nanosec * 1e-9 for c in stamped]
+        assert ticks == pytest.approx([0.1 * k for k in range(periods)], abs=1e-9)
+
+        # odometry skips three control periods (4.0, 4.1 and 4.2 s): three merged ticks
+        d.t += 0.3
+        _step(ex, g, d, _inputs(d))
+        assert g.counters['merged_ticks'] == 3
+        assert g.counters['ticks'] == g.counters['commands'] == periods + 1
+
+        # odometry stops, the clock runs on: zero commands from the watchdog
+        n = g.counters['commands']
+        for _ in range(30):
+            d.t += CLOCK_STEP
+            d.clock()
+            d.measurement()
+            d.estimate()
+            _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(d.t * 1e9) - 1,
+                        limit=50)
+        assert _spin_until(ex, lambda: g.counters['stale_ticks'] > 0
+                           and len(stamped) == g.counters['commands'] > n)
+        assert stamped[-1].twist.linear.x == 0.0 and stamped[-1].twist.angular.z == 0.0
+    finally:
+        ex.shutdown()
         g.destroy_node()
         d.node.destroy_node()

@@ -128,9 +128,11 @@ def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
 
         # the first switching point (initial arc of 0 deg) weighs d_est by c s^2/(tr P + c s^2)
         # with s the *estimated* sigma (5 m), not the configured 14 m
-        for _ in range(5):
+        for _ in range(5):   # the standing robot's odometry runs the ticks
             t += 0.1
             pubs[topics.CLOCK].publish(Clock(clock=stamp_from_sec(t)))
+            odom.header.stamp = stamp_from_sec(t)
+            pubs[topics.ODOM].publish(odom)
             if _spin_until(ex, lambda: lams, limit=100):
                 break
         assert lams and lams[0] == pytest.approx(25.0 / 27.0)

@@ -43,6 +43,7 @@ from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.params import flatten, ParamError
 from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.nodes import topics
+from srcseek_ros.nodes._common import sensor_reliable_overrides
 from srcseek_ros.nodes.readiness import format_pairs, matched_counts, Pair
 from srcseek_ros.ros_env import claim_domain, graph_env
 
@@ -154,18 +155,27 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
 
 
 def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
-                    monitor: bool = True) -> Dict[str, Dict[str, object]]:
+                    monitor: bool = True, namespace: str = '') -> Dict[str, Dict[str, object]]:
     """
     Return what ``sim`` sets for each node beyond the params file (``launch/`` uses it too).
 
     ``monitor``: the bring-up's own monitor subscribes to ``odom`` (the plant waits for it).
+    The sensor streams (odom, measurement) are subscribed reliable here: their simulated
+    publishers are reliable, and a best-effort reader (the default, for real drivers) loses
+    messages whenever a loaded host delays its process.  ``namespace``: of every node, as
+    the overrides name the resolved topics.
     """
     sim_time = {'use_sim_time': True}
+    reliable = {name: sensor_reliable_overrides(namespace, inputs)
+                for name, inputs in (('field', [topics.ODOM]),
+                                     ('estimator', [topics.ODOM, topics.MEASUREMENT]),
+                                     ('guidance', [topics.ODOM, topics.MEASUREMENT]))}
     plant = {'plant.publish_clock': True, 'plant.real_time_factor': rtf,
              # field, estimator, guidance, recorder (and this bring-up's monitor)
              'plant.wait_for_subscribers': 4 + int(monitor),
              'plant.wait_for_matched': format_pairs(graph_pairs(monitor))}
-    guidance = dict(sim_time, **({'guidance.strategy': strategy} if strategy else {}))
+    guidance = dict(sim_time, **reliable['guidance'],
+                    **({'guidance.strategy': strategy} if strategy else {}))
     # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
     # scheduling delay on a busy host would trip the defaults.  Scale them unless the
     # params file sets them.
@@ -181,11 +191,12 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     skew = max(10.0, 3.0 * rtf)
     if 'guidance.max_stamp_skew' not in given:
         guidance['guidance.max_stamp_skew'] = skew
-    estimator = dict(sim_time)
+    estimator = dict(sim_time, **reliable['estimator'])
     if 'estimator.max_stamp_skew' not in given:
         estimator['estimator.max_stamp_skew'] = skew
     return {
-        'plant': plant, 'field': sim_time, 'estimator': estimator, 'guidance': guidance,
+        'plant': plant, 'field': dict(sim_time, **reliable['field']), 'estimator': estimator,
+        'guidance': guidance,
         'recorder': dict(sim_time, **{'recorder.output': str(bag),
                                       'recorder.topics': list(RECORDED)}),
     }
@@ -245,7 +256,7 @@ def main(argv=None) -> int:
     remaps = [f'{topics.CLOCK}:={ns}{topics.CLOCK}'] if args.isolated_clock else []
     strategy = args.strategy or p['guidance.strategy']
     bag = out / 'bag'
-    node_params = sim_node_params(params_file, args.rtf, args.strategy, bag)
+    node_params = sim_node_params(params_file, args.rtf, args.strategy, bag, namespace=ns)
     if args.method:
         node_params['guidance']['guidance.method'] = args.method
     # --set values to the nodes that declare them (--strategy wins, as in batch).

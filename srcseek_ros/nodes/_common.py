@@ -1,5 +1,6 @@
 """What every node shares: parameters from the core schema, and a Jazzy-style ``main``."""
 
+import copy
 import faulthandler
 import signal
 import sys
@@ -12,9 +13,12 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
                               ParameterException)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSPolicyKind
+from rclpy.qos_overriding_options import InvalidQosOverridesError, QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
 
 from srcseek_ros.core.params import ParamError, PARAMS, ParamSpec, refuse_renamed
+from srcseek_ros.nodes import qos
 
 
 class StartupError(RuntimeError):
@@ -92,6 +96,38 @@ class ValidatedParams:
                     return SetParametersResult(successful=False, reason=reason)
             self.values.update(changed)
         return SetParametersResult(successful=True)
+
+
+# The sensor streams' policies a params file may override with ROS 2's standard QoS override
+# parameters, e.g. ``qos_overrides./odom.subscription.reliability: reliable``.
+SENSOR_OVERRIDES = (QoSPolicyKind.RELIABILITY, QoSPolicyKind.DEPTH)
+
+
+def subscribe_sensor(node: Node, msg_type, topic: str, callback):
+    """
+    Subscribe to a sensor stream (odom, measurement) with ``qos.SENSOR_IN``, overridable.
+
+    Best effort by default, which matches a ``SensorDataQoS`` driver and a reliable
+    publisher alike; a best-effort reader loses messages whenever its process falls behind,
+    so where the publisher is reliable (the simulated graph) the bring-up asks for
+    ``reliable`` through ``qos_overrides.<topic>.subscription.reliability`` (read-only
+    parameters rclpy declares).  A bad override stops the node with one line.
+    """
+    try:
+        # a copy: rclpy writes the overrides into the profile it is given
+        return node.create_subscription(
+            msg_type, topic, callback, copy.copy(qos.SENSOR_IN),
+            qos_overriding_options=QoSOverridingOptions(SENSOR_OVERRIDES))
+    except (InvalidQosOverridesError, ParameterException, ValueError, RuntimeError) as e:
+        raise StartupError(f'QoS override of {topic}: {e}') from None
+
+
+def sensor_reliable_overrides(namespace: str, names: Iterable[str]) -> Dict[str, str]:
+    """Return the parameters that make the subscriptions to ``names`` reliable."""
+    ns = namespace.strip('/')
+    prefix = f'/{ns}/' if ns else '/'
+    return {f'qos_overrides.{prefix}{name}.subscription.reliability': 'reliable'
+            for name in names}
 
 
 def take_delivered(subscription, limit: int = 100000) -> Iterator[tuple]:

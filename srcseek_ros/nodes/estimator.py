@@ -68,7 +68,7 @@ from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import estimator_config_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._common import (run_node, StartupError, take_delivered,
+from srcseek_ros.nodes._common import (run_node, StartupError, subscribe_sensor, take_delivered,
                                        ValidatedParams)
 from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnostic_array,
                                             estimate_msg, field_msgs, marker, ns_from_sec,
@@ -121,9 +121,9 @@ class _Pending:
 class EstimatorNode(Node):
     """EKF node: odom and measurement in, estimate and markers out."""
 
-    def __init__(self):
-        """Build the core estimator and the pose buffer, then subscribe."""
-        super().__init__(NODE_NAME)
+    def __init__(self, **kwargs):
+        """Build the core estimator and the pose buffer, subscribe; ``kwargs`` go to ``Node``."""
+        super().__init__(NODE_NAME, **kwargs)
         self._p = ValidatedParams(self, CORE_PARAMS, extra=PARAMS, on_change=self._on_change)
         p = self._p.values
         try:
@@ -148,11 +148,10 @@ class EstimatorNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, topics.ESTIMATE_MARKERS,
                                                  qos.LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self._odom_sub = self.create_subscription(Odometry, topics.ODOM, self._on_odom,
-                                                  qos.SENSOR_IN)
+        self._odom_sub = subscribe_sensor(self, Odometry, topics.ODOM, self._on_odom)
         self._sensor = sensor_from_key(p['sensor.type'])
-        self.create_subscription(sensor_class(self._sensor), topics.MEASUREMENT,
-                                 self._on_measurement, qos.SENSOR_IN)
+        subscribe_sensor(self, sensor_class(self._sensor), topics.MEASUREMENT,
+                         self._on_measurement)
         self._matched = MatchReport(self)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = None

@@ -31,7 +31,7 @@ from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import field_from, source_from, truth_from
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+from srcseek_ros.nodes._common import run_node, StartupError, subscribe_sensor, ValidatedParams
 from srcseek_ros.nodes._conversions import (diagnostic_array, ns_from_stamp, point_stamped,
                                             pose2d_from_odometry, Rejections, scalar_msg,
                                             sensor_class, sensor_from_key, stamp_from_ns)
@@ -53,9 +53,9 @@ PARAMS = (
 class FieldNode(Node):
     """Simulated sensor: odom in, measurement and source/truth out."""
 
-    def __init__(self):
-        """Build the core field and source motion; sampling follows the odometry."""
-        super().__init__(NODE_NAME)
+    def __init__(self, **kwargs):
+        """Build the core field and source motion (``kwargs`` go to ``Node``)."""
+        super().__init__(NODE_NAME, **kwargs)
         self._p = ValidatedParams(self, CORE_PARAMS, extra=PARAMS, on_change=self._on_change)
         p = self._p.values
         try:
@@ -79,7 +79,7 @@ class FieldNode(Node):
                                                qos.STREAM)
         self._truth_pub = self.create_publisher(PointStamped, topics.TRUTH, qos.STREAM)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
+        subscribe_sensor(self, Odometry, topics.ODOM, self._on_odom)
         self._matched = MatchReport(self)
         self._diag_timer = None
         self._make_diag_timer()

@@ -4,8 +4,7 @@ The ``guidance`` node: a guidance method (``guidance.method``) driving ``cmd_vel
 A thin wrapper over the method :func:`~srcseek_ros.core.methods.make_method` builds (the
 paper's :class:`~srcseek_ros.core.guidance.LoopSwitchingGuidance` by default, or a peer
 seeker: ``mts``, ``gdts``, ``esc``, ``fim_gradient``), driven the
-way the batch simulator drives it (``core/closed_loop.py``): every control tick
-(``guidance.control_period``, on the node clock, so sim time under ``use_sim_time``) calls
+way the batch simulator drives it (``core/closed_loop.py``): every control tick calls
 ``step(t, pose, dt)`` with the latest odometry pose, each measurement is passed to
 ``observe(z, stamp)`` and each estimate to ``set_estimate(position, tr P, ...)`` together with the
 latest field estimate (``estimate/field`` and ``estimate/field_sd``: the believed field's
@@ -13,10 +12,20 @@ spread sets the scale of the scale-free settings, and amplitude and background t
 measurement range check) and source velocity (``estimate/velocity``: stop rule ``auto``).
 Without them (an estimator that publishes neither) guidance works as before.
 
-Odometry lags the tick by up to one odometry period plus transport.  The pose handed to
-the core is therefore the latest odometry pose carried forward to the tick time along the
-commands this node has sent since (exact unicycle arcs; ``guidance.extrapolate_pose``),
-which keeps the geometric switching of the core exact to within the plant's own delay.
+Ticks (``guidance.tick_source``).  ``odometry`` (the default): the first odometry message
+stamped in each new control period (``guidance.control_period`` on the odometry stamps'
+grid, ``floor(stamp / period)``) runs the tick at its stamp with its pose.  Every period
+odometry reaches gets exactly one command, however late the node handles the message (a
+timer lagging the clock on a busy host merges ticks instead; docs/SOAK.md measured 3-12 %),
+and the pose is exact at the tick.  A period with no odometry at all (odometry slower than
+the control period, or lost) is counted in ``merged_ticks`` on ``/diagnostics``.  A
+watchdog timer on the node clock still runs the tick when odometry goes stale or time
+jumps back, so every safety stop below holds without odometry.  ``timer``: a node-clock
+timer every control period (sim time under ``use_sim_time``); odometry lags that tick by
+up to one odometry period plus transport, so the pose handed to the core is the latest
+odometry pose carried forward to the tick time along the commands this node has sent
+since (exact unicycle arcs; ``guidance.extrapolate_pose``), which keeps the geometric
+switching of the core exact to within the plant's own delay.
 
 Safety (``docs/SAFETY.md``): ``agent.speed`` / ``agent.turn_rate`` must be within
 ``guidance.max_speed`` / ``guidance.max_turn_rate`` (checked at start, and every command is
@@ -66,7 +75,8 @@ from srcseek_ros.core.params import PARAMS, ParamSpec
 from srcseek_ros.core.scenario import field_from, guidance_from, peers_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
+from srcseek_ros.nodes._common import (run_node, StartupError, subscribe_sensor,
+                                       ValidatedParams)
 from srcseek_ros.nodes._conversions import (cmd_vel_class, command_msg, quaternion_to_yaw,
                                             Rejections, scalar_value, sec_from_stamp,
                                             sensor_class, sensor_from_key, stamp_from_sec,
@@ -119,6 +129,12 @@ NODE_PARAMS = (
               'Largest distance (s) of an input stamp from the node clock, ahead or '
               'behind; 0 = no bound (not checked before the clock runs).',
               minimum=0.0, maximum=1e9),
+    ParamSpec('guidance.tick_source', 'odometry',
+              'What runs a control tick: odometry = the first odometry message stamped in '
+              'each control period (one command per period that odometry reaches; a '
+              'watchdog still stops the robot when odometry goes stale); timer = a '
+              'node-clock timer every guidance.control_period (ticks merge when the node '
+              'lags the clock).', choices=('odometry', 'timer')),
     ParamSpec('guidance.range_sigma', 20.0,
               'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
               'model (k = this; A and the background from estimate/field once one arrives, '
@@ -214,7 +230,7 @@ class GuidanceNode(Node):
             ('rejected_odom', 'rejected_measurement', 'rejected_estimate', 'stale_ticks',
              'clamped_commands', 'switches', 'restarts', 'commands', 'measurements',
              'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost',
-             'field_estimates', 'velocity_estimates'), 0)
+             'field_estimates', 'velocity_estimates', 'ticks', 'merged_ticks'), 0)
         self.rejections = Rejections(self.get_logger())
         self._meas_t = self._now()
         self._meas_stamp: Optional[int] = None
@@ -233,7 +249,10 @@ class GuidanceNode(Node):
         self._field_sd = (0.0, 0.0, 0.0)
         self._velocity = None
         self._history = CommandHistory()
-        self._last_tick: Optional[float] = None
+        self._last_tick: Optional[float] = None       # node-clock time of the last tick
+        self._on_odometry = p['guidance.tick_source'] == 'odometry'
+        self._period_ns = max(1, round(self.dt * 1e9))
+        self._period: Optional[int] = None            # control period of the last tick
         self._events: List[SwitchEvent] = []
         self._converged_reported = False
 
@@ -250,9 +269,9 @@ class GuidanceNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, topics.GUIDANCE_MARKERS,
                                                 qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, qos.SENSOR_IN)
-        self.create_subscription(sensor_class(self._sensor), topics.MEASUREMENT,
-                                 self._on_measurement, qos.SENSOR_IN)
+        subscribe_sensor(self, Odometry, topics.ODOM, self._on_odom)
+        subscribe_sensor(self, sensor_class(self._sensor), topics.MEASUREMENT,
+                         self._on_measurement)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
                                  self._on_estimate, qos.STREAM)
         self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD, self._on_field,
@@ -263,14 +282,18 @@ class GuidanceNode(Node):
                                  self._on_velocity, qos.STREAM)
         self._matched = MatchReport(self)
         self._set_state(WAITING)
-        self.timer = self.create_timer(self.dt, self._tick)
+        # With ticks on odometry the timer is the watchdog: it runs a tick only when
+        # odometry is stale (or time jumped back), so the safety stops need no odometry.
+        self.timer = self.create_timer(self.dt, self._watchdog if self._on_odometry
+                                       else self._tick)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         cfg = self.core.config
         how = (f'strategy={cfg.strategy} switching={cfg.switching} stop_rule={cfg.stop_rule}'
                if self.method == 'switched_turn' else f'method={self.method}')
         self.get_logger().info(
             f'guidance: {how} u={cfg.speed} m/s omega={cfg.turn_rate} rad/s every {self.dt} '
-            f's; cmd_vel as {self._cmd_type}, measurement as {self._sensor.type_name}; '
+            f's (ticks on {p["guidance.tick_source"]}); cmd_vel as {self._cmd_type}, '
+            f'measurement as {self._sensor.type_name}; '
             f'waiting for odometry{" and an estimate" if self._needs_estimate else ""}')
 
     # -- inputs --------------------------------------------------------------------------
@@ -316,6 +339,13 @@ class GuidanceNode(Node):
         self._pose_t = t
         if msg.header.frame_id:
             self._odom_frame = msg.header.frame_id
+        if self._on_odometry:
+            period = round(t * 1e9) // self._period_ns
+            if self._period is None or period > self._period:
+                if self._period is not None:
+                    self.counters['merged_ticks'] += period - self._period - 1
+                self._period = period
+                self._tick(t)
 
     def _on_measurement(self, msg) -> None:
         z, _ = scalar_value(self._sensor, msg)
@@ -415,43 +445,64 @@ class GuidanceNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _tick(self) -> None:
+    def _watchdog(self) -> None:
+        """With ticks on odometry: tick on the node clock when odometry is stale."""
+        now = self._now()
+        jumped = self._last_tick is not None and now < self._last_tick
+        if jumped or now - self._pose_t > self.params['guidance.pose_timeout']:
+            self._tick()
+
+    def _count_timer_merges(self, now: float) -> None:
+        """With ticks on the timer: count the periods a late timer callback merged."""
+        if self._on_odometry or self._last_tick is None:
+            return
+        missed = round((now - self._last_tick) / self.dt) - 1
+        if missed > 0:
+            self.counters['merged_ticks'] += missed
+
+    def _tick(self, t: Optional[float] = None) -> None:
+        """Run one control tick at ``t`` (an odometry stamp; default the node clock)."""
         now = self._now()
         if self._last_tick is not None and now < self._last_tick:
             self.get_logger().warning(f'time jumped back ({self._last_tick:.3f} -> {now:.3f} '
                                       's): dropping odometry and command history')
             self._history.clear()
             self._pose, self._pose_t = None, -math.inf
+            self._period = None
             self._meas_t = self._est_t = now
             self._meas_stamp = None
+            self._last_tick = None
+        self._count_timer_merges(now)
         self._last_tick = now
+        self.counters['ticks'] += 1
+        t = now if t is None else t
         if self._pose is None or (self._estimate is None and self._needs_estimate):
             self._set_state(WAITING)
             if self.counters['commands']:
-                self._command(now, 0.0, 0.0)  # had moved: hold still while waiting
+                self._command(t, 0.0, 0.0)  # had moved: hold still while waiting
             return
-        if self._inputs_lost(now):
+        if self._inputs_lost(now, t):
             return
         if self.core.converged:
             if self.params['guidance.stop_on_converged']:
-                self._command(now, 0.0, 0.0)
+                self._command(t, 0.0, 0.0)
                 return
             self._restart()
-        age = now - self._pose_t
+        age = t - self._pose_t
         if age > self.params['guidance.pose_timeout']:
             self.counters['stale_ticks'] += 1
             self.get_logger().warning(f'odometry is {age:.2f} s old: commanding zero',
                                       throttle_duration_sec=5.0)
-            self._command(now, 0.0, 0.0)
+            self._command(t, 0.0, 0.0)
             return
         pose = self._pose
         if self.params['guidance.extrapolate_pose']:
-            pose = self._history.carry(pose, self._pose_t, now)
-        command = self.core.step(now, pose, self.dt)
+            pose = self._history.carry(pose, self._pose_t, t)
+        command = self.core.step(t, pose, self.dt)
         if has_switching_points(self.method):
             for event in command.events:
                 self._publish_event(event)
-        self._command(now, command.v, command.omega)
+        self._command(t, command.v, command.omega)
         if not self._report_convergence():
             self._set_state(self.core.state)
 
@@ -477,8 +528,11 @@ class GuidanceNode(Node):
                                f'(t = {t_conv:.3f} s): {self.core.stop_reason}')
         return True
 
-    def _inputs_lost(self, now: float) -> bool:
-        """Hold (no measurements) or wait (no estimate); True if this tick is handled."""
+    def _inputs_lost(self, now: float, t: float) -> bool:
+        """Hold (no measurements) or wait (no estimate); True if this tick is handled.
+
+        Timeouts are judged on the node clock (``now``); commands carry the tick time ``t``.
+        """
         p = self.params
         m_timeout = p['guidance.measurement_timeout']
         if m_timeout > 0.0 and now - self._meas_t > m_timeout:
@@ -492,9 +546,9 @@ class GuidanceNode(Node):
             if p['guidance.on_measurement_timeout'] == 'circle' and not self.core.converged:
                 self._circled = True
                 cfg = self.core.config
-                self._command(now, cfg.speed, self.core.turn_sign * cfg.turn_rate)
+                self._command(t, cfg.speed, self.core.turn_sign * cfg.turn_rate)
             else:
-                self._command(now, 0.0, 0.0)
+                self._command(t, 0.0, 0.0)
             return True
         if self.state == HOLDING:
             self.get_logger().info('measurements are back: resuming')
@@ -511,7 +565,7 @@ class GuidanceNode(Node):
                                       'a fresh estimate')
             self._estimate = None
             self._set_state(WAITING)
-            self._command(now, 0.0, 0.0)
+            self._command(t, 0.0, 0.0)
             return True
         return False
 
@@ -657,6 +711,7 @@ class GuidanceNode(Node):
     def on_shutdown(self) -> None:
         """Send a zero command (the context is still valid here) and wait for it to arrive."""
         self.timer.cancel()
+        self._on_odometry = False   # no more ticks: the zero below is the last command
         self.cmd_pub.publish(self._command_msg(0.0, 0.0))
         self.cmd_pub.wait_for_all_acked(Duration(seconds=1.0))
         self.get_logger().info(f'shutdown: zero {self._cmd_type} command sent')

@@ -10,6 +10,8 @@ STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
 
 # Subscriptions to sensor streams that may come from a real driver (odom, measurement):
 # best effort matches both reliable and best-effort publishers (SensorDataQoS drivers).
+# Subscribed through ``_common.subscribe_sensor``: ROS 2's qos_overrides parameters may set
+# reliability and depth (the simulated graph asks for reliable).
 SENSOR_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
