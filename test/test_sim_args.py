@@ -49,6 +49,17 @@ def test_bad_set_values_stop_sim_with_one_line_before_anything_starts(tmp_path, 
 
 
 @pytest.mark.ros
+def test_startup_timeout_is_an_option_with_a_checked_value(capsys):
+    """``--startup-timeout``: default 120 s, a non-positive value is refused (exit 2)."""
+    assert sim.parse_args(['--params', PAPER]).startup_timeout == sim.STARTUP_TIMEOUT_S == 120
+    assert sim.parse_args(['--params', PAPER, '--startup-timeout', '300']).startup_timeout == 300
+    for bad in ('0', '-5', 'nan'):
+        with pytest.raises(SystemExit) as e:
+            sim.parse_args(['--params', PAPER, '--startup-timeout', bad])
+        assert e.value.code == 2
+        assert '--startup-timeout must be > 0' in capsys.readouterr().err
+
+
 def test_sim_measures_the_set_truth_and_only_field_reads_it(ros_env, ros_domain, tmp_path):
     """A short graph run with ``--set truth.*``: the bag's readings are the truth's."""
     out = tmp_path / 'run'

@@ -170,6 +170,17 @@ def _log_rate(entries, settle_s=5.0):
     return (len(times) - 1) / (times[-1] - times[0])
 
 
+def _last_diagnostics(bag, node):
+    """Return the key-values of ``node``'s last /diagnostics status in the bag."""
+    values = None
+    for _, msg in bag['/diagnostics']:
+        for status in msg.status:
+            if status.name.split(':')[0].strip().lstrip('/') == node:
+                values = {kv.key: kv.value for kv in status.values}
+    assert values is not None, f'no /diagnostics from {node} in the bag'
+    return values
+
+
 @pytest.mark.ros
 @pytest.mark.shared_run
 def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
@@ -180,15 +191,16 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     times (the recorder runs on sim time) after the first 5 s.
 
     Tolerances: odom (plant, paced by the clock itself) +-2 % of 1/plant.odom_period;
-    measurement (field, one per 0.1 s of received odometry) +-5 %; cmd_vel (one per
-    guidance tick; a tick can be skipped when the node lags /clock on a busy host, never
-    doubled) -40 % / +2 % of 1/guidance.control_period.  An idle host lost about 3 % of
-    the ticks before the estimator published its field and velocity estimates, a one-hour
-    soak on a shared host 12 % (docs/SOAK.md); with them (three more streams for
-    estimator, guidance and recorder) an idle host measured 0.73 and 0.76 of the ticks in
-    this round's two runs (an open regression, see the notes; ticks driven by odometry
-    would remove the merging).  The lower bound only catches a timer that stalls, the
-    upper one a tick that fires twice.
+    measurement (field, one per 0.1 s of received odometry) +-5 %.
+
+    Guidance ticks on odometry: by its last diagnostics, every control period from the
+    first tick to the last is one tick or counted as merged (exactly), and merged periods
+    (odometry that never reached guidance: reliable in sim, so only a guidance process held
+    up for longer than its 50-deep queue, 2.5 s sim) are at most 5 %.  cmd_vel in the bag
+    (a Twist, timed by log time after the first 5 s): one per control period, -10 % / +2 %
+    (the recorder may miss a command the depth-1 writer replaced before it was acked).
+    Before ticks on odometry an idle host recorded 0.73-0.76 of the periods (timer ticks
+    merged when guidance lagged /clock).
     """
     p = load(str(PRESET))
     _, summary, bag, _ = graph_run
@@ -199,8 +211,13 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     assert _stamp_rate(bag['/odom']) == pytest.approx(1.0 / 0.05, rel=0.02)
     period = p['sim.measurement_period']
     assert _stamp_rate(bag['/measurement']) == pytest.approx(1.0 / period, rel=0.05)
-    cmd_rate = _log_rate(bag['/cmd_vel']) * p['guidance.control_period']
-    assert 0.6 <= cmd_rate <= 1.02
+    dt = p['guidance.control_period']
+    g = _last_diagnostics(bag, 'guidance')
+    periods = round(float(g['tick_time']) / dt) + 1
+    assert int(g['ticks']) + int(g['merged_ticks']) == periods
+    assert int(g['merged_ticks']) <= 0.05 * periods
+    cmd_rate = _log_rate(bag['/cmd_vel']) * dt
+    assert 0.9 <= cmd_rate <= 1.02
     n = summary['loops']
     # The run ends at the converging switching point's stamp (guidance/converged): every
     # switching point up to it counts, whatever order the recorder received them in.

@@ -52,7 +52,9 @@ RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topic
             topics.ESTIMATE_MARKERS, topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
             topics.DIAGNOSTICS)
-STARTUP_TIMEOUT_S = 60.0
+# Wall seconds for every node to start and every endpoint pair to match (--startup-timeout):
+# 10 Python processes importing rclpy on a loaded 2-core host took over 60 s.
+STARTUP_TIMEOUT_S = 120.0
 
 
 def graph_pairs(monitor: bool = True) -> List[Pair]:
@@ -125,7 +127,8 @@ def resolve_domain(domain_id: Optional[int]):
 
 
 def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, duration: float,
-              wall_timeout: float, expected: List[str]) -> str:
+              wall_timeout: float, expected: List[str],
+              startup_timeout: float = STARTUP_TIMEOUT_S) -> str:
     """Spin the monitor until the run ends; return why: converged, duration, node_died..."""
     wall0 = time.monotonic()
     while True:
@@ -142,13 +145,13 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
         elapsed = time.monotonic() - wall0
         if elapsed > wall_timeout:
             return 'timeout'
-        if t == 0.0 and elapsed > STARTUP_TIMEOUT_S:
+        if t == 0.0 and elapsed > startup_timeout:
             names = {n for n, _ in monitor.get_node_names_and_namespaces()}
             missing = [n for n in expected if n not in names]
             monitor.matches.update(MONITOR, matched_counts(monitor))
             unmatched = monitor.matches.unmatched(graph_pairs())
             monitor.get_logger().error(
-                f'simulated time never started after {STARTUP_TIMEOUT_S:.0f} s; nodes not in '
+                f'simulated time never started after {startup_timeout:.0f} s; nodes not in '
                 f'the graph: {missing or "none"}; unmatched endpoint pairs: '
                 f'{", ".join(unmatched) or "none (check the plant log)"}')
             return 'startup_timeout'
@@ -222,13 +225,19 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--domain-id', type=int, help='ROS domain id (default: claim a free one)')
     ap.add_argument('--isolated-clock', action='store_true',
                     help='remap /clock to NS/clock (one timeline per agent)')
+    ap.add_argument('--startup-timeout', type=float, default=STARTUP_TIMEOUT_S,
+                    help='wall seconds for the graph to get ready before time starts '
+                    f'(default {STARTUP_TIMEOUT_S:.0f})')
     ap.add_argument('--wall-timeout', type=float,
-                    help='give up after this many wall seconds (default 60 + 3 x sim/rtf)')
+                    help='give up after this many wall seconds (default the start-up '
+                    'timeout + 3 x sim/rtf)')
     args = ap.parse_args(argv)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         ap.error('--duration must be > 0')
     if not (math.isfinite(args.rtf) and 0.01 <= args.rtf <= 1000.0):
         ap.error('--rtf must be in [0.01, 1000]')
+    if not (math.isfinite(args.startup_timeout) and args.startup_timeout > 0):
+        ap.error('--startup-timeout must be > 0')
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         ap.error('--domain-id must be in [0, 232]')
     if args.isolated_clock and not normalize_namespace(args.namespace):
@@ -278,9 +287,9 @@ def main(argv=None) -> int:
         context, monitor, executor = start_monitor(domain_id, ns, True, remaps)
         for name in SIM_NODES:
             group.start(name, node_command(name, params_file, node_params[name], remaps, ns))
-        wall_timeout = args.wall_timeout or 60.0 + 3.0 * duration / args.rtf
+        wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
         ended = run_graph(group, monitor, executor, stop, duration, wall_timeout,
-                          list(SIM_NODES))
+                          list(SIM_NODES), args.startup_timeout)
         summary['ended'] = ended
         summary.update(monitor.summary())
         summary['sim_time_s'] = monitor.sim_time()

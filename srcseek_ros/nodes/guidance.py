@@ -230,7 +230,9 @@ class GuidanceNode(Node):
             ('rejected_odom', 'rejected_measurement', 'rejected_estimate', 'stale_ticks',
              'clamped_commands', 'switches', 'restarts', 'commands', 'measurements',
              'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost',
-             'field_estimates', 'velocity_estimates', 'ticks', 'merged_ticks'), 0)
+             'field_estimates', 'velocity_estimates', 'ticks', 'merged_ticks',
+             'watchdog_ticks'), 0)
+        self._tick_time = math.nan   # time of the last control tick (odometry stamp)
         self.rejections = Rejections(self.get_logger())
         self._meas_t = self._now()
         self._meas_stamp: Optional[int] = None
@@ -450,7 +452,8 @@ class GuidanceNode(Node):
         now = self._now()
         jumped = self._last_tick is not None and now < self._last_tick
         if jumped or now - self._pose_t > self.params['guidance.pose_timeout']:
-            self._tick()
+            self.counters['watchdog_ticks'] += 1
+            self._tick(watchdog=True)
 
     def _count_timer_merges(self, now: float) -> None:
         """With ticks on the timer: count the periods a late timer callback merged."""
@@ -460,8 +463,14 @@ class GuidanceNode(Node):
         if missed > 0:
             self.counters['merged_ticks'] += missed
 
-    def _tick(self, t: Optional[float] = None) -> None:
-        """Run one control tick at ``t`` (an odometry stamp; default the node clock)."""
+    def _tick(self, t: Optional[float] = None, watchdog: bool = False) -> None:
+        """
+        Run one control tick at ``t`` (an odometry stamp; default the node clock).
+
+        ``ticks`` counts the control ticks (odometry's or the timer's), not the watchdog's:
+        with ticks on odometry, ``ticks + merged_ticks`` is the number of control periods
+        from the first tick to ``tick_time``, exactly.
+        """
         now = self._now()
         if self._last_tick is not None and now < self._last_tick:
             self.get_logger().warning(f'time jumped back ({self._last_tick:.3f} -> {now:.3f} '
@@ -474,8 +483,10 @@ class GuidanceNode(Node):
             self._last_tick = None
         self._count_timer_merges(now)
         self._last_tick = now
-        self.counters['ticks'] += 1
         t = now if t is None else t
+        if not watchdog:
+            self.counters['ticks'] += 1
+            self._tick_time = t
         if self._pose is None or (self._estimate is None and self._needs_estimate):
             self._set_state(WAITING)
             if self.counters['commands']:
@@ -700,6 +711,7 @@ class GuidanceNode(Node):
                          KeyValue(key='lambda_c', value=str(getattr(self.core.config,
                                                                     'lambda_c', ''))),
                          KeyValue(key='measurement_age_s', value=f'{now - self._meas_t:.3f}'),
+                         KeyValue(key='tick_time', value=f'{self._tick_time:.9f}'),
                          KeyValue(key='estimate_age_s', value=f'{now - self._est_t:.3f}')]
         status.values += [KeyValue(key=k, value=str(v)) for k, v in c.items()]
         status.values += [KeyValue(key=k, value=str(v))
