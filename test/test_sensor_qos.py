@@ -16,7 +16,8 @@ from rclpy.qos import ReliabilityPolicy
 
 from srcseek_ros.bringup.sim import sim_node_params
 from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._common import sensor_reliable_overrides, StartupError
+from srcseek_ros.nodes._common import (sensor_reliable_overrides, SIM_SENSOR_DEPTH,
+                                       StartupError)
 from srcseek_ros.nodes.estimator import EstimatorNode
 from srcseek_ros.nodes.field import FieldNode
 from srcseek_ros.nodes.guidance import GuidanceNode
@@ -39,7 +40,7 @@ def ros_context(in_process_ros):
 
 def _reliability(node, ns=''):
     prefix = f'/{ns}/' if ns else '/'
-    return {s.topic_name[len(prefix):]: s.qos_profile.reliability
+    return {s.topic_name[len(prefix):]: (s.qos_profile.reliability, s.qos_profile.depth)
             for s in node.subscriptions if s.topic_name[len(prefix):] in (topics.ODOM,
                                                                           topics.MEASUREMENT)}
 
@@ -47,14 +48,16 @@ def _reliability(node, ns=''):
 def test_overrides_name_the_resolved_topics():
     """The parameter names carry the namespace as the resolved topic names do."""
     assert sensor_reliable_overrides('', ['odom']) == {
-        'qos_overrides./odom.subscription.reliability': 'reliable'}
-    assert sensor_reliable_overrides('/a1/', ['odom', 'measurement']) == {
-        'qos_overrides./a1/odom.subscription.reliability': 'reliable',
-        'qos_overrides./a1/measurement.subscription.reliability': 'reliable'}
+        'qos_overrides./odom.subscription.reliability': 'reliable',
+        'qos_overrides./odom.subscription.depth': SIM_SENSOR_DEPTH}
+    assert set(sensor_reliable_overrides('/a1/', ['odom', 'measurement'])) == {
+        f'qos_overrides./a1/{t}.subscription.{policy}' for t in ('odom', 'measurement')
+        for policy in ('reliability', 'depth')}
     params = sim_node_params(PARAMS, 10.0, None, Path('/tmp/bag'), namespace='/a1')
     for name, inputs in INPUTS.items():
         got = {k for k in params[name] if k.startswith('qos_overrides.')}
-        assert got == {f'qos_overrides./a1/{t}.subscription.reliability' for t in inputs}
+        assert got == {f'qos_overrides./a1/{t}.subscription.{policy}' for t in inputs
+                       for policy in ('reliability', 'depth')}
     assert not any(k.startswith('qos_overrides.') for k in params['plant'])
 
 
@@ -64,7 +67,8 @@ def test_sensor_inputs_best_effort_unless_overridden(ros_context, name):
     """Default best effort (any driver matches); ``sim``'s overrides make them reliable."""
     plain = NODES[name](context=ros_context)
     try:
-        assert set(_reliability(plain).values()) == {ReliabilityPolicy.BEST_EFFORT}
+        assert set(_reliability(plain).values()) == {(ReliabilityPolicy.BEST_EFFORT,
+                                                      qos.SENSOR_IN.depth)}
         assert set(_reliability(plain)) == INPUTS[name]
     finally:
         plain.destroy_node()
@@ -72,12 +76,13 @@ def test_sensor_inputs_best_effort_unless_overridden(ros_context, name):
     overrides = [Parameter(k, value=v) for k, v in sim.items() if k.startswith('qos_')]
     node = NODES[name](context=ros_context, namespace='ns1', parameter_overrides=overrides)
     try:
-        want = dict.fromkeys(INPUTS[name], ReliabilityPolicy.RELIABLE)
+        want = dict.fromkeys(INPUTS[name], (ReliabilityPolicy.RELIABLE, SIM_SENSOR_DEPTH))
         assert _reliability(node, 'ns1') == want
     finally:
         node.destroy_node()
     # the shared profile is not changed by an override (rclpy writes into what it is given)
     assert qos.SENSOR_IN.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert qos.SENSOR_IN.depth == 50
 
 
 @pytest.mark.ros

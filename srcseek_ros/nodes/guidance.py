@@ -275,13 +275,13 @@ class GuidanceNode(Node):
         subscribe_sensor(self, sensor_class(self._sensor), topics.MEASUREMENT,
                          self._on_measurement)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
-                                 self._on_estimate, qos.STREAM)
+                                 self._on_estimate, qos.LATEST)
         self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD, self._on_field,
-                                 qos.STREAM)
+                                 qos.LATEST)
         self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD_SD, self._on_field_sd,
-                                 qos.STREAM)
+                                 qos.LATEST)
         self.create_subscription(TwistWithCovarianceStamped, topics.ESTIMATE_VELOCITY,
-                                 self._on_velocity, qos.STREAM)
+                                 self._on_velocity, qos.LATEST)
         self._matched = MatchReport(self)
         self._set_state(WAITING)
         # With ticks on odometry the timer is the watchdog: it runs a tick only when

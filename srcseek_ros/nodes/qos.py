@@ -11,10 +11,18 @@ STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
 # Subscriptions to sensor streams that may come from a real driver (odom, measurement):
 # best effort matches both reliable and best-effort publishers (SensorDataQoS drivers).
 # Subscribed through ``_common.subscribe_sensor``: ROS 2's qos_overrides parameters may set
-# reliability and depth (the simulated graph asks for reliable).
+# reliability and depth (the simulated graph asks for reliable, depth 200).
 SENSOR_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
+
+# Guidance's estimate inputs (estimate, estimate/field, field_sd, velocity): reliable,
+# depth 1 - guidance acts on the newest estimate at its next switching point, so when it
+# falls behind, a backlog of older ones would only cost callbacks (four streams at the
+# measurement rate: at 10x real time 400 a second) and delay the newest.
+LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
 
 # Velocity commands: reliable, depth 1 - only the newest command matters.
 COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
