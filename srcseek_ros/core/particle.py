@@ -71,42 +71,60 @@ class ParticleSourceEstimator(SourceFilterBase):
         mean[m:] = self._p_mean
         self._x = mean + self._rng.standard_normal((self._count, self._n)) * sd
         self._w = np.full(self._count, 1.0 / self._count)
-        self._moments()
+        self._stale = True
         self._reset_counters()
 
     def _moments(self) -> None:
+        """Weighted mean and covariance of the cloud, computed once per change of it."""
+        if not self._stale:
+            return
         self._mean = self._w @ self._x
         d = self._x - self._mean
         p = (d * self._w[:, None]).T @ d
         self._cov = 0.5 * (p + p.T)
+        self._stale = False
+
+    @property
+    def _m(self) -> np.ndarray:
+        """The weighted mean, fresh."""
+        self._moments()
+        return self._mean
+
+    @property
+    def _c(self) -> np.ndarray:
+        """The weighted covariance, fresh."""
+        self._moments()
+        return self._cov
 
     # -- state ---------------------------------------------------------------------------
     @property
     def position(self) -> np.ndarray:
         """Weighted mean of the particles' source positions (m)."""
-        return self._mean[:2].copy()
+        return self._m[:2].copy()
 
     def position_xy(self) -> tuple:
         """Return the estimated source position as a plain ``(x, y)`` tuple."""
-        return (float(self._mean[0]), float(self._mean[1]))
+        m = self._m
+        return (float(m[0]), float(m[1]))
 
     def state_mean(self) -> np.ndarray:
         """Weighted mean of the whole state."""
-        return self._mean.copy()
+        return self._m.copy()
 
     @property
     def position_covariance(self) -> np.ndarray:
         """Weighted 2x2 covariance of the particles' positions (m^2)."""
-        return self._cov[:2, :2].copy()
+        return self._c[:2, :2].copy()
 
     @property
     def covariance(self) -> np.ndarray:
         """Weighted covariance of the whole state."""
-        return self._cov.copy()
+        return self._c.copy()
 
     def trace_position_covariance(self) -> float:
         """``tr(P)`` of the position block (m^2)."""
-        return float(self._cov[0, 0] + self._cov[1, 1])
+        c = self._c
+        return float(c[0, 0] + c[1, 1])
 
     @property
     def effective_sample_size(self) -> float:
@@ -125,7 +143,7 @@ class ParticleSourceEstimator(SourceFilterBase):
                 * np.sqrt(self._p_q * dt)
         if dt == 0.0 or (q == 0.0 and self._motion_n == 2):
             if self._augmented and dt > 0.0:
-                self._moments()
+                self._stale = True
             return
         if self._motion_n == 2:
             self._x[:, :2] += self._rng.standard_normal((self._count, 2)) * math.sqrt(q * dt)
@@ -142,7 +160,7 @@ class ParticleSourceEstimator(SourceFilterBase):
                     draw = self._rng.standard_normal((self._count, 2)) @ self._q_chol.T
                     self._x[:, axis] += draw[:, 0]
                     self._x[:, axis + 2] += draw[:, 1]
-        self._moments()
+        self._stale = True
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Weight the particles by measurement ``z`` at ``agent_xy``; ``variance`` sets R once."""
@@ -165,22 +183,22 @@ class ParticleSourceEstimator(SourceFilterBase):
         innovation, nis, refused = self._screen(z, value, spread + r, background)
         if refused is not None:
             return refused
+        step = self.config.max_step_m
+        prior_mean = self._m[:2].copy() if step > 0.0 else None
         log_w = np.log(np.maximum(self._w, 1e-300)) - 0.5 * (z - self._bias - h) ** 2 / r
         log_w -= log_w.max()
         w = np.exp(log_w)
         self._w = w / w.sum()
-        prior_mean = self._mean[:2].copy()
+        self._stale = True
         if self.effective_sample_size < RESAMPLE_BELOW * self._count:
             self._resample()
-        self._moments()
         clipped = False
-        step = self.config.max_step_m
         if step > 0.0:
-            delta = self._mean[:2] - prior_mean
+            delta = self._m[:2] - prior_mean
             norm = math.hypot(delta[0], delta[1])
             if norm > step:
                 self._x[:, :2] -= delta * (1.0 - step / norm)
-                self._moments()
+                self._stale = True
                 clipped = True
         if self._augmented:
             self._reset_implausible()
@@ -189,7 +207,7 @@ class ParticleSourceEstimator(SourceFilterBase):
 
     def _reset_implausible(self) -> None:
         """Redraw a field parameter whose cloud mean left its plausible range from its prior."""
-        bad = self._implausible_parameters(self._mean)
+        bad = self._implausible_parameters(self._m)
         if not bad:
             return
         for name in bad:
@@ -197,13 +215,13 @@ class ParticleSourceEstimator(SourceFilterBase):
             k = i - self._motion_n
             self._x[:, i] = self._p_mean[k] + self._rng.standard_normal(self._count) \
                 * self._p_sd[k]
-        self._moments()
+        self._stale = True
 
     def _resample(self) -> None:
-        self._moments()
-        sd = np.sqrt(np.maximum(np.diag(self._cov), 1e-18))
+        sd = np.sqrt(np.maximum(np.diag(self._c), 1e-18))
         self._x = self._x[systematic_indexes(self._w, float(self._rng.random()))]
         self._w = np.full(self._count, 1.0 / self._count)
         jitter = ROUGHENING * self._count ** (-1.0 / 6.0)
         self._x += self._rng.standard_normal(self._x.shape) * (sd * jitter)
+        self._stale = True
         self.resamples += 1
