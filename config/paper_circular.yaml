@@ -29,6 +29,8 @@
     estimator:
       filter: extended         # paper: EKF; unscented = UKF, particle = particle filter
                                # (docs/BENCHMARKS.md, part 5)
+      backend: fast            # ours: EKF arithmetic in plain floats (= filterpy's to
+                               # rounding); filterpy = filterpy's ExtendedKalmanFilter
       ukf_alpha: 1.0           # ours: UKF sigma-point spread (unscented only)
       pf_particles: 2000       # ours: particle count (particle only)
       pf_seed: 0               # ours: seed of the particle draws (particle only)

@@ -44,9 +44,15 @@ BEFORE = {'extended': [23.033374673746856, 22.760807858466897],
 
 @pytest.mark.parametrize('kind', sorted(BEFORE))
 def test_known_field_reproduces_the_numbers_from_before(kind):
-    sc = _scenario(STATIONARY, **{'estimator.filter': kind})
+    # filterpy's EKF bit for bit; the default float EKF (backend fast) to rounding
+    sc = _scenario(STATIONARY, **{'estimator.filter': kind, 'estimator.backend': 'filterpy'})
     assert not sc.estimator.field_model.any_estimated
     assert closed_loop.run(sc, seed=0)['final_estimate'] == BEFORE[kind]
+    if kind == 'extended':
+        fast = _scenario(STATIONARY)
+        assert fast.estimator.backend == 'fast'
+        assert closed_loop.run(fast, seed=0)['final_estimate'] == pytest.approx(BEFORE[kind],
+                                                                                rel=1e-9)
 
 
 @pytest.mark.parametrize('kind', ['extended', 'unscented'])

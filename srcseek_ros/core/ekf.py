@@ -28,6 +28,12 @@ augmented state, 3 - n would make the centre weight negative).  With every param
 
 filterpy's EKF update is the Joseph form; the covariance is re-symmetrised after every
 step.
+
+Backends (``backend``, the EKF only): ``fast`` (the default) runs the same predict and
+Joseph update in plain floats (:mod:`srcseek_ros.core.scalar_ekf`: one scalar measurement
+makes every product a vector one), equal to filterpy's to rounding (1e-9 relative,
+test/test_core_fastpath.py) at a fraction of the cost; ``filterpy`` runs
+``ExtendedKalmanFilter`` itself.  The UKF always runs filterpy's.
 """
 
 from dataclasses import dataclass
@@ -44,10 +50,12 @@ import scipy.linalg
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate, \
     FieldModelConfig, known_estimate, PARAMETERS
+from srcseek_ros.core.scalar_ekf import ScalarEKF
 from srcseek_ros.core.signal_monitor import Observability, SignalMonitor
 
 MODELS = ('random_walk', 'constant_velocity', 'bank')
 FILTERS = ('extended', 'unscented', 'particle')
+BACKENDS = ('fast', 'filterpy')
 # Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
 # prior), kappa = 3 - n (fourth moments of a Gaussian matched along each axis).
 UKF_BETA = 2.0
@@ -74,6 +82,7 @@ class EstimatorConfig:
     bank_cv_noise: float = 1e-4
     bank_switch_rate: float = 0.01
     bank_floor: float = 0.01
+    backend: str = 'fast'
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -81,6 +90,9 @@ class EstimatorConfig:
         if self.filter_type not in FILTERS:
             raise ValueError(f'estimator filter must be one of {FILTERS}, '
                              f'got {self.filter_type!r}')
+        if self.backend not in BACKENDS:
+            raise ValueError(f'estimator backend must be one of {BACKENDS}, '
+                             f'got {self.backend!r}')
         if not (math.isfinite(self.ukf_alpha) and 0.0 < self.ukf_alpha <= 1.0):
             raise ValueError(f'estimator ukf_alpha must be in (0, 1], got {self.ukf_alpha}')
         if isinstance(self.pf_particles, bool) or not isinstance(self.pf_particles, int) \
@@ -181,6 +193,8 @@ class SourceFilterBase:
         self._ib = self._pidx.get('background')
         self._monitor = SignalMonitor(self._noise_std)
         self.parameter_resets = dict.fromkeys(PARAMETERS, 0)
+        # Frozen, so one object serves every call (and guidance checks it only once).
+        self._known_field = known_estimate(field)
 
     def _reset_counters(self) -> None:
         self.updates = 0
@@ -266,7 +280,7 @@ class SourceFilterBase:
     def field_estimate(self) -> FieldEstimate:
         """Return the current field parameters and their sds (0 for a known parameter)."""
         if not self._augmented:
-            return known_estimate(self.field)
+            return self._known_field
         return estimate_from_state(self.field, self._pidx, self.state_mean(), self.covariance)
 
     def stationary_probability(self) -> Optional[float]:
@@ -294,6 +308,10 @@ class SourceEstimator(SourceFilterBase):
         n = self._motion_n + len(self._pidx)
         self._n = n
         self._unscented = config.filter_type == 'unscented'
+        # The float EKF (scalar_ekf) holds the state; otherwise filterpy's filter does.
+        self._fast = not self._unscented and config.backend == 'fast'
+        self._f: Optional[ScalarEKF] = None
+        self._kf = None
         self._agent = (0.0, 0.0)  # where the measurement being fused was taken (UKF's h)
         if self._unscented:
             kappa = 0.0 if self._augmented else 3.0 - n
@@ -302,10 +320,14 @@ class SourceEstimator(SourceFilterBase):
             fx = _identity if self._motion_n == 2 else self._cv_fx
             self._kf = UnscentedKalmanFilter(dim_x=n, dim_z=1, dt=0.1, hx=self._ukf_hx,
                                              fx=fx, points=points)
+        elif self._fast:
+            self._f = ScalarEKF(n)
         else:
             self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
-        self._kf.R = np.array([[field.noise_variance]])
+        if self._kf is not None:
+            self._kf.R = np.array([[field.noise_variance]])
         self._cache_dt = None
+        self._q_fast = None   # fast: Q's diagonal (random walk) or its blocks (cv), cached dt
         self.reset()
 
     def reset(self) -> None:
@@ -319,18 +341,32 @@ class SourceEstimator(SourceFilterBase):
         for k, i in enumerate(self._pidx.values()):
             x[i] = self._p_mean[k]
             p[i, i] = self._p_sd[k] ** 2
-        self._kf.x = x
-        self._kf.P = p
+        if self._fast:
+            self._f.assign(x.reshape(-1), p)
+        else:
+            self._kf.x = x
+            self._kf.P = p
         self._reset_counters()
 
     # -- state ---------------------------------------------------------------------------
     @property
+    def backend(self) -> str:
+        """``fast`` (plain-float EKF) or ``filterpy`` (filterpy's filter holds the state)."""
+        return 'fast' if self._fast else 'filterpy'
+
+    @property
     def position(self) -> np.ndarray:
         """Estimate of the source position, in metres."""
+        if self._fast:
+            x = self._f.x
+            return np.array([x[0], x[1]])
         return self._kf.x[:2].reshape(-1).copy()
 
     def position_xy(self) -> tuple:
         """Return the estimated source position as a plain ``(x, y)`` tuple (cheap)."""
+        if self._fast:
+            x = self._f.x
+            return (x[0], x[1])
         x = self._kf.x
         if self._unscented:
             return (float(x[0]), float(x[1]))
@@ -338,20 +374,30 @@ class SourceEstimator(SourceFilterBase):
 
     def state_mean(self) -> np.ndarray:
         """Return the full state mean."""
+        if self._fast:
+            return np.array(self._f.x)
         return self._kf.x.reshape(-1).copy()
 
     @property
     def position_covariance(self) -> np.ndarray:
         """2x2 covariance of the position estimate (m^2)."""
+        if self._fast:
+            p = self._f.p
+            return np.array([[p[0][0], p[0][1]], [p[1][0], p[1][1]]])
         return self._kf.P[:2, :2].copy()
 
     @property
     def covariance(self) -> np.ndarray:
         """Full state covariance."""
+        if self._fast:
+            return np.array(self._f.p)
         return self._kf.P.copy()
 
     def trace_position_covariance(self) -> float:
         """``tr(P)`` of the position block (m^2), the quantity in the paper's lambda."""
+        if self._fast:
+            p = self._f.p
+            return p[0][0] + p[1][1]
         p = self._kf.P
         return float(p[0, 0] + p[1, 1])
 
@@ -360,6 +406,14 @@ class SourceEstimator(SourceFilterBase):
         if self._cache_dt is not None and abs(dt - self._cache_dt) < 1e-12:
             return
         q = self.config.process_noise
+        if self._fast:
+            rest = [float(v) for v in self._p_q * dt]
+            if self._motion_n == 2:
+                self._q_fast = [q * dt, q * dt] + rest
+            else:
+                self._q_fast = (q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt, rest)
+            self._cache_dt = dt
+            return
         if self._motion_n == 2:
             f = np.eye(2)
             qm = np.eye(2) * (q * dt)
@@ -390,7 +444,13 @@ class SourceEstimator(SourceFilterBase):
         if dt == 0.0:
             return
         self._set_dt(dt)
-        if self._motion_n == 2:
+        if self._fast:
+            if self._motion_n == 2:
+                self._f.add_diagonal(self._q_fast)
+            else:
+                q11, q12, q22, rest = self._q_fast
+                self._f.predict_constant_velocity(dt, q11, q12, q22, rest)
+        elif self._motion_n == 2:
             # F = I: filterpy's predict would compute I x and I P I^T + Q at ten times
             # the cost of the one addition it amounts to (the unscented transform of the
             # identity is exact, so the same holds for the UKF).
@@ -435,68 +495,106 @@ class SourceEstimator(SourceFilterBase):
         return float(mean[0]), 0.0, float(cov[0, 0])
 
     def _augmented_jacobian(self, ax: float, ay: float) -> tuple:
-        """EKF: (field value, background, H) over the augmented state at the estimate."""
-        x = self._kf.x[:, 0]
-        g, b = self._field_rows(ax, ay, x[None, :])
-        g = float(g[0])
+        """EKF: (field value, background, H as a list) over the augmented state at the mean."""
+        x = self._f.x if self._fast else self._kf.x[:, 0].tolist()
+        a = self.field.amplitude if self._ia is None else math.exp(x[self._ia])
         s2 = self._sigma2 if self._is is None else math.exp(2.0 * x[self._is])
-        h = np.zeros((1, self._n))
+        d2 = (ax - x[0]) ** 2 + (ay - x[1]) ** 2
+        g = a * math.exp(-d2 / (2.0 * s2))
+        h = [0.0] * self._n
         k = g / s2
-        h[0, 0] = k * (ax - x[0])
-        h[0, 1] = k * (ay - x[1])
+        h[0] = k * (ax - x[0])
+        h[1] = k * (ay - x[1])
         if self._ia is not None:
-            h[0, self._ia] = g                       # d h / d log A
+            h[self._ia] = g                       # d h / d log A
         if self._is is not None:
-            d2 = (ax - x[0]) ** 2 + (ay - x[1]) ** 2
-            h[0, self._is] = g * d2 / s2             # d h / d log sigma
+            h[self._is] = g * d2 / s2             # d h / d log sigma
         background = 0.0
         if self._ib is not None:
-            h[0, self._ib] = 1.0
-            background = float(b[0])
+            h[self._ib] = 1.0
+            background = x[self._ib]
         return g, background, h
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
         ax, ay = self._inputs(z, agent_xy, variance)
-        kf = self._kf
-        if variance is None:
-            r = self._r
-            r_matrix = None
-        else:
-            r = float(variance)
-            r_matrix = np.array([[r]])
+        r = self._r if variance is None else float(variance)
         background = 0.0
+        h = None
         if self._unscented:
             value, background, s = self._predicted_unscented(ax, ay, r)
         elif self._augmented:
             value, background, h = self._augmented_jacobian(ax, ay)
-            s = float((h @ kf.P @ h.T)[0, 0]) + r
+            if self._fast:
+                s = self._f.innovation_variance(h, r)
+            else:
+                hm = np.array([h])
+                s = float((hm @ self._kf.P @ hm.T)[0, 0]) + r
         else:
             # H and h(x, s_hat) are computed once (from one field evaluation) and handed
-            # to filterpy's update, which would otherwise evaluate them again.
-            p = kf.P
-            sx = kf.x[0, 0]
-            sy = kf.x[1, 0]
+            # to the update, which would otherwise evaluate them again.
+            if self._fast:
+                p = self._f.p
+                sx, sy = self._f.x[0], self._f.x[1]
+                p00, p01, p11 = p[0][0], p[0][1], p[1][1]
+            else:
+                p = self._kf.P
+                sx, sy = self._kf.x[0, 0], self._kf.x[1, 0]
+                p00, p01, p11 = p[0, 0], p[0, 1], p[1, 1]
             value = self.field.value((ax, ay), (sx, sy))
             k = value / self._sigma2
             h0 = k * (ax - sx)
             h1 = k * (ay - sy)
             # H is zero outside the position block, so S needs only P[:2, :2].
-            s = h0 * h0 * p[0, 0] + 2.0 * h0 * h1 * p[0, 1] + h1 * h1 * p[1, 1] + r
+            s = h0 * h0 * p00 + 2.0 * h0 * h1 * p01 + h1 * h1 * p11 + r
+            h = [h0, h1] + [0.0] * (self._n - 2)
         innovation, nis, refused = self._screen(z, value, s, background)
         if refused is not None:
             return refused
+        if self._fast:
+            clipped = self._fuse_fast(z, value + background + self._bias, h, r)
+        else:
+            clipped = self._fuse_filterpy(z, value + background + self._bias, h,
+                                          None if variance is None else r, (ax, ay))
+        if self._augmented:
+            self._reset_implausible()
+        self.updates += 1
+        return UpdateResult(True, innovation, nis, clipped, variance=s)
+
+    def _clip_scale(self) -> int:
+        """How many leading states the step clip scales: the source state, or all of it."""
+        return self._motion_n if self._augmented else self._n
+
+    def _fuse_fast(self, z: float, hx: float, h: list, r: float) -> bool:
+        """Float EKF update and step clip; return whether the step was clipped."""
+        f = self._f
+        prior = f.x
+        f.update(h, z - hx, r)
+        step = self.config.max_step_m
+        if step > 0.0:
+            delta = [a - b for a, b in zip(f.x, prior)]
+            norm = math.hypot(delta[0], delta[1])
+            if norm > step:
+                # only the source state is clipped; field parameters keep their step
+                c = step / norm
+                m = self._clip_scale()
+                f.x = [v + d * (c if i < m else 1.0)
+                       for i, (v, d) in enumerate(zip(prior, delta))]
+                return True
+        return False
+
+    def _fuse_filterpy(self, z: float, hx: float, h: Optional[list], r: Optional[float],
+                       agent: tuple) -> bool:
+        """Run filterpy's update (EKF or UKF) and the step clip; return whether it clipped."""
+        kf = self._kf
+        r_matrix = None if r is None else np.array([[r]])
         prior = kf.x
         if self._unscented:
-            self._agent = (ax, ay)
+            self._agent = agent
             kf.update(np.array([z]), R=r_matrix)
         else:
-            if not self._augmented:
-                h = np.zeros((1, self._n))
-                h[0, 0] = h0
-                h[0, 1] = h1
-            kf.update(np.array([[z]]), _constant, _constant, R=r_matrix, args=(h,),
-                      hx_args=(np.array([[value + background + self._bias]]),))
+            kf.update(np.array([[z]]), _constant, _constant, R=r_matrix, args=(np.array([h]),),
+                      hx_args=(np.array([[hx]]),))
         clipped = False
         step = self.config.max_step_m
         if step > 0.0:
@@ -513,18 +611,22 @@ class SourceEstimator(SourceFilterBase):
                     kf.x = prior + (delta * (step / norm)).reshape(prior.shape)
                 clipped = True
         self._symmetrize()
-        if self._augmented:
-            self._reset_implausible()
-        self.updates += 1
-        return UpdateResult(True, innovation, nis, clipped, variance=s)
+        return clipped
 
     def _reset_implausible(self) -> None:
         """Return a field parameter that left its plausible range to its prior."""
-        kf = self._kf
-        bad = self._implausible_parameters(kf.x.reshape(-1))
+        bad = self._implausible_parameters(self.state_mean())
         for name in bad:
             i = self._pidx[name]
             k = i - self._motion_n
+            if self._fast:
+                f = self._f
+                f.x[i] = float(self._p_mean[k])
+                for j in range(self._n):
+                    f.p[i][j] = f.p[j][i] = 0.0
+                f.p[i][i] = float(self._p_sd[k] ** 2)
+                continue
+            kf = self._kf
             x = kf.x.copy()
             x[i] = self._p_mean[k]
             kf.x = x
@@ -535,8 +637,7 @@ class SourceEstimator(SourceFilterBase):
             kf.P = p
 
     def _symmetrize(self) -> None:
+        # 0.5 (P + P^T) entry by entry: the same bits as averaging each pair in a loop
+        # (addition commutes, the diagonal is unchanged), at numpy's cost for any n.
         p = self._kf.P
-        n = self._n
-        for i in range(n):
-            for j in range(i + 1, n):
-                p[i, j] = p[j, i] = 0.5 * (p[i, j] + p[j, i])
+        self._kf.P = 0.5 * (p + p.T)

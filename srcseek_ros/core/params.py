@@ -177,6 +177,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'Filter: extended (the EKF of the paper, field linearised at the estimate), '
        'unscented (UKF, sigma points) or particle (particle filter, no Gaussian shape).',
        choices=('extended', 'unscented', 'particle')),
+    _p('estimator.backend', 'fast',
+       'EKF arithmetic: fast (predict and Joseph update in plain floats, equal to filterpy '
+       "to rounding) or filterpy (filterpy's ExtendedKalmanFilter); the UKF is filterpy's.",
+       choices=('fast', 'filterpy')),
     _p('estimator.ukf_alpha', 1.0,
        'UKF sigma-point spread alpha (beta = 2, kappa = 3 - n); unscented filter only.',
        minimum=1e-3, maximum=1.0),

@@ -77,7 +77,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         p['estimator.weak_signal_sigma'], p['estimator.filter'], p['estimator.ukf_alpha'],
         p['estimator.pf_particles'], p['estimator.pf_seed'], field_model_from(p),
         p['estimator.bank_stationary_noise'], p['estimator.bank_cv_noise'],
-        p['estimator.bank_switch_rate'], p['estimator.bank_floor'])
+        p['estimator.bank_switch_rate'], p['estimator.bank_floor'],
+        backend=p['estimator.backend'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:

@@ -1,0 +1,165 @@
+"""The fast EKF (plain floats) equals filterpy's EKF on the same inputs, to 1e-9 relative."""
+
+from dataclasses import replace
+import math
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+
+from srcseek_ros.core import closed_loop, params as core_params
+from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
+from srcseek_ros.core.estimators import make_estimator
+from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
+from srcseek_ros.core.scenario import scenario_from
+
+FIELD = GaussianField(12.0, 14.0, 0.01)
+REL = 1e-9
+
+
+def _close(fast, slow, what):
+    """``fast`` equals ``slow`` to REL of the largest magnitude in ``slow``."""
+    fast = np.asarray(fast, dtype=float)
+    slow = np.asarray(slow, dtype=float)
+    scale = max(float(np.max(np.abs(slow))), 1e-300)
+    err = float(np.max(np.abs(fast - slow)))
+    assert err <= REL * scale, f'{what}: differs by {err:.3g} (scale {scale:.3g})'
+
+
+def _same_state(fast, slow):
+    assert fast.backend == 'fast' and slow.backend == 'filterpy'
+    _close(fast.state_mean(), slow.state_mean(), 'state mean')
+    _close(fast.covariance, slow.covariance, 'covariance')
+    _close(fast.position_covariance, slow.position_covariance, 'position covariance')
+    _close(fast.position_xy(), slow.position_xy(), 'position')
+    _close(fast.trace_position_covariance(), slow.trace_position_covariance(), 'tr P')
+    cov = fast.covariance
+    assert np.array_equal(cov, cov.T)
+    assert (fast.updates, fast.rejected, fast.skipped_weak) == \
+        (slow.updates, slow.rejected, slow.skipped_weak)
+    assert fast.parameter_resets == slow.parameter_resets
+    assert fast.signal_state() == slow.signal_state()
+    fe, fs = fast.field_estimate(), slow.field_estimate()
+    _close([fe.amplitude, fe.sigma, fe.background, fe.amplitude_sd, fe.sigma_sd,
+            fe.background_sd], [fs.amplitude, fs.sigma, fs.background, fs.amplitude_sd,
+                                fs.sigma_sd, fs.background_sd], 'field estimate')
+
+
+def _same_result(a, b):
+    assert (a.accepted, a.clipped, a.uninformative) == (b.accepted, b.clipped, b.uninformative)
+    _close([a.innovation, a.nis, a.variance], [b.innovation, b.nis, b.variance], 'result')
+
+
+def _prior(mode, mean, sd, q):
+    return ParameterPrior(mode, mean, sd, q)
+
+
+estimated = st.booleans()
+config = st.builds(
+    lambda model, ea, es, eb, gate, weak, step, q, est, var, a_mean, s_mean: EstimatorConfig(
+        model=model, initial_estimate=est, initial_variance=var, process_noise=q,
+        max_step_m=step, gate_sigma=gate, weak_signal_sigma=weak,
+        field_model=FieldModelConfig(
+            _prior('estimated' if ea else 'known', a_mean, 0.8, 1e-5),
+            _prior('estimated' if es else 'known', s_mean, 0.4, 1e-5),
+            _prior('estimated' if eb else 'known', 0.0, 1.0, 1e-5))),
+    st.sampled_from(['random_walk', 'constant_velocity']), estimated, estimated, estimated,
+    st.one_of(st.just(0.0), st.floats(0.5, 5.0)), st.one_of(st.just(0.0), st.floats(0.5, 3.0)),
+    st.one_of(st.just(0.0), st.floats(0.01, 2.0)), st.floats(0.0, 0.1),
+    st.tuples(st.floats(-30.0, 50.0), st.floats(-30.0, 50.0)), st.floats(0.5, 100.0),
+    st.floats(4.0, 40.0), st.floats(5.0, 30.0))
+# one step: dt (0 = no predict), agent position, unit noise or an outlier, variance override
+step = st.tuples(st.one_of(st.just(0.0), st.floats(0.01, 2.0)),
+                 st.floats(-40.0, 60.0), st.floats(-40.0, 60.0),
+                 st.one_of(st.floats(-3.0, 3.0), st.floats(-50.0, 50.0)),
+                 st.one_of(st.none(), st.floats(1e-3, 1.0)))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(config, st.tuples(st.floats(-10.0, 40.0), st.floats(-10.0, 40.0)),
+       st.lists(step, min_size=1, max_size=40))
+def test_fast_backend_equals_filterpy_on_random_inputs(cfg, source, steps):
+    fast = SourceEstimator(FIELD, replace(cfg, backend='fast'))
+    slow = SourceEstimator(FIELD, replace(cfg, backend='filterpy'))
+    _same_state(fast, slow)
+    for dt, ax, ay, noise, variance in steps:
+        fast.predict(dt)
+        slow.predict(dt)
+        _same_state(fast, slow)
+        z = FIELD.measure((ax, ay), source, noise)
+        _same_result(fast.update(z, (ax, ay), variance), slow.update(z, (ax, ay), variance))
+        _same_state(fast, slow)
+
+
+def test_random_inputs_reach_the_gate_the_weak_skip_the_clip_and_the_resets():
+    """The paths the property test must cover are taken (a test that cannot miss them)."""
+    seen = set()
+    field_model = FieldModelConfig(_prior('estimated', 12.0, 0.8, 1e-5),
+                                   _prior('estimated', 14.0, 0.4, 1e-5),
+                                   _prior('estimated', 0.0, 1.0, 1e-5))
+    screened = EstimatorConfig(gate_sigma=2.0, weak_signal_sigma=2.0, max_step_m=0.05,
+                               field_model=field_model)
+    for cfg in (screened, replace(screened, gate_sigma=0.0)):
+        fast = SourceEstimator(FIELD, cfg)
+        slow = SourceEstimator(FIELD, replace(cfg, backend='filterpy'))
+        rng = np.random.default_rng(5)
+        for k in range(400):
+            xy = tuple(rng.uniform(-40.0, 60.0, 2))
+            noise = float(rng.standard_normal()) * (30.0 if k % 9 == 0 else 1.0)
+            z = 1e6 if k == 200 else FIELD.measure(xy, (23.0, 23.0), noise)
+            fast.predict(0.1)
+            slow.predict(0.1)
+            a = fast.update(z, xy)
+            _same_result(a, slow.update(z, xy))
+            _same_state(fast, slow)
+            seen.add('clipped' if a.clipped else 'weak' if a.uninformative else
+                     'accepted' if a.accepted else 'gated')
+    assert seen == {'clipped', 'weak', 'accepted', 'gated'}
+    assert sum(fast.parameter_resets.values()) > 0   # the 1e6 reading, ungated
+
+
+@pytest.mark.parametrize('model', ['random_walk', 'constant_velocity'])
+def test_bank_members_follow_the_backend(model):
+    cfg = EstimatorConfig(model='bank')
+    fast = make_estimator(FIELD, cfg)
+    slow = make_estimator(FIELD, replace(cfg, backend='filterpy'))
+    assert {m.backend for m in fast.members} == {'fast'}
+    assert {m.backend for m in slow.members} == {'filterpy'}
+    rng = np.random.default_rng(2)
+    for _ in range(300):
+        xy = tuple(rng.uniform(0.0, 40.0, 2))
+        z = FIELD.measure(xy, (23.0, 23.0), float(rng.standard_normal()))
+        fast.predict(0.1)
+        slow.predict(0.1)
+        fast.update(z, xy)
+        slow.update(z, xy)
+    _close(fast.state_mean(), slow.state_mean(), 'bank mean')
+    _close(fast.covariance, slow.covariance, 'bank covariance')
+    _close(fast.probabilities, slow.probabilities, 'model probabilities')
+
+
+@pytest.mark.parametrize('motion', ['stationary', 'straight', 'circular'])
+def test_closed_loop_runs_agree_between_backends(motion):
+    values = core_params.read_params_file(f'config/paper_{motion}.yaml')
+    values['guidance.stop_rule'] = 'never'
+    sc = scenario_from(core_params.resolve(values, strict=False))
+    assert sc.estimator.backend == 'fast'   # the default
+    fast = closed_loop.run(sc, seed=4, duration=200.0)
+    slow = closed_loop.run(replace(sc, estimator=replace(sc.estimator, backend='filterpy')),
+                           seed=4, duration=200.0)
+    assert [s['loop'] for s in fast['switches']] == [s['loop'] for s in slow['switches']]
+    _close([s['time_s'] for s in fast['switches']], [s['time_s'] for s in slow['switches']],
+           'switch times')
+    _close(fast['final_estimate'], slow['final_estimate'], 'final estimate')
+    _close(fast['final_agent'], slow['final_agent'], 'final agent')
+    _close(fast['final_trace_p'], slow['final_trace_p'], 'final tr P')
+
+
+def test_unknown_backend_is_refused():
+    with pytest.raises(ValueError, match='backend'):
+        EstimatorConfig(backend='numba')
+    with pytest.raises(core_params.ParamError, match='estimator.backend'):
+        core_params.resolve({'estimator.backend': 'numba'})
+    assert core_params.PARAMS['estimator.backend'].default == 'fast'
+    assert math.isfinite(SourceEstimator(FIELD).trace_position_covariance())
