@@ -339,7 +339,7 @@ class LoopSwitchingGuidance:
         """
         if signal is not None and signal not in SIGNAL_STATES:
             raise ValueError(f'signal must be one of {SIGNAL_STATES}, got {signal!r}')
-        if field is not None:
+        if field is not None and field is not self.field_estimate:
             field_model(self.field, field)   # raises ValueError on a nonsense estimate
         self.estimate = position
         self.trace_p = trace_p
