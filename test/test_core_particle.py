@@ -49,9 +49,9 @@ def test_random_walk_predict_draws_q_dt_per_axis():
     est = ParticleSourceEstimator(FIELD, PF)
     before = est._x.copy()
     est.predict(0.5)
-    step = est._x - before
-    assert np.var(step, axis=0) == pytest.approx([0.01 * 0.5] * 2, rel=0.08)
-    assert np.abs(np.mean(step, axis=0)).max() < 0.01
+    step = est._x - before   # one row per state component, one column per particle
+    assert np.var(step, axis=1) == pytest.approx([0.01 * 0.5] * 2, rel=0.08)
+    assert np.abs(np.mean(step, axis=1)).max() < 0.01
 
 
 def test_weights_resample_and_the_cloud_concentrates():

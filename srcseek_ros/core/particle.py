@@ -69,7 +69,8 @@ class ParticleSourceEstimator(SourceFilterBase):
         m = self._motion_n
         sd[m:] = self._p_sd
         mean[m:] = self._p_mean
-        self._x = mean + self._rng.standard_normal((self._count, self._n)) * sd
+        draws = self._rng.standard_normal((self._count, self._n))
+        self._x = np.ascontiguousarray((mean + draws * sd).T)
         self._w = np.full(self._count, 1.0 / self._count)
         self._stale = True
         self._reset_counters()
@@ -78,21 +79,21 @@ class ParticleSourceEstimator(SourceFilterBase):
         """Weighted mean and covariance of the cloud, computed once per change of it."""
         if not self._stale:
             return
-        self._mean = self._w @ self._x
-        d = self._x - self._mean
-        p = (d * self._w[:, None]).T @ d
+        self._mean = self._x @ self._w
+        d = self._x - self._mean[:, None]
+        p = (d * self._w) @ d.T
         self._cov = 0.5 * (p + p.T)
         self._stale = False
 
     @property
     def _m(self) -> np.ndarray:
-        """The weighted mean, fresh."""
+        """Return the weighted mean (recomputed if the cloud changed)."""
         self._moments()
         return self._mean
 
     @property
     def _c(self) -> np.ndarray:
-        """The weighted covariance, fresh."""
+        """Return the weighted covariance (recomputed if the cloud changed)."""
         self._moments()
         return self._cov
 
@@ -139,16 +140,16 @@ class ParticleSourceEstimator(SourceFilterBase):
         q = self.config.process_noise
         if self._augmented and dt > 0.0:
             m = self._motion_n
-            self._x[:, m:] += self._rng.standard_normal((self._count, self._n - m)) \
-                * np.sqrt(self._p_q * dt)
+            self._x[m:] += (self._rng.standard_normal((self._count, self._n - m))
+                            * np.sqrt(self._p_q * dt)).T
         if dt == 0.0 or (q == 0.0 and self._motion_n == 2):
             if self._augmented and dt > 0.0:
                 self._stale = True
             return
         if self._motion_n == 2:
-            self._x[:, :2] += self._rng.standard_normal((self._count, 2)) * math.sqrt(q * dt)
+            self._x[:2] += (self._rng.standard_normal((self._count, 2)) * math.sqrt(q * dt)).T
         else:
-            self._x[:, :2] += dt * self._x[:, 2:4]
+            self._x[:2] += dt * self._x[2:4]
             if q > 0.0:
                 if self._q_dt != dt:
                     q11, q12, q22 = q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt
@@ -158,8 +159,8 @@ class ParticleSourceEstimator(SourceFilterBase):
                 # x and vx (and y and vy) share one 2x2 noise block each.
                 for axis in (0, 1):
                     draw = self._rng.standard_normal((self._count, 2)) @ self._q_chol.T
-                    self._x[:, axis] += draw[:, 0]
-                    self._x[:, axis + 2] += draw[:, 1]
+                    self._x[axis] += draw[:, 0]
+                    self._x[axis + 2] += draw[:, 1]
         self._stale = True
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
@@ -168,7 +169,7 @@ class ParticleSourceEstimator(SourceFilterBase):
         r = self._r if variance is None else float(variance)
         background = 0.0
         if self._augmented:
-            g, b = self._field_rows(ax, ay, self._x)
+            g, b = self._field_rows(ax, ay, self._x.T)
             h = g + b
             if self._ib is not None:
                 background = float(self._w @ b)
@@ -176,19 +177,38 @@ class ParticleSourceEstimator(SourceFilterBase):
             value = total - background
             spread = float(self._w @ (h - total) ** 2)
         else:
-            d2 = (ax - self._x[:, 0]) ** 2 + (ay - self._x[:, 1]) ** 2
-            h = self.field.amplitude * np.exp(-d2 / (2.0 * self._sigma2))
+            # A exp(-|a - x|^2 / (2 sigma^2)) per particle, in place (one buffer, not eight)
+            h = np.subtract(ax, self._x[0])
+            np.square(h, out=h)
+            dy = np.subtract(ay, self._x[1])
+            np.square(dy, out=dy)
+            h += dy
+            np.negative(h, out=h)
+            h /= 2.0 * self._sigma2
+            np.exp(h, out=h)
+            h *= self.field.amplitude
             value = float(self._w @ h)
-            spread = float(self._w @ (h - value) ** 2)
+            np.subtract(h, value, out=dy)
+            np.square(dy, out=dy)
+            spread = float(self._w @ dy)
         innovation, nis, refused = self._screen(z, value, spread + r, background)
         if refused is not None:
             return refused
         step = self.config.max_step_m
         prior_mean = self._m[:2].copy() if step > 0.0 else None
-        log_w = np.log(np.maximum(self._w, 1e-300)) - 0.5 * (z - self._bias - h) ** 2 / r
+        # log w - (z - mu_v - h)^2 / (2 R), shifted to a maximum of 0, exponentiated, summed
+        # to 1 (in place: the same operations as the expression, without its temporaries)
+        log_w = np.maximum(self._w, 1e-300)
+        np.log(log_w, out=log_w)
+        sq = np.subtract(z - self._bias, h)
+        np.square(sq, out=sq)
+        sq *= 0.5
+        sq /= r
+        log_w -= sq
         log_w -= log_w.max()
-        w = np.exp(log_w)
-        self._w = w / w.sum()
+        np.exp(log_w, out=log_w)
+        log_w /= log_w.sum()
+        self._w = log_w
         self._stale = True
         if self.effective_sample_size < RESAMPLE_BELOW * self._count:
             self._resample()
@@ -197,7 +217,7 @@ class ParticleSourceEstimator(SourceFilterBase):
             delta = self._m[:2] - prior_mean
             norm = math.hypot(delta[0], delta[1])
             if norm > step:
-                self._x[:, :2] -= delta * (1.0 - step / norm)
+                self._x[:2] -= (delta * (1.0 - step / norm))[:, None]
                 self._stale = True
                 clipped = True
         if self._augmented:
@@ -213,15 +233,15 @@ class ParticleSourceEstimator(SourceFilterBase):
         for name in bad:
             i = self._pidx[name]
             k = i - self._motion_n
-            self._x[:, i] = self._p_mean[k] + self._rng.standard_normal(self._count) \
+            self._x[i] = self._p_mean[k] + self._rng.standard_normal(self._count) \
                 * self._p_sd[k]
         self._stale = True
 
     def _resample(self) -> None:
         sd = np.sqrt(np.maximum(np.diag(self._c), 1e-18))
-        self._x = self._x[systematic_indexes(self._w, float(self._rng.random()))]
+        self._x = self._x[:, systematic_indexes(self._w, float(self._rng.random()))]
         self._w = np.full(self._count, 1.0 / self._count)
         jitter = ROUGHENING * self._count ** (-1.0 / 6.0)
-        self._x += self._rng.standard_normal(self._x.shape) * (sd * jitter)
+        self._x += (self._rng.standard_normal((self._count, self._n)) * (sd * jitter)).T
         self._stale = True
         self.resamples += 1
