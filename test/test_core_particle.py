@@ -9,6 +9,7 @@ import pytest
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
 from srcseek_ros.core.particle import ParticleSourceEstimator
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
@@ -92,3 +93,43 @@ def test_systematic_indexes_match_filterpys_algorithm(monkeypatch):
             monkeypatch.setattr(resampling, 'random', lambda u=u: u)
             np.testing.assert_array_equal(systematic_indexes(w, u),
                                           resampling.systematic_resample(w))
+
+
+# After 200 steps of _sequence, from the filter as it stood before the cloud was stored one
+# row per component (commit 3013c0f): the same draws reach the same particles, so the
+# estimates agree to rounding (moments are summed in another order) and every count holds.
+PREVIOUS = {
+    'rw': ({}, [21.22434093532891, 20.816626813159587],
+           [0.002150995417967926, -0.0004599049333279541, 0.001936482581580021], 129),
+    'screened': ({'max_step_m': 0.05, 'gate_sigma': 3.0, 'weak_signal_sigma': 2.0},
+                 [14.595342061823809, 15.291956828253182],
+                 [0.04675170955774684, 0.00662566912630434, 0.08513408507724415], 12),
+    'cv_fields': ({'model': 'constant_velocity', 'process_noise': 1e-4, 'max_step_m': 0.1,
+                   'field_model': 'estimated'},
+                  [13.864853739444108, 13.541945536543961, -0.10940066136049482,
+                   -0.09503268606606054, 2.307660343839168, 2.8314534690662865,
+                   1.3988514146389364],
+                  [3.558790428699313e-07, -4.294189356384195e-07, 5.792867977636378e-07], 153),
+}
+
+
+@pytest.mark.parametrize('case', sorted(PREVIOUS))
+def test_vectorised_cloud_reproduces_the_previous_filter_seed_for_seed(case):
+    kwargs, mean, cov, resamples = PREVIOUS[case]
+    if kwargs.get('field_model') == 'estimated':
+        kwargs = dict(kwargs, field_model=FieldModelConfig(
+            ParameterPrior('estimated', 12.0, 1.0), ParameterPrior('estimated', 14.0, 0.5),
+            ParameterPrior('estimated', 0.0, 1.0)))
+    pf = ParticleSourceEstimator(FIELD, EstimatorConfig(filter_type='particle', pf_particles=500,
+                                                        **kwargs), seed=3)
+    rng = np.random.default_rng(7)
+    for k in range(200):
+        a = k * 0.1
+        xy = (15.0 + 6.0 * np.cos(0.3 * a) + 0.05 * k, 15.0 + 6.0 * np.sin(0.3 * a) + 0.04 * k)
+        z = FIELD.measure(xy, (23.0, 23.0), float(rng.standard_normal()))
+        pf.predict(0.1 if k % 7 else 0.0)
+        pf.update(z, xy, None if k % 5 else 0.02)
+    assert pf.state_mean() == pytest.approx(mean, rel=1e-9, abs=1e-12)
+    p = pf.position_covariance
+    assert [p[0, 0], p[0, 1], p[1, 1]] == pytest.approx(cov, rel=1e-9, abs=1e-15)
+    assert pf.resamples == resamples
