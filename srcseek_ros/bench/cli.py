@@ -360,8 +360,9 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
             print('[part 3] compute cost ...', file=sys.stderr, flush=True)
             res['part3'] = cost.run_part(args.config_dir, args.duration, args.quick)
         if args.no_ros:
-            res['part3b'] = {'available': False, 'reason': 'skipped (--no-ros)'}
-            res['part3c'] = {'available': False, 'reason': 'skipped (--no-ros)'}
+            for key in ('part3b', 'part3c'):   # an update keeps the graph's figures it has
+                if not (args.update and res.get(key, {}).get('available')):
+                    res[key] = {'available': False, 'reason': 'skipped (--no-ros)'}
         else:
             if not args.latency_only:
                 rtfs = args.ros_rtf or ([5.0] if args.quick else [1.0, 5.0, 10.0, 20.0, 40.0])

@@ -2,10 +2,12 @@
 Part 3a - compute cost of the core: EKF update, guidance step, batch speed, profile.
 
 Every figure is measured in this process on one core (the part runs while no worker pool
-is alive).
+is alive).  The estimators are measured side by side in the same run: the EKF on both
+backends (``fast``, the default, and ``filterpy``) and the particle filter.
 """
 
 import cProfile
+from dataclasses import replace
 import io
 import math
 from pathlib import Path
@@ -17,7 +19,8 @@ import numpy as np
 
 from srcseek_ros.bench.common import preset_params
 from srcseek_ros.core import closed_loop
-from srcseek_ros.core.ekf import SourceEstimator
+from srcseek_ros.core.ekf import BACKENDS
+from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.guidance import LoopSwitchingGuidance
 from srcseek_ros.core.scenario import scenario_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
@@ -34,14 +37,14 @@ def _loop_poses(n: int, dt: float = 0.1) -> List[Pose2D]:
 
 
 def ekf_update_us(sc, n: int = 5000, repeats: int = 5) -> Dict[str, float]:
-    """Wall time of one predict + update of the core EKF (microseconds per measurement)."""
+    """Wall time of one predict + update of ``sc``'s estimator (microseconds per measurement)."""
     poses = _loop_poses(n)
     rng = np.random.default_rng(0)
     truth = sc.source.position(0.0)
     zs = [sc.field.measure(p.xy, truth, float(u)) for p, u in zip(poses, rng.standard_normal(n))]
     times = []
     for _ in range(repeats):
-        ekf = SourceEstimator(sc.field, sc.estimator)
+        ekf = make_estimator(sc.field, sc.estimator, 0)
         t0 = time.perf_counter()
         for p, z in zip(poses, zs):
             ekf.predict(0.1)
@@ -49,6 +52,20 @@ def ekf_update_us(sc, n: int = 5000, repeats: int = 5) -> Dict[str, float]:
         times.append((time.perf_counter() - t0) / n * 1e6)
     return {'median_us': float(np.median(times)), 'min_us': float(np.min(times)),
             'measurements': n, 'repeats': repeats}
+
+
+ESTIMATORS = ('ekf_fast', 'ekf_filterpy', 'pf')
+
+
+def with_estimator(sc, kind: str):
+    """``sc`` with estimator ``kind``: ``ekf_fast``, ``ekf_filterpy`` or ``pf`` (its config)."""
+    if kind == 'pf':
+        return replace(sc, estimator=replace(sc.estimator, filter_type='particle'))
+    backend = kind.split('_', 1)[-1]
+    if not kind.startswith('ekf_') or backend not in BACKENDS:
+        raise ValueError(f'unknown estimator {kind!r}; one of {ESTIMATORS}')
+    return replace(sc, estimator=replace(sc.estimator, filter_type='extended',
+                                         backend=backend))
 
 
 def guidance_step_us(sc, n: int = 5000, repeats: int = 5) -> Dict[str, float]:
@@ -86,13 +103,14 @@ def plant_sensor_floor_us(sc, n: int = 5000) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def batch_speed(config_dir: Path, duration: Optional[float], seeds=(0, 1, 2)) -> Dict[str, dict]:
+def batch_speed(config_dir: Path, duration: Optional[float], seeds=(0, 1, 2),
+                estimator: str = 'ekf_fast') -> Dict[str, dict]:
     """Sim seconds per wall second of whole runs (recommended preset, joint, one core)."""
     out = {}
     for motion in ('stationary', 'straight', 'circular'):
         p = preset_params(config_dir, motion, 'recommended',
                           {'guidance.stop_rule': 'never'}, duration)
-        sc = scenario_from(p)
+        sc = with_estimator(scenario_from(p), estimator)
         sim = wall = 0.0
         steps = 0
         for seed in seeds:
@@ -105,10 +123,11 @@ def batch_speed(config_dir: Path, duration: Optional[float], seeds=(0, 1, 2)) ->
     return out
 
 
-def profile_run(config_dir: Path, duration: Optional[float], top: int = 15) -> dict:
+def profile_run(config_dir: Path, duration: Optional[float], top: int = 15,
+                estimator: str = 'ekf_fast') -> dict:
     """Profile one circular-source run (recommended preset, joint): where time goes."""
     p = preset_params(config_dir, 'circular', 'recommended', duration=duration)
-    sc = scenario_from(p)
+    sc = with_estimator(scenario_from(p), estimator)
     prof = cProfile.Profile()
     prof.enable()
     closed_loop.run(sc, seed=0, strategy='joint')
@@ -124,7 +143,7 @@ def profile_run(config_dir: Path, duration: Optional[float], top: int = 15) -> d
     groups: Dict[str, float] = {}
     for (filename, _, _), (_, _, tt, _, _) in stats.stats.items():
         groups[_bucket(filename)] = groups.get(_bucket(filename), 0.0) + tt
-    return {'total_s': total, 'top': rows[:top],
+    return {'estimator': estimator, 'total_s': total, 'top': rows[:top],
             'by_module_pct': {k: 100.0 * v / total for k, v in
                               sorted(groups.items(), key=lambda kv: -kv[1])}}
 
@@ -144,13 +163,24 @@ def _bucket(filename: str) -> str:
 
 
 def run_part(config_dir: Path, duration: Optional[float], quick: bool) -> dict:
-    """All of part 3a."""
+    """
+    All of part 3a, every estimator in the same run.
+
+    ``ekf_update``, ``batch`` and ``profile`` are the default estimator's (the EKF, backend
+    fast); ``*_by_estimator`` hold ``ekf_fast``, ``ekf_filterpy`` and ``pf`` side by side.
+    """
     sc = scenario_from(preset_params(config_dir, 'stationary', 'recommended', duration=duration))
     n = 1000 if quick else 5000
-    ekf = ekf_update_us(sc, n)
+    seeds = (0,) if quick else (0, 1, 2)
+    updates = {kind: ekf_update_us(with_estimator(sc, kind), n // 5 if kind == 'pf' else n)
+               for kind in ESTIMATORS}
     guid = guidance_step_us(sc, n)
     floor = plant_sensor_floor_us(sc, n)
-    speed = batch_speed(config_dir, duration, (0,) if quick else (0, 1, 2))
-    prof = profile_run(config_dir, duration)
-    return {'ekf_update': ekf, 'guidance_step': guid, 'plant_sensor_us_per_step': floor,
-            'batch': speed, 'profile': prof}
+    speeds = {kind: batch_speed(config_dir, duration, seeds, kind) for kind in ESTIMATORS}
+    profiles = {kind: profile_run(config_dir, duration, estimator=kind)
+                for kind in ('ekf_fast', 'pf')}
+    return {'ekf_update': updates['ekf_fast'], 'update_by_estimator': updates,
+            'pf_particles': sc.estimator.pf_particles,
+            'guidance_step': guid, 'plant_sensor_us_per_step': floor,
+            'batch': speeds['ekf_fast'], 'batch_by_estimator': speeds,
+            'profile': profiles['ekf_fast'], 'profile_pf': profiles['pf']}

@@ -150,6 +150,11 @@ def _part2(res: dict, report: Path) -> List[str]:
     return out
 
 
+ESTIMATOR_NAMES = {'ekf_fast': 'EKF, backend fast (default)',
+                   'ekf_filterpy': 'EKF, backend filterpy',
+                   'pf': 'particle filter'}
+
+
 def _part3(res: dict) -> List[str]:
     c = res['part3']
     out = ['## 3. Compute cost', '', '### 3a. Core (one process, one core)', '',
@@ -159,19 +164,53 @@ def _part3(res: dict) -> List[str]:
            f'{f(c["guidance_step"]["median_us"], 1)} us.',
            f'- Plant + sensor alone per 0.1 s step: {f(c["plant_sensor_us_per_step"], 1)} us.',
            '']
-    out += ['| source | runs | sim s | wall s | sim s per wall s | us per 0.1 s step |',
+    updates = c.get('update_by_estimator')
+    speeds = c.get('batch_by_estimator')
+    if updates and speeds:
+        n_pf = c.get('pf_particles')
+        out += ['Estimators side by side, measured in the same run (predict + update: median '
+                'of 5 repeats; closed loop: recommended preset, joint, stop rule never, '
+                'sim s per wall s per source):', '',
+                '| estimator | predict + update (us) | stationary | straight | circular | '
+                'us per 0.1 s step (circular) |', '| --- | --- | --- | --- | --- | --- |']
+        for kind, u in updates.items():
+            b = speeds.get(kind, {})
+            name = ESTIMATOR_NAMES.get(kind, kind)
+            if kind == 'pf' and n_pf:
+                name += f' ({n_pf} particles)'
+            cells = ' | '.join(f(b.get(m, {}).get('sim_s_per_wall_s'), 0)
+                               for m in ('stationary', 'straight', 'circular'))
+            out.append(f'| {name} | {f(u["median_us"], 1)} | {cells} | '
+                       f'{f(b.get("circular", {}).get("us_per_step"), 1)} |')
+        fast, slow = updates.get('ekf_fast'), updates.get('ekf_filterpy')
+        if fast and slow:
+            loop = [speeds['ekf_fast'][m]['sim_s_per_wall_s']
+                    / speeds['ekf_filterpy'][m]['sim_s_per_wall_s']
+                    for m in speeds['ekf_fast'] if m in speeds.get('ekf_filterpy', {})]
+            ratio = slow['median_us'] / fast['median_us']
+            out += ['', f'EKF backend fast over filterpy: {ratio:.1f}x faster per measurement, '
+                        f'{min(loop):.1f}-{max(loop):.1f}x the closed-loop speed (the fast '
+                        "backend equals filterpy's EKF to 1e-9 relative on random inputs, "
+                        'test/test_core_fastpath.py).']
+        out.append('')
+    out += ['Closed loop with the default estimator:', '',
+            '| source | runs | sim s | wall s | sim s per wall s | us per 0.1 s step |',
             '| --- | --- | --- | --- | --- | --- |']
     for motion, b in c['batch'].items():
         out.append(f'| {motion} | {b["runs"]} | {f(b["sim_s"], 0)} | {f(b["wall_s"], 2)} | '
                    f'{f(b["sim_s_per_wall_s"], 0)} | {f(b["us_per_step"], 1)} |')
-    prof = c['profile']
-    out += ['', f'cProfile of one circular-source run (recommended preset, joint; '
-                f'{f(prof["total_s"], 2)} s under the profiler), time by module:', '']
-    out += [f'- {k}: {v:.1f}%' for k, v in prof['by_module_pct'].items()]
-    out += ['', '| function | calls | tottime (s) | % |', '| --- | --- | --- | --- |']
-    for r in prof['top']:
-        out.append(f'| `{r["function"]}` | {r["calls"]} | {f(r["tottime_s"], 3)} | '
-                   f'{f(r["tottime_pct"], 1)} |')
+    for key in ('profile', 'profile_pf'):
+        prof = c.get(key)
+        if not prof:
+            continue
+        name = ESTIMATOR_NAMES.get(prof.get('estimator', 'ekf_fast'), 'EKF')
+        out += ['', f'cProfile of one circular-source run ({name}; recommended preset, joint; '
+                    f'{f(prof["total_s"], 2)} s under the profiler), time by module:', '']
+        out += [f'- {k}: {v:.1f}%' for k, v in prof['by_module_pct'].items()]
+        out += ['', '| function | calls | tottime (s) | % |', '| --- | --- | --- | --- |']
+        for r in prof['top']:
+            out.append(f'| `{r["function"]}` | {r["calls"]} | {f(r["tottime_s"], 3)} | '
+                       f'{f(r["tottime_pct"], 1)} |')
     per_step = c['batch'].get('circular', {}).get('us_per_step')
     if per_step:
         ekf = c['ekf_update']['median_us']
@@ -180,12 +219,8 @@ def _part3(res: dict) -> List[str]:
         out += ['', f'Where the time goes per 0.1 s step ({f(per_step, 1)} us): EKF '
                     f'{f(ekf, 1)} us ({100 * ekf / per_step:.0f}%), guidance {f(gd, 1)} us '
                     f'({100 * gd / per_step:.0f}%), plant + sensor {f(plant, 1)} us '
-                    f'({100 * plant / per_step:.0f}%), the rest (loop, recording) '
-                    f'{f(per_step - ekf - gd - plant, 1)} us. The floor of this pure-Python '
-                    f'design is about EKF + guidance + plant = {f(ekf + gd + plant, 1)} us per '
-                    f'step, i.e. {100000.0 / (ekf + gd + plant):.0f}x real time on one core; '
-                    f'the EKF (filterpy on 2x2 numpy arrays) is the item to replace for '
-                    f'more (a scalar 2x2 update in plain floats or numba).']
+                    f'({100 * plant / per_step:.0f}%), the rest (loop, recording, the '
+                    f'estimate handed to guidance) {f(per_step - ekf - gd - plant, 1)} us.']
     out.append('')
     ros = res.get('part3b')
     out += ['### 3b. ROS graph (`sim` bring-up over DDS)', '']
