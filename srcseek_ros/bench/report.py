@@ -195,26 +195,30 @@ def _part3(res: dict) -> List[str]:
     out += [f'Source: {ros["params"]}, {ros["duration_s"]} s simulated per run, one run per '
             f'real-time factor; counts from the bag and summary.json. Measurement '
             f'period {ros["measurement_period_s"]} s.', '',
-            '| RTF asked | ended | sim s | wall s | measurements expected / in bag / fused '
-            '(estimates) | dropped | latency meas -> first cmd_vel p50 / p99 (wall ms) | '
-            'CPU % per node |',
-            '| --- | --- | --- | --- | --- | --- | --- | --- |']
+            '| RTF asked | bring-up | ended | sim s | wall s | achieved RTF | measurements '
+            'expected / in bag / fused (estimates) | dropped | latency meas -> first cmd_vel '
+            'p50 / p99 (wall ms) | CPU % total | CPU % per process |',
+            '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     for r in ros['runs']:
         cpu = ', '.join(f'{k} {v:.0f}' for k, v in sorted(r.get('cpu_pct', {}).items()))
         lat = r.get('latency_wall_ms') or {}
-        out.append(f'| {f(r["rtf"], 1)} | {r.get("ended")} | {f(r.get("sim_time_s"), 1)} | '
-                   f'{f(r.get("wall_time_s"), 1)} | {r.get("expected_measurements")} / '
+        out.append(f'| {f(r["rtf"], 1)} | {r.get("bringup", "processes")} | {r.get("ended")} | '
+                   f'{f(r.get("sim_time_s"), 1)} | {f(r.get("wall_time_s"), 1)} | '
+                   f'{f(r.get("achieved_rtf"), 1)} | {r.get("expected_measurements")} / '
                    f'{r.get("bag_measurements")} / {r.get("bag_estimates")} | '
                    f'{r.get("dropped")} | {f(lat.get("p50"), 0)} / {f(lat.get("p99"), 0)} | '
-                   f'{cpu} |')
-    out += ['', f'Highest real-time factor sustained with no dropped measurements: '
-                f'**{f(ros.get("max_rtf_no_drops"), 1)}** (of those tried, one run each, on a '
-                f'host shared with other jobs: drops need not grow monotonically with the '
-                f'factor). ' + ros.get('note', '') + ' The recorder stamps receipt on the '
-                'simulated clock, which advances in /clock steps of 0.05 s sim, so latencies '
-                'are resolved to 50 ms / RTF of wall time (0 = within one clock step). CPU % '
-                '= CPU seconds of the node process (start-up included) over the wall time of '
-                'its run.', '',
+                   f'{f(r.get("cpu_total_pct"), 0)} | {cpu} |')
+    by = ros.get('max_rtf_no_drops_by_bringup') or {'processes': ros.get('max_rtf_no_drops')}
+    best = ', '.join(f'{k} **{f(v, 1)}**' for k, v in by.items())
+    out += ['', f'Highest real-time factor asked with no dropped measurements: {best} (of '
+                f'those tried, one run each, on a host shared with other jobs: drops need '
+                f'not grow monotonically with the factor). ' + ros.get('note', '') + ' The '
+                'recorder stamps receipt on the simulated clock, which advances in /clock '
+                'steps (the plant publishes /clock every guidance control period, 0.1 s sim), '
+                'so latencies are resolved to 100 ms / RTF of wall time (0 = within one clock '
+                'step). CPU % = CPU seconds of the process (start-up included) over the wall '
+                'time of its run; bringup = the sim process (its monitor; composed: the whole '
+                'graph).', '',
             'Long runs: `python -m srcseek_ros soak` runs the graph for a simulated hour and '
             'reports memory growth per node, dropped messages and convergence; its measured '
             'results and command are in [SOAK.md](SOAK.md).', '']

@@ -6,9 +6,11 @@ subscriber (:mod:`srcseek_ros.bench.latency_probe`) beside the graph, analysed b
 :mod:`srcseek_ros.bench.latency`.
 
 Each run is ``python -m srcseek_ros sim`` in a child process, in a domain id claimed for
-it (``claim_domain``) with localhost-only discovery (``graph_env``).  CPU per node is read
-from ``/proc/<pid>/stat`` of the bring-up's children; message counts and stamps from the
-bag it records.
+it (``claim_domain``) with localhost-only discovery (``graph_env``), once with one process
+per node and once ``--composed`` (every node in the ``sim`` process, one executor).  CPU
+is read from ``/proc/<pid>/stat``: per node of the bring-up's children, ``bringup`` = the
+``sim`` process itself (its monitor; with ``--composed`` the whole graph); message counts,
+stamps and the plant's achieved real-time factor from the bag it records.
 """
 
 import importlib.util
@@ -25,6 +27,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 NODE_NAMES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
+BRINGUPS = ('processes', 'composed')
 
 
 def available() -> Optional[str]:
@@ -81,20 +84,29 @@ def _stamp_ns(msg) -> int:
 
 
 def _bag_data(bag: Path) -> dict:
-    """Read counts per topic, measurement and estimate stamps, cmd_vel receipts (sim ns)."""
+    """
+    Read counts per topic, measurement and estimate stamps, cmd_vel receipts (sim ns).
+
+    Also the plant's last reported ``achieved_real_time_factor`` (sim s per wall s since
+    simulated time started, from its /diagnostics), or None.
+    """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     counts: Dict[str, int] = {}
     meas: List[int] = []
     est: List[tuple] = []
     cmd_log: List[int] = []
+    achieved = None
     for path in sorted(bag.glob('*.mcap')):
         with open(path, 'rb') as fh:
             reader = make_reader(fh, decoder_factories=[DecoderFactory()])
             for _, channel, message, decoded in reader.iter_decoded_messages(
                     topics=['measurement', '/measurement', 'estimate', '/estimate',
-                            'cmd_vel', '/cmd_vel'], log_time_order=True):
+                            'cmd_vel', '/cmd_vel', '/diagnostics'], log_time_order=True):
                 topic = channel.topic.lstrip('/')
+                if topic == 'diagnostics':
+                    achieved = _achieved_rtf(decoded, achieved)
+                    continue
                 counts[topic] = counts.get(topic, 0) + 1
                 if topic == 'measurement':
                     meas.append(_stamp_ns(decoded))
@@ -103,7 +115,20 @@ def _bag_data(bag: Path) -> dict:
                 elif topic == 'cmd_vel':
                     cmd_log.append(message.log_time)
     return {'counts': counts, 'measurement_stamps': meas, 'estimates': est,
-            'cmd_log': sorted(cmd_log)}
+            'cmd_log': sorted(cmd_log), 'achieved_rtf': achieved}
+
+
+def _achieved_rtf(diagnostics, previous: Optional[float]) -> Optional[float]:
+    """Return the plant's ``achieved_real_time_factor`` in a DiagnosticArray, or ``previous``."""
+    for status in diagnostics.status:
+        if status.name.endswith(': plant'):
+            for kv in status.values:
+                if kv.key == 'achieved_real_time_factor':
+                    try:
+                        return float(kv.value) or previous
+                    except ValueError:
+                        return previous
+    return previous
 
 
 def _window_figures(data: dict, t_end: float, period: float) -> dict:
@@ -156,8 +181,12 @@ def _stop_probe(proc: subprocess.Popen, out_json: Path) -> Optional[dict]:
 
 
 def run_one(params: Path, rtf: float, duration: float, out: Path,
-            probe: bool = False) -> dict:
-    """One ``sim`` run at ``rtf``: counts, drops, latency, CPU per node (and probe log)."""
+            probe: bool = False, bringup: str = 'processes') -> dict:
+    """
+    One ``sim`` run at ``rtf``: counts, drops, latency, CPU per node (and probe log).
+
+    ``bringup``: ``processes`` (one process per node) or ``composed`` (``sim --composed``).
+    """
     from srcseek_ros.core.params import load
     from srcseek_ros.ros_env import claim_domain, graph_env
     loaded = load(str(params))
@@ -166,7 +195,7 @@ def run_one(params: Path, rtf: float, duration: float, out: Path,
     env = graph_env(claim.domain_id)
     cmd = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(params), '--rtf',
            str(rtf), '--duration', str(duration), '--out', str(out), '--domain-id',
-           str(claim.domain_id)]
+           str(claim.domain_id)] + (['--composed'] if bringup == 'composed' else [])
     ticks: Dict[int, int] = {}
     names: Dict[int, str] = {}
     probe_proc = None
@@ -177,7 +206,11 @@ def run_one(params: Path, rtf: float, duration: float, out: Path,
         wall0 = time.monotonic()
         with open(out.parent / f'{out.name}.log', 'w', encoding='utf-8') as log:
             proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+            names[proc.pid] = 'bringup'
             while proc.poll() is None:
+                t = _cpu_ticks(proc.pid)
+                if t is not None:
+                    ticks[proc.pid] = t
                 for child in _children(proc.pid):
                     name = names.get(child) or _node_of(child)
                     if name is None:
@@ -199,8 +232,9 @@ def run_one(params: Path, rtf: float, duration: float, out: Path,
     cpu_s: Dict[str, float] = {}
     for pid, t in ticks.items():
         cpu_s[names[pid]] = cpu_s.get(names[pid], 0.0) + t / hz
-    result = {'rtf': rtf, 'exit_code': code, 'wall_time_total_s': wall,
-              'cpu_s': cpu_s, 'cpu_pct': {k: 100.0 * v / wall for k, v in cpu_s.items()}}
+    result = {'rtf': rtf, 'bringup': bringup, 'exit_code': code, 'wall_time_total_s': wall,
+              'cpu_s': cpu_s, 'cpu_pct': {k: 100.0 * v / wall for k, v in cpu_s.items()},
+              'cpu_total_pct': 100.0 * sum(cpu_s.values()) / wall}
     summary_path = out / 'summary.json'
     if summary_path.exists():
         s = json.loads(summary_path.read_text(encoding='utf-8'))
@@ -213,6 +247,7 @@ def run_one(params: Path, rtf: float, duration: float, out: Path,
         lat = w.pop('latency_sim_s')
         result.update(w)
         result['bag_counts'] = data['counts']
+        result['achieved_rtf'] = data['achieved_rtf']
         if lat:
             arr = np.array(lat)
             p50, p99 = float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
@@ -227,8 +262,13 @@ def run_one(params: Path, rtf: float, duration: float, out: Path,
 
 
 def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
-             tolerance: int = 2) -> dict:
-    """Run at increasing real-time factors; the highest one with no dropped measurements."""
+             tolerance: int = 2, bringups=BRINGUPS) -> dict:
+    """
+    Run at increasing real-time factors, each with every bring-up in ``bringups``.
+
+    The highest factor with no dropped measurements, per bring-up
+    (``max_rtf_no_drops_by_bringup``; ``max_rtf_no_drops`` = that of ``processes``).
+    """
     reason = available()
     if reason:
         return {'available': False, 'reason': reason}
@@ -236,25 +276,36 @@ def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
     out.mkdir(parents=True, exist_ok=True)
     runs = []
     for rtf in rtfs:
-        print(f'[part 3b] sim at rtf {rtf:g} for {duration:g} sim s ...', file=sys.stderr,
-              flush=True)
-        stamp = time.strftime('%H%M%S')
-        try:
-            r = run_one(params, rtf, duration, out / f'rtf_{rtf:g}_{stamp}')
-        except Exception as e:  # noqa: BLE001 - one failed run must not end the benchmark
-            r = {'rtf': rtf, 'ended': 'bench_error', 'error': f'{type(e).__name__}: {e}'}
-        runs.append(r)
-        print(f'[part 3b] rtf {rtf:g}: ended {r.get("ended")}, dropped {r.get("dropped")}',
-              file=sys.stderr, flush=True)
-    ok = [r['rtf'] for r in runs if r.get('ended') in ('duration', 'converged')
-          and r.get('dropped') is not None and r['dropped'] <= tolerance]
+        for bringup in bringups:
+            print(f'[part 3b] sim ({bringup}) at rtf {rtf:g} for {duration:g} sim s ...',
+                  file=sys.stderr, flush=True)
+            stamp = time.strftime('%H%M%S')
+            try:
+                r = run_one(params, rtf, duration, out / f'{bringup}_rtf_{rtf:g}_{stamp}',
+                            bringup=bringup)
+            except Exception as e:  # noqa: BLE001 - one failed run must not end the bench
+                r = {'rtf': rtf, 'bringup': bringup, 'ended': 'bench_error',
+                     'error': f'{type(e).__name__}: {e}'}
+            runs.append(r)
+            print(f'[part 3b] {bringup} rtf {rtf:g}: ended {r.get("ended")}, dropped '
+                  f'{r.get("dropped")}, achieved x{r.get("achieved_rtf")}', file=sys.stderr,
+                  flush=True)
+    best = {}
+    for bringup in bringups:
+        ok = [r['rtf'] for r in runs if r.get('bringup') == bringup
+              and r.get('ended') in ('duration', 'converged')
+              and r.get('dropped') is not None and r['dropped'] <= tolerance]
+        best[bringup] = max(ok) if ok else None
     return {'available': True, 'params': str(params), 'duration_s': duration,
             'measurement_period_s': load(str(params))['sim.measurement_period'],
-            'runs': runs, 'max_rtf_no_drops': max(ok) if ok else None,
+            'runs': runs, 'max_rtf_no_drops': best.get('processes'),
+            'max_rtf_no_drops_by_bringup': best,
             'note': f'Counted over measurements stamped in (0, duration] sim s: "dropped" = '
                     f'(expected - measurements in the bag) + (measurements with no estimate '
                     f'of the same stamp, i.e. not fused by the estimator); up to {tolerance} '
-                    f'are tolerated. Latency = recorder receipt '
+                    f'are tolerated. Achieved = simulated seconds per wall '
+                    f'second since time started (from the plant /diagnostics). Latency = '
+                    f'recorder receipt '
                     f'of the first cmd_vel after the estimate minus the measurement stamp, in '
                     f'sim time divided by the RTF; it includes the guidance tick (0.1 s sim).'}
 

@@ -37,10 +37,11 @@ import rclpy
 import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
+from srcseek_ros.bringup import composed
 from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
-from srcseek_ros.core.params import flatten, ParamError
+from srcseek_ros.core.params import flatten, ParamError, PARAMS as CORE_PARAMS
 from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.nodes import topics
 from srcseek_ros.nodes.readiness import format_pairs, matched_counts, Pair
@@ -153,6 +154,20 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
             return 'startup_timeout'
 
 
+def clock_publish_period(given: Dict[str, object]) -> float:
+    """
+    Return the /clock period ``sim`` gives the plant: guidance's control period.
+
+    Only where that period is a whole number of plant steps (so every guidance tick still
+    falls on a /clock message); otherwise 0, a /clock message every step.
+    """
+    step = float(given.get('plant.clock_period', 0.05))
+    period = float(given.get('guidance.control_period',
+                             CORE_PARAMS['guidance.control_period'].default))
+    k = round(period / step)
+    return k * step if k >= 1 and abs(k * step - period) <= 1e-9 * period else 0.0
+
+
 def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
                     monitor: bool = True) -> Dict[str, Dict[str, object]]:
     """
@@ -170,6 +185,10 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     # scheduling delay on a busy host would trip the defaults.  Scale them unless the
     # params file sets them.
     given = read_all_params(params_file)
+    # /clock only as often as guidance's sim-time timer needs it (odometry and the
+    # integration keep plant.clock_period): half the /clock traffic of every node.
+    if 'plant.clock_publish_period' not in given:
+        plant['plant.clock_publish_period'] = clock_publish_period(given)
     if 'plant.cmd_timeout' not in given:
         plant['plant.cmd_timeout'] = max(0.5, 0.15 * rtf)
     if 'guidance.pose_timeout' not in given:
@@ -189,6 +208,31 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
         'recorder': dict(sim_time, **{'recorder.output': str(bag),
                                       'recorder.topics': list(RECORDED)}),
     }
+
+
+def run_composed(params_file: str, node_params: Dict[str, Dict[str, object]],
+                 remaps: List[str], ns: str, domain_id: int, out: Path,
+                 summary: Dict[str, object], stop: Stop, duration: float, wall_timeout: float,
+                 wall0: float, executor: str = 'single') -> int:
+    """``sim --composed``: the same run with every node in this process (:mod:`composed`)."""
+    node_file = composed.write_node_params(out / 'node_params.yaml', ns, node_params)
+    try:
+        graph, monitor = composed.start(domain_id, params_file, node_file, ns, remaps,
+                                        SIM_NODES, out / 'logs' / 'composed.log', executor)
+    except composed.StartupFailure as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2 if e.known else 1
+    try:
+        ended = run_graph(graph, monitor, graph, stop, duration, wall_timeout,
+                          list(SIM_NODES))
+        summary['ended'] = ended
+        summary.update(monitor.summary())
+        summary['sim_time_s'] = monitor.sim_time()
+        summary['wall_time_s'] = time.monotonic() - wall0
+        return finish(graph, ended, summary, out)
+    finally:
+        graph.stop_all()
+        composed.shutdown(graph)
 
 
 def parse_args(argv) -> argparse.Namespace:
@@ -211,6 +255,12 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--domain-id', type=int, help='ROS domain id (default: claim a free one)')
     ap.add_argument('--isolated-clock', action='store_true',
                     help='remap /clock to NS/clock (one timeline per agent)')
+    ap.add_argument('--composed', action='store_true',
+                    help='run every node in this process on one executor (the rclpy '
+                    'counterpart of a component container) instead of one process each')
+    ap.add_argument('--executor', choices=('single', 'multi'), default='single',
+                    help='with --composed: rclpy SingleThreadedExecutor (default) or '
+                    'MultiThreadedExecutor')
     ap.add_argument('--wall-timeout', type=float,
                     help='give up after this many wall seconds (default 60 + 3 x sim/rtf)')
     args = ap.parse_args(argv)
@@ -222,6 +272,8 @@ def parse_args(argv) -> argparse.Namespace:
         ap.error('--domain-id must be in [0, 232]')
     if args.isolated_clock and not normalize_namespace(args.namespace):
         ap.error('--isolated-clock needs --namespace')
+    if args.executor != 'single' and not args.composed:
+        ap.error('--executor needs --composed')
     return args
 
 
@@ -260,14 +312,23 @@ def main(argv=None) -> int:
         'namespace': ns,
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,
-        'bag': str(bag), 'summary': str(out / 'summary.json'), 'logs': str(out / 'logs')}
+        'bag': str(bag), 'summary': str(out / 'summary.json'), 'logs': str(out / 'logs'),
+        'bringup': 'composed' if args.composed else 'processes'}
+    wall_timeout = args.wall_timeout or 60.0 + 3.0 * duration / args.rtf
+    if args.composed:
+        summary['executor'] = args.executor
+        try:
+            return run_composed(params_file, node_params, remaps, ns, domain_id, out, summary,
+                                stop, duration, wall_timeout, wall0, args.executor)
+        finally:
+            if claim is not None:
+                claim.release()
     context = None
     group = ProcessGroup(env, out / 'logs')
     try:
         context, monitor, executor = start_monitor(domain_id, ns, True, remaps)
         for name in SIM_NODES:
             group.start(name, node_command(name, params_file, node_params[name], remaps, ns))
-        wall_timeout = args.wall_timeout or 60.0 + 3.0 * duration / args.rtf
         ended = run_graph(group, monitor, executor, stop, duration, wall_timeout,
                           list(SIM_NODES))
         summary['ended'] = ended

@@ -12,7 +12,8 @@ Two ways to run:
 - ``plant.publish_clock: true`` (simulation): the plant *is* the clock.  A wall-clock
   timer fires every ``clock_period / real_time_factor`` wall seconds; each tick advances
   simulated time by exactly ``clock_period`` with the latest command, publishes ``odom``
-  (every ``odom_period``) and then ``/clock``.  Odometry is stamped with the simulated
+  (every ``odom_period``) and then ``/clock`` (every ``clock_publish_period``, by default
+  every tick).  Odometry is stamped with the simulated
   time the plant itself publishes, so the plant keeps ``use_sim_time`` false (it is
   switched off if given: following its own ``/clock`` would only add a DDS round trip and
   CPU per tick).  Time does not start until ``plant.start_delay`` wall seconds have
@@ -57,6 +58,12 @@ PARAMS = (
     ParamSpec('plant.clock_period', 0.05,
               'Simulated time advanced per /clock tick (s); also the integration step.',
               minimum=1e-4, maximum=1.0),
+    ParamSpec('plant.clock_publish_period', 0.0,
+              'Simulated time between /clock messages (s), rounded to whole clock ticks; '
+              '0 = every tick.  Odometry and the integration keep plant.clock_period; a '
+              'coarser /clock costs every use_sim_time node less CPU (the sim bring-up sets '
+              "guidance's control period, the resolution its timer needs).",
+              minimum=0.0, maximum=10.0),
     ParamSpec('plant.real_time_factor', 1.0,
               'Simulated seconds per wall second when publishing /clock.',
               minimum=0.01, maximum=1000.0),
@@ -111,6 +118,9 @@ class PlantNode(Node):
         if self._clock_mode and self._odom_ns < self._dt_ns:
             raise StartupError(f'plant.odom_period ({p["plant.odom_period"]}) must not be '
                                f'shorter than plant.clock_period ({p["plant.clock_period"]})')
+        # /clock every this many ticks (at least 1).
+        self._clock_every = max(1, round(p['plant.clock_publish_period']
+                                         / p['plant.clock_period']))
         self._frame = p['plant.odom_frame']
         self._child = p['plant.base_frame']
         if not self._frame or not self._child:
@@ -154,7 +164,8 @@ class PlantNode(Node):
         self._make_diag_timer()
         self.get_logger().info(
             f'plant at {self._pose}; ' + (
-                f'publishing /clock every {p["plant.clock_period"]} s sim at x'
+                f'stepping {p["plant.clock_period"]} s sim, /clock every '
+                f'{self._clock_every} step(s), at x'
                 f'{p["plant.real_time_factor"]} real time' if self._clock_mode
                 else 'following the node clock') + self._wait_text())
 
@@ -303,7 +314,8 @@ class PlantNode(Node):
             self._publish_odom(t1)
             while self._next_odom_ns <= t1:
                 self._next_odom_ns += self._odom_ns
-        self._clock_pub.publish(clock_msg(t1))
+        if self._counts['ticks'] % self._clock_every == 0:
+            self._clock_pub.publish(clock_msg(t1))
 
     def _follow_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
