@@ -92,6 +92,11 @@ def test_composed_run_writes_the_outputs_of_a_process_run(composed_run):
     log = (out / 'logs' / 'composed.log').read_text()
     for name in ('plant', 'field', 'estimator', 'guidance', 'recorder'):
         assert f'[{name}]' in log, name  # the nodes' log goes to the run's log
+    # The recorder reports ready only once its driver inputs are reliable, so simulated
+    # time starts after both upgrades (one process: the log's lines are in order).
+    start = log.index('[plant]: starting')
+    for topic in ('/odom', '/measurement'):
+        assert -1 < log.find(f'[recorder]: {topic}: subscribing reliable') < start, topic
 
 
 @pytest.mark.ros

@@ -57,6 +57,7 @@ from srcseek_ros.nodes._conversions import diagnostic_array
 from srcseek_ros.nodes.readiness import MatchReport
 
 NODE_NAME = 'recorder'
+READY_POLL_S = 0.1  # wall s between graph polls until the driver inputs have their QoS
 
 # The graph contract: topic -> type (msg_docs/ documents frames, units and QoS).
 CONTRACT: Dict[str, str] = {
@@ -213,6 +214,7 @@ class _Topic:
     received: int = 0
     rejected: int = 0
     failed: bool = False
+    adapted: bool = False  # subscribed with the QoS its publishers call for
     warned: set = field(default_factory=set)
 
 
@@ -234,6 +236,8 @@ class Recorder(Node):
         latched = {self._resolve(name) for name in LATCHED_TOPICS}
         drivers = {self._resolve(name) for name in DRIVER_TOPICS}
         self._latched = latched
+        self._drivers = drivers
+        self._matched: Optional[MatchReport] = None
         self._topics: Dict[str, _Topic] = {}
         for name in p['recorder.topics']:
             resolved = self._resolve(name)
@@ -279,8 +283,11 @@ class Recorder(Node):
         if p['recorder.diagnostics_period'] > 0:
             self._diag_timer = self.create_timer(p['recorder.diagnostics_period'],
                                                  self._publish_diagnostics, clock=wall)
+        # Until the driver inputs have their final QoS: poll the graph every READY_POLL_S
+        # and send no readiness report (graph/matched), so simulated time cannot start
+        # while odom or measurement is still subscribed best effort.
+        self._ready_timer = self.create_timer(READY_POLL_S, self._discover, clock=wall)
         self._discover()
-        self._matched = MatchReport(self)
         waiting = [t.name for t in self._topics.values()
                    if t.subscription is None and not t.failed]
         self.get_logger().info(
@@ -313,6 +320,13 @@ class Recorder(Node):
     def _discover(self) -> None:
         if self._closed:
             return
+        self._poll_graph()
+        if self._matched is None and all(
+                t.adapted or t.failed for t in self._topics.values() if t.name in self._drivers):
+            self._matched = MatchReport(self)
+            self._ready_timer.cancel()
+
+    def _poll_graph(self) -> None:
         for topic in self._topics.values():
             if topic.failed:
                 continue
@@ -344,6 +358,7 @@ class Recorder(Node):
             if not matching:
                 continue
             self._adapt(topic, matching)
+            topic.adapted = True
             self._ensure_bag_topic(topic, matching)
 
     def _adapt(self, topic: _Topic, offers: List[TopicEndpointInfo]) -> None:
@@ -358,8 +373,10 @@ class Recorder(Node):
             current.reliability == ReliabilityPolicy.RELIABLE
         volatile_pub = wanted.durability != current.durability and \
             current.durability == DurabilityPolicy.TRANSIENT_LOCAL
-        upgrade = topic.received == 0 and (wanted.reliability != current.reliability
-                                           or wanted.durability != current.durability)
+        # Before simulated time starts, only repeated time-0 samples can be missed.
+        before_time = self._sim_time and self.get_clock().now().nanoseconds == 0
+        upgrade = (topic.received == 0 or before_time) and (
+            wanted.reliability != current.reliability or wanted.durability != current.durability)
         if best_effort_pub or volatile_pub or upgrade:
             self.get_logger().info(
                 f'{topic.name}: subscribing {_policy_name(wanted.reliability)}/'
@@ -464,7 +481,8 @@ class Recorder(Node):
         """Write what was delivered, close the bag and log what it holds."""
         if self._closed:
             return
-        for timer in (self._discovery_timer, self._flush_timer, self._diag_timer):
+        for timer in (self._discovery_timer, self._ready_timer, self._flush_timer,
+                      self._diag_timer):
             if timer is not None:
                 timer.cancel()
         for topic in self._topics.values():
