@@ -10,6 +10,14 @@ in that order) with the params file and the parameters the ``sim`` bring-up give
 factor).  The plant starts simulated time once the other four subscribe to ``odom``.
 Unlike ``sim``, launch does not end the run at convergence or stop the nodes in
 guidance-first order: stop it with Ctrl-C.
+
+``sim --composed`` (every node in one process on one executor) maps onto a component
+container: a ``launch_ros.actions.ComposableNodeContainer`` holding one
+``ComposableNode`` per entry of ``SIM_NODES``, each with ``parameters=[params_file,
+params[name]]`` as below.  rclpy nodes are not loadable components (those are rclcpp
+plugins), so this file keeps one process per node; the composed run exists only as
+``python -m srcseek_ros sim --composed`` (``srcseek_ros.bringup.composed``), which writes
+the same per-node parameters to ``OUT/node_params.yaml``, one section per node.
 """
 
 from datetime import datetime

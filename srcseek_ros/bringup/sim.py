@@ -3,7 +3,7 @@
 
 ``python -m srcseek_ros sim --params FILE [--set NAME=VALUE ...] [--strategy S]
 [--method M] [--duration S] [--rtf X] [--out DIR] [--namespace NS] [--domain-id N]
-[--isolated-clock]``
+[--isolated-clock] [--composed [--executor single|multi]]``
 
 Starts plant, field, estimator, guidance and recorder, each its own process (what a launch
 file would do), on localhost discovery in a domain of their own (claimed unless
@@ -19,8 +19,11 @@ declare it (``truth.*`` to ``field`` alone).
 Several agents in one domain: give each its own ``--namespace``.  ``/clock`` is absolute,
 so two plants would both drive it; ``--isolated-clock`` remaps it to ``NS/clock`` for all
 of that agent's nodes, giving each agent its own simulated timeline (no shared time, no
-crosstalk).  Exit code: 0 converged or duration reached, 1 a node died or did not stop
-cleanly, 2 bad arguments, 3 wall-clock timeout, 130 interrupted.
+crosstalk).  ``--composed`` runs the same node classes in this process instead, on one
+rclpy executor (:mod:`srcseek_ros.bringup.composed`), with the same outputs, readiness
+and stop order.  Exit code: 0 converged or duration reached, 1 a node died or did not stop
+cleanly, 2 bad arguments (with ``--composed`` also a node refusing its parameters at
+start-up, its one line on stderr), 3 wall-clock timeout, 130 interrupted.
 """
 
 import argparse
