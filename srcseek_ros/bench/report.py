@@ -187,11 +187,15 @@ def _part3(res: dict) -> List[str]:
                     f'the EKF (filterpy on 2x2 numpy arrays) is the item to replace for '
                     f'more (a scalar 2x2 update in plain floats or numba).']
     out.append('')
+    return out + _part3b(res) + _part3c(res)
+
+
+def _part3b(res: dict) -> List[str]:
+    """Part 3b: the graph over DDS, each real-time factor with both bring-ups."""
     ros = res.get('part3b')
-    out += ['### 3b. ROS graph (`sim` bring-up over DDS)', '']
+    out = ['### 3b. ROS graph (`sim` bring-up over DDS)', '']
     if not ros or not ros.get('available'):
-        out += [f'Not measured: {ros.get("reason") if ros else "part 3b not run"}.', '']
-        return out + _part3c(res)
+        return out + [f'Not measured: {ros.get("reason") if ros else "part 3b not run"}.', '']
     out += [f'Source: {ros["params"]}, {ros["duration_s"]} s simulated per run, one run per '
             f'real-time factor; counts from the bag and summary.json. Measurement '
             f'period {ros["measurement_period_s"]} s.', '',
@@ -222,7 +226,7 @@ def _part3(res: dict) -> List[str]:
             'Long runs: `python -m srcseek_ros soak` runs the graph for a simulated hour and '
             'reports memory growth per node, dropped messages and convergence; its measured '
             'results and command are in [SOAK.md](SOAK.md).', '']
-    return out + _part3c(res)
+    return out
 
 
 HOPS = (('measurement_to_estimate_ms', 'measurement -> estimate'),

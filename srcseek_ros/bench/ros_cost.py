@@ -359,3 +359,32 @@ def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path
                     'estimate -> cmd_vel of a later tick = the wait for the tick + beyond '
                     "it (guidance's /clock hop, its tick, the cmd_vel hop; a merged tick "
                     'adds a period).'}
+
+
+def main(argv=None) -> int:
+    """
+    Part 3b alone: ``python -m srcseek_ros.bench.ros_cost [--rtf X ...] [--bringup B ...]``.
+
+    Writes ``OUT/part3b.json`` (the form ``bench.json`` holds under ``part3b``) and prints
+    the report's section 3b (markdown) for docs/BENCHMARKS.md.
+    """
+    import argparse
+    from srcseek_ros.bench.report import _part3b
+    ap = argparse.ArgumentParser(prog='python -m srcseek_ros.bench.ros_cost',
+                                 description=main.__doc__.strip().split('\n')[0])
+    ap.add_argument('--params', type=Path, default=Path('config/paper_stationary.yaml'))
+    ap.add_argument('--rtf', type=float, nargs='+', default=[1.0, 5.0, 10.0, 20.0, 40.0])
+    ap.add_argument('--bringup', choices=BRINGUPS, nargs='+', default=list(BRINGUPS))
+    ap.add_argument('--duration', type=float, default=30.0, help='sim s per run')
+    ap.add_argument('--out', type=Path, required=True, help='directory for the runs')
+    args = ap.parse_args(argv)
+    res = run_part(args.params.resolve(), args.rtf, args.duration, args.out.resolve(),
+                   bringups=tuple(args.bringup))
+    res['runs_dir'] = str(args.out.resolve())
+    (args.out / 'part3b.json').write_text(json.dumps(res, indent=2) + '\n', encoding='utf-8')
+    print('\n'.join(_part3b({'part3b': res})))
+    return 0 if res.get('available') else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

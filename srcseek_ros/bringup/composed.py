@@ -7,8 +7,9 @@ per-node argument list in one process, so the per-node parameters ``sim`` gives 
 node (``sim_node_params``) go into a generated params file, one section per fully
 qualified node name, read after the user's params file (so they win, as ``-p`` does for
 a child), and the namespace and remaps are global ``--ros-args`` of this process's
-context.  Readiness is the same (the plant waits for ``graph/matched``), and so is the
-shutdown order (:data:`~srcseek_ros.bringup.processes.STOP_ORDER`): each group's
+context.  One /clock subscription serves every node's sim-time clock
+(:func:`share_clock`).  Readiness is the same (the plant waits for ``graph/matched``), and
+so is the shutdown order (:data:`~srcseek_ros.bringup.processes.STOP_ORDER`): each group's
 ``on_shutdown`` runs (guidance sends its zero Twist), the others keep spinning for
 :data:`SETTLE_S` wall s so the recorder takes what is in flight, then the group is
 destroyed; the recorder goes last and writes everything delivered.  A node that raises at
@@ -136,10 +137,12 @@ class ComposedGraph:
         self.monitor: Optional[Node] = None
 
     def start(self, name: str) -> Node:
-        """Construct node ``name`` (its class) and add it to the executor."""
+        """Construct node ``name`` (its class), share the monitor's clock, add it."""
         node = node_class(name)()
         self.nodes[name] = node
         self.codes[name] = None
+        if self.monitor is not None:
+            share_clock(node, self.monitor)
         self.executor.add_node(node)
         return node
 
@@ -225,6 +228,28 @@ class ComposedGraph:
     def escalations(self) -> Dict[str, List[str]]:
         """No signals in one process: an empty list per node."""
         return {n: [] for n in self.codes}
+
+
+def share_clock(node: Node, source: Node) -> bool:
+    """
+    Drive ``node``'s sim-time clock from ``source``'s /clock subscription; True if done.
+
+    Each use_sim_time node's rclpy TimeSource subscribes /clock itself: in one process
+    that is one callback per node per /clock message for the same value.  The node's own
+    TimeSource drops its subscription (``detach_node``) and its clock is attached to the
+    source's TimeSource (``attach_clock``, rclpy's way for several clocks on one source),
+    which sets it on every message; sim-time timers fire as before.  Nodes on wall time
+    (the plant, which publishes /clock) are left alone.
+    """
+    if not node.get_parameter('use_sim_time').value:
+        return False
+    own = getattr(node, '_time_source', None)
+    shared = getattr(source, '_time_source', None)
+    if own is None or shared is None or not shared.ros_time_is_active:
+        return False
+    own.detach_node()
+    shared.attach_clock(node.get_clock())
+    return True
 
 
 class _Dead:
