@@ -22,6 +22,7 @@ from rosbags.highlevel import AnyReader
 import yaml
 
 from srcseek_ros.bringup.composed import nest, ros_args, write_node_params
+from srcseek_ros.bringup.sim import clock_publish_period, sim_node_params
 from srcseek_ros.core.params import load
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.ros_env import claim_domain, graph_env
@@ -124,6 +125,8 @@ def test_composed_bag_holds_every_measurement_once_with_its_estimate(composed_ru
     control_ns = int(round(load(str(PRESET))['guidance.control_period'] * 1e9))
     clocks = [_ns(c.clock) for c in bag['/clock']]
     assert clocks and all(c % control_ns == 0 for c in clocks)
+    ticks = sorted({c for c in clocks if 0 < c <= end_ns})
+    assert ticks == list(range(control_ns, end_ns + 1, control_ns))  # every guidance tick
 
 
 @pytest.mark.ros
@@ -197,3 +200,20 @@ def test_node_params_file_has_one_section_per_node(tmp_path):
     args = ros_args('user.yaml', path, '/a1', ['/clock:=/a1/clock'])
     assert args[args.index('--params-file') + 1] == 'user.yaml'  # the user's file first
     assert args[-4:] == ['-r', '__ns:=/a1', '-r', '/clock:=/a1/clock']
+
+
+def test_sim_publishes_clock_at_the_control_period_where_it_is_whole_steps(tmp_path):
+    """/clock every guidance control period if that is whole plant steps, else every step."""
+    assert clock_publish_period({}) == pytest.approx(0.1)
+    assert clock_publish_period({'guidance.control_period': 0.25}) == pytest.approx(0.25)
+    assert clock_publish_period({'guidance.control_period': 0.125}) == 0.0
+    assert clock_publish_period({'guidance.control_period': 0.02}) == 0.0
+    assert clock_publish_period({'plant.clock_period': 0.1,
+                                 'guidance.control_period': 0.3}) == pytest.approx(0.3)
+    plant = sim_node_params(str(PRESET), 20.0, None, tmp_path / 'bag')['plant']
+    assert plant['plant.clock_publish_period'] == pytest.approx(0.1)
+    given = tmp_path / 'p.yaml'
+    given.write_text(PRESET.read_text() + '\nplant:\n  ros__parameters:\n    plant:\n'
+                     '      clock_publish_period: 0.05\n', encoding='utf-8')
+    plant = sim_node_params(str(given), 20.0, None, tmp_path / 'bag')['plant']
+    assert 'plant.clock_publish_period' not in plant  # the params file's value stands
