@@ -33,6 +33,7 @@ LIBRARY = f'srcseek_ros; {LIBRARY_IDENTIFIER}'
 DEFAULT_CHUNK_SIZE = 768 * 1024  # rosbag2's MCAP default
 COMPRESSIONS = {'none': CompressionType.NONE, 'lz4': CompressionType.LZ4,
                 'zstd': CompressionType.ZSTD}
+_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
 # rmw's "infinite" duration as rosbag2 writes it in metadata.yaml.
 _INFINITE = {'sec': 9223372036, 'nsec': 854775807}
 # Message record header inside a chunk: opcode, length, channel, sequence, two stamps.
@@ -413,8 +414,10 @@ class BagWriter:
         }
 
     def _write_metadata(self, info: dict) -> None:
-        text = yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False,
-                              default_flow_style=False)
+        # libyaml's emitter where PyYAML has it: the same text at a fifth of the CPU (the
+        # file is rewritten on every commit, i.e. every flush period, while recording).
+        text = yaml.dump({'rosbag2_bagfile_information': info}, Dumper=_DUMPER,
+                         sort_keys=False, default_flow_style=False)
         tmp = self.path / f'.{METADATA_FILE}.tmp'
         try:
             with open(tmp, 'w', encoding='utf-8') as f:
