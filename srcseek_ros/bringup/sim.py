@@ -3,7 +3,7 @@
 
 ``python -m srcseek_ros sim --params FILE [--set NAME=VALUE ...] [--strategy S]
 [--method M] [--duration S] [--rtf X] [--out DIR] [--namespace NS] [--domain-id N]
-[--isolated-clock]``
+[--isolated-clock] [--composed [--executor single|multi]]``
 
 Starts plant, field, estimator, guidance and recorder, each its own process (what a launch
 file would do), on localhost discovery in a domain of their own (claimed unless
@@ -19,8 +19,11 @@ declare it (``truth.*`` to ``field`` alone).
 Several agents in one domain: give each its own ``--namespace``.  ``/clock`` is absolute,
 so two plants would both drive it; ``--isolated-clock`` remaps it to ``NS/clock`` for all
 of that agent's nodes, giving each agent its own simulated timeline (no shared time, no
-crosstalk).  Exit code: 0 converged or duration reached, 1 a node died or did not stop
-cleanly, 2 bad arguments, 3 wall-clock timeout, 130 interrupted.
+crosstalk).  ``--composed`` runs the same node classes in this process instead, on one
+rclpy executor (:mod:`srcseek_ros.bringup.composed`), with the same outputs, readiness
+and stop order.  Exit code: 0 converged or duration reached, 1 a node died or did not stop
+cleanly, 2 bad arguments (with ``--composed`` also a node refusing its parameters at
+start-up, its one line on stderr), 3 wall-clock timeout, 130 interrupted.
 """
 
 import argparse
@@ -37,10 +40,11 @@ import rclpy
 import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
+from srcseek_ros.bringup import composed
 from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
-from srcseek_ros.core.params import flatten, ParamError
+from srcseek_ros.core.params import flatten, ParamError, PARAMS as CORE_PARAMS
 from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.nodes import topics
 from srcseek_ros.nodes._common import sensor_reliable_overrides
@@ -157,6 +161,20 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
             return 'startup_timeout'
 
 
+def clock_publish_period(given: Dict[str, object]) -> float:
+    """
+    Return the /clock period ``sim`` gives the plant: guidance's control period.
+
+    Only where that period is a whole number of plant steps (so every guidance tick still
+    falls on a /clock message); otherwise 0, a /clock message every step.
+    """
+    step = float(given.get('plant.clock_period', 0.05))
+    period = float(given.get('guidance.control_period',
+                             CORE_PARAMS['guidance.control_period'].default))
+    k = round(period / step)
+    return k * step if k >= 1 and abs(k * step - period) <= 1e-9 * period else 0.0
+
+
 def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
                     monitor: bool = True, namespace: str = '') -> Dict[str, Dict[str, object]]:
     """
@@ -183,6 +201,10 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     # scheduling delay on a busy host would trip the defaults.  Scale them unless the
     # params file sets them.
     given = read_all_params(params_file)
+    # /clock only as often as guidance's sim-time timer needs it (odometry and the
+    # integration keep plant.clock_period): half the /clock traffic of every node.
+    if 'plant.clock_publish_period' not in given:
+        plant['plant.clock_publish_period'] = clock_publish_period(given)
     if 'plant.cmd_timeout' not in given:
         plant['plant.cmd_timeout'] = max(0.5, 0.15 * rtf)
     if 'guidance.pose_timeout' not in given:
@@ -203,6 +225,32 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
         'recorder': dict(sim_time, **{'recorder.output': str(bag),
                                       'recorder.topics': list(RECORDED)}),
     }
+
+
+def run_composed(params_file: str, node_params: Dict[str, Dict[str, object]],
+                 remaps: List[str], ns: str, domain_id: int, out: Path,
+                 summary: Dict[str, object], stop: Stop, duration: float, wall_timeout: float,
+                 wall0: float, executor: str = 'single',
+                 startup_timeout: float = STARTUP_TIMEOUT_S) -> int:
+    """``sim --composed``: the same run with every node in this process (:mod:`composed`)."""
+    node_file = composed.write_node_params(out / 'node_params.yaml', ns, node_params)
+    try:
+        graph, monitor = composed.start(domain_id, params_file, node_file, ns, remaps,
+                                        SIM_NODES, out / 'logs' / 'composed.log', executor)
+    except composed.StartupFailure as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2 if e.known else 1
+    try:
+        ended = run_graph(graph, monitor, graph, stop, duration, wall_timeout,
+                          list(SIM_NODES), startup_timeout)
+        summary['ended'] = ended
+        summary.update(monitor.summary())
+        summary['sim_time_s'] = monitor.sim_time()
+        summary['wall_time_s'] = time.monotonic() - wall0
+        return finish(graph, ended, summary, out)
+    finally:
+        graph.stop_all()
+        composed.shutdown(graph)
 
 
 def parse_args(argv) -> argparse.Namespace:
@@ -228,6 +276,12 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--startup-timeout', type=float, default=STARTUP_TIMEOUT_S,
                     help='wall seconds for the graph to get ready before time starts '
                     f'(default {STARTUP_TIMEOUT_S:.0f})')
+    ap.add_argument('--composed', action='store_true',
+                    help='run every node in this process on one executor (the rclpy '
+                    'counterpart of a component container) instead of one process each')
+    ap.add_argument('--executor', choices=('single', 'multi'), default='single',
+                    help='with --composed: rclpy SingleThreadedExecutor (default) or '
+                    'MultiThreadedExecutor')
     ap.add_argument('--wall-timeout', type=float,
                     help='give up after this many wall seconds (default the start-up '
                     'timeout + 3 x sim/rtf)')
@@ -242,6 +296,8 @@ def parse_args(argv) -> argparse.Namespace:
         ap.error('--domain-id must be in [0, 232]')
     if args.isolated_clock and not normalize_namespace(args.namespace):
         ap.error('--isolated-clock needs --namespace')
+    if args.executor != 'single' and not args.composed:
+        ap.error('--executor needs --composed')
     return args
 
 
@@ -280,14 +336,24 @@ def main(argv=None) -> int:
         'namespace': ns,
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,
-        'bag': str(bag), 'summary': str(out / 'summary.json'), 'logs': str(out / 'logs')}
+        'bag': str(bag), 'summary': str(out / 'summary.json'), 'logs': str(out / 'logs'),
+        'bringup': 'composed' if args.composed else 'processes'}
+    wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
+    if args.composed:
+        summary['executor'] = args.executor
+        try:
+            return run_composed(params_file, node_params, remaps, ns, domain_id, out, summary,
+                                stop, duration, wall_timeout, wall0, args.executor,
+                                args.startup_timeout)
+        finally:
+            if claim is not None:
+                claim.release()
     context = None
     group = ProcessGroup(env, out / 'logs')
     try:
         context, monitor, executor = start_monitor(domain_id, ns, True, remaps)
         for name in SIM_NODES:
             group.start(name, node_command(name, params_file, node_params[name], remaps, ns))
-        wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
         ended = run_graph(group, monitor, executor, stop, duration, wall_timeout,
                           list(SIM_NODES), args.startup_timeout)
         summary['ended'] = ended
