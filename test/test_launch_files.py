@@ -50,6 +50,10 @@ def declared_parameters(executable: str):
     module = importlib.import_module(EXECUTABLES[executable])
     names = {'use_sim_time'}
     names.update(getattr(module, 'CORE_PARAMS', ()))
+    # ROS 2's QoS override parameters, declared by rclpy for the sensor subscriptions
+    names.update(f'qos_overrides./{topic}.subscription.{policy}'
+                 for topic in getattr(module, 'SENSOR_INPUTS', ())
+                 for policy in ('reliability', 'depth'))
     for attr in ('PARAMS', 'NODE_PARAMS'):
         for spec in getattr(module, attr, ()) or ():
             names.add(spec if isinstance(spec, str) else spec.name)

@@ -46,7 +46,8 @@ from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.params import flatten, ParamError, PARAMS as CORE_PARAMS
 from srcseek_ros.core.scenario import truth_from
-from srcseek_ros.nodes import topics
+from srcseek_ros.nodes import estimator as estimator_node, field as field_node
+from srcseek_ros.nodes import guidance as guidance_node, topics
 from srcseek_ros.nodes._common import sensor_reliable_overrides
 from srcseek_ros.nodes.readiness import format_pairs, matched_counts, Pair
 from srcseek_ros.ros_env import claim_domain, graph_env
@@ -187,10 +188,9 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     the overrides name the resolved topics.
     """
     sim_time = {'use_sim_time': True}
-    reliable = {name: sensor_reliable_overrides(namespace, inputs)
-                for name, inputs in (('field', [topics.ODOM]),
-                                     ('estimator', [topics.ODOM, topics.MEASUREMENT]),
-                                     ('guidance', [topics.ODOM, topics.MEASUREMENT]))}
+    reliable = {name: sensor_reliable_overrides(namespace, module.SENSOR_INPUTS)
+                for name, module in (('field', field_node), ('estimator', estimator_node),
+                                     ('guidance', guidance_node))}
     plant = {'plant.publish_clock': True, 'plant.real_time_factor': rtf,
              # field, estimator, guidance, recorder (and this bring-up's monitor)
              'plant.wait_for_subscribers': 4 + int(monitor),

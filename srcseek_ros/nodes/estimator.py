@@ -118,6 +118,10 @@ class _Pending:
     variance: float
 
 
+# Sensor streams subscribed through subscribe_sensor (qos_overrides parameters).
+SENSOR_INPUTS = (topics.ODOM, topics.MEASUREMENT)
+
+
 class EstimatorNode(Node):
     """EKF node: odom and measurement in, estimate and markers out."""
 

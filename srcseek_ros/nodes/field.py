@@ -50,6 +50,10 @@ PARAMS = (
 )
 
 
+# Sensor streams subscribed through subscribe_sensor (qos_overrides parameters).
+SENSOR_INPUTS = (topics.ODOM,)
+
+
 class FieldNode(Node):
     """Simulated sensor: odom in, measurement and source/truth out."""
 

@@ -205,6 +205,10 @@ class CommandHistory:
         return pose
 
 
+# Sensor streams subscribed through subscribe_sensor (qos_overrides parameters).
+SENSOR_INPUTS = (topics.ODOM, topics.MEASUREMENT)
+
+
 class GuidanceNode(Node):
     """Loop-switching guidance: odometry, measurements and estimates in, ``cmd_vel`` out."""
 
