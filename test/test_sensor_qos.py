@@ -16,8 +16,7 @@ from rclpy.qos import ReliabilityPolicy
 
 from srcseek_ros.bringup.sim import sim_node_params
 from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._common import (sensor_reliable_overrides, SIM_SENSOR_DEPTH,
-                                       StartupError)
+from srcseek_ros.nodes._common import sensor_reliable_overrides, StartupError
 from srcseek_ros.nodes.estimator import EstimatorNode
 from srcseek_ros.nodes.field import FieldNode
 from srcseek_ros.nodes.guidance import GuidanceNode
@@ -47,10 +46,10 @@ def _reliability(node, ns=''):
 
 def test_overrides_name_the_resolved_topics():
     """The parameter names carry the namespace as the resolved topic names do."""
-    assert sensor_reliable_overrides('', ['odom']) == {
+    assert sensor_reliable_overrides('', {'odom': 7}) == {
         'qos_overrides./odom.subscription.reliability': 'reliable',
-        'qos_overrides./odom.subscription.depth': SIM_SENSOR_DEPTH}
-    assert set(sensor_reliable_overrides('/a1/', ['odom', 'measurement'])) == {
+        'qos_overrides./odom.subscription.depth': 7}
+    assert set(sensor_reliable_overrides('/a1/', {'odom': 5, 'measurement': 9})) == {
         f'qos_overrides./a1/{t}.subscription.{policy}' for t in ('odom', 'measurement')
         for policy in ('reliability', 'depth')}
     params = sim_node_params(PARAMS, 10.0, None, Path('/tmp/bag'), namespace='/a1')
@@ -76,7 +75,8 @@ def test_sensor_inputs_best_effort_unless_overridden(ros_context, name):
     overrides = [Parameter(k, value=v) for k, v in sim.items() if k.startswith('qos_')]
     node = NODES[name](context=ros_context, namespace='ns1', parameter_overrides=overrides)
     try:
-        want = dict.fromkeys(INPUTS[name], (ReliabilityPolicy.RELIABLE, SIM_SENSOR_DEPTH))
+        want = {t: (ReliabilityPolicy.RELIABLE, 5 if (name, t) == ('guidance', 'odom') else 200)
+                for t in INPUTS[name]}
         assert _reliability(node, 'ns1') == want
     finally:
         node.destroy_node()

@@ -53,6 +53,14 @@ from srcseek_ros.nodes.readiness import format_pairs, matched_counts, Pair
 from srcseek_ros.ros_env import claim_domain, graph_env
 
 SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
+# Depth of the sensor subscriptions sim asks for (reliable: the simulated publishers are):
+# deep where every message counts - 10 s of odometry at 20 Hz, 1 s of wall time at 10x -
+# (the field samples every odometry period, the estimator pairs every measurement with
+# odometry, guidance's loops hold every reading), shallow for guidance's odometry: a
+# controller acts on the newest pose and counts the periods it skipped (merged_ticks)
+# instead of commanding from a backlog of old ones.
+DEEP = 200
+SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 5}
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
@@ -188,9 +196,10 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     the overrides name the resolved topics.
     """
     sim_time = {'use_sim_time': True}
-    reliable = {name: sensor_reliable_overrides(namespace, module.SENSOR_INPUTS)
-                for name, module in (('field', field_node), ('estimator', estimator_node),
-                                     ('guidance', guidance_node))}
+    reliable = {name: sensor_reliable_overrides(namespace, {
+        topic: SIM_SENSOR_DEPTH.get((name, topic), DEEP) for topic in module.SENSOR_INPUTS})
+        for name, module in (('field', field_node), ('estimator', estimator_node),
+                             ('guidance', guidance_node))}
     plant = {'plant.publish_clock': True, 'plant.real_time_factor': rtf,
              # field, estimator, guidance, recorder (and this bring-up's monitor)
              'plant.wait_for_subscribers': 4 + int(monitor),

@@ -122,19 +122,14 @@ def subscribe_sensor(node: Node, msg_type, topic: str, callback):
         raise StartupError(f'QoS override of {topic}: {e}') from None
 
 
-# Depth of the simulated graph's sensor subscriptions: 10 s of odometry at 20 Hz (1 s of
-# wall time at 10x real time) that a node held up by its host still receives.
-SIM_SENSOR_DEPTH = 200
-
-
-def sensor_reliable_overrides(namespace: str, names: Iterable[str]) -> Dict[str, object]:
-    """Return the parameters that make the subscriptions to ``names`` reliable and deeper."""
+def sensor_reliable_overrides(namespace: str, depths: Dict[str, int]) -> Dict[str, object]:
+    """Return the parameters that make the subscriptions to each topic reliable, this deep."""
     ns = namespace.strip('/')
     prefix = f'/{ns}/' if ns else '/'
     out: Dict[str, object] = {}
-    for name in names:
+    for name, depth in depths.items():
         out[f'qos_overrides.{prefix}{name}.subscription.reliability'] = 'reliable'
-        out[f'qos_overrides.{prefix}{name}.subscription.depth'] = SIM_SENSOR_DEPTH
+        out[f'qos_overrides.{prefix}{name}.subscription.depth'] = int(depth)
     return out
 
 
