@@ -47,7 +47,7 @@ switch.
 
 from dataclasses import dataclass
 import math
-from typing import List, Optional, Sequence
+from typing import List, Optional, Protocol, Sequence
 
 import numpy as np
 
@@ -277,6 +277,56 @@ class Command:
     events: Sequence[SwitchEvent] = ()
 
 
+class TurningMethod(Protocol):
+    """A loop method as :func:`turn_tick` drives it."""
+
+    planned_turn: float
+    turn_sign: int
+
+    @property
+    def converged(self) -> bool:
+        """Whether the stopping rule has fired."""
+
+    def _switch(self, t: float, at: Pose2D, yaw_unwrapped: float) -> SwitchEvent:
+        """Switch at ``t`` at pose ``at``: set the next turn sign and planned turn."""
+
+
+def turn_tick(method: TurningMethod, t: float, pose: Pose2D, dt: float, speed: float,
+              turn_rate: float, yaw_unwrapped: float, turned: float,
+              max_switches: float = math.inf, hold: bool = False) -> Command:
+    """
+    Turn at ``turn_rate`` until ``method.planned_turn``; split the tick at each switch.
+
+    ``turned`` (rad) is the turn of the loop in progress at ``pose`` (time ``t``).  Where
+    the planned turn falls inside the tick, the method switches (``method._switch``) at the
+    exact crossing, computed on the circle, and the rest of the tick turns the new way;
+    the tick is commanded with the time-averaged turn rate, so the heading after it is
+    exact.  At most ``max_switches`` switches a tick; ``hold`` keeps turning without one.
+    A switch that stops the method ends the tick with a zero command.
+    """
+    w = turn_rate
+    events: list = []
+    left = dt
+    turn_integral = 0.0
+    virtual = pose
+    yaw_virtual = yaw_unwrapped
+    while left > 0.0:
+        needed = (method.planned_turn - turned) / w
+        if needed >= left or len(events) >= max_switches or hold:
+            turn_integral += method.turn_sign * left
+            break
+        needed = max(needed, 0.0)
+        virtual = propagate(virtual, speed, method.turn_sign * w, needed)
+        yaw_virtual += method.turn_sign * w * needed
+        turn_integral += method.turn_sign * needed
+        left -= needed
+        events.append(method._switch(t + dt - left, virtual, yaw_virtual))
+        if method.converged:
+            return Command(0.0, 0.0, events)
+        turned = 0.0
+    return Command(speed, w * turn_integral / dt if dt > 0 else 0.0, events)
+
+
 class LoopSwitchingGuidance:
     """The switched-turn state machine; feed it poses, measurements and estimates."""
 
@@ -443,31 +493,10 @@ class LoopSwitchingGuidance:
             elif self.planned_turn == math.inf:
                 self.planned_turn = TWO_PI
         cfg = self.config
-        w = cfg.turn_rate
-        events: list = []
-        left = dt
-        turn_integral = 0.0
-        virtual = pose
-        yaw_virtual = self._yaw_unwrapped
-        turned = self._turned()
         # An initial arc ends no sooner than the first estimate: its direction needs one.
         wait = self.state == INITIAL_LOOP and cfg.initial_loop == 'arc' and self.estimate is None
-        while left > 0.0:
-            needed = (self.planned_turn - turned) / w
-            if needed >= left or len(events) >= cfg.max_switches_per_tick or wait:
-                turn_integral += self.turn_sign * left
-                break
-            needed = max(needed, 0.0)
-            virtual = propagate(virtual, cfg.speed, self.turn_sign * w, needed)
-            yaw_virtual += self.turn_sign * w * needed
-            turn_integral += self.turn_sign * needed
-            left -= needed
-            event = self._switch(t + dt - left, virtual, yaw_virtual)
-            events.append(event)
-            if self.state == CONVERGED:
-                return Command(0.0, 0.0, events)
-            turned = 0.0
-        return Command(cfg.speed, w * turn_integral / dt if dt > 0 else 0.0, events)
+        return turn_tick(self, t, pose, dt, cfg.speed, cfg.turn_rate, self._yaw_unwrapped,
+                         self._turned(), cfg.max_switches_per_tick, wait)
 
     # -- switching -----------------------------------------------------------------------
     def _close_loop(self, event: SwitchEvent) -> None:
