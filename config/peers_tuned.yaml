@@ -26,10 +26,12 @@
     mts:
       smoothing_samples: 11
       stop_patience: 5
+      reading_lag: 0.5         # not tuned: the DDS delay budget (s), see mts.py
     gdts:
       min_samples: 30
       min_turn_deg: 30.0
       stop_patience: 5
+      reading_lag: 0.5         # not tuned: the DDS delay budget (s), see gdts.py
     esc:
       dither_amplitude: 1.0
       dither_frequency: 0.5

@@ -22,6 +22,7 @@ from srcseek_ros.core.unicycle import Pose2D, propagate
 FIELD = GaussianField(12.0, 14.0, 0.01)
 DT = 0.1
 U = W = 0.6
+TWO_PI = 2.0 * math.pi
 
 
 def drive(method, seconds, z_of, pose=Pose2D(0.0, 0.0, 0.0), estimate=None):
@@ -63,6 +64,61 @@ def test_mts_smoothing_keeps_the_maximum_and_stops_without_progress():
     events, _, _ = drive(mts, 300.0, lambda p: 1.0 + 0.001 * rng.standard_normal())
     assert mts.converged and 'no new best' in mts.stop_reason
     assert len(events) >= 2
+
+
+def drive_late(method, seconds, delay_ticks, source=(12.0, 9.0), seed=3):
+    """
+    Close the loop with each stamped reading delivered ``delay_ticks`` ticks late.
+
+    The readings are those of a noisy Gaussian field, seeded, so every delay sees the same
+    readings at the same stamps; returns the switching points.
+    """
+    rng = np.random.default_rng(seed)
+    pose, events, queue = Pose2D(0.0, 0.0, 0.3), [], []
+    for k in range(int(round(seconds / DT))):
+        t = k * DT
+        command = method.step(t, pose, DT)
+        events.extend(command.events)
+        if method.converged:
+            break
+        queue.append((FIELD.value(pose.xy, source) + 0.1 * rng.standard_normal(), t))
+        while queue and k - round(queue[0][1] / DT) >= delay_ticks:
+            method.observe(*queue.pop(0))
+        pose = propagate(pose, command.v, command.omega, DT)
+    return events
+
+
+@pytest.mark.parametrize('make', [
+    lambda: MaximaTurnSwitching(MtsConfig(smoothing_samples=5, stop_patience=0)),
+    lambda: MaximaTurnSwitching(MtsConfig(smoothing_samples=11, stop_patience=3)),
+    lambda: GradientDirectionTurnSwitching(GdtsConfig(stop_patience=0)),
+    lambda: GradientDirectionTurnSwitching(GdtsConfig(stop_patience=2))])
+def test_late_readings_give_the_same_switch_stamps(make):
+    """Readings 0-5 ticks late (within ``reading_lag`` 0.5 s): the same switching points."""
+    runs = [drive_late(make(), 240.0, d) for d in range(6)]
+    first = [(ev.time, ev.position, ev.direction) for ev in runs[0]]
+    assert len(first) >= 4
+    for d, events in enumerate(runs[1:], start=1):
+        assert [(ev.time, ev.position, ev.direction) for ev in events] == first, d
+
+
+def test_late_readings_beyond_the_lag_change_the_switches():
+    """The lag is the budget: readings 10 ticks late (1 s > 0.5 s) are not the batch's."""
+    make = lambda: GradientDirectionTurnSwitching(GdtsConfig(stop_patience=0))  # noqa: E731
+    on_time = [ev.time for ev in drive_late(make(), 240.0, 0)]
+    assert [ev.time for ev in drive_late(make(), 240.0, 10)] != on_time
+
+
+def test_mts_goes_round_again_when_the_maximum_is_known_too_late():
+    """A maximum right at the loop's start: switch at that point, one circle later."""
+    start = Pose2D(0.0, 0.0, 0.0)   # left circle centred (0, 1); field peaks just ahead
+    mts = MaximaTurnSwitching(MtsConfig(smoothing_samples=1, stop_patience=0,
+                                        reading_lag=0.5))
+    events, _, _ = drive(mts, 40.0, lambda p: -math.hypot(p.x - 0.05, p.y), pose=start)
+    first = events[0]
+    assert mts.extra_rounds == 1
+    assert math.hypot(first.position[0] - 0.05, first.position[1]) < U * DT
+    assert first.time == pytest.approx((2.0 * TWO_PI + 0.05) / W, abs=DT)
 
 
 def test_gdts_fit_recovers_a_known_gradient():
@@ -138,6 +194,8 @@ def test_fim_gradient_tracks_its_reference_within_bounds():
 @pytest.mark.parametrize('make, message', [
     (lambda: MtsConfig(smoothing_samples=0), 'mts smoothing_samples'),
     (lambda: GdtsConfig(min_samples=2), 'gdts min_samples'),
+    (lambda: MtsConfig(reading_lag=-0.1), 'mts reading_lag'),
+    (lambda: GdtsConfig(reading_lag=math.inf), 'gdts reading_lag'),
     (lambda: EscConfig(dither_frequency=0.0), 'esc dither_frequency'),
     (lambda: EscConfig(reading='sqrt'), 'esc reading'),
     (lambda: FimGradientConfig(heading_gain=-1.0), 'fim_gradient heading_gain'),

@@ -321,6 +321,9 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('mts.stop_patience', 5,
        'mts: stop after this many loops without a new best loop maximum; 0 = never (track).',
        minimum=0, maximum=1000),
+    _p('mts.reading_lag', 0.5,
+       'mts: a reading enters the loop rule this long after its stamp (s): any transport '
+       "delay up to it gives the batch's switching points.", minimum=0.0, maximum=60.0),
     _p('gdts.min_samples', 30,
        'gdts: fewest readings (the latest) the least-squares gradient plane is fitted to.',
        minimum=3, maximum=100000),
@@ -329,6 +332,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('gdts.stop_patience', 5,
        'gdts: stop after this many loops without a new best loop-mean reading; 0 = never.',
        minimum=0, maximum=1000),
+    _p('gdts.reading_lag', 0.5,
+       'gdts: a reading enters the gradient fit and loop rule this long after its stamp (s): '
+       "any transport delay up to it gives the batch's switching points.",
+       minimum=0.0, maximum=60.0),
     _p('esc.dither_amplitude', 1.0, 'esc: dither amplitude a of omega = a w cos(w t) + ... '
        '(rad).', minimum=1e-3, maximum=3.14159),
     _p('esc.dither_frequency', 0.5, 'esc: dither frequency w (rad/s).',

@@ -1,7 +1,8 @@
-"""Shared pieces of the peer seekers: heading unwrapping, validation and a unit vector."""
+"""Shared pieces of the peer seekers: validation, headings, a unit vector, stamped readings."""
 
+from collections import deque
 import math
-from typing import Iterable, Optional, Tuple
+from typing import Deque, Iterable, List, Optional, Tuple
 
 import numpy as np
 
@@ -54,3 +55,63 @@ class YawTracker:
     def turned(self, sign: int) -> float:
         """Turn (rad) in the sense ``sign`` since the mark."""
         return sign * (self.unwrapped - self.ref)
+
+
+class StampedReadings:
+    """
+    Readings held for a fixed lag after their stamp, then given out with the pose there.
+
+    A reading stamped ``s`` is given out at the first tick ``t`` with ``t - s >= lag +
+    dt / 2``: any transport delay up to ``lag`` then hands a method the same readings at
+    the same ticks, so its loops are those of the batch, where readings arrive at once.
+    The pose at ``s`` is interpolated between the ticks' poses (exact at a tick's time);
+    a reading given without a stamp was made at the latest tick.  Readings older than the
+    latest one are ignored (counted in :attr:`ignored`).
+    """
+
+    def __init__(self, lag: float):
+        """Hold readings ``lag`` seconds (0: give them out at the next tick)."""
+        self.lag = lag
+        self.ignored = 0
+        self._pending: Deque[Tuple[float, float]] = deque()
+        self._ticks: Deque[Tuple[float, float, float, float]] = deque()
+        self._last = -math.inf
+
+    def tick(self, t: float, x: float, y: float, yaw_unwrapped: float) -> None:
+        """Record the pose of the tick at ``t`` (unwrapped heading)."""
+        self._ticks.append((t, x, y, yaw_unwrapped))
+        oldest = self._pending[0][0] if self._pending else self._last
+        while len(self._ticks) > 2 and self._ticks[1][0] <= oldest:
+            self._ticks.popleft()   # no reading held or to come is older
+
+    def add(self, z: float, t: Optional[float] = None) -> bool:
+        """Hold reading ``z`` stamped ``t`` (``None``: the latest tick); False if ignored."""
+        if t is None:
+            if not self._ticks:
+                return False
+            t = self._ticks[-1][0]
+        if not math.isfinite(t) or t < self._last:
+            self.ignored += 1
+            return False
+        self._last = t
+        self._pending.append((t, z))
+        return True
+
+    def release(self, now: float, dt: float) -> List[Tuple[float, float, float, float, float]]:
+        """Give out ``(stamp, z, x, y, yaw)`` of each reading due at the tick at ``now``."""
+        out = []
+        while self._pending and now - self._pending[0][0] >= self.lag + 0.5 * dt:
+            s, z = self._pending.popleft()
+            out.append((s, z, *self._pose_at(s)))
+        return out
+
+    def _pose_at(self, s: float) -> Tuple[float, float, float]:
+        ticks = self._ticks
+        while len(ticks) > 1 and ticks[1][0] <= s:   # later readings are not older
+            ticks.popleft()
+        t0, x0, y0, a0 = ticks[0]
+        if s <= t0 or len(ticks) == 1:
+            return x0, y0, a0
+        t1, x1, y1, a1 = ticks[1]
+        f = (s - t0) / (t1 - t0)
+        return x0 + f * (x1 - x0), y0 + f * (y1 - y0), a0 + f * (a1 - a0)

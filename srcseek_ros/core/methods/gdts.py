@@ -22,6 +22,11 @@ Choices the description leaves open, made the way the idea implies:
   mean; 0 = never stop: tracking).
 - where the fit is degenerate (too few readings, collinear positions, zero slope) the
   direction is the heading (the agent keeps its course).
+- readings by stamp: each reading is taken at the position (and turn) the agent had at
+  its stamp, belongs to the loop whose stamped boundaries enclose that stamp, and enters
+  the fit and the rules ``gdts.reading_lag`` seconds after it
+  (:class:`~srcseek_ros.core.methods._loops.StampedReadings`): any transport delay up
+  to that lag gives the batch's switching points.
 
 No field model and no estimate are used.
 """
@@ -34,8 +39,10 @@ from typing import Deque, Optional, Sequence, Tuple
 import numpy as np
 
 from srcseek_ros.core.field import GaussianField
-from srcseek_ros.core.guidance import Command, GuidanceConfig, LoopSwitchingGuidance
-from srcseek_ros.core.methods._loops import check, motion_checks, unit
+from srcseek_ros.core.guidance import (Command, GuidanceConfig, INITIAL_LOOP,
+                                       LoopSwitchingGuidance, TWO_PI)
+from srcseek_ros.core.methods._loops import (check, motion_checks, StampedReadings, unit,
+                                             YawTracker)
 from srcseek_ros.core.unicycle import Pose2D
 
 # The direction is handed to the state machine as a point this far along it: ``d_est``
@@ -53,12 +60,15 @@ class GdtsConfig:
     min_samples: int = 30
     min_turn_deg: float = 30.0
     stop_patience: int = 5
+    reading_lag: float = 0.5
 
     def __post_init__(self):
         check('gdts', motion_checks(self.speed, self.turn_rate, self.initial_turn) + [
             (3 <= self.min_samples <= 100000, 'min_samples must be in [3, 100000]'),
             (0.0 <= self.min_turn_deg < 360.0, 'min_turn_deg must be in [0, 360)'),
-            (self.stop_patience >= 0, 'stop_patience must be >= 0 (0 = never stop)')])
+            (self.stop_patience >= 0, 'stop_patience must be >= 0 (0 = never stop)'),
+            (math.isfinite(self.reading_lag) and 0.0 <= self.reading_lag <= 60.0,
+             'reading_lag must be in [0, 60] s')])
 
 
 def fit_gradient(xy: Sequence[Tuple[float, float]], z: Sequence[float]) -> Optional[np.ndarray]:
@@ -125,7 +135,11 @@ class GradientDirectionTurnSwitching:
         self._core.reset()
         self._loop = _PlaneSums()
         self._recent: Deque[Tuple[float, float, float]] = deque(maxlen=self.config.min_samples)
-        self._pose: Optional[Pose2D] = None
+        self._readings = StampedReadings(self.config.reading_lag)
+        self._yaw = YawTracker()
+        self._loop_start: Optional[float] = None
+        self._first_max = -math.inf   # the initial loop's highest reading so far, its turn
+        self._first_turn = 0.0
         self.gradient: Optional[np.ndarray] = None
 
     # The state the node and the batch read, from the state machine.
@@ -134,18 +148,31 @@ class GradientDirectionTurnSwitching:
     turn_sign = property(lambda self: self._core.turn_sign)
     stop_reason = property(lambda self: self._core.stop_reason)
     converged = property(lambda self: self._core.converged)
+    converged_time = property(lambda self: self._core.converged_time)
+    converging_event = property(lambda self: self._core.converging_event)
 
     def set_estimate(self, position, trace_p: float, **_more) -> None:
         """GDTS uses no estimate (accepted and ignored, so any method can be fed alike)."""
 
     def observe(self, z: float, t: Optional[float] = None) -> None:
-        """Take in a reading made at the latest pose given to :meth:`step`."""
-        if not math.isfinite(z) or self._pose is None:
-            return
-        self._core.observe(z)
-        xy = self._pose.xy
-        self._loop.add(xy[0], xy[1], z)
-        self._recent.append((xy[0], xy[1], z))
+        """Take in a reading stamped ``t`` (``None``: made at the latest pose given to step)."""
+        if math.isfinite(z) and not self.converged:
+            self._readings.add(z, t)
+
+    def _take(self, stamp: float, z: float, x: float, y: float, yaw: float) -> None:
+        """Add a due reading (pose at its stamp) to the fit, its loop and the stop rule."""
+        core = self._core
+        core.observe(z, stamp)
+        if core.state == INITIAL_LOOP:
+            # The first loop ends at its highest reading: its turn at the reading's stamp.
+            turned = core.turn_sign * (yaw - self._yaw.ref)
+            if turned <= TWO_PI and z > self._first_max:
+                self._first_max, self._first_turn = z, max(turned, 0.0)
+            if self._first_max > -math.inf:
+                core.planned_turn = TWO_PI + self._first_turn
+        if stamp >= self._loop_start:
+            self._loop.add(x, y, z)
+        self._recent.append((x, y, z))
 
     def _fit(self) -> Optional[np.ndarray]:
         if self._loop.n >= self.config.min_samples:
@@ -155,7 +182,14 @@ class GradientDirectionTurnSwitching:
 
     def step(self, t: float, pose: Pose2D, dt: float) -> Command:
         """Command for the next ``dt`` seconds from ``pose`` at time ``t``."""
-        self._pose = pose
+        yaw = self._yaw.update(pose.yaw)
+        if self._loop_start is None:
+            self._loop_start = t
+        self._readings.tick(t, pose.x, pose.y, yaw)
+        for reading in self._readings.release(t, dt):
+            self._take(*reading)
+        if self.converged:
+            return Command(0.0, 0.0)
         g = self._fit()
         d = unit(g) if g is not None else None
         self.gradient = d
@@ -165,6 +199,7 @@ class GradientDirectionTurnSwitching:
         command = self._core.step(t, pose, dt)
         if command.events:
             self._loop = _PlaneSums()
+            self._loop_start = command.events[-1].time
             command.events = [replace(ev, estimate=None, lam=0.0) for ev in command.events]
         return command
 
