@@ -183,6 +183,17 @@ def test_fim_gradient_direction_matches_a_numeric_gradient():
     assert d == pytest.approx([1.0, 0.0], abs=1e-5)
 
 
+def test_fim_gradient_reference_is_radial_for_every_weight():
+    """Why the law starves its own EKF: both terms point along the line to the estimate."""
+    rng = np.random.default_rng(4)
+    s_hat = (23.0, 23.0)
+    for beta in (0.0, 0.5, 1.5, 3.0):
+        for x in rng.uniform(-20.0, 60.0, (20, 2)):
+            d = reference_direction(FIELD, tuple(x), s_hat, beta)
+            r = np.subtract(s_hat, x)
+            assert abs(d[0] * r[1] - d[1] * r[0]) / np.linalg.norm(r) < 1e-9
+
+
 def test_fim_gradient_tracks_its_reference_within_bounds():
     fim = FimGradient(FIELD, FimGradientConfig(approach_weight=2.0, heading_gain=1.0,
                                                stop_radius=1.0, stop_trace_p=1.0))

@@ -14,10 +14,13 @@ tuning of angular velocity"): constant forward speed ``V_c`` and the turn rate
 Choices of this implementation: ``V_c`` = ``agent.speed``; the commanded turn rate is
 saturated at ``+-agent.turn_rate`` (the common bound of the comparison; the published law
 has no bound); the washout is discretised exactly for a reading held over the sample
-interval (``eta += (1 - exp(-h dt)) (z - eta)``, ``xi = z - eta``), starting at the first
+interval, ``dt`` between the readings' stamps (``eta += (1 - exp(-h dt)) (z - eta)``,
+``xi = z - eta``), starting at the first
 reading (``xi = 0``); ``t`` is counted from the first tick after a reset; the command is
 the law sampled at the start of each control tick.  ESC has no switching points and no
 natural stop: it tracks, circling the source.  No field model and no estimate are used.
+Tuned (``config/peers_tuned.yaml``): the log reading, for which the Gaussian field is the
+quadratic map of Cochran and Krstic's analysis.
 """
 
 from dataclasses import dataclass
@@ -40,9 +43,9 @@ class EscConfig:
     initial_turn: int = 1
     dither_amplitude: float = 1.0
     dither_frequency: float = 0.5
-    gain: float = 10.0
+    gain: float = 30.0
     highpass_cutoff: float = 1.0
-    reading: str = 'raw'
+    reading: str = 'log'
     log_floor: float = 0.01
 
     def __post_init__(self):
@@ -89,17 +92,20 @@ class ExtremumSeeking:
         """ESC uses no estimate (accepted and ignored, so any method can be fed alike)."""
 
     def observe(self, z: float, t: Optional[float] = None) -> None:
-        """Washout-filter a reading made at the latest tick."""
+        """Washout-filter a reading stamped ``t`` (``None``: made at the latest tick)."""
         if not math.isfinite(z) or self._t is None:
             return
+        t = self._t if t is None else t
+        if self._last_meas_t is not None and t < self._last_meas_t:
+            return   # older than the last reading: the filter runs forward in time only
         if self.config.reading == 'log':
             z = math.log(max(z, self.config.log_floor))
         if self._eta is None:
             self._eta = z
         else:
-            dt = max(self._t - self._last_meas_t, 0.0)
+            dt = t - self._last_meas_t   # the interval between the readings' own stamps
             self._eta += (1.0 - math.exp(-self.config.highpass_cutoff * dt)) * (z - self._eta)
-        self._last_meas_t = self._t
+        self._last_meas_t = t
         self.xi = z - self._eta
 
     def turn_rate_at(self, t: float) -> float:
