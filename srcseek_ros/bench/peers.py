@@ -13,10 +13,15 @@ moving source every method tracks (no stop: the switched-turn config files alrea
 import argparse
 from dataclasses import dataclass
 import itertools
+import json
+import math
 from pathlib import Path
 import sys
 from typing import Dict, List, Optional, Sequence
 
+import numpy as np
+
+from srcseek_ros.bench import mismatch
 from srcseek_ros.bench.common import (default_config_dir, preset_params, quantiles, rate,
                                       run_tasks, straight_line_time)
 from srcseek_ros.core import closed_loop
@@ -33,11 +38,15 @@ NO_STOP = {'mts.stop_patience': 0, 'gdts.stop_patience': 0, 'fim_gradient.stop_r
 TUNING_GRIDS = {
     'mts': {'mts.smoothing_samples': [1, 5, 11], 'mts.stop_patience': [5, 10]},
     'gdts': {'gdts.min_turn_deg': [0.0, 30.0, 60.0]},
-    'esc': {'esc.gain': [1.0, 3.0, 10.0], 'esc.highpass_cutoff': [0.5, 1.0],
-            'esc.dither_amplitude': [1.0], 'esc.dither_frequency': [0.5]},
-    'fim_gradient': {'fim_gradient.approach_weight': [1.5, 3.0],
+    # dither a w <= 0.6 rad/s = agent.turn_rate (a w > turn_rate saturates the dither
+    # itself; w = 1 and 2 rad/s were worse in every point tried, docs/BENCHMARKS.md part 7)
+    'esc': {'esc.reading': ['raw', 'log'], 'esc.gain': [3.0, 10.0, 30.0],
+            'esc.highpass_cutoff': [0.5, 1.0], 'esc.dither_amplitude': [0.6, 1.0],
+            'esc.dither_frequency': [0.5]},
+    # approach_weight 0 is the pure law (the information gradient alone)
+    'fim_gradient': {'fim_gradient.approach_weight': [0.0, 1.5, 3.0],
                      'fim_gradient.heading_gain': [0.3, 1.0],
-                     'fim_gradient.stop_radius': [0.0, 1.0]},
+                     'fim_gradient.stop_radius': [1.0]},
 }
 
 
@@ -60,6 +69,59 @@ def cell_params(config_dir: Path, cell: dict, method: str,
         overrides.update(NO_STOP)
     overrides.update(extra or {})
     return preset_params(config_dir, cell['motion'], 'recommended', overrides, duration)
+
+
+def mismatch_cells(config_dir: Path, motions: Sequence[str] = ('stationary',),
+                   keys: Optional[Sequence[str]] = None) -> List[dict]:
+    """
+    Return the mismatch matrix of part 6 (``bench/mismatch.py``) as part 7 cells.
+
+    The cell definitions are part 6's (:data:`~srcseek_ros.bench.mismatch.CELLS`,
+    :func:`~srcseek_ros.bench.mismatch.world_overrides`); the matched world (amplitude x1,
+    sigma x1, background 0 %) is left out: it is the paper cell of the same motion.
+    """
+    out = []
+    for motion in motions:
+        paper = preset_params(config_dir, motion, 'recommended')
+        for cell in mismatch.select_cells(keys):
+            truth = mismatch.world_overrides(paper, cell)
+            if cell.group in ('amplitude', 'sigma', 'background') and \
+                    cell.value == (0.0 if cell.group == 'background' else 1.0):
+                continue
+            out.append({'name': cell.key if motion == 'stationary' else f'{motion} {cell.key}',
+                        'motion': motion, 'truth': truth, 'label': cell.label})
+    return out
+
+
+def orbit(config_dir: Path, method: str, seeds: List[int], last_s: float = 200.0,
+          extra: Optional[dict] = None) -> dict:
+    """
+    Measure where ``method`` ends up on the stationary paper case: its terminal orbit.
+
+    Per seed, over the last ``last_s`` seconds: the smallest, median and largest distance
+    to the source and (methods with an estimate) the median estimation error; and over
+    the whole run the median |sin| of the angle between the heading and the line to the
+    estimate (0 = the agent moves straight at or away from its estimate: readings along
+    one line, no cross-track information).  Medians over seeds.
+    """
+    p = cell_params(config_dir, PAPER_CELLS[0], method, extra=extra)
+    dt = float(p['guidance.control_period'])
+    rows = []
+    for seed in seeds:
+        tr = closed_loop.run(scenario_from(p), seed=seed, keep_trace=True)['trace']
+        tail = tr[-max(2, int(round(last_s / dt))):]
+        d = np.array([math.hypot(r[1] - r[4], r[2] - r[5]) for r in tail])
+        row = {'seed': seed, 'min_m': float(d.min()), 'median_m': float(np.median(d)),
+               'max_m': float(d.max())}
+        if uses_estimate(method):
+            row['error_m'] = float(np.median([math.hypot(r[6] - r[4], r[7] - r[5])
+                                              for r in tail]))
+            cross = [abs(math.sin(math.atan2(r[7] - r[2], r[6] - r[1]) - r[3])) for r in tr]
+            row['cross_track'] = float(np.median([c for c in cross if math.isfinite(c)]))
+        rows.append(row)
+    keys = [k for k in rows[0] if k != 'seed']
+    return {'method': method, 'last_s': last_s, 'seeds': list(seeds), 'runs': rows,
+            'median': {k: float(np.median([r[k] for r in rows])) for k in keys}}
 
 
 def run_peer(task: PeerTask) -> dict:
@@ -129,11 +191,11 @@ def run_part(config_dir: Path, seeds: List[int], workers,
 
 
 def plot(part: dict, path: Path) -> None:
-    """One trajectory per method on the same seed, and success per method and cell."""
+    """One trajectory per method on the same seed, and success against mismatch per method."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5.2))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 5.8))
     for method, pr in part['paths'].items():
         xy = list(zip(*pr['path'])) if pr['path'] else ([], [])
         ax.plot(xy[0], xy[1], lw=1.0, label=method)
@@ -146,17 +208,24 @@ def plot(part: dict, path: Path) -> None:
     ax.set_xlabel('x (m)')
     ax.set_ylabel('y (m)')
     ax.legend(fontsize=8)
-    cells = [c['name'] for c in part['cells']]
-    width = 0.8 / max(len(part['methods']), 1)
-    for i, method in enumerate(part['methods']):
-        vals = [next((r['success_rate'] or 0.0) for r in part['rows']
-                     if r['cell'] == c and r['method'] == method) for c in cells]
-        bx.bar([k + i * width for k in range(len(cells))], [100 * v for v in vals], width,
-               label=method)
-    bx.set_xticks([k + 0.4 - width / 2 for k in range(len(cells))])
-    bx.set_xticklabels(cells)
+    # success against mismatch: the paper cells, then the matrix cells (if run)
+    rows = list(part['rows']) + list(part.get('matrix', {}).get('rows', []))
+    cells = [c['name'] for c in part['cells']] + [
+        c['name'] for c in part.get('matrix', {}).get('cells', [])]
+    for method in part['methods']:
+        vals = [next((100 * (r['success_rate'] or 0.0) for r in rows
+                      if r['cell'] == c and r['method'] == method), float('nan'))
+                for c in cells]
+        bx.plot(range(len(cells)), vals, 'o-', ms=4, lw=1.0, label=method)
+    if 'matrix' in part:
+        bx.axvline(len(part['cells']) - 0.5, color='0.6', lw=0.8, ls='--')
+    bx.set_xticks(range(len(cells)))
+    bx.set_xticklabels(cells, rotation=60, ha='right', fontsize=7)
+    bx.set_ylim(-5, 105)
     bx.set_ylabel('success (final distance <= 3 m), %')
-    bx.set_title(f'success per method, {len(part["seeds"])} seeds')
+    matrix_seeds = len(part.get('matrix', {}).get('seeds', []))
+    bx.set_title(f'success per method: paper cells {len(part["seeds"])} seeds'
+                 + (f', mismatch cells {matrix_seeds}' if matrix_seeds else ''))
     bx.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -179,19 +248,85 @@ def tune(config_dir: Path, method: str, seeds: List[int], workers: int,
         s = summarize(group, method)
         out.append({'params': pt, 'success_rate': s['success_rate'],
                     'time_to_2m_ratio_median': s['time_to_2m_ratio']['median'],
-                    'final_distance_median_m': s['final_distance_m']['median']})
+                    'final_distance_median_m': s['final_distance_m']['median'],
+                    # why a method fails: never arrives, or arrives and does not stay
+                    'reached_2m_rate': s['reached_2m_rate'],
+                    'stay_within_3m_share_median': s['stay_within_3m_share']['median'],
+                    'terminal_error_median_m': (s['terminal_error_m'] or {}).get('median')})
     return out
 
 
+def run_full(config_dir: Path, seeds: int, matrix_seeds: int, workers,
+             matrix_keys: Optional[Sequence[str]] = None,
+             matrix_motions: Sequence[str] = ('stationary',),
+             part: Optional[dict] = None) -> dict:
+    """
+    Part 7 at the issue's size: the paper cells over ``seeds``, the matrix over fewer.
+
+    Given ``part`` (an earlier result), only the matrix is run and added to it.
+    """
+    if part is None:
+        part = run_part(config_dir, list(range(seeds)), workers)
+    if matrix_seeds > 0:
+        cells = mismatch_cells(config_dir, matrix_motions, matrix_keys)
+        m = run_part(config_dir, list(range(matrix_seeds)), workers, cells=cells)
+        part['matrix'] = {'seeds': m['seeds'], 'cells': m['cells'], 'rows': m['rows']}
+    return part
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``python -m srcseek_ros.bench.peers --tune METHOD``: print the tuning grid."""
+    """
+    ``python -m srcseek_ros.bench.peers``: tune a method, its terminal orbit, or part 7.
+
+    ``--tune METHOD`` prints the tuning grid; ``--orbit METHOD`` where the method ends up
+    (:func:`orbit`); ``--part7 OUT`` writes ``OUT/peers.json`` and ``OUT/peers.png``.
+    """
     ap = argparse.ArgumentParser(prog='python -m srcseek_ros.bench.peers')
-    ap.add_argument('--tune', choices=sorted(TUNING_GRIDS), required=True)
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument('--tune', choices=sorted(TUNING_GRIDS))
+    what.add_argument('--orbit', choices=list(METHODS))
+    what.add_argument('--part7', type=Path, metavar='OUT')
     ap.add_argument('--seeds', type=int, default=20)
+    ap.add_argument('--matrix-seeds', type=int, default=20,
+                    help='--part7: seeds per mismatch cell (0 = no matrix)')
+    ap.add_argument('--matrix-cells', default='',
+                    help='--part7: mismatch cells or groups, comma-separated (default all)')
+    ap.add_argument('--matrix-motions', default='stationary',
+                    help='--part7: source motions of the matrix, comma-separated')
+    ap.add_argument('--grid', type=json.loads, default=None,
+                    help='--tune: a JSON grid {name: [values]} in place of TUNING_GRIDS')
+    ap.add_argument('--matrix-only', action='store_true',
+                    help='--part7: keep the paper cells of OUT/peers.json, add the matrix')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                    help='--orbit: a parameter override (YAML value)')
     ap.add_argument('--workers', type=int, default=2)
     args = ap.parse_args(argv)
-    for row in tune(default_config_dir(), args.tune, list(range(args.seeds)), args.workers):
-        print(row, flush=True)
+    config_dir = default_config_dir()
+    if args.tune:
+        for row in tune(config_dir, args.tune, list(range(args.seeds)), args.workers,
+                        args.grid):
+            print(row, flush=True)
+    elif args.orbit:
+        import yaml
+        extra = {k: yaml.safe_load(v) for k, v in (a.split('=', 1) for a in args.set)}
+        res = orbit(config_dir, args.orbit, list(range(args.seeds)), extra=extra)
+        for row in res['runs']:
+            print(row, flush=True)
+        print('median', res['median'])
+    else:
+        keys = [k for k in args.matrix_cells.split(',') if k] or None
+        earlier = json.loads((args.part7 / 'peers.json').read_text()) \
+            if args.matrix_only else None
+        command = 'python -m srcseek_ros.bench.peers ' + ' '.join(
+            sys.argv[1:] if argv is None else argv)
+        part = run_full(config_dir, args.seeds, args.matrix_seeds, args.workers, keys,
+                        [m for m in args.matrix_motions.split(',') if m], earlier)
+        args.part7.mkdir(parents=True, exist_ok=True)
+        part['commands'] = part.get('commands', []) + [command]
+        plot(part, args.part7 / 'peers.png')
+        part['figure'] = str(args.part7 / 'peers.png')
+        (args.part7 / 'peers.json').write_text(json.dumps(part, indent=1) + '\n')
+        print(f'wrote {args.part7 / "peers.json"}')
     return 0
 
 
