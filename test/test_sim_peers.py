@@ -4,9 +4,10 @@ Peer seekers over DDS: ``sim --method esc`` and ``sim --method mts`` on the stat
 The guidance node runs the method through the same factory as the batch simulator; each
 run must reach the source (come within 2 m of it; MTS then stops by its own rule, ESC never
 stops and circles the source) with every command within the bounds.  Where MTS stops is
-not asserted: in the batch it stops within 3 m in every seed (0.57 m median), but one
-graph run on this shared host stopped 3.7 m away (readings reach ``observe`` paired with
-the latest tick's pose, not with their stamp, and lag under load; open, see the README).
+not asserted: DDS delays beyond ``mts.reading_lag`` (0.5 s) may still move a switching
+point (MTS takes each reading at the turn it was made at, by its stamp, and within the lag
+makes the batch's switches: ``test_core_methods.py::test_late_readings_...``); one graph run
+on this shared host, before readings were taken by stamp, stopped 3.7 m away.
 """
 
 from pathlib import Path

@@ -443,8 +443,25 @@ def _part7(res: dict, report: Path) -> List[str]:
             f'{f(r["max_abs_omega_rad_s"])} | '
             f'{f(r["max_omega_change_rad_s"]["median"])} '
             f'({f(r["max_omega_change_rad_s"]["p90"])}) |')
+    if p7.get('matrix'):
+        m = p7['matrix']
+        labels = {c['name']: c.get('label', c['name']) for c in m['cells']}
+        out += ['', f'The mismatch matrix (part 6\'s cells, {len(m["seeds"])} seeds a cell, '
+                    'the same frozen parameters): success, time to 2 m / straight-line '
+                    '(median), final distance (median, m).', '',
+                '| mismatch | ' + ' | '.join(p7['methods']) + ' |',
+                '| --- |' + ' --- |' * len(p7['methods'])]
+        for c in m['cells']:
+            cells = []
+            for method in p7['methods']:
+                r = next(r for r in m['rows'] if r['cell'] == c['name']
+                         and r['method'] == method)
+                cells.append(f'{f(r["success_rate"], pct=True)}, '
+                             f'{f(r["time_to_2m_ratio"]["median"])}, '
+                             f'{f(r["final_distance_m"]["median"])}')
+            out.append(f'| {labels[c["name"]]} | ' + ' | '.join(cells) + ' |')
     if p7.get('figure'):
-        out += ['', f'![one path per method, success per method]'
+        out += ['', f'![one path per method, success against mismatch per method]'
                     f'({_rel(Path(p7["figure"]), report)})']
     out += ['', 'Frozen peer parameters: ' + '; '.join(
         f'{m}: ' + ', '.join(f'{k}={v}' for k, v in params.items())
