@@ -263,13 +263,22 @@ def run_full(config_dir: Path, seeds: int, matrix_seeds: int, workers,
     """
     Part 7 at the issue's size: the paper cells over ``seeds``, the matrix over fewer.
 
-    Given ``part`` (an earlier result), only the matrix is run and added to it.
+    Given ``part`` (an earlier result), only the matrix is run and added to it (to its
+    matrix, if that has the same seeds: cells run again replace theirs).
     """
     if part is None:
         part = run_part(config_dir, list(range(seeds)), workers)
     if matrix_seeds > 0:
         cells = mismatch_cells(config_dir, matrix_motions, matrix_keys)
         m = run_part(config_dir, list(range(matrix_seeds)), workers, cells=cells)
+        old = part.get('matrix')
+        if old and old['seeds'] == m['seeds']:   # more cells over the same seeds: add them
+            names = {c['name'] for c in m['cells']}
+            order = [c['name'] for c in mismatch_cells(config_dir, matrix_motions)]
+            m['cells'] = sorted([c for c in old['cells'] if c['name'] not in names]
+                                + m['cells'], key=lambda c: order.index(c['name'])
+                                if c['name'] in order else len(order))
+            m['rows'] = [r for r in old['rows'] if r['cell'] not in names] + m['rows']
         part['matrix'] = {'seeds': m['seeds'], 'cells': m['cells'], 'rows': m['rows']}
     return part
 
