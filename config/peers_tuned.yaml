@@ -24,7 +24,7 @@
 #      raw 3 x 0.5 x 0.6: 0% / 3.97 / 7.2 / 13%     raw 3 x 0.5 x 1.0: 20% / 1.62 / 5.0 / 25%
 #      raw 3 x 1 x 0.6: 5% / 1.30 / 4.8 / 3%        raw 3 x 1 x 1.0: 15% / 1.44 / 6.5 / 20%
 #      raw 10 x 0.5 x 0.6: 5% / - / 15.3 / 3%       raw 10 x 0.5 x 1.0: 5% / 3.14 / 9.1 / 11%
-#      raw 10 x 1 x 0.6: 25% / 2.13 / 5.3 / 18%     raw 10 x 1 x 1.0: 25% / 1.54 / 4.1 / 29%
+#      raw 10 x 1 x 0.6: 25% / 2.13 / 5.3 / 18%     raw 10 x 1 x 1.0: 25% / 1.54 / 4.1 / 29% (chosen)
 #      raw 30 x 0.5 x 0.6: 5% / - / 21.6 / 8%       raw 30 x 0.5 x 1.0: 0% / - / 16.3 / 14%
 #      raw 30 x 1 x 0.6: 10% / 5.90 / 6.7 / 10%     raw 30 x 1 x 1.0: 15% / 2.86 / 5.6 / 18%
 #      log 3 x 0.5 x 0.6: 0% / - / 15.1 / 1%        log 3 x 0.5 x 1.0: 0% / 1.30 / 11.5 / 2%
@@ -32,7 +32,10 @@
 #      log 10 x 0.5 x 0.6: 0% / - / 8.2 / 2%        log 10 x 0.5 x 1.0: 5% / 1.53 / 6.2 / 6%
 #      log 10 x 1 x 0.6: 0% / 1.19 / 9.3 / 2%       log 10 x 1 x 1.0: 5% / 1.35 / 11.3 / 13%
 #      log 30 x 0.5 x 0.6: 5% / 10.1 / 12.5 / 16%   log 30 x 0.5 x 1.0: 30% / 1.99 / 4.7 / 24%
-#      log 30 x 1 x 0.6: 0% / 1.60 / 5.5 / 3%       log 30 x 1 x 1.0: 30% / 1.47 / 4.8 / 19% (chosen)
+#      log 30 x 1 x 0.6: 0% / 1.60 / 5.5 / 3%       log 30 x 1 x 1.0: 30% / 1.47 / 4.8 / 19% (*)
+#      (*) first by the rule, one seed ahead of raw 10 x 1 x 1.0, but over DDS (sim, 200 s,
+#      test_sim_peers) it drove away (closest 30 m, batch: every seed at 2 m by 80 s), so the
+#      raw point, with the most time within 3 m (S), is kept: the graph must run the law.
 #      No point reaches 90%: every point that arrives (T) then circles the source on an
 #      annulus (S <= 29%); measured: python -m srcseek_ros.bench.peers --orbit esc --seeds 20
 # fim_gradient approach_weight x heading_gain (stop_radius 1 m), success / F / terminal
@@ -60,9 +63,9 @@
     esc:
       dither_amplitude: 1.0
       dither_frequency: 0.5
-      gain: 30.0
+      gain: 10.0
       highpass_cutoff: 1.0
-      reading: log
+      reading: raw
       log_floor: 0.01
     fim_gradient:
       approach_weight: 1.5

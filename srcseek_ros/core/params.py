@@ -340,11 +340,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        '(rad).', minimum=1e-3, maximum=3.14159),
     _p('esc.dither_frequency', 0.5, 'esc: dither frequency w (rad/s).',
        minimum=1e-3, maximum=100.0),
-    _p('esc.gain', 30.0, 'esc: demodulation gain c of c xi sin(w t) (rad/s per field unit).',
+    _p('esc.gain', 10.0, 'esc: demodulation gain c of c xi sin(w t) (rad/s per field unit).',
        minimum=1e-6, maximum=1e6),
     _p('esc.highpass_cutoff', 1.0, 'esc: washout filter corner h, xi = s/(s+h) [z] (rad/s).',
        minimum=1e-4, maximum=100.0),
-    _p('esc.reading', 'log',
+    _p('esc.reading', 'raw',
        'esc: the map J the law climbs: raw = the reading; log = ln(max(reading, '
        'esc.log_floor)), quadratic in the distance for a Gaussian field.',
        choices=('raw', 'log')),

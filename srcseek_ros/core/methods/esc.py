@@ -19,8 +19,9 @@ interval, ``dt`` between the readings' stamps (``eta += (1 - exp(-h dt)) (z - et
 reading (``xi = 0``); ``t`` is counted from the first tick after a reset; the command is
 the law sampled at the start of each control tick.  ESC has no switching points and no
 natural stop: it tracks, circling the source.  No field model and no estimate are used.
-Tuned (``config/peers_tuned.yaml``): the log reading, for which the Gaussian field is the
-quadratic map of Cochran and Krstic's analysis.
+Tuned (``config/peers_tuned.yaml``): the raw reading, gain 10 (the log reading, the
+quadratic map of Cochran and Krstic's analysis, did as well in the batch but drove away
+over DDS).
 """
 
 from dataclasses import dataclass
@@ -43,9 +44,9 @@ class EscConfig:
     initial_turn: int = 1
     dither_amplitude: float = 1.0
     dither_frequency: float = 0.5
-    gain: float = 30.0
+    gain: float = 10.0
     highpass_cutoff: float = 1.0
-    reading: str = 'log'
+    reading: str = 'raw'
     log_floor: float = 0.01
 
     def __post_init__(self):
