@@ -9,14 +9,16 @@ import field_loop
 import numpy as np
 import pytest
 
-from srcseek_ros.core import closed_loop, params as core_params
+from srcseek_ros.core import closed_loop, params as core_params, signal_monitor
 from srcseek_ros.core.bank import MotionModelBank
 from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, measurement_range, ParameterPrior
+from srcseek_ros.core.guidance import estimator_inputs
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.scenario import scenario_from
+from srcseek_ros.core.signal_monitor import Observability
 
 FIELD = GaussianField()
 STATIONARY = 'config/paper_stationary.yaml'
@@ -218,3 +220,33 @@ def test_step_clip_keeps_the_state_shape_and_direction(kind):
     x, y = est.position_xy()
     assert math.hypot(x - 5.0, y - 5.0) == pytest.approx(0.01)
     assert x == pytest.approx(y)  # the agent is on the diagonal: the step is along it
+
+
+def test_signal_vector_round_trip_and_bad_values():
+    """estimate/signal's layout: the counts give the monitor's state; nonsense is refused."""
+    obs = Observability('weak', 50, 10, 0.3)
+    assert signal_monitor.to_vector(obs, None)[:2] == (10.0, 50.0)
+    assert math.isnan(signal_monitor.to_vector(obs, None)[2])
+    assert signal_monitor.from_vector(*signal_monitor.to_vector(obs, 0.25)) == ('weak', 0.25)
+    assert signal_monitor.from_vector(2.0, 50.0, math.nan) == ('none', None)
+    assert signal_monitor.from_vector(25.0, 50.0, 1.0) == ('ok', 1.0)
+    for bad in ((51.0, 50.0, 0.5), (-1.0, 50.0, 0.5), (2.5, 50.0, 0.5),
+                (math.inf, 50.0, 0.5), (3.0, 50.0, 1.5), (3.0, 50.0, -0.1)):
+        with pytest.raises(ValueError):
+            signal_monitor.from_vector(*bad)
+
+
+def test_estimator_signal_vector_is_what_guidance_gets_in_the_batch():
+    """The node layout carries exactly estimator_inputs' signal and stationary probability."""
+    sc = _scenario(UNKNOWN)
+    est = make_estimator(sc.field, sc.estimator)
+    rng = np.random.default_rng(1)
+    for k in range(80):
+        xy = (15.0 + 4.0 * math.cos(0.1 * k), 15.0 + 4.0 * math.sin(0.1 * k))
+        est.predict(0.1)
+        est.update(FIELD.sample(xy, (23.0, 23.0), rng), xy)
+    inputs = estimator_inputs(est)
+    vec = signal_monitor.to_vector(est.observability(), est.stationary_probability())
+    assert signal_monitor.from_vector(*vec) == (inputs['signal'],
+                                                inputs['stationary_probability'])
+    assert inputs['stationary_probability'] is not None   # the file's model is the bank

@@ -156,3 +156,57 @@ def test_refuses_to_start_on_inconsistent_scale_free_settings(ros_context):
                                ('guidance.info_direction', 'e_optimal', 'info_direction')):
         with pytest.raises(StartupError, match=match):
             GuidanceNode(context=ros_context, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_guidance_takes_the_newest_signal_state_by_stamp(ros_context):
+    """estimate/signal reaches the core (on_no_signal, stop_rule auto); order by stamp."""
+    ctx = ros_context
+    g = GuidanceNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in {
+        'use_sim_time': True, 'guidance.stop_rule': 'auto',
+        'guidance.on_no_signal': 'explore', 'guidance.measurement_timeout': 0.0}.items()])
+    d = rclpy.create_node('guidance_signal_driver', context=ctx)
+    pubs = {name: d.create_publisher(kind, name, qos.CLOCK if name == topics.CLOCK
+                                     else qos.STREAM)
+            for name, kind in ((topics.CLOCK, Clock),
+                               (topics.ESTIMATE, PoseWithCovarianceStamped),
+                               (topics.ESTIMATE_SIGNAL, Vector3Stamped))}
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(g)
+    ex.add_node(d)
+    try:
+        assert _spin_until(ex, lambda: all(p.get_subscription_count() > 0
+                                           for p in pubs.values()))
+        pubs[topics.CLOCK].publish(Clock(clock=stamp_from_sec(5.0)))
+        assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds == 5_000_000_000)
+        # before any estimate: kept, handed over with the first estimate
+        pubs[topics.ESTIMATE_SIGNAL].publish(_vector(2.0, 1.0, 50.0, math.nan))
+        assert _spin_until(ex, lambda: g.counters['signal_estimates'] == 1)
+        est = PoseWithCovarianceStamped()
+        est.header.stamp = stamp_from_sec(2.0)
+        est.pose.pose.position.x, est.pose.pose.position.y = 10.0, 5.0
+        est.pose.covariance[0] = est.pose.covariance[7] = 1.0
+        pubs[topics.ESTIMATE].publish(est)
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        assert g.core.signal == 'none' and g.core.stationary_probability is None
+        # a newer one (no estimate with it: readings skipped as weak) goes straight to the core
+        pubs[topics.ESTIMATE_SIGNAL].publish(_vector(3.0, 40.0, 50.0, 0.95))
+        assert _spin_until(ex, lambda: g.counters['signal_estimates'] == 2)
+        assert g.core.signal == 'ok' and g.core.stationary_probability == 0.95
+        assert g.core.judged_stationary()
+        assert g.core.estimate == (10.0, 5.0)
+        # an older stamp (late delivery) and nonsense are counted and change nothing
+        pubs[topics.ESTIMATE_SIGNAL].publish(_vector(2.5, 0.0, 50.0, 0.1))
+        assert _spin_until(ex, lambda: g.rejections.counts.get('signal_out_of_order') == 1)
+        pubs[topics.ESTIMATE_SIGNAL].publish(_vector(4.0, 60.0, 50.0, 0.5))
+        assert _spin_until(ex, lambda: g.rejections.counts.get('signal_invalid') == 1)
+        assert g.core.signal == 'ok' and g.core.stationary_probability == 0.95
+        assert g._signal[0] == 3_000_000_000
+        # a later estimate keeps the newest signal state
+        est.header.stamp = stamp_from_sec(3.0)
+        pubs[topics.ESTIMATE].publish(est)
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 2)
+        assert g.core.signal == 'ok' and g.core.stationary_probability == 0.95
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.destroy_node()

@@ -15,6 +15,7 @@ chasing an estimate the data cannot support; the estimator node reports it on
 from collections import deque
 from dataclasses import dataclass
 import math
+from typing import Optional
 
 NONE = 'none'
 WEAK = 'weak'
@@ -33,6 +34,20 @@ class Observability:
     samples: int         # readings in the window (up to ``window``)
     above_noise: int     # of them, readings more than k sd above background
     threshold: float     # k sd, in field units
+
+
+def classify(above: int, samples: int) -> str:
+    """
+    Return the signal state of ``above`` readings over k sd among ``samples``.
+
+    The one rule of the monitor, also applied by the guidance node to the counts the
+    estimator publishes on ``estimate/signal``.
+    """
+    if above <= NONE_BELOW:
+        return NONE
+    if 2 * above >= samples:
+        return OK
+    return WEAK
 
 
 class SignalMonitor:
@@ -63,13 +78,40 @@ class SignalMonitor:
 
     def state(self) -> str:
         """``none`` (noise only, or nothing seen), ``weak`` or ``ok``."""
-        n = len(self._flags)
-        if self._above <= NONE_BELOW:
-            return NONE
-        if 2 * self._above >= n:
-            return OK
-        return WEAK
+        return classify(self._above, len(self._flags))
 
     def observability(self) -> Observability:
         """Return the state with the counts behind it."""
         return Observability(self.state(), len(self._flags), self._above, self.threshold)
+
+
+def to_vector(obs: Observability, stationary_probability: Optional[float]) -> tuple:
+    """
+    Return ``(above, samples, p_stationary)``, the layout of ``estimate/signal``.
+
+    x = readings above k noise sd in the window, y = readings in the window (the state
+    follows by :func:`classify`), z = the motion bank's stationary probability, NaN for an
+    estimator without one.
+    """
+    p = math.nan if stationary_probability is None else float(stationary_probability)
+    return float(obs.above_noise), float(obs.samples), p
+
+
+def from_vector(above: float, samples: float, p_stationary: float) -> tuple:
+    """
+    Return ``(signal state, stationary probability or None)`` from ``estimate/signal``.
+
+    ValueError on values no estimator publishes (counts not whole, ``above > samples``, a
+    probability outside [0, 1]).
+    """
+    if not (math.isfinite(above) and math.isfinite(samples) and 0 <= above <= samples
+            and above == int(above) and samples == int(samples)):
+        raise ValueError(f'signal counts ({above!r} above noise of {samples!r}) are not '
+                         'whole numbers with 0 <= above <= samples')
+    if math.isnan(p_stationary):
+        p = None
+    elif 0.0 <= p_stationary <= 1.0:
+        p = float(p_stationary)
+    else:
+        raise ValueError(f'stationary probability {p_stationary!r} outside [0, 1]')
+    return classify(int(above), int(samples)), p

@@ -13,6 +13,12 @@ parameters ``estimate/field`` and their standard deviations ``estimate/field_sd`
 (Vector3Stamped: x = amplitude, y = sigma, z = background; sd 0 for a known parameter),
 the source velocity ``estimate/velocity`` (TwistWithCovarianceStamped; zero for a
 random-walk model) and, at most every ``estimator.marker_period``, ``estimate/markers``.
+Every fused measurement - accepted, skipped as weak or gated - publishes
+``estimate/signal`` (Vector3Stamped, stamp = measurement stamp: x = readings above the
+noise in the monitor's window, y = readings in it, z = the motion bank's stationary
+probability or NaN; :func:`srcseek_ros.core.signal_monitor.to_vector`), so guidance's
+``on_no_signal`` and ``stop_rule: auto`` act over DDS as in the batch, also while no
+estimate is published because the readings carry no signal.
 
 Field model and signal.  With ``estimator.<amplitude|sigma|background>.mode: estimated``
 the range check follows the current field estimate (no upper bound while the amplitude
@@ -61,6 +67,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core import pairing
+from srcseek_ros.core import signal_monitor
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.interfaces import SENSOR_TYPE
@@ -145,6 +152,8 @@ class EstimatorNode(Node):
                                                    qos.STREAM)
         self._velocity_pub = self.create_publisher(TwistWithCovarianceStamped,
                                                    topics.ESTIMATE_VELOCITY, qos.STREAM)
+        self._signal_pub = self.create_publisher(Vector3Stamped, topics.ESTIMATE_SIGNAL,
+                                                 qos.STREAM)
         self._marker_pub = self.create_publisher(MarkerArray, topics.ESTIMATE_MARKERS,
                                                  qos.LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -303,6 +312,7 @@ class EstimatorNode(Node):
             self._reject('ekf_error', f'measurement at {m.ns * 1e-9:.3f} s not fused: {e}')
             return
         self._report_parameter_resets(m.ns)
+        self._publish_signal(m.ns)
         if not result.accepted and result.uninformative:
             self._counts['weak_signal'] += 1
             return
@@ -324,6 +334,16 @@ class EstimatorNode(Node):
         if self._last_marker_ns is None or m.ns - self._last_marker_ns >= period:
             self._last_marker_ns = m.ns
             self._marker_pub.publish(self._markers(stamp, position, cov))
+
+    def _publish_signal(self, ns: int) -> None:
+        """Publish ``estimate/signal`` for the measurement stamped ``ns``."""
+        x, y, z = signal_monitor.to_vector(self._ekf.observability(),
+                                           self._ekf.stationary_probability())
+        msg = Vector3Stamped()
+        msg.header.stamp = stamp_from_ns(ns)
+        msg.header.frame_id = self._frame
+        msg.vector.x, msg.vector.y, msg.vector.z = x, y, z
+        self._signal_pub.publish(msg)
 
     def _report_parameter_resets(self, ns: int) -> None:
         """Warn and count each field parameter the core reset to its prior."""

@@ -63,6 +63,7 @@ from srcseek_ros.core.guidance import FieldParameters, measurement_range, Switch
 from srcseek_ros.core.interfaces import CMD_VEL_FRAME, CMD_VEL_TYPE, SENSOR_TYPE
 from srcseek_ros.core.methods import has_switching_points, make_method, uses_estimate
 from srcseek_ros.core.params import PARAMS, ParamSpec
+from srcseek_ros.core import signal_monitor
 from srcseek_ros.core.scenario import field_from, guidance_from, peers_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
@@ -214,7 +215,7 @@ class GuidanceNode(Node):
             ('rejected_odom', 'rejected_measurement', 'rejected_estimate', 'stale_ticks',
              'clamped_commands', 'switches', 'restarts', 'commands', 'measurements',
              'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost',
-             'field_estimates', 'velocity_estimates'), 0)
+             'field_estimates', 'velocity_estimates', 'signal_estimates'), 0)
         self.rejections = Rejections(self.get_logger())
         self._meas_t = self._now()
         self._meas_stamp: Optional[int] = None
@@ -232,6 +233,8 @@ class GuidanceNode(Node):
         self._field_mean: Optional[Tuple[float, float, float]] = None
         self._field_sd = (0.0, 0.0, 0.0)
         self._velocity = None
+        # estimate/signal: (stamp ns, signal state, stationary probability), newest stamp
+        self._signal: Optional[Tuple[int, str, Optional[float]]] = None
         self._history = CommandHistory()
         self._last_tick: Optional[float] = None
         self._events: List[SwitchEvent] = []
@@ -261,6 +264,8 @@ class GuidanceNode(Node):
                                  qos.STREAM)
         self.create_subscription(TwistWithCovarianceStamped, topics.ESTIMATE_VELOCITY,
                                  self._on_velocity, qos.STREAM)
+        self.create_subscription(Vector3Stamped, topics.ESTIMATE_SIGNAL, self._on_signal,
+                                 qos.STREAM)
         self._matched = MatchReport(self)
         self._set_state(WAITING)
         self.timer = self.create_timer(self.dt, self._tick)
@@ -366,8 +371,42 @@ class GuidanceNode(Node):
         self._estimate_inputs = {
             'position': (pos.x, pos.y), 'trace_p': trace_p,
             'covariance': ((cov[0], cov[1]), (cov[6], cov[7])), 'field': self.field_estimate(),
-            'velocity': velocity, 'velocity_cov': velocity_cov}
+            'velocity': velocity, 'velocity_cov': velocity_cov, **self._signal_inputs()}
         self.core.set_estimate(**self._estimate_inputs)
+
+    def _signal_inputs(self) -> dict:
+        """``signal`` and ``stationary_probability`` of the newest estimate/signal."""
+        if self._signal is None:
+            return {}
+        return {'signal': self._signal[1], 'stationary_probability': self._signal[2]}
+
+    def _on_signal(self, msg: Vector3Stamped) -> None:
+        """
+        Take the estimator's signal state and stationary probability (``estimate/signal``).
+
+        The newest by stamp wins (an older or equal stamp is counted and dropped, whatever
+        the delivery order); it goes to the core at once, with the latest estimate, as the
+        batch hands ``estimator_inputs`` after every measurement - also while no estimate
+        is published because the readings carry no signal.
+        """
+        v = msg.vector
+        try:
+            signal, p_stationary = signal_monitor.from_vector(v.x, v.y, v.z)
+        except ValueError as e:
+            self._reject('rejected_estimate', f'signal estimate: {e}', 'signal_invalid')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'signal'):
+            return
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self._signal is not None and ns <= self._signal[0]:
+            self._reject('rejected_estimate', f'signal estimate stamped {ns * 1e-9:.3f} s not '
+                         f'newer than {self._signal[0] * 1e-9:.3f} s', 'signal_out_of_order')
+            return
+        self._signal = (ns, signal, p_stationary)
+        self.counters['signal_estimates'] += 1
+        if self._estimate_inputs:
+            self._estimate_inputs.update(self._signal_inputs())
+            self.core.set_estimate(**self._estimate_inputs)
 
     def field_estimate(self) -> Optional[FieldParameters]:
         """Return the latest estimate/field with estimate/field_sd (sd 0 until one arrives)."""
@@ -650,6 +689,11 @@ class GuidanceNode(Node):
         status.values += [KeyValue(key=k, value=str(v)) for k, v in c.items()]
         status.values += [KeyValue(key=k, value=str(v))
                           for k, v in self.rejections.counts.items()]
+        if self._signal is not None:   # the newest estimate/signal taken, by its stamp
+            ns, signal, p_stationary = self._signal
+            status.values += [KeyValue(key='signal', value=signal),
+                              KeyValue(key='signal_stamp_ns', value=str(ns)),
+                              KeyValue(key='stationary_probability', value=str(p_stationary))]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
