@@ -67,8 +67,8 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from srcseek_ros.core import pairing
-from srcseek_ros.core import signal_monitor
 from srcseek_ros.core import pose_buffer as pb
+from srcseek_ros.core import signal_monitor
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.interfaces import SENSOR_TYPE
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec

@@ -59,11 +59,11 @@ from rclpy.node import Node
 from std_msgs.msg import ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from srcseek_ros.core import signal_monitor
 from srcseek_ros.core.guidance import FieldParameters, measurement_range, SwitchEvent
 from srcseek_ros.core.interfaces import CMD_VEL_FRAME, CMD_VEL_TYPE, SENSOR_TYPE
 from srcseek_ros.core.methods import has_switching_points, make_method, uses_estimate
 from srcseek_ros.core.params import PARAMS, ParamSpec
-from srcseek_ros.core import signal_monitor
 from srcseek_ros.core.scenario import field_from, guidance_from, peers_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
