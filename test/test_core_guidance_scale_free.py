@@ -163,9 +163,9 @@ def test_judged_stationary_from_a_bank_probability_or_an_insignificant_velocity(
     assert not judged_stationary(None, (0.0, 0.0), np.zeros((2, 2)))
 
 
-def _auto_run(velocity, velocity_cov, probability=None):
+def _auto_run(velocity, velocity_cov, probability=None, peak=(3.0, 0.0)):
     g = LoopSwitchingGuidance(FIELD, zigzag(stop_rule='auto', stop_patience=2))
-    peak = np.array([3.0, 0.0])
+    peak = np.array(peak)
 
     def est(t):
         return {'position': tuple(peak), 'trace_p': 0.5, 'velocity': velocity,
@@ -181,6 +181,27 @@ def test_stop_rule_auto_stops_on_a_source_judged_stationary():
     assert 'no new best' in g.stop_reason
     g, _ = _auto_run(None, None, probability=0.99)
     assert g.state == CONVERGED
+
+
+def test_stop_rule_auto_stops_only_where_the_estimate_is():
+    """
+    Loop means that stop improving far from the estimate are not a found source.
+
+    (A field weaker than the prior: the estimate runs away, the agent mills about 10-20 m
+    from the source, and the loop means stop improving there; amplitude x0.5 stopped 3 of
+    5 seeds 12-17 m out before this test.)
+    """
+    g, events = _auto_run(None, None, probability=0.99, peak=(300.0, 0.0))
+    assert g.state == SEEKING and g.stop_reason == ''
+    assert len(events) > 10
+    assert all(math.dist(ev.position, ev.estimate) > g.config.stop_radius * g.scale
+               for ev in events)
+    g, events = _auto_run(None, None, probability=0.99)
+    assert g.state == CONVERGED
+    ev = g.converging_event
+    assert math.dist(ev.position, ev.estimate) <= 0.25 * 14.0
+    with pytest.raises(ValueError, match='stop_radius'):
+        GuidanceConfig(stop_radius=0.0)
 
 
 @pytest.mark.parametrize('velocity, cov, prob', [((0.1, 0.0), np.eye(2) * 1e-4, None),

@@ -21,7 +21,12 @@ Stopping rules: ``paper`` (stop when the measurement at a switching point is low
 the previous one), ``robust`` (stop when the loop-mean measurement has not set a new best
 for ``stop_patience`` loops), ``never`` (tracking) and ``auto`` (the robust rule, but only
 once the source is judged stationary from the estimator's motion estimate,
-:func:`judged_stationary`; a moving source, or one the estimator cannot judge, is tracked).
+:func:`judged_stationary`, and found: the switching point that closes the loop lies within
+``stop_radius`` s of the estimate; a moving source, or one the estimator cannot judge, is
+tracked).  Without the second test a field weaker than the prior stopped the agent early:
+the estimate runs away from an agent that reads less than the model predicts, the agent
+mills about 10-20 m from the source, its loop means stop improving, and the robust rule
+fired there (amplitude x0.5: 3 of 5 seeds stopped 12-17 m out, the estimate 19-28 m off).
 
 Scale-free settings (issue 10): ``scale`` names the problem's own length ``s`` (``sigma``:
 the estimated spread, else the configured one; ``loop_radius``: ``u / omega``), against
@@ -100,6 +105,7 @@ class GuidanceConfig:
     stationary_speed: float = 0.02
     stationary_chi2: float = 5.991
     on_no_signal: str = 'chase'
+    stop_radius: float = 0.25
 
     def __post_init__(self):
         checks = [
@@ -133,6 +139,8 @@ class GuidanceConfig:
              'stationary_chi2 must be > 0'),
             (self.on_no_signal in NO_SIGNAL_ACTIONS,
              f'on_no_signal must be one of {NO_SIGNAL_ACTIONS}'),
+            (math.isfinite(self.stop_radius) and self.stop_radius > 0.0,
+             'stop_radius must be > 0'),
         ]
         for ok, message in checks:
             if not ok:
@@ -472,7 +480,7 @@ class LoopSwitchingGuidance:
     # -- switching -----------------------------------------------------------------------
     def _close_loop(self, event: SwitchEvent) -> None:
         """Decide the stop rule of the loop ending at switching point ``event`` (complete)."""
-        stop = self._stop_check()
+        stop = self._stop_check(event)
         self._loop_sum = 0.0
         self._loop_n = 0
         if stop:
@@ -481,7 +489,7 @@ class LoopSwitchingGuidance:
             self.converging_event = event
             self._open.clear()
 
-    def _stop_check(self) -> bool:
+    def _stop_check(self, event: SwitchEvent) -> bool:
         rule = self.config.stop_rule
         if rule == 'paper':
             z = self.last_z
@@ -493,13 +501,20 @@ class LoopSwitchingGuidance:
             return False
         if rule == 'auto':
             robust = self._robust_stop()
-            if robust and not self.judged_stationary():
+            if robust and not (self.judged_stationary() and self.found(event)):
                 self.stop_reason = ''
                 return False
             return robust
         if rule == 'robust':
             return self._robust_stop()
         return False
+
+    def found(self, event: SwitchEvent) -> bool:
+        """Stop rule ``auto``: the switching point ``event`` is within ``stop_radius`` s."""
+        if event.estimate is None:
+            return False
+        return (math.dist(event.position, event.estimate)
+                <= self.config.stop_radius * self.scale)
 
     def judged_stationary(self) -> bool:
         """:func:`judged_stationary` on the latest motion estimate, with the config's bounds."""

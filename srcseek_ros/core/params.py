@@ -311,6 +311,9 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=1e-6, maximum=1e6),
     _p('guidance.stop_patience', 5, 'robust: loops without a new best loop mean before stop.',
        minimum=1, maximum=1000),
+    _p('guidance.stop_radius', 0.25,
+       'stop_rule auto: and only with the switching point within this many s (the scale) '
+       'of the estimate.', minimum=1e-3, maximum=100.0),
     _p('guidance.control_period', 0.1, 'Period of the guidance command ticks (s).',
        minimum=1e-3, maximum=10.0),
     # peer seekers (guidance.method); defaults = tuned once on paper_stationary.yaml

@@ -95,7 +95,8 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         zigzag_c=p['guidance.zigzag_c'],
         stationary_probability=p['guidance.stationary_probability'],
         stationary_speed=p['guidance.stationary_speed'],
-        stationary_chi2=p['guidance.stationary_chi2'], on_no_signal=p['guidance.on_no_signal'])
+        stationary_chi2=p['guidance.stationary_chi2'], on_no_signal=p['guidance.on_no_signal'],
+        stop_radius=p['guidance.stop_radius'])
 
 
 def peers_from(p: Dict[str, Any]) -> PeerConfigs:

@@ -138,7 +138,7 @@ STRATEGY_FIELDS = {
     'guidance.zigzag_c': 'zigzag_c', 'guidance.on_no_signal': 'on_no_signal',
     'guidance.stationary_probability': 'stationary_probability',
     'guidance.stationary_speed': 'stationary_speed',
-    'guidance.stationary_chi2': 'stationary_chi2',
+    'guidance.stationary_chi2': 'stationary_chi2', 'guidance.stop_radius': 'stop_radius',
 }
 # Node settings that may change at any time.
 LIVE_PARAMS = ('guidance.stop_on_converged', 'guidance.pose_timeout',
