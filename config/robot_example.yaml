@@ -2,9 +2,11 @@
 # (or, after colcon build: ros2 run srcseek_ros robot --params ...).
 # The bring-up starts estimator, guidance and recorder; the robot's own drivers provide
 # odometry, the sensor reading and take velocity commands.  The /** section is the same
-# core schema as config/paper_*.yaml (field model known to the estimator, agent loop speed
-# and turn rate, EKF start, guidance strategy); the robot_bringup section maps the graph's
-# topic names to the robot's.
+# core schema as config/paper_*.yaml; its estimator and guidance blocks are those of
+# config/unknown_field.yaml (a robot is told neither the field's amplitude, spread and
+# background nor whether the source moves; test/test_field_estimation.py checks they stay
+# equal); field.* is only the prior's scale and the noise; the robot_bringup section maps
+# the graph's topic names to the robot's.
 /**:
   ros__parameters:
     field:
@@ -29,37 +31,56 @@
       ukf_alpha: 1.0           # ours: UKF sigma-point spread (unscented only)
       pf_particles: 2000       # ours: particle count (particle only)
       pf_seed: 0               # ours: seed of the particle draws (particle only)
-      model: random_walk       # paper: 2-D source-position state
+      model: bank              # stationary / random walk / constant velocity, weighted by
+                               # their likelihoods (core/bank.py)
+      bank_stationary_noise: 1.0e-5  # stationary model's random walk (m^2/s)
+      bank_cv_noise: 1.0e-4    # constant-velocity model's white acceleration (m^2/s^3)
+      bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s)
+      bank_floor: 0.01         # least probability of any model
+      amplitude:               # A: estimated as log A
+        mode: estimated
+        prior_mean: 12.0       # field units
+        prior_sd: 1.0          # sd of log A (a factor e either way)
+        process_noise: 1.0e-5  # (1/s) so the filter never freezes on A
+      sigma:                   # sigma: estimated as log sigma
+        mode: estimated
+        prior_mean: 14.0       # m
+        prior_sd: 0.5          # sd of log sigma
+        process_noise: 1.0e-5  # (1/s)
+      background:              # b: estimated, linear
+        mode: estimated
+        prior_mean: 0.0        # field units
+        prior_sd: 1.0          # field units
+        process_noise: 1.0e-5  # (field units^2/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I
       initial_velocity_variance: 0.04  # constant_velocity model only
       process_noise: 0.01      # ours: q (m^2/s), Q = 1e-3 I per 0.1 s step (paper: unstated)
       max_step_m: 0.0          # ours: off
       gate_sigma: 0.0          # ours: no innovation gate in the paper scenario
-      weak_signal_sigma: 0.0   # ours: off (skip samples below this many noise sd; 0 = off)
+      weak_signal_sigma: 2.0   # skip samples whose reading and prediction are both below
+                               # 2 noise sd above the background: the position estimate
+                               # does not run away while there is no signal
     guidance:
-      strategy: joint          # paper: d_joint (the paper's proposal); est / info also
-      lambda_mode: text        # ours: c / (tr(P) + c), the reading that matches the text;
-                               # "paper" is the formula as printed (see ALGORITHM.md)
-      lambda_c: 1.0            # ours: c (m^2) (paper: unstated)
+      strategy: joint          # issue 10: d_joint with the scale-free blend below
+      lambda_mode: scaled      # ours: lambda = tr(P)-free of units: c s^2 / (tr(P) + c s^2)
+      lambda_c: 1.0            # dimensionless with lambda_mode scaled
+      scale: sigma             # s = the estimated spread (m)
+      info_direction: d_optimal  # grad log det(P^-1 + J): uses the covariance's shape
       switching: zigzag        # ours: bounded zigzag; "literal" is the paper's rule
-      zigzag_angle_deg: 60.0   # ours: heading passes d by 60 deg before switching
+      zigzag_angle_deg: 60.0   # ours: heading passes d by 60 deg before switching (lost)
+      zigzag_width: fixed      # EKF: fixed (its P collapses early; README); adaptive with the PF
+      zigzag_min_deg: 20.0     #   by tr(P) / (tr(P) + zigzag_c s^2)
+      zigzag_c: 0.05           # dimensionless
       min_turn_deg: 0.0        # literal rule only
-      stop_rule: robust        # ours: loop-mean rule; "paper" stops when z falls once
-      stop_patience: 5         # ours: loops without a new best loop mean
-      # Scale-free and arrival options (issue 10; README "Scale-free guidance"); the
-      # values below are the paper set-up's (off / as before):
-      info_direction: paper    # paper = grad tr J; d_optimal = grad log det(P^-1 + J)
-      scale: sigma             # s of the scaled settings: sigma (estimated) | loop_radius
-      initial_loop: full       # full = the paper's initial loop; arc = initial_arc_deg
+      initial_loop: arc        # no full initial loop: switch at the first switching point
       initial_arc_deg: 0.0     # arc only: turn before the first switching point (deg)
-      zigzag_width: fixed      # adaptive: from zigzag_min_deg (confident) to
-      zigzag_min_deg: 20.0     #   zigzag_angle_deg (lost) by tr(P)/(tr(P)+zigzag_c s^2)
-      zigzag_c: 1.0            # dimensionless
-      on_no_signal: chase      # estimator says no signal: chase | explore | hold
-      stationary_probability: 0.9  # stop_rule auto: judged stationary above this ...
+      stop_rule: auto          # stop on a source judged stationary and found, track others
+      stop_patience: 5         # loops without a new best loop mean (the found test)
+      stationary_probability: 0.9  # judged stationary above this (motion bank) ...
       stationary_speed: 0.02   # ... or |v| below this (m/s) and
       stationary_chi2: 5.991   # ... v^T C^-1 v below this (95 %, 2 dof)
+      on_no_signal: explore    # no signal above noise: loops along the prior, star search
       control_period: 0.1      # ours: guidance tick (s)
     sensor:
       # The sensor driver's message (value field, variance field): temperature

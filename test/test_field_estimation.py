@@ -250,3 +250,12 @@ def test_estimator_signal_vector_is_what_guidance_gets_in_the_batch():
     assert signal_monitor.from_vector(*vec) == (inputs['signal'],
                                                 inputs['stationary_probability'])
     assert inputs['stationary_probability'] is not None   # the file's model is the bank
+
+
+def test_robot_example_uses_the_unknown_field_estimator_and_guidance():
+    """A real robot is told no field: robot_example.yaml carries unknown_field.yaml's set-up."""
+    robot = core_params.read_params_file('config/robot_example.yaml')
+    unknown = core_params.read_params_file(UNKNOWN)
+    names = [n for n in unknown if n.startswith(('estimator.', 'guidance.'))]
+    assert any(n.startswith('estimator.amplitude.') for n in names)
+    assert {n: robot.get(n) for n in names} == {n: unknown[n] for n in names}
