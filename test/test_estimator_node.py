@@ -250,8 +250,9 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
     from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
     node, ex = driver
     h = Harness(node, ex)
-    got = {'field': {}, 'field_sd': {}, 'velocity': {}}
-    for key, topic, kind in (('field', topics.ESTIMATE_FIELD, Vector3Stamped),
+    got = {'field': {}, 'field_sd': {}, 'velocity': {}, 'signal': {}}
+    for key, topic, kind in (('signal', topics.ESTIMATE_SIGNAL, Vector3Stamped),
+                             ('field', topics.ESTIMATE_FIELD, Vector3Stamped),
                              ('field_sd', topics.ESTIMATE_FIELD_SD, Vector3Stamped),
                              ('velocity', topics.ESTIMATE_VELOCITY, TwistWithCovarianceStamped)):
         node.create_subscription(kind, topic, lambda m, k=key: got[k].__setitem__(
@@ -292,6 +293,11 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
                 (fe.amplitude_sd, fe.sigma_sd, fe.background_sd), abs=1e-9)
             assert (v.twist.twist.linear.x, v.twist.twist.linear.y) == (0.0, 0.0)
             assert list(v.twist.covariance) == [0.0] * 36
+            # estimate/signal: the core's monitor counts; no motion bank, so z is NaN
+            sig = got['signal'][ns].vector
+            obs = ekf.observability()
+            assert (sig.x, sig.y) == (obs.above_noise, obs.samples)
+            assert math.isnan(sig.z) and ekf.stationary_probability() is None
         _assert_same_estimates(h.estimates, want)
         assert got['field'][last].vector.x > 15.0  # learning the stronger field
         assert h.wait_diag({'estimates': len(h.estimates)}, proc), h.diag

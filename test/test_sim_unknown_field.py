@@ -1,0 +1,147 @@
+"""
+``sim`` over DDS with a truth the model does not know: amplitude x 2 and a background.
+
+One run of ``config/unknown_field.yaml`` (the estimator estimates A, sigma and b from its
+priors, motion bank) against a world of twice the prior amplitude and a background of 10 %
+of the peak.  It converges, the field estimate moves to the truth, and guidance receives
+the estimator's signal state and stationary probability (``estimate/signal``), checked by
+header stamps: every ``estimate/signal`` is stamped with a recorded measurement, and the
+one guidance reports as its newest is one the estimator published, with its value.
+"""
+
+from pathlib import Path
+import subprocess
+import sys
+import threading
+
+from geometry_msgs.msg import Vector3Stamped
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from ros_harness import kill_group
+from rosbags.highlevel import AnyReader
+import yaml
+
+from srcseek_ros.core.signal_monitor import classify
+from srcseek_ros.nodes import qos, topics
+from srcseek_ros.ros_env import claim_domain, graph_env
+
+ROOT = Path(__file__).resolve().parent.parent
+PRESET = ROOT / 'config' / 'unknown_field.yaml'
+TRUTH_AMPLITUDE = 24.0     # x 2 the prior mean of estimator.amplitude
+TRUTH_BACKGROUND = 1.2     # 10 % of the prior peak
+RTF = 5.0
+DURATION = 250.0
+
+
+class TopicListener:
+    """A test-side subscriber of estimate/signal and estimate/field, spun in a thread."""
+
+    def __init__(self, domain_id: int):
+        """Join ``domain_id`` and keep every message with its header stamp (ns)."""
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node('test_signal_listener', context=self.ctx)
+        self.got = {topics.ESTIMATE_SIGNAL: {}, topics.ESTIMATE_FIELD: {}}
+        for name, store in self.got.items():
+            self.node.create_subscription(
+                Vector3Stamped, name,
+                lambda m, store=store: store.__setitem__(
+                    m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                    (m.vector.x, m.vector.y, m.vector.z)), qos.STREAM)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - context shut down under us
+                return
+
+    def close(self):
+        """Stop spinning and leave the domain."""
+        rclpy.try_shutdown(context=self.ctx)
+        self.thread.join(timeout=5.0)
+
+
+def _read_bag(path: Path):
+    out = {}
+    with AnyReader([path]) as reader:
+        for con, _, raw in reader.messages():
+            out.setdefault(con.topic, []).append(reader.deserialize(raw, con.msgtype))
+    return out
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+@pytest.mark.ros
+def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_signal(
+        tmp_path):
+    out = tmp_path / 'run'
+    mp = pytest.MonkeyPatch()
+    with claim_domain() as claim:
+        env = graph_env(claim.domain_id)
+        mp.setenv('ROS_DOMAIN_ID', str(claim.domain_id))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        mp.delenv('ROS_LOCALHOST_ONLY', raising=False)
+        listener = TopicListener(claim.domain_id)
+        argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
+                '--set', f'truth.amplitude={TRUTH_AMPLITUDE}',
+                '--set', f'truth.background={TRUTH_BACKGROUND}',
+                '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
+                '--domain-id', str(claim.domain_id)]
+        proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, process_group=0, cwd=str(ROOT))
+        try:
+            _, err = proc.communicate(timeout=60 + 4 * DURATION / RTF)
+        except subprocess.TimeoutExpired:
+            kill_group(proc)
+            _, err = proc.communicate()
+            pytest.fail(f'sim did not finish; stderr: {err[-2000:]}')
+        finally:
+            kill_group(proc)
+            listener.close()
+            mp.undo()
+    assert proc.returncode == 0, err[-3000:]
+    summary = yaml.safe_load((out / 'summary.json').read_text())
+    # converges on the true source although the model's amplitude is half the truth's and
+    # it knows no background (measured 0.41 m / 0.42 m after 250-300 s)
+    assert summary['filter'] == 'extended'
+    assert summary['terminal_error_m'] < 1.5, summary
+    assert summary['final_distance_m'] < 3.0, summary
+
+    bag = _read_bag(out / 'bag')
+    measured = {_stamp_ns(m) for m in bag[topics.MEASUREMENT]}
+    signal = listener.got[topics.ESTIMATE_SIGNAL]
+    field = listener.got[topics.ESTIMATE_FIELD]
+    # one estimate/signal per fused measurement, each stamped with a measurement
+    assert len(signal) > 0.5 * len(measured), (len(signal), len(measured))
+    assert set(signal) <= measured
+    for above, samples, p_stationary in signal.values():
+        assert 0 <= above <= samples <= 50 and 0.0 <= p_stationary <= 1.0
+    # the field estimate, newest by stamp, has moved from the prior (A 12, b 0) to the truth
+    amplitude, _, background = field[max(field)]
+    assert abs(amplitude - TRUTH_AMPLITUDE) < 0.25 * TRUTH_AMPLITUDE, field[max(field)]
+    assert background > 0.25 * TRUTH_BACKGROUND, field[max(field)]
+
+    # guidance's newest estimate/signal, as it reports it on /diagnostics, is one the
+    # estimator published, with that message's state and stationary probability
+    reported = [{kv.key: kv.value for kv in s.values}
+                for m in bag[topics.DIAGNOSTICS] for s in m.status
+                if s.name.endswith(': guidance')]
+    reported = [r for r in reported if 'signal_stamp_ns' in r]
+    assert reported, 'guidance never reported an estimate/signal'
+    for r in reported:
+        ns = int(r['signal_stamp_ns'])
+        if ns not in signal:     # the listener matched late: before its first message
+            assert ns < min(signal)
+            continue
+        above, samples, p_stationary = signal[ns]
+        assert float(r['stationary_probability']) == pytest.approx(p_stationary, abs=1e-12)
+        assert r['signal'] == classify(int(above), int(samples))
+    assert max(int(r['signal_estimates']) for r in reported) > 0.5 * len(measured)
