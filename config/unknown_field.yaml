@@ -1,16 +1,20 @@
-# Unknown field, first version (issue 10): the estimator is told neither the amplitude,
-# the spread nor the background, nor whether the source moves.  Agent and guidance set-up
-# as config/paper_stationary.yaml; the source below is only what the batch simulator
-# simulates (switch it with --set source.motion=... or the paper files' source block).
+# Unknown field (issue 10): the estimator is told neither the amplitude, the spread nor
+# the background, nor whether the source moves; guidance is scale-free (README "Scale-free
+# guidance" and "Unknown fields", docs/BENCHMARKS.md part 6).  EKF with the fixed zigzag:
+# the particle-filter variant the guidance measurements favour (filter particle,
+# zigzag_width adaptive) took 3-5x the EKF bank's wall time per run (one run each, loaded
+# machine) and was not measured with the estimated field this round.  The source below is only what the batch simulator
+# simulates (switch it with --set source.motion=... or the paper files' source block); the
+# true field is truth.* (default: the model's prior means), e.g. --set truth.amplitude=24.
 # ROS 2 params file: read by every node (--ros-args --params-file) and by the batch
 # simulator (python -m srcseek_ros batch --params ...).  Nested keys become dotted
 # parameter names (field.sigma, ...).  "paper" = stated in the paper; "ours" = a choice
 # the paper leaves open, documented here and in docs/BENCHMARKS.md.
 /**:
   ros__parameters:
-    field:                     # amplitude and sigma: what the batch simulator generates
-                               # (until the world model has its own truth); the estimator
-                               # estimates them from the priors under estimator.*
+    field:                     # the model's scale and noise; the world is truth.* (default
+                               # = these), the estimator estimates A, sigma and b from the
+                               # priors under estimator.*
       amplitude: 12.0          # paper: A
       sigma: 14.0              # paper: sigma (m)
       noise_variance: 0.01     # paper: R
@@ -63,16 +67,25 @@
                                # 2 noise sd above the background: the position estimate
                                # does not run away while there is no signal
     guidance:
-      strategy: joint          # as paper_stationary (the guidance engineer adds
-                               # scale-free settings); measured with --strategy est
-      lambda_mode: text        # ours: c / (tr(P) + c), the reading that matches the text;
-                               # "paper" is the formula as printed (see ALGORITHM.md)
-      lambda_c: 1.0            # ours: c (m^2) (paper: unstated)
+      strategy: joint          # issue 10: d_joint with the scale-free blend below
+      lambda_mode: scaled      # ours: lambda = tr(P)-free of units: c s^2 / (tr(P) + c s^2)
+      lambda_c: 1.0            # dimensionless with lambda_mode scaled
+      scale: sigma             # s = the estimated spread (m)
+      info_direction: d_optimal  # grad log det(P^-1 + J): uses the covariance's shape
       switching: zigzag        # ours: bounded zigzag; "literal" is the paper's rule
-      zigzag_angle_deg: 60.0   # ours: heading passes d by 60 deg before switching
+      zigzag_angle_deg: 60.0   # ours: heading passes d by 60 deg before switching (lost)
+      zigzag_width: fixed      # EKF: fixed (its P collapses early; README); adaptive with the PF
+      zigzag_min_deg: 20.0     #   by tr(P) / (tr(P) + zigzag_c s^2)
+      zigzag_c: 0.05           # dimensionless
       min_turn_deg: 0.0        # literal rule only
-      stop_rule: robust        # ours: loop-mean rule; "paper" stops when z falls once
-      stop_patience: 5         # ours: loops without a new best loop mean
+      initial_loop: arc        # no full initial loop: switch at the first switching point
+      initial_arc_deg: 0.0     # arc only: turn before the first switching point (deg)
+      stop_rule: auto          # stop on a source judged stationary and found, track others
+      stop_patience: 5         # loops without a new best loop mean (the found test)
+      stationary_probability: 0.9  # judged stationary above this (motion bank) ...
+      stationary_speed: 0.02   # ... or |v| below this (m/s) and
+      stationary_chi2: 5.991   # ... v^T C^-1 v below this (95 %, 2 dof)
+      on_no_signal: explore    # no signal above noise: loops along the prior, star search
       control_period: 0.1      # ours: guidance tick (s)
     sim:
       measurement_period: 0.1  # ours: sensor period (s) (paper: unstated)
