@@ -71,7 +71,9 @@ def _read_bag(path: Path):
     out = {}
     with AnyReader([path]) as reader:
         for con, _, raw in reader.messages():
-            out.setdefault(con.topic, []).append(reader.deserialize(raw, con.msgtype))
+            # topics by their name relative to the (empty) namespace: 'measurement'
+            out.setdefault(con.topic.lstrip('/'), []).append(
+                reader.deserialize(raw, con.msgtype))
     return out
 
 
@@ -132,7 +134,7 @@ def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_
     # guidance's newest estimate/signal, as it reports it on /diagnostics, is one the
     # estimator published, with that message's state and stationary probability
     reported = [{kv.key: kv.value for kv in s.values}
-                for m in bag[topics.DIAGNOSTICS] for s in m.status
+                for m in bag[topics.DIAGNOSTICS.lstrip('/')] for s in m.status
                 if s.name.endswith(': guidance')]
     reported = [r for r in reported if 'signal_stamp_ns' in r]
     assert reported, 'guidance never reported an estimate/signal'
