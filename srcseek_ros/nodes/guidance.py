@@ -583,7 +583,8 @@ class GuidanceNode(Node):
         return True
 
     def _inputs_lost(self, now: float, t: float) -> bool:
-        """Hold (no measurements) or wait (no estimate); True if this tick is handled.
+        """
+        Hold (no measurements) or wait (no estimate); True if this tick is handled.
 
         Timeouts are judged on the node clock (``now``); commands carry the tick time ``t``.
         """
