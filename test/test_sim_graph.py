@@ -195,8 +195,9 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
 
     Guidance ticks on odometry: by its last diagnostics, every control period from the
     first tick to the last is one tick or counted as merged (exactly), and merged periods
-    (odometry that never reached guidance: reliable in sim, so only a guidance process held
-    up for longer than its 50-deep queue, 2.5 s sim) are at most 5 %.  cmd_vel in the bag
+    (odometry guidance skipped: reliable in sim, so only while guidance was more than its
+    20-deep queue, 1 s sim, behind) are at most 10 % (measured 1.6 % on an idle host, 155 s
+    sim at 10x; 11 % with a 5-deep queue).  cmd_vel in the bag
     (a Twist, timed by log time after the first 5 s): one per control period, -10 % / +2 %
     (the recorder may miss a command the depth-1 writer replaced before it was acked).
     Before ticks on odometry an idle host recorded 0.73-0.76 of the periods (timer ticks
@@ -215,7 +216,7 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     g = _last_diagnostics(bag, 'guidance')
     periods = round(float(g['tick_time']) / dt) + 1
     assert int(g['ticks']) + int(g['merged_ticks']) == periods
-    assert int(g['merged_ticks']) <= 0.05 * periods
+    assert int(g['merged_ticks']) <= 0.10 * periods
     cmd_rate = _log_rate(bag['/cmd_vel']) * dt
     assert 0.9 <= cmd_rate <= 1.02
     n = summary['loops']

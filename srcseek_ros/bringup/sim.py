@@ -56,11 +56,14 @@ SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 # Depth of the sensor subscriptions sim asks for (reliable: the simulated publishers are):
 # deep where every message counts - 10 s of odometry at 20 Hz, 1 s of wall time at 10x -
 # (the field samples every odometry period, the estimator pairs every measurement with
-# odometry, guidance's loops hold every reading), shallow for guidance's odometry: a
-# controller acts on the newest pose and counts the periods it skipped (merged_ticks)
-# instead of commanding from a backlog of old ones.
+# odometry, guidance's loops hold every reading), shallower for guidance's odometry: 1 s
+# of it (the shortest guidance.pose_timeout sim sets), so a controller that falls further
+# behind acts on the newest pose and counts the periods it skipped (merged_ticks) instead
+# of commanding from a backlog its watchdog would call stale.  Measured at 10x on an idle
+# host (paper_stationary, 155 s): depth 5 merged 11 % of the periods, 20 merged 1.6 %; 200
+# left guidance 10 s behind on a loaded host (load average 12) and commanding zero.
 DEEP = 200
-SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 5}
+SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 20}
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
