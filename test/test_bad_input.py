@@ -189,6 +189,9 @@ def test_guidance_parameters_over_dds_and_bad_messages(driver, ros_env, tmp_path
         est = loop.estimate_msg()
         est.pose.covariance[0] = math.nan
         loop.est.publish(est)
+        # guidance keeps only the newest estimate (qos.LATEST): let it take the bad one
+        # before the next step's good one replaces it
+        spin_for(ex, 0.5)
         for _ in range(15):
             loop.step()
         want = {'measurement_non_finite': 1, 'measurement_out_of_range': 1,

@@ -375,7 +375,8 @@ def test_odometry_ticks_one_command_per_period_and_a_watchdog_without_odometry(r
     Odometry that stops: the watchdog commands zero once it is older than
     ``guidance.pose_timeout`` although no odometry arrives to run a tick.
     """
-    g = _guidance(ros_context, **{'cmd_vel.type': 'twist_stamped', 'guidance.pose_timeout': 0.5})
+    g = _guidance(ros_context, **{'cmd_vel.type': 'twist_stamped', 'guidance.pose_timeout': 0.5,
+                                  'guidance.tick_source': 'odometry'})
     d = Driver(ros_context, cmd_type=TwistStamped)
     stamped = d.cmds
     ex = SingleThreadedExecutor(context=ros_context)

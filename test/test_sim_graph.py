@@ -193,15 +193,15 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     Tolerances: odom (plant, paced by the clock itself) +-2 % of 1/plant.odom_period;
     measurement (field, one per 0.1 s of received odometry) +-5 %.
 
-    Guidance ticks on odometry: by its last diagnostics, every control period from the
-    first tick to the last is one tick or counted as merged (exactly), and merged periods
-    (odometry guidance skipped: reliable in sim, so only while guidance was more than its
-    20-deep queue, 1 s sim, behind) are at most 10 % (measured 1.6 % on an idle host, 155 s
-    sim at 10x; 11 % with a 5-deep queue).  cmd_vel in the bag
-    (a Twist, timed by log time after the first 5 s): one per control period, -10 % / +2 %
-    (the recorder may miss a command the depth-1 writer replaced before it was acked).
-    Before ticks on odometry an idle host recorded 0.73-0.76 of the periods (timer ticks
-    merged when guidance lagged /clock).
+    Guidance's ticks (the timer, the default): by its last diagnostics, the ticks and the
+    periods it counted as merged add up to the control periods up to its last tick (+-2),
+    merged at most 40 %; cmd_vel in the bag (a Twist, timed by log time after the first
+    5 s) -40 % / +2 % of one per control period.  Measured on an idle host at 10x
+    (paper_stationary, 150 s): 25 % of the periods merged, 0.75 of them in the bag; the
+    timer merges whenever guidance lags /clock.  Ticks on odometry (guidance.tick_source:
+    odometry) merged 15 %, but made 16 switching points where the timer made 34 in the
+    same 150 s: the core steps by the control period, so a merged period overshoots its
+    planned turn (open, see the notes).
     """
     p = load(str(PRESET))
     _, summary, bag, _ = graph_run
@@ -215,10 +215,10 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     dt = p['guidance.control_period']
     g = _last_diagnostics(bag, 'guidance')
     periods = round(float(g['tick_time']) / dt) + 1
-    assert int(g['ticks']) + int(g['merged_ticks']) == periods
-    assert int(g['merged_ticks']) <= 0.10 * periods
+    assert abs(int(g['ticks']) + int(g['merged_ticks']) - periods) <= 2
+    assert int(g['merged_ticks']) <= 0.40 * periods
     cmd_rate = _log_rate(bag['/cmd_vel']) * dt
-    assert 0.9 <= cmd_rate <= 1.02
+    assert 0.6 <= cmd_rate <= 1.02
     n = summary['loops']
     # The run ends at the converging switching point's stamp (guidance/converged): every
     # switching point up to it counts, whatever order the recorder received them in.

@@ -59,8 +59,9 @@ SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 # odometry, guidance's loops hold every reading), shallower for guidance's odometry: 1 s
 # of it (the shortest guidance.pose_timeout sim sets), so a controller that falls further
 # behind acts on the newest pose and counts the periods it skipped (merged_ticks) instead
-# of commanding from a backlog its watchdog would call stale.  Measured at 10x on an idle
-# host (paper_stationary, 155 s): depth 5 merged 11 % of the periods, 20 merged 1.6 %; 200
+# of commanding from a backlog its watchdog would call stale (ticks on odometry; the timer
+# ticks use the newest pose anyway).  Measured with ticks on odometry at 10x on an idle
+# host: depth 5 merged 11 % of the periods, 20 merged 1.6-17 % (runs differ), 60 12 %; 200
 # left guidance 10 s behind on a loaded host (load average 12) and commanding zero.
 DEEP = 200
 SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 20}

@@ -12,7 +12,7 @@ spread sets the scale of the scale-free settings, and amplitude and background t
 measurement range check) and source velocity (``estimate/velocity``: stop rule ``auto``).
 Without them (an estimator that publishes neither) guidance works as before.
 
-Ticks (``guidance.tick_source``).  ``odometry`` (the default): the first odometry message
+Ticks (``guidance.tick_source``).  ``odometry`` (experimental): the first odometry message
 stamped in each new control period (``guidance.control_period`` on the odometry stamps'
 grid, ``floor(stamp / period)``) runs the tick at its stamp with its pose.  Every period
 odometry reaches gets exactly one command, however late the node handles the message (a
@@ -20,7 +20,8 @@ timer lagging the clock on a busy host merges ticks instead; docs/SOAK.md measur
 and the pose is exact at the tick.  A period with no odometry at all (odometry slower than
 the control period, or lost) is counted in ``merged_ticks`` on ``/diagnostics``.  A
 watchdog timer on the node clock still runs the tick when odometry goes stale or time
-jumps back, so every safety stop below holds without odometry.  ``timer``: a node-clock
+jumps back, so every safety stop below holds without odometry.  ``timer`` (the default):
+a node-clock
 timer every control period (sim time under ``use_sim_time``); odometry lags that tick by
 up to one odometry period plus transport, so the pose handed to the core is the latest
 odometry pose carried forward to the tick time along the commands this node has sent
@@ -130,12 +131,12 @@ NODE_PARAMS = (
               'Largest distance (s) of an input stamp from the node clock, ahead or '
               'behind; 0 = no bound (not checked before the clock runs).',
               minimum=0.0, maximum=1e9),
-    ParamSpec('guidance.tick_source', 'odometry',
-              'What runs a control tick: odometry = the first odometry message stamped in '
-              'each control period (one command per period that odometry reaches; a '
-              'watchdog still stops the robot when odometry goes stale); timer = a '
-              'node-clock timer every guidance.control_period (ticks merge when the node '
-              'lags the clock).', choices=('odometry', 'timer')),
+    ParamSpec('guidance.tick_source', 'timer',
+              'What runs a control tick: timer = a node-clock timer every '
+              'guidance.control_period (ticks merge when the node lags the clock); odometry '
+              '= the first odometry message stamped in each control period (one command per '
+              'period that odometry reaches; a watchdog still stops the robot when odometry '
+              'goes stale; experimental, see the README).', choices=('timer', 'odometry')),
     ParamSpec('guidance.range_sigma', 20.0,
               'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
               'model (k = this; A and the background from estimate/field once one arrives, '
