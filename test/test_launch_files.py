@@ -160,6 +160,15 @@ def test_robot_launch_gives_the_nodes_what_robot_gives_them(tmp_path):
     assert set(PARAMS['guidance.strategy'].choices) == {'est', 'info', 'joint'}
 
 
+def test_sim_and_robot_record_the_field_estimate(tmp_path):
+    """Both bring-ups record estimate/field and its sd; sim waits for the recorder on them."""
+    field = (topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD)
+    assert set(field) <= set(sim.RECORDED) and set(field) <= set(robot.RECORDED)
+    assert {(t, 'recorder') for t in field} <= set(sim.graph_pairs(monitor=False))
+    params = robot.robot_node_params([], tmp_path / 'bag', False, None)
+    assert set(field) <= set(params['recorder']['recorder.topics'])
+
+
 def test_sim_and_robot_are_siblings():
     """Robot imports what both share from bringup/common.py, nothing from bringup/sim.py."""
     tree = ast.parse((ROOT / 'srcseek_ros' / 'bringup' / 'robot.py').read_text())

@@ -106,5 +106,5 @@ def test_robot_bringup_converges_against_remapped_drivers(tmp_path, ros_env):
     with AnyReader([out / 'bag']) as reader:
         topics = {c.topic for c in reader.connections}
     assert {'/wheel/odometry', '/base/cmd_vel', '/gas_sensor/reading', '/estimate',
-            '/guidance/state', '/clock'} <= topics
+            '/estimate/field', '/estimate/field_sd', '/guidance/state', '/clock'} <= topics
     assert not {'/odom', '/cmd_vel', '/measurement'} & topics

@@ -205,8 +205,9 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     p = load(str(PRESET))
     _, summary, bag, _ = graph_run
     expected = {'/odom', '/cmd_vel', '/measurement', '/source/truth', '/estimate',
-                '/guidance/switch_point', '/guidance/direction', '/guidance/lambda',
-                '/guidance/state', '/guidance/converged', '/guidance/markers', '/clock'}
+                '/estimate/field', '/estimate/field_sd', '/guidance/switch_point',
+                '/guidance/direction', '/guidance/lambda', '/guidance/state',
+                '/guidance/converged', '/guidance/markers', '/clock'}
     assert expected <= set(bag)
     assert _stamp_rate(bag['/odom']) == pytest.approx(1.0 / 0.05, rel=0.02)
     period = p['sim.measurement_period']

@@ -45,7 +45,8 @@ from srcseek_ros.ros_env import graph_env
 ROBOT_NODES = ('estimator', 'guidance', 'recorder')
 SECTION = 'robot_bringup'
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.ESTIMATE,
-            topics.ESTIMATE_MARKERS, topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
+            topics.ESTIMATE_MARKERS, topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD,
+            topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS)
 _NAME = re.compile(r'^[~/A-Za-z_][A-Za-z0-9_/~{}]*$')
 

@@ -62,7 +62,8 @@ SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 DEEP = 200
 SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 5}
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
-            topics.ESTIMATE_MARKERS, topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
+            topics.ESTIMATE_MARKERS, topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD,
+            topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
             topics.DIAGNOSTICS)
 # Wall seconds for every node to start and every endpoint pair to match (--startup-timeout):
