@@ -95,6 +95,9 @@ def write_run_outputs(run: RunSeries, summary: dict, out: Path, estimate=None,
                                                                   est).name
     else:
         skipped['figure: trace_p.png'] = NO_ESTIMATE
+    if summary.get('field_estimate') is not None:
+        made['Field parameters over time (+-2 sd)'] = figures.field_parameters(
+            run.field, run.start_time, out / 'field_parameters.png').name
     summary['figures'] = sorted(made.values())
     with open(out / 'summary.json', 'w', encoding='utf-8') as f:
         json.dump(summary, f, indent=1)

@@ -20,8 +20,9 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
-from srcseek_ros.analysis.bagread import read_run
-from srcseek_ros.analysis.summary import summarize
+from srcseek_ros.analysis.bagread import read_run, TopicNames
+from srcseek_ros.analysis.summary import NO_FIELD, REESTIMATED_FIELD, summarize
+from srcseek_ros.analyze import analyze_bag
 from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.ekf import SourceEstimator
@@ -88,8 +89,16 @@ def _vec(x, y):
     return T['geometry_msgs/msg/Vector3'](x=float(x), y=float(y), z=0.0)
 
 
+def field_at(t):
+    """The synthetic field estimate at ``t``: (A, sigma, b) and their sds, settling."""
+    decay = math.exp(-t / 20.0)
+    value = (100.0 * (1.0 + 0.5 * decay), 5.0 * (1.0 + 0.3 * decay), 0.2 * decay)
+    sd = (30.0 * decay + 1.0, 1.5 * decay + 0.1, 0.05 * decay + 0.01)
+    return value, sd
+
+
 def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_every=1,
-              switch_log_delay=None, converged=None, drop=None, odom_tail=0):
+              switch_log_delay=None, converged=None, drop=None, odom_tail=0, field=False):
     """
     Write the run as a rosbag2 MCAP bag with the graph's topics (rosbags' writer).
 
@@ -98,6 +107,8 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
     stamped ``stamp_s`` and the ``converged`` state logged at ``state_log_s``;
     ``drop(topic, t)`` leaves a message out; ``odom_tail`` more odometry samples of the
     last pose follow the run, 0.1 s apart, with no measurement or truth (a sensor stopped).
+    ``field`` adds estimate/field and estimate/field_sd (:func:`field_at`) with every
+    estimate, on its stamp.
     """
     rows, switches = sim['rows'], sim['run']['switches']
     msgs = []
@@ -113,6 +124,9 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
         'guidance/lambda': ('std_msgs/msg/Float64', _qos()),
         'guidance/state': ('std_msgs/msg/String', _qos(latched=True, depth=1)),
     }
+    if field:
+        topics['estimate/field'] = ('geometry_msgs/msg/Vector3Stamped', _qos(depth=50))
+        topics['estimate/field_sd'] = ('geometry_msgs/msg/Vector3Stamped', _qos(depth=50))
     if converged is not None:
         topics['guidance/converged'] = ('geometry_msgs/msg/PoseStamped', _qos(latched=True))
     if not truth:
@@ -157,6 +171,10 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
             header=_header(t), pose=T['geometry_msgs/msg/PoseWithCovariance'](
                 pose=T['geometry_msgs/msg/Pose'](position=_point(r['ex'], r['ey']),
                                                  orientation=_quat(0.0)), covariance=cov)))
+        for name, v in zip(('estimate/field', 'estimate/field_sd'), field_at(t)):
+            add(t, name, T['geometry_msgs/msg/Vector3Stamped'](
+                header=_header(t), vector=T['geometry_msgs/msg/Vector3'](
+                    x=float(v[0]), y=float(v[1]), z=float(v[2]))))
         if k + 1 < len(rows):
             w = math.remainder(rows[k + 1]['yaw'] - r['yaw'], 2 * math.pi) / DT
             twist = T['geometry_msgs/msg/Twist'](linear=_vec(0.6, 0), angular=_vec(0, w))
@@ -241,7 +259,7 @@ def sim():
 @pytest.fixture(scope='module')
 def bag(sim, tmp_path_factory):
     """Write the run as a bag."""
-    return write_bag(tmp_path_factory.mktemp('bags') / 'run', sim)
+    return write_bag(tmp_path_factory.mktemp('bags') / 'run', sim, field=True)
 
 
 def _close(a, b, tol=1e-6):
@@ -269,9 +287,70 @@ def test_summary_matches_independent_metrics(sim, bag, tmp_path):
         for key, value in want.items():
             assert _close(got[key], value), (got['loop'], key, got[key], value)
     assert summary['skipped'] == {}
-    for name in ('trajectory.png', 'error_vs_loop.png', 'distance_vs_loop.png', 'trace_p.png'):
+    for name in ('trajectory.png', 'error_vs_loop.png', 'distance_vs_loop.png', 'trace_p.png',
+                 'field_parameters.png'):
         assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
         assert f']({name})' in (out / 'report.md').read_text()
+
+
+def _field_expected(t):
+    value, sd = field_at(t)
+    return {k: {'value': v, 'sd': d}
+            for k, v, d in zip(('amplitude', 'sigma', 'background'), value, sd)}
+
+
+def test_field_estimate_in_summary_and_report(sim, bag, tmp_path):
+    """The final estimate/field and sd are the summary's and the report's, with the figure."""
+    out = tmp_path / 'out'
+    s = analyze_bag(str(bag), out, TopicNames(), False)
+    last = sim['rows'][-1]['t']
+    f = s['field_estimate']
+    assert f['samples'] == len(sim['rows'])
+    assert _close(f['time_s'], last - s['start_time_s'])
+    for key, want in _field_expected(last).items():
+        assert _close(f[key]['value'], want['value']) and _close(f[key]['sd'], want['sd'])
+    assert json.loads((out / 'summary.json').read_text())['field_estimate'] == f
+    assert 'field estimate' not in s['skipped']
+    text = (out / 'report.md').read_text()
+    section = text.split('## Field estimate', 1)[1].split('\n## ', 1)[0]
+    assert '| parameter | final value | final sd | unit |' in section
+    value, sd = field_at(last)
+    assert f'| amplitude A | {value[0]:.4f} | {sd[0]:.4f} | field units |' in section
+    assert f'| spread sigma | {value[1]:.4f} | {sd[1]:.4f} | m |' in section
+    assert f'| background b | {value[2]:.4f} | {sd[2]:.4f} | field units |' in section
+    assert (out / 'field_parameters.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert '](field_parameters.png)' in text and 'field_parameters.png' in s['figures']
+
+
+def test_bag_without_field_estimate_analyses_as_before(sim, bag, tmp_path):
+    """An older bag (no estimate/field): same metrics, no field section, one skipped entry."""
+    out = tmp_path / 'out'
+    old = analyze_bag(str(write_bag(tmp_path / 'old', sim)), out, TopicNames(), False)
+    new = summarize(read_run(bag))
+    assert old['field_estimate'] is None
+    assert old['skipped'] == {'field estimate': NO_FIELD}
+    assert old['warnings'] == new['warnings'] == []
+    assert old['metrics'] == new['metrics'] and old['switches'] == new['switches']
+    text = (out / 'report.md').read_text()
+    assert '## Field estimate' not in text and 'field_parameters' not in text
+    assert not (out / 'field_parameters.png').exists()
+
+
+def test_field_estimate_namespaced_sd_paired_by_stamp(sim, tmp_path):
+    """A namespaced bag's field is found; an sd missing for the last stamp is none, not another."""
+    last = sim['rows'][-1]['t']
+    bag = write_bag(tmp_path / 'ns', sim, namespace='/robot1', field=True,
+                    drop=lambda name, t: name == 'estimate/field_sd' and t == last)
+    run = read_run(bag)
+    assert run.names['field'] == '/robot1/estimate/field'
+    assert len(run.field) == len(sim['rows'])
+    assert np.isnan(run.field['amplitude_sd'][-1]) and not np.isnan(run.field['sigma_sd'][-2])
+    f = summarize(run)['field_estimate']
+    assert _close(f['amplitude']['value'], field_at(last)[0][0])
+    assert f['amplitude']['sd'] is None and f['sigma']['sd'] is None
+    reest = summarize(run, run.estimate)
+    assert reest['field_estimate'] is None
+    assert reest['skipped']['field estimate'] == REESTIMATED_FIELD
 
 
 def test_run_end_and_loops_come_from_stamps_not_delivery(sim, tmp_path):

@@ -314,6 +314,8 @@ _EXPECTED_TYPES: Dict[str, Tuple[str, ...]] = {
     'cmd_vel': tuple(CMD_VEL_BY_TYPE), 'switch_point': ('geometry_msgs/msg/PoseStamped',),
     'direction': ('geometry_msgs/msg/Vector3Stamped',), 'lambda': ('std_msgs/msg/Float64',),
     'state': ('std_msgs/msg/String',), 'converged': ('geometry_msgs/msg/PoseStamped',),
+    'field': ('geometry_msgs/msg/Vector3Stamped',),
+    'field_sd': ('geometry_msgs/msg/Vector3Stamped',),
 }
 # metadata.yaml custom data: contract name -> graph topic, as the recorder resolved them.
 TOPIC_MAP_KEY = 'srcseek_ros.topics'
@@ -325,8 +327,13 @@ CONTRACT_TOPICS: Dict[str, str] = {
     'odom': 'odom', 'measurement': 'measurement', 'truth': 'source/truth',
     'estimate': 'estimate', 'cmd_vel': 'cmd_vel', 'switch_point': 'guidance/switch_point',
     'direction': 'guidance/direction', 'lambda': 'guidance/lambda', 'state': 'guidance/state',
-    'converged': 'guidance/converged',
+    'converged': 'guidance/converged', 'field': 'estimate/field',
+    'field_sd': 'estimate/field_sd',
 }
+# Columns of RunSeries.field: the estimator's field parameters (estimate/field's x, y, z)
+# and their standard deviations (estimate/field_sd, same slots, paired by stamp).
+FIELD_PARAMS = ('amplitude', 'sigma', 'background')
+FIELD_COLUMNS = ('t',) + FIELD_PARAMS + tuple(k + '_sd' for k in FIELD_PARAMS)
 
 
 def normalize_namespace(ns: str) -> str:
@@ -459,6 +466,7 @@ class RunSeries:
     converged: np.ndarray
     missing: Dict[str, str]
     warnings: List[str]
+    field: Optional[Series] = None
 
     @property
     def start_time(self) -> float:
@@ -478,6 +486,26 @@ def _yaw(q) -> float:
 
 def _sorted(rows: List[Tuple]) -> List[Tuple]:
     return sorted(rows, key=lambda r: r[0])
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
+
+
+def field_series(field: List[object], field_sd: List[object]) -> Optional[Series]:
+    """
+    The field estimate over time (:data:`FIELD_COLUMNS`); None without ``estimate/field``.
+
+    Both topics are published with every estimate on its stamp, so each sd is paired with
+    the estimate of the same stamp; one the bag lacks is NaN.
+    """
+    if not field:
+        return None
+    sd = {_stamp_ns(m): (m.vector.x, m.vector.y, m.vector.z) for m in field_sd}
+    nan = (math.nan,) * len(FIELD_PARAMS)
+    rows = [(_stamp(m), m.vector.x, m.vector.y, m.vector.z) + sd.get(_stamp_ns(m), nan)
+            for m in field]
+    return Series.of(FIELD_COLUMNS, _sorted(rows))
 
 
 def read_run(path, names: Optional[TopicNames] = None, allow_truncated: bool = False,
@@ -534,6 +562,7 @@ def read_run(path, names: Optional[TopicNames] = None, allow_truncated: bool = F
     cmd = rows('cmd_vel', command)
     states = rows('state', lambda lt, m: (lt, str(m.data)))
     converged = rows('converged', lambda lt, m: _stamp(m))
+    field = field_series(rows('field', lambda lt, m: m), rows('field_sd', lambda lt, m: m))
     return RunSeries(
         path=str(bag.path), topics=bag.topics, names=resolved,
         odom=Series.of(('t', 'x', 'y', 'yaw'), _sorted(odom)),
@@ -546,4 +575,4 @@ def read_run(path, names: Optional[TopicNames] = None, allow_truncated: bool = F
         cmd_vel=Series.of(('t', 'v', 'omega'), cmd),
         states=[(float(t), s) for t, s in states],
         converged=np.sort(np.asarray(converged, dtype=float)),
-        missing=missing, warnings=list(bag.warnings))
+        missing=missing, warnings=list(bag.warnings), field=field)

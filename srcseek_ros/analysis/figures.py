@@ -4,8 +4,8 @@ Figures of a run and of a comparison, in the paper's style (matplotlib, no displ
 Figures are built on :class:`matplotlib.figure.Figure` directly, never through pyplot,
 so no GUI backend is touched and nothing global changes; PNGs are rendered by Agg.
 Style: serif text, thin lines, light grid, the paper's plots (trajectory with the source
-path and switching points, estimation error and distance per loop, tr(P) over time, and
-the strategies side by side).
+path and switching points, estimation error and distance per loop, tr(P) over time, the
+field parameters over time, and the strategies side by side).
 """
 
 from contextlib import contextmanager
@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 import numpy as np
 
-from srcseek_ros.analysis.bagread import RunSeries
+from srcseek_ros.analysis.bagread import FIELD_PARAMS, RunSeries, Series
 
 STYLE = {
     'font.family': 'serif', 'font.serif': ['DejaVu Serif'], 'font.size': 9,
@@ -30,14 +30,17 @@ STYLE = {
 SINGLE = (5.0, 3.6)
 SQUARE = (5.0, 5.0)
 WIDE = (9.0, 3.6)
+TALL = (5.0, 6.0)
+FIELD_LABELS = {'amplitude': 'amplitude A', 'sigma': r'spread $\sigma$ (m)',
+                'background': 'background b'}
 
 
 @contextmanager
-def _figure(path: Path, size=SINGLE, ncols: int = 1) -> Iterator[List]:
+def _figure(path: Path, size=SINGLE, ncols: int = 1, nrows: int = 1) -> Iterator[List]:
     with rc_context(STYLE):
         fig = Figure(figsize=size, layout='constrained')
         FigureCanvasAgg(fig)
-        axes = [fig.add_subplot(1, ncols, i + 1) for i in range(ncols)]
+        axes = [fig.add_subplot(nrows, ncols, i + 1) for i in range(nrows * ncols)]
         yield axes
         fig.savefig(path)
 
@@ -101,6 +104,24 @@ def trace_p(run: RunSeries, path: Path, estimate=None) -> Path:
         ax.set_ylabel(r'tr(P) (m$^2$)')
         ax.set_title('Estimate covariance')
         ax.legend(loc='best')
+    return path
+
+
+def field_parameters(field: Series, t0: float, path: Path) -> Path:
+    """The estimator's A, sigma and b over time, stacked, each with a +-2 sd band."""
+    t = field['t'] - t0
+    with _figure(path, TALL, nrows=len(FIELD_PARAMS)) as axes:
+        for ax, name in zip(axes, FIELD_PARAMS):
+            value, sd = field[name], field[name + '_sd']
+            line, = ax.plot(t, value, label='estimate')
+            ax.fill_between(t, value - 2 * sd, value + 2 * sd, color=line.get_color(),
+                            alpha=0.18, lw=0, label=r'$\pm$2 sd')
+            ax.set_ylabel(FIELD_LABELS[name])
+            if ax is not axes[0]:
+                ax.sharex(axes[0])
+        axes[0].set_title('Field parameters over time')
+        axes[0].legend(loc='best')
+        axes[-1].set_xlabel('time (s)')
     return path
 
 

@@ -1,4 +1,4 @@
-"""Markdown reports: a run's metrics, figures, skipped items and switching points."""
+"""Markdown reports: a run's metrics, field estimate, figures, skipped items, switch points."""
 
 from typing import Dict, List, Optional, Sequence
 
@@ -15,6 +15,8 @@ METRIC_ROWS = (
     ('measurements', 'measurements', ''),
     ('estimates', 'estimates', ''),
 )
+FIELD_ROWS = (('amplitude', 'amplitude A', 'field units'), ('sigma', 'spread sigma', 'm'),
+              ('background', 'background b', 'field units'))
 MAX_SWITCH_ROWS = 60
 
 
@@ -39,6 +41,20 @@ def _table(header: Sequence[str], rows: List[Sequence[str]]) -> List[str]:
     return out
 
 
+def _field_section(field: Optional[dict]) -> List[str]:
+    """The "Field estimate" section: final value and sd per parameter (none without it)."""
+    if field is None:
+        return []
+    lines = ['## Field estimate', '']
+    lines += _table(('parameter', 'final value', 'final sd', 'unit'),
+                    [(name, fmt(field[key]['value'], 4), fmt(field[key]['sd'], 4), unit)
+                     for key, name, unit in FIELD_ROWS])
+    lines += ['', f'The estimator\'s `estimate/field` and `estimate/field_sd` at '
+              f'{fmt(field["time_s"], 1)} s ({field["samples"]} estimates); an sd of 0 is a '
+              'known (configured) parameter.', '']
+    return lines
+
+
 def run_report(summary: dict, figures: Dict[str, str], title: Optional[str] = None) -> str:
     """Markdown for one run; ``figures`` maps captions to file names beside the report."""
     m = summary['metrics']
@@ -50,6 +66,7 @@ def run_report(summary: dict, figures: Dict[str, str], title: Optional[str] = No
               f'({fmt(summary["start_time_s"])} s on the bag clock).  Metrics are the core\'s '
               '(`srcseek_ros.core.metrics`); estimation error and distance are taken at the '
               'switching points, as in the paper.', '']
+    lines += _field_section(summary.get('field_estimate'))
     if figures:
         lines += ['## Figures', '']
         for caption, name in figures.items():

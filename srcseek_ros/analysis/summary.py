@@ -16,7 +16,8 @@ to 2 m) and each recorded switching point :meth:`RunRecorder.on_switch`, with
 - lambda: the ``guidance/lambda`` message of the same index (it has no header).
 
 Terminal figures use the last odometry pose, the last estimate and the truth at the
-last pose.  Whatever needs a topic the bag lacks is ``None`` and listed under ``skipped``
+last pose; the final field estimate is the last ``estimate/field`` (and its sd) up to the
+run's end.  Whatever needs a topic the bag lacks is ``None`` and listed under ``skipped``
 with the reason.
 """
 
@@ -26,13 +27,15 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from srcseek_ros.analysis.bagread import RunSeries, Series
+from srcseek_ros.analysis.bagread import FIELD_PARAMS, RunSeries, Series
 from srcseek_ros.core.metrics import final_metrics, RunRecorder
 
 TRUTH_HOLD_S = 1.0
 NO_TRUTH = 'no source/truth topic in the bag (e.g. a real-robot run): the true source is unknown'
 NO_ESTIMATE = 'no estimate topic in the bag'
 NO_SWITCHES = 'no guidance/switch_point messages in the bag'
+NO_FIELD = 'no estimate/field topic in the bag (recorded before it was)'
+REESTIMATED_FIELD = 'the recorded estimate/field belongs to the recorded estimate, not this one'
 TRUTH_METRICS = ('terminal_error_m', 'final_distance_m', 'min_distance_m', 'time_to_2m_s')
 
 
@@ -99,6 +102,16 @@ def _poses_without_truth(odom: Series, truth_odom: Optional[np.ndarray],
     return int(missing.sum())
 
 
+def final_field(field: Optional[Series], t0: float) -> Optional[dict]:
+    """The last field estimate: time, sample count and per parameter value and sd."""
+    if field is None or len(field) == 0:
+        return None
+    out = {'time_s': float(field['t'][-1] - t0), 'samples': len(field)}
+    for name in FIELD_PARAMS:
+        out[name] = {'value': float(field[name][-1]), 'sd': float(field[name + '_sd'][-1])}
+    return out
+
+
 def end_time(run: RunSeries) -> Optional[float]:
     """
     Where the run ends: the stamp of the converging switching point, or None.
@@ -116,9 +129,11 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     """
     Summary of a run: the core metrics, per-switch series and what was skipped, and why.
 
-    ``estimate`` replaces the recorded estimates (``reestimate`` passes its own).
+    ``estimate`` replaces the recorded estimates (``reestimate`` passes its own); the
+    recorded field estimate is then left out, as it is not the replacement's.
     """
     est = run.estimate if estimate is None else estimate
+    field = run.field if estimate is None else None
     t0 = run.start_time
     t_end = end_time(run)
     if len(run.measurement):
@@ -130,6 +145,7 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
         run = replace(run, odom=_until(run.odom, t_end), switch=_until(run.switch, t_end),
                       truth=None if run.truth is None else _until(run.truth, t_end))
         est = _until(est, t_end)
+        field = None if field is None else _until(field, t_end)
     skipped: Dict[str, str] = {}
     has_truth = run.truth is not None and len(run.truth) > 0
     has_est = len(est) > 0
@@ -176,6 +192,10 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
         skipped['series: estimate, trace_p'] = NO_ESTIMATE
     if len(sw) == 0:
         skipped['series (per switching point)'] = NO_SWITCHES
+    field_estimate = final_field(field, t0)
+    if field_estimate is None:
+        skipped['field estimate'] = NO_FIELD if estimate is None or run.field is None \
+            else REESTIMATED_FIELD
     warnings = list(run.warnings)
     if len(sw) and len(run.lam) != len(sw):
         warnings.append(f'{len(sw)} switching points but {len(run.lam)} lambda messages: '
@@ -193,6 +213,7 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
         'topic_names': run.names,
         'metrics': metrics,
         'switches': rec.series(),
+        'field_estimate': field_estimate,
         'skipped': skipped,
         'warnings': warnings,
     })
