@@ -90,7 +90,7 @@ def _vec(x, y):
 
 
 def field_at(t):
-    """The synthetic field estimate at ``t``: (A, sigma, b) and their sds, settling."""
+    """Return the synthetic field estimate at ``t``: (A, sigma, b) and sds, settling."""
     decay = math.exp(-t / 20.0)
     value = (100.0 * (1.0 + 0.5 * decay), 5.0 * (1.0 + 0.3 * decay), 0.2 * decay)
     sd = (30.0 * decay + 1.0, 1.5 * decay + 0.1, 0.05 * decay + 0.01)

@@ -494,7 +494,7 @@ def _stamp_ns(msg) -> int:
 
 def field_series(field: List[object], field_sd: List[object]) -> Optional[Series]:
     """
-    The field estimate over time (:data:`FIELD_COLUMNS`); None without ``estimate/field``.
+    Return the field estimate over time (:data:`FIELD_COLUMNS`); None without it.
 
     Both topics are published with every estimate on its stamp, so each sd is paired with
     the estimate of the same stamp; one the bag lacks is NaN.

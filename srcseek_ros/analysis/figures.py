@@ -108,7 +108,7 @@ def trace_p(run: RunSeries, path: Path, estimate=None) -> Path:
 
 
 def field_parameters(field: Series, t0: float, path: Path) -> Path:
-    """The estimator's A, sigma and b over time, stacked, each with a +-2 sd band."""
+    """Plot the estimator's A, sigma and b over time, stacked, each with a +-2 sd band."""
     t = field['t'] - t0
     with _figure(path, TALL, nrows=len(FIELD_PARAMS)) as axes:
         for ax, name in zip(axes, FIELD_PARAMS):

@@ -42,14 +42,14 @@ def _table(header: Sequence[str], rows: List[Sequence[str]]) -> List[str]:
 
 
 def _field_section(field: Optional[dict]) -> List[str]:
-    """The "Field estimate" section: final value and sd per parameter (none without it)."""
+    """Return the "Field estimate" section: final value and sd per parameter, or []."""
     if field is None:
         return []
     lines = ['## Field estimate', '']
     lines += _table(('parameter', 'final value', 'final sd', 'unit'),
                     [(name, fmt(field[key]['value'], 4), fmt(field[key]['sd'], 4), unit)
                      for key, name, unit in FIELD_ROWS])
-    lines += ['', f'The estimator\'s `estimate/field` and `estimate/field_sd` at '
+    lines += ['', "The estimator's `estimate/field` and `estimate/field_sd` at "
               f'{fmt(field["time_s"], 1)} s ({field["samples"]} estimates); an sd of 0 is a '
               'known (configured) parameter.', '']
     return lines

@@ -103,7 +103,7 @@ def _poses_without_truth(odom: Series, truth_odom: Optional[np.ndarray],
 
 
 def final_field(field: Optional[Series], t0: float) -> Optional[dict]:
-    """The last field estimate: time, sample count and per parameter value and sd."""
+    """Return the last field estimate: time, sample count, per parameter value and sd."""
     if field is None or len(field) == 0:
         return None
     out = {'time_s': float(field['t'][-1] - t0), 'samples': len(field)}
