@@ -546,7 +546,12 @@ def test_comparison_groups_batch_files_by_method_then_strategy(tmp_path):
 
 @pytest.mark.ros
 def test_bag_recorded_by_the_real_graph(tmp_path, ros_env, ros_domain):
-    """``sim`` records the DDS graph; analyze agrees with the bag read by rosbags' reader."""
+    """
+    ``sim`` records the DDS graph; analyze agrees with the bag read by rosbags' reader.
+
+    The field estimate too: the summary's final one is a recorded estimate/field (and sd of
+    the same stamp), and the report shows its section and figure.
+    """
     from rosbags.rosbag2 import Reader
     run_dir = tmp_path / 'sim'
     res = subprocess.run([PYTHON, '-m', 'srcseek_ros', 'sim', '--params',
@@ -557,11 +562,16 @@ def test_bag_recorded_by_the_real_graph(tmp_path, ros_env, ros_domain):
     # 1 = a node did not stop cleanly; the bag is still complete (the recorder stops last).
     assert res.returncode in (0, 1) and (bag / 'metadata.yaml').is_file(), res.stderr[-3000:]
     series = {'/odom': [], '/estimate': [], '/source/truth': [], '/guidance/switch_point': []}
+    fields = {'/estimate/field': {}, '/estimate/field_sd': {}}
     with Reader(bag) as reader:
-        conns = [c for c in reader.connections if c.topic in series]
+        conns = [c for c in reader.connections if c.topic in series or c.topic in fields]
         for conn, _, raw in reader.messages(connections=conns):
             msg = TS.deserialize_cdr(raw, conn.msgtype)
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            if conn.topic in fields:
+                v = msg.vector
+                fields[conn.topic][round(t, 6)] = (v.x, v.y, v.z)
+                continue
             p = msg.pose.pose.position if conn.topic in ('/odom', '/estimate') else \
                 msg.point if conn.topic == '/source/truth' else msg.pose.position
             series[conn.topic].append((t, p.x, p.y))
@@ -571,8 +581,17 @@ def test_bag_recorded_by_the_real_graph(tmp_path, ros_env, ros_domain):
     out = tmp_path / 'analysis'
     res = run_cli('analyze', bag, '--out', out)
     assert res.returncode == 0, res.stderr
-    m = json.loads((out / 'summary.json').read_text())['metrics']
+    summary = json.loads((out / 'summary.json').read_text())
+    m = summary['metrics']
     assert m['loops'] == len(series['/guidance/switch_point'])
+    f = summary['field_estimate']
+    assert f is not None and f['samples'] > 10
+    stamp = round(summary['start_time_s'] + f['time_s'], 6)
+    value, sd = fields['/estimate/field'][stamp], fields['/estimate/field_sd'][stamp]
+    for i, key in enumerate(('amplitude', 'sigma', 'background')):
+        assert _close(f[key]['value'], value[i]) and _close(f[key]['sd'], sd[i])
+    assert '## Field estimate' in (out / 'report.md').read_text()
+    assert (out / 'field_parameters.png').is_file()
     assert len(odom) > 100 and len(est) > 10
     assert _close(m['path_length_m'], float(np.hypot(*np.diff(odom[:, 1:], axis=0).T).sum()))
     tx = np.interp(odom[-1, 0], truth[:, 0], truth[:, 1])
