@@ -54,6 +54,16 @@ class Loop:
                            and self.d.meas_pub.get_subscription_count() > 0
                            and self.d.est_pub.get_subscription_count() > 0)
         self.d.clock()
+        # timer ticks: run the clock until the timer has ticked once (waiting, no inputs),
+        # so that each step after knows when the next tick is due
+        for _ in range(10):
+            if self.g._on_odometry or self.g.counters['ticks']:
+                break
+            self.d.t += CLOCK_STEP
+            self.d.clock()
+            _spin_until(self.ex, lambda: self.g.get_clock().now().nanoseconds
+                        >= int(self.d.t * 1e9) - 1 and self.g.counters['ticks'] > 0,
+                        limit=50)
 
     def step(self, odom=True, measurement=True, estimate=True):
         """Publish the chosen inputs, let the due tick run, apply the command (``_step``)."""
