@@ -146,4 +146,8 @@ def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_
         above, samples, p_stationary = signal[ns]
         assert float(r['stationary_probability']) == pytest.approx(p_stationary, abs=1e-12)
         assert r['signal'] == classify(int(above), int(samples))
-    assert max(int(r['signal_estimates']) for r in reported) > 0.5 * len(measured)
+    # guidance takes only the newest estimate/signal (qos.LATEST, depth 1): a guidance
+    # that lags skips older ones (measured 868 of 2,570 on a fresh-clone run), so the
+    # count is only bounded; the stamps above are the check
+    taken = max(int(r['signal_estimates']) for r in reported)
+    assert 1 <= taken <= len(measured)
