@@ -11,7 +11,7 @@ import time
 from typing import Optional
 
 from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.guidance import estimator_inputs
+from srcseek_ros.core.guidance import estimator_reader
 from srcseek_ros.core.methods import make_method, uses_estimate
 from srcseek_ros.core.metrics import final_metrics, RunRecorder
 from srcseek_ros.core.scenario import Scenario
@@ -51,18 +51,23 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     next_meas = 0.0
     last_meas_t = None
     trace = [] if keep_trace else None
-    truth = sc.source.position(0.0)
+    # Bound once: the loop below runs every control tick (plain-float source positions).
+    source_xy = sc.source.position_xy
+    on_pose = rec.on_pose
+    on_command = rec.on_command
+    read_estimate = None if ekf is None else estimator_reader(ekf)
+    truth = source_xy(0.0)
     t = 0.0
     wall0 = time.perf_counter()
     for k in range(steps):
         t = k * dt
-        truth = sc.source.position(t)
-        rec.on_pose(t, pose.xy, truth)
+        truth = source_xy(t)
+        on_pose(t, pose.xy, truth)
         command = guidance.step(t, pose, dt)
-        rec.on_command(command.v, command.omega)
+        on_command(command.v, command.omega)
         for ev in command.events:
             rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
-                          sc.source.position(ev.time), ev.trace_p, ev.lam)
+                          source_xy(ev.time), ev.trace_p, ev.lam)
         if guidance.converged:
             break
         measured = t + 1e-9 >= next_meas
@@ -76,7 +81,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
             next_meas += meas_dt
             guidance.observe(z, t)
             if ekf is not None:
-                guidance.set_estimate(**estimator_inputs(ekf))
+                guidance.set_estimate(**read_estimate())
         if keep_trace:
             if ekf is not None:
                 p = ekf.position_covariance
@@ -88,8 +93,8 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         pose = propagate(pose, command.v, command.omega, dt)
         t = (k + 1) * dt
     else:
-        truth = sc.source.position(t)
-        rec.on_pose(t, pose.xy, truth)
+        truth = source_xy(t)
+        on_pose(t, pose.xy, truth)
     wall = time.perf_counter() - wall0
     out = {
         'seed': seed,

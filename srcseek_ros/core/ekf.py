@@ -133,6 +133,28 @@ class UpdateResult:
     variance: float = math.nan  # innovation variance S (field units^2)
 
 
+_object_new = object.__new__
+
+
+def accepted(innovation: float, nis: float, clipped: bool, variance: float) -> UpdateResult:
+    """
+    ``UpdateResult(True, innovation, nis, clipped, variance=variance)``, made cheaply.
+
+    The same object (equal, printed alike), without the frozen dataclass's ``__init__``
+    (six ``object.__setattr__`` calls), which cost as much as a scalar EKF update: every
+    fused measurement returns one.
+    """
+    r = _object_new(UpdateResult)
+    d = r.__dict__
+    d['accepted'] = True
+    d['innovation'] = innovation
+    d['nis'] = nis
+    d['clipped'] = clipped
+    d['uninformative'] = False
+    d['variance'] = variance
+    return r
+
+
 class _SmallMatrixLinalg:
     """
     ``scipy.linalg`` as filterpy's EKF module sees it, with a fast 1x1 ``inv``.
@@ -383,7 +405,7 @@ class SourceEstimator(SourceFilterBase):
         """2x2 covariance of the position estimate (m^2)."""
         if self._fast:
             p = self._f.p
-            return np.array([[p[0][0], p[0][1]], [p[1][0], p[1][1]]])
+            return np.array((p[0][0], p[0][1], p[1][0], p[1][1])).reshape(2, 2)
         return self._kf.P[:2, :2].copy()
 
     @property
@@ -559,7 +581,7 @@ class SourceEstimator(SourceFilterBase):
         if self._augmented:
             self._reset_implausible()
         self.updates += 1
-        return UpdateResult(True, innovation, nis, clipped, variance=s)
+        return accepted(innovation, nis, clipped, s)
 
     def _clip_scale(self) -> int:
         """How many leading states the step clip scales: the source state, or all of it."""

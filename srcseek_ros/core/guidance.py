@@ -52,7 +52,7 @@ switch.
 
 from dataclasses import dataclass
 import math
-from typing import List, Optional, Protocol, Sequence
+from typing import Callable, List, Optional, Protocol, Sequence
 
 import numpy as np
 
@@ -236,25 +236,55 @@ def field_model(field: GaussianField, estimate=None) -> FieldModel:
                       sd('amplitude_sd'), sd('sigma_sd'), sd('background_sd'))
 
 
+# The optional parts of an estimate, as set_estimate's keyword and the estimator's name.
+_OPTIONAL_INPUTS = (('field', 'field_estimate'), ('velocity', 'velocity'),
+                    ('velocity_cov', 'velocity_covariance'),
+                    ('stationary_probability', 'stationary_probability'),
+                    ('signal', 'signal_state'))
+
+
+def _getter(estimator, name: str) -> Callable[[], object]:
+    """Return what reads ``name``: its bound method, else a reader of the attribute (or None)."""
+    value = getattr(estimator, name, None)
+    if callable(value):
+        return value
+    return lambda: getattr(estimator, name, None)
+
+
+def estimator_reader(estimator) -> Callable[[], dict]:
+    """
+    Return a function giving :func:`estimator_inputs` of ``estimator`` at each call.
+
+    The estimator's methods are looked up once, not at every measurement (the batch
+    simulator hands guidance an estimate after every one).
+    """
+    position_xy = estimator.position_xy
+    trace = estimator.trace_position_covariance
+    optional = tuple((key, _getter(estimator, name)) for key, name in _OPTIONAL_INPUTS)
+
+    def read() -> dict:
+        position = position_xy()
+        trace_p = trace()
+        cov = estimator.position_covariance
+        if type(cov) is not np.ndarray or cov.shape != (2, 2) or cov.dtype != np.float64:
+            cov = np.asarray(cov, dtype=float)[:2, :2]   # (a 2x2 float array is taken as is)
+        out = {'position': position, 'trace_p': trace_p, 'covariance': cov}
+        for key, get in optional:
+            out[key] = get()
+        return out
+
+    return read
+
+
 def estimator_inputs(estimator) -> dict:
     """
     Keyword arguments of :meth:`LoopSwitchingGuidance.set_estimate` from a core estimator.
 
     Optional parts (field estimate, velocity, stationary probability, signal state) are
-    asked for only where the estimator provides them; absent ones stay ``None``.
+    asked for only where the estimator provides them (a method is called, an attribute or
+    property read); absent ones stay ``None``.
     """
-    def ask(name):   # a method (the estimator interface) or a plain attribute / property
-        value = getattr(estimator, name, None)
-        return value() if callable(value) else value
-
-    out = {'position': estimator.position_xy(),
-           'trace_p': estimator.trace_position_covariance(),
-           'covariance': np.asarray(estimator.position_covariance, dtype=float)[:2, :2],
-           'field': ask('field_estimate'), 'velocity': ask('velocity'),
-           'velocity_cov': ask('velocity_covariance'),
-           'stationary_probability': ask('stationary_probability'),
-           'signal': ask('signal_state')}
-    return out
+    return estimator_reader(estimator)()
 
 
 @dataclass(frozen=True)

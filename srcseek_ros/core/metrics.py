@@ -50,9 +50,12 @@ class RunRecorder:
 
     def on_pose(self, t: float, xy, truth) -> None:
         """Record the agent at ``xy`` and the source at ``truth`` at time ``t``."""
-        if self._last_xy is not None:
-            self.path_length_m += math.hypot(xy[0] - self._last_xy[0], xy[1] - self._last_xy[1])
-        self._last_xy = (xy[0], xy[1])
+        x = xy[0]
+        y = xy[1]
+        last = self._last_xy
+        if last is not None:
+            self.path_length_m += math.hypot(x - last[0], y - last[1])
+        self._last_xy = (x, y)
         if self.time_to_2m_s is not None and self._last_t is not None:
             span = t - self._last_t
             self.time_after_2m_s += span
@@ -60,7 +63,7 @@ class RunRecorder:
                 self.time_within_3m_after_2m_s += span
         self._last_t = t
         if truth is not None:
-            d = math.hypot(xy[0] - truth[0], xy[1] - truth[1])
+            d = math.hypot(x - truth[0], y - truth[1])
             if d < self.min_distance_m:
                 self.min_distance_m = d
             if self.time_to_2m_s is None and d <= NEAR_DISTANCE_M:
@@ -69,10 +72,19 @@ class RunRecorder:
 
     def on_command(self, v: float, omega: float) -> None:
         """Record a command: the largest turn rate and the largest change from the last."""
-        self.max_abs_omega = max(self.max_abs_omega, abs(omega))
-        if self._last_cmd is not None:
-            self.max_speed_change = max(self.max_speed_change, abs(v - self._last_cmd[0]))
-            self.max_omega_change = max(self.max_omega_change, abs(omega - self._last_cmd[1]))
+        # ``if b > a: a = b`` is ``a = max(a, b)`` (the same result, NaN included), unrolled
+        # because it runs every tick.
+        a = abs(omega)
+        if a > self.max_abs_omega:
+            self.max_abs_omega = a
+        last = self._last_cmd
+        if last is not None:
+            a = abs(v - last[0])
+            if a > self.max_speed_change:
+                self.max_speed_change = a
+            a = abs(omega - last[1])
+            if a > self.max_omega_change:
+                self.max_omega_change = a
         self._last_cmd = (v, omega)
 
     def on_switch(self, t: float, loop: int, agent, estimate, truth, trace_p: float,

@@ -36,17 +36,21 @@ class SourceMotion:
 
     def position(self, t: float) -> np.ndarray:
         """Source position at time ``t`` (s)."""
+        return np.array(self.position_xy(t), dtype=float)
+
+    def position_xy(self, t: float) -> tuple:
+        """Source position at time ``t`` (s) as plain floats (the loop's cheap form)."""
         x0, y0 = self.start
         if self.motion == 'stationary' or self.speed == 0.0:
-            return np.array([x0, y0], dtype=float)
+            return (float(x0), float(y0))
         if self.motion == 'straight':
-            return np.array([x0 + self.speed * math.cos(self.heading) * t,
-                             y0 + self.speed * math.sin(self.heading) * t])
+            return (x0 + self.speed * math.cos(self.heading) * t,
+                    y0 + self.speed * math.sin(self.heading) * t)
         w = self.turn_rate
         r = self.speed / w
         th = self.heading + w * t
-        return np.array([x0 + r * (math.sin(th) - math.sin(self.heading)),
-                         y0 - r * (math.cos(th) - math.cos(self.heading))])
+        return (x0 + r * (math.sin(th) - math.sin(self.heading)),
+                y0 - r * (math.cos(th) - math.cos(self.heading)))
 
     def velocity(self, t: float) -> np.ndarray:
         """Source velocity at time ``t`` (m/s)."""

@@ -74,6 +74,9 @@ class TrueField:
             raise ValueError(f'truth.second.offset must be (dx, dy), got {self.second_offset}')
         for v in self.second_offset:
             _finite('truth.second.offset', v)
+        # Derived once (not fields: equality, repr and replace see only the parameters).
+        object.__setattr__(self, '_two_var', 2.0 * self.sigma_x ** 2)
+        object.__setattr__(self, '_iso', self.sigma_x == self.sigma_y)
 
     @property
     def isotropic(self) -> bool:
@@ -84,9 +87,9 @@ class TrueField:
         """Return the main source's contribution at ``x`` for the source at ``s``."""
         dx = x[0] - s[0]
         dy = x[1] - s[1]
-        if self.isotropic:
+        if self._iso:
             # The model's expression, so a matched world reads exactly what the model says.
-            return self.amplitude * math.exp(-(dx * dx + dy * dy) / (2.0 * self.sigma_x ** 2))
+            return self.amplitude * math.exp(-(dx * dx + dy * dy) / self._two_var)
         c = math.cos(self.orientation)
         sn = math.sin(self.orientation)
         u = c * dx + sn * dy
@@ -105,6 +108,8 @@ class TrueField:
 
     def value(self, x, s) -> float:
         """Return the true noise-free field at ``x`` for the main source at ``s``."""
+        if self.second_amplitude == 0.0:
+            return self.main_value(x, s) + self.background + 0.0
         return self.main_value(x, s) + self.background + self.second_value(x, s)
 
 
@@ -213,6 +218,10 @@ class SimulatedSensor:
         self._walk_t = 0.0
         dof = self._e.noise_dof
         self._t_scale = math.sqrt((dof - 2.0) / dof) if dof > 0.0 else 1.0
+        # No drift, Gaussian noise, no outliers: a reading is field + bias + sd N(0, 1),
+        # read by the short path of measure (the same operations in the same order).
+        self._plain = (self._e.drift_rate == 0.0 and self._e.drift_walk == 0.0
+                       and dof == 0.0 and self._e.outlier_probability == 0.0)
         self.readings = 0
         self.outliers = 0
 
@@ -251,6 +260,12 @@ class SimulatedSensor:
         """Return one reading at agent position ``x``, source ``s``, time ``t`` (s)."""
         self.readings += 1
         z = self._f.value(x, s) + self._e.bias
+        if self._plain:
+            if self._next >= len(self._block):
+                return z + self._sd * self._unit_normal()
+            u = self._block[self._next]
+            self._next += 1
+            return z + self._sd * u
         if self._e.drift_rate != 0.0 or self._e.drift_walk > 0.0:
             z += self.drift(t)
         return z + self.noise()
