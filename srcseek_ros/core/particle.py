@@ -24,7 +24,7 @@ from typing import Optional
 
 import numpy as np
 
-from srcseek_ros.core.ekf import EstimatorConfig, SourceFilterBase, UpdateResult
+from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceFilterBase, UpdateResult
 from srcseek_ros.core.field import GaussianField
 
 ROUGHENING = 0.2
@@ -72,23 +72,41 @@ class ParticleSourceEstimator(SourceFilterBase):
         draws = self._rng.standard_normal((self._count, self._n))
         self._x = np.ascontiguousarray((mean + draws * sd).T)
         self._w = np.full(self._count, 1.0 / self._count)
-        self._stale = True
+        # Work buffers, one of each shape: the same arithmetic as fresh arrays, no allocation.
+        self._buf = np.empty(self._count)
+        self._buf2 = np.empty(self._count)
+        self._noise = np.empty((self._count, 2))
+        self._dev = np.empty((self._n, self._count))
+        self._wdev = np.empty((self._n, self._count))
+        self._changed()
         self._reset_counters()
+
+    def _changed(self) -> None:
+        """Mark the mean and covariance stale: the cloud or its weights changed."""
+        self._stale = True
+        self._mean_stale = True
 
     def _moments(self) -> None:
         """Weighted mean and covariance of the cloud, computed once per change of it."""
         if not self._stale:
             return
-        self._mean = self._x @ self._w
-        d = self._x - self._mean[:, None]
-        p = (d * self._w) @ d.T
+        mean = self._m
+        d = np.subtract(self._x, mean[:, None], out=self._dev)
+        p = np.multiply(d, self._w, out=self._wdev) @ d.T
         self._cov = 0.5 * (p + p.T)
         self._stale = False
 
     @property
     def _m(self) -> np.ndarray:
-        """Return the weighted mean (recomputed if the cloud changed)."""
-        self._moments()
+        """
+        Return the weighted mean (recomputed if the cloud changed).
+
+        Apart from the covariance: the step clip and the position need only the mean, so a
+        step that asks for nothing else does not pay for the covariance.
+        """
+        if self._mean_stale:
+            self._mean = self._x @ self._w
+            self._mean_stale = False
         return self._mean
 
     @property
@@ -144,10 +162,13 @@ class ParticleSourceEstimator(SourceFilterBase):
                             * np.sqrt(self._p_q * dt)).T
         if dt == 0.0 or (q == 0.0 and self._motion_n == 2):
             if self._augmented and dt > 0.0:
-                self._stale = True
+                self._changed()
             return
         if self._motion_n == 2:
-            self._x[:2] += (self._rng.standard_normal((self._count, 2)) * math.sqrt(q * dt)).T
+            # standard_normal((count, 2)) into a buffer: the same draws in the same order
+            noise = self._rng.standard_normal(out=self._noise)
+            noise *= math.sqrt(q * dt)
+            self._x[:2] += noise.T
         else:
             self._x[:2] += dt * self._x[2:4]
             if q > 0.0:
@@ -161,7 +182,7 @@ class ParticleSourceEstimator(SourceFilterBase):
                     draw = self._rng.standard_normal((self._count, 2)) @ self._q_chol.T
                     self._x[axis] += draw[:, 0]
                     self._x[axis + 2] += draw[:, 1]
-        self._stale = True
+        self._changed()
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Weight the particles by measurement ``z`` at ``agent_xy``; ``variance`` sets R once."""
@@ -177,14 +198,14 @@ class ParticleSourceEstimator(SourceFilterBase):
             value = total - background
             spread = float(self._w @ (h - total) ** 2)
         else:
-            # A exp(-|a - x|^2 / (2 sigma^2)) per particle, in place (one buffer, not eight)
-            h = np.subtract(ax, self._x[0])
+            # A exp(-|a - x|^2 / (2 sigma^2)) per particle, in place in two buffers
+            # (-d2 / c and d2 / -c are the same number: negation is exact)
+            h = np.subtract(ax, self._x[0], out=self._buf)
             np.square(h, out=h)
-            dy = np.subtract(ay, self._x[1])
+            dy = np.subtract(ay, self._x[1], out=self._buf2)
             np.square(dy, out=dy)
             h += dy
-            np.negative(h, out=h)
-            h /= 2.0 * self._sigma2
+            h /= -2.0 * self._sigma2
             np.exp(h, out=h)
             h *= self.field.amplitude
             value = float(self._w @ h)
@@ -197,19 +218,19 @@ class ParticleSourceEstimator(SourceFilterBase):
         step = self.config.max_step_m
         prior_mean = self._m[:2].copy() if step > 0.0 else None
         # log w - (z - mu_v - h)^2 / (2 R), shifted to a maximum of 0, exponentiated, summed
-        # to 1 (in place: the same operations as the expression, without its temporaries)
-        log_w = np.maximum(self._w, 1e-300)
+        # to 1 (in place: the same operations as the expression, without its temporaries;
+        # (q / 2) / R is q / (2 R) exactly, halving is exact)
+        log_w = np.maximum(self._w, 1e-300, out=self._w)
         np.log(log_w, out=log_w)
-        sq = np.subtract(z - self._bias, h)
+        sq = np.subtract(z - self._bias, h, out=self._buf2 if h is self._buf else None)
         np.square(sq, out=sq)
-        sq *= 0.5
-        sq /= r
+        sq /= 2.0 * r
         log_w -= sq
         log_w -= log_w.max()
         np.exp(log_w, out=log_w)
         log_w /= log_w.sum()
         self._w = log_w
-        self._stale = True
+        self._changed()
         if self.effective_sample_size < RESAMPLE_BELOW * self._count:
             self._resample()
         clipped = False
@@ -218,12 +239,12 @@ class ParticleSourceEstimator(SourceFilterBase):
             norm = math.hypot(delta[0], delta[1])
             if norm > step:
                 self._x[:2] -= (delta * (1.0 - step / norm))[:, None]
-                self._stale = True
+                self._changed()
                 clipped = True
         if self._augmented:
             self._reset_implausible()
         self.updates += 1
-        return UpdateResult(True, innovation, nis, clipped, variance=spread + r)
+        return accepted(innovation, nis, clipped, spread + r)
 
     def _reset_implausible(self) -> None:
         """Redraw a field parameter whose cloud mean left its plausible range from its prior."""
@@ -235,7 +256,7 @@ class ParticleSourceEstimator(SourceFilterBase):
             k = i - self._motion_n
             self._x[i] = self._p_mean[k] + self._rng.standard_normal(self._count) \
                 * self._p_sd[k]
-        self._stale = True
+        self._changed()
 
     def _resample(self) -> None:
         sd = np.sqrt(np.maximum(np.diag(self._c), 1e-18))
@@ -243,5 +264,5 @@ class ParticleSourceEstimator(SourceFilterBase):
         self._w = np.full(self._count, 1.0 / self._count)
         jitter = ROUGHENING * self._count ** (-1.0 / 6.0)
         self._x += (self._rng.standard_normal((self._count, self._n)) * (sd * jitter)).T
-        self._stale = True
+        self._changed()
         self.resamples += 1
