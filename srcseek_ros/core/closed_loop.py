@@ -62,7 +62,8 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     for k in range(steps):
         t = k * dt
         truth = source_xy(t)
-        on_pose(t, pose.xy, truth)
+        xy = pose.xy
+        on_pose(t, xy, truth)
         command = guidance.step(t, pose, dt)
         on_command(command.v, command.omega)
         for ev in command.events:
@@ -72,11 +73,11 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
             break
         measured = t + 1e-9 >= next_meas
         if measured:
-            z = sensor.measure(pose.xy, truth, t)
+            z = sensor.measure(xy, truth, t)
             if ekf is not None:
                 if last_meas_t is not None:
                     ekf.predict(t - last_meas_t)
-                ekf.update(z, pose.xy)
+                ekf.update(z, xy)
             last_meas_t = t
             next_meas += meas_dt
             guidance.observe(z, t)

@@ -28,6 +28,11 @@ from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceFilterBase, Up
 from srcseek_ros.core.field import GaussianField
 
 ROUGHENING = 0.2
+# The reductions behind ndarray.min / max / sum, called directly (the methods add a Python
+# wrapper per call; the result is the same).
+_min = np.minimum.reduce
+_max = np.maximum.reduce
+_sum = np.add.reduce
 RESAMPLE_BELOW = 0.5  # of the particle count, effective sample size
 
 
@@ -198,7 +203,7 @@ class ParticleSourceEstimator(SourceFilterBase):
             value = total - background
             spread = float(self._w @ (h - total) ** 2)
         else:
-            # A exp(-|a - x|^2 / (2 sigma^2)) per particle, in place in two buffers
+            # A exp(-|a - x|^2 / (2 sigma^2)) per particle, in place in two work buffers
             # (-d2 / c and d2 / -c are the same number: negation is exact)
             h = np.subtract(ax, self._x[0], out=self._buf)
             np.square(h, out=h)
@@ -220,15 +225,19 @@ class ParticleSourceEstimator(SourceFilterBase):
         # log w - (z - mu_v - h)^2 / (2 R), shifted to a maximum of 0, exponentiated, summed
         # to 1 (in place: the same operations as the expression, without its temporaries;
         # (q / 2) / R is q / (2 R) exactly, halving is exact)
-        log_w = np.maximum(self._w, 1e-300, out=self._w)
+        # (the floor clamps only where a weight is below it: maximum(w, floor) is w itself
+        # otherwise, and the minimum is the cheaper pass)
+        log_w = self._w
+        if _min(log_w) < 1e-300:
+            np.maximum(log_w, 1e-300, out=log_w)
         np.log(log_w, out=log_w)
         sq = np.subtract(z - self._bias, h, out=self._buf2 if h is self._buf else None)
         np.square(sq, out=sq)
         sq /= 2.0 * r
         log_w -= sq
-        log_w -= log_w.max()
+        log_w -= _max(log_w)
         np.exp(log_w, out=log_w)
-        log_w /= log_w.sum()
+        log_w /= _sum(log_w)
         self._w = log_w
         self._changed()
         if self.effective_sample_size < RESAMPLE_BELOW * self._count:
