@@ -96,7 +96,11 @@ class ParticleSourceEstimator(SourceFilterBase):
         if not self._stale:
             return
         mean = self._m
-        d = np.subtract(self._x, mean[:, None], out=self._dev)
+        # x - mean row by row: the same differences as the broadcast over a column, whose
+        # strided loop costs more than the n row calls on 2,000 particles
+        d = self._dev
+        for i, row in enumerate(self._x):
+            np.subtract(row, mean[i], out=d[i])
         p = np.multiply(d, self._w, out=self._wdev) @ d.T
         self._cov = 0.5 * (p + p.T)
         self._stale = False
