@@ -1,18 +1,23 @@
-"""The fast EKF (plain floats) equals filterpy's EKF on the same inputs, to 1e-9 relative."""
+"""The fast EKF (plain floats) equals filterpy's EKF to 1e-9 relative; the loop's fast parts."""
 
+import dataclasses
 from dataclasses import replace
 import math
+import pickle
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
 from srcseek_ros.core import closed_loop, params as core_params
-from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
+from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceEstimator, UpdateResult
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
+from srcseek_ros.core.guidance import estimator_inputs, estimator_reader
 from srcseek_ros.core.scenario import scenario_from
+from srcseek_ros.core.source_motion import SourceMotion
+from srcseek_ros.core.unicycle import Pose2D, propagate
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
 REL = 1e-9
@@ -163,3 +168,65 @@ def test_unknown_backend_is_refused():
         core_params.resolve({'estimator.backend': 'numba'})
     assert core_params.PARAMS['estimator.backend'].default == 'fast'
     assert math.isfinite(SourceEstimator(FIELD).trace_position_covariance())
+
+
+# -- the closed loop's cheap constructions (issue 12 item 1): the same objects -----------
+
+def test_propagated_poses_are_ordinary_frozen_poses():
+    pose = propagate(Pose2D(1.0, 2.0, 0.3), 0.6, 0.5, 0.1)
+    again = Pose2D(pose.x, pose.y, pose.yaw)
+    assert pose == again and hash(pose) == hash(again) and repr(pose) == repr(again)
+    assert type(pose) is Pose2D and pose.xy == (pose.x, pose.y)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pose.x = 0.0
+    assert dataclasses.replace(pose, yaw=1.0) == Pose2D(pose.x, pose.y, 1.0)
+    assert pickle.loads(pickle.dumps(pose)) == pose
+    straight = propagate(pose, 0.6, 0.0, 0.1)
+    assert straight == Pose2D(pose.x + 0.06 * math.cos(pose.yaw),
+                              pose.y + 0.06 * math.sin(pose.yaw), pose.yaw)
+    assert -math.pi <= propagate(Pose2D(0.0, 0.0, 3.1), 0.6, 0.6, 0.5).yaw < math.pi
+
+
+def test_accepted_update_results_are_ordinary_results():
+    fast = accepted(0.25, 1.5, True, 0.02)
+    plain = UpdateResult(True, 0.25, 1.5, True, variance=0.02)
+    assert fast == plain and hash(fast) == hash(plain) and repr(fast) == repr(plain)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.nis = 0.0
+    assert pickle.loads(pickle.dumps(fast)) == plain
+
+
+@pytest.mark.parametrize('motion', ['stationary', 'straight', 'circular'])
+def test_source_position_as_floats_equals_the_array(motion):
+    src = SourceMotion(motion, (23, 23.0), 0.0 if motion == 'stationary' else 0.1, 0.4,
+                       0.01 if motion == 'circular' else 0.0)
+    for t in (0.0, 0.1, 37.3, 600.0):
+        xy = src.position_xy(t)
+        assert all(type(v) is float for v in xy)
+        assert np.array_equal(src.position(t), np.array(xy))
+
+
+def test_estimator_reader_gives_what_each_estimator_says():
+    for cfg in (EstimatorConfig(), EstimatorConfig(model='constant_velocity'),
+                EstimatorConfig(filter_type='particle', pf_particles=200),
+                EstimatorConfig(model='bank')):
+        est = make_estimator(FIELD, cfg, 1)
+        read = estimator_reader(est)
+        for k in range(3):
+            est.predict(0.1)
+            est.update(FIELD.measure((10.0 + k, 12.0), (23.0, 23.0), 0.3), (10.0 + k, 12.0))
+            got = read()
+            once = estimator_inputs(est)
+            assert list(got) == list(once)
+            for key, value in once.items():
+                if isinstance(value, np.ndarray):
+                    assert np.array_equal(got[key], value), key
+                else:
+                    assert got[key] == value, key
+            assert got['position'] == est.position_xy()
+            assert got['trace_p'] == est.trace_position_covariance()
+            assert np.array_equal(got['covariance'], est.position_covariance)
+            assert got['covariance'].shape == (2, 2)
+            assert got['signal'] == est.signal_state()
+            assert got['stationary_probability'] == est.stationary_probability()
+            assert np.array_equal(got['velocity'], est.velocity())
