@@ -2,11 +2,11 @@
 Short seeded closed-loop runs end where they ended before the speed work (issue 12 item 1).
 
 The values were computed once on main (7415ec5) before the core was made faster; every
-optimisation must leave them in place.  The EKF's are reproduced bit for bit; the particle
-filter's to rounding (about 1e-14 relative): its weighted sums run through BLAS, whose
-summation order can depend on where a buffer lies in memory, and the faster filter keeps
-its work arrays instead of allocating fresh ones.  1e-9 relative would catch any change of
-the algorithm or of the random draws (a reordered draw moves these figures by metres).
+optimisation must leave them in place.  On this machine the EKF's and the particle
+filter's are reproduced bit for bit (the filter's work buffers take the cloud's memory
+order, so BLAS sums its products as before); 1e-9 relative leaves room for another BLAS
+build and would still catch any change of the algorithm or of the random draws (other
+draws give another run: its figures differ in the first digits, not the ninth).
 """
 
 import math

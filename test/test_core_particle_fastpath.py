@@ -3,9 +3,10 @@ The particle filter's buffered steps equal the plain numpy expressions they repl
 
 Issue 12 item 1: in-place predict / update / moments, on the same particles and draws.
 The reference below is the filter as it was (main 7415ec5), written as fresh-array numpy
-expressions: same seeds, same draws in the same order, so the two clouds stay together to
-rounding (their weighted sums may run through BLAS in another order) over hundreds of
-steps with resampling, the step clip, the gate and estimated field parameters.
+expressions: same seeds, same draws in the same order, so the two clouds stay together
+(to rounding at worst: the reference's one-line expressions round like main's in-place
+ones) over hundreds of steps with resampling, the step clip, the gate and estimated field
+parameters.
 """
 
 from dataclasses import replace

@@ -96,10 +96,17 @@ class ParticleSourceEstimator(SourceFilterBase):
         if not self._stale:
             return
         mean = self._m
+        x = self._x
+        d = self._dev
+        if d.strides != x.strides:
+            # The buffers take the cloud's memory order (a resample leaves it in Fortran
+            # order), as the fresh arrays of ``x - mean`` did: BLAS sums the product below
+            # in an order that depends on it, and seeded runs must not move a bit.
+            d = self._dev = np.empty_like(x)
+            self._wdev = np.empty_like(x)
         # x - mean row by row: the same differences as the broadcast over a column, whose
         # strided loop costs more than the n row calls on 2,000 particles
-        d = self._dev
-        for i, row in enumerate(self._x):
+        for i, row in enumerate(x):
             np.subtract(row, mean[i], out=d[i])
         p = np.multiply(d, self._w, out=self._wdev) @ d.T
         self._cov = 0.5 * (p + p.T)
