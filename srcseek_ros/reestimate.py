@@ -12,7 +12,8 @@ odometry pose at its stamp exactly as the ``estimator`` node pairs it, by the sa
 :class:`~srcseek_ros.core.pairing.Pairing` (interpolation between the neighbouring
 odometry samples; a stamp past the last odometry waits, then is extrapolated at most
 ``estimator.max_extrapolation`` s; a stamp before the first is dropped); predict by the
-stamp difference to the previous fused measurement, then update.  With the whole
+stamp difference to the previous fused measurement, then update; the estimate after
+each is kept, as the node publishes it (gated and weak readings too).  With the whole
 odometry loaded first, a measurement waits only past the end of the recording.
 
 The JSON holds the same metrics and per-switching-point series as ``analyze``'s
@@ -76,7 +77,7 @@ def reestimate(run: RunSeries, p: Dict[str, object]) -> tuple:
                             p['estimator.max_extrapolation'], p['estimator.pending_depth'])
     counts = {'measurements': len(run.measurement), 'fused': 0, 'exact': 0,
               'interpolated': 0, 'extrapolated': 0, 'unpaired': 0, 'gated': 0,
-              'bad_value': 0, 'not_newer': 0, 'bad_odometry': 0}
+              'weak_signal': 0, 'bad_value': 0, 'not_newer': 0, 'bad_odometry': 0}
     for t, x, y, yaw in zip(odom['t'], odom['x'], odom['y'], odom['yaw']):
         ns = int(round(float(t) * pairing.NS_PER_S))
         if pairs.add_odometry(ns, Pose2D(float(x), float(y), float(yaw))) in (
@@ -98,10 +99,9 @@ def reestimate(run: RunSeries, p: Dict[str, object]) -> tuple:
                 ekf.predict(t - state['last_fused'])
             state['last_fused'] = t
             result = ekf.update(z, out.pose.xy, variance=var if use_var else None)
-            if not result.accepted:
-                counts['gated'] += 1
-                continue
             counts['fused'] += 1
+            if not result.accepted:   # the node publishes the state after these too
+                counts['weak_signal' if result.uninformative else 'gated'] += 1
             pos, cov = ekf.position, ekf.position_covariance
             rows.append((t, pos[0], pos[1], cov[0, 0], cov[0, 1], cov[1, 1]))
 
@@ -181,7 +181,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 1
     for k, v in doc['comparison'].items():
         print(f'{k}: recorded {v["recorded"]}, re-estimated {v["reestimated"]}')
-    print(f'fused {counts["fused"]} of {counts["measurements"]} measurements; '
+    print(f'fused {counts["fused"]} of {counts["measurements"]} measurements '
+          f'({counts["gated"]} gated, {counts["weak_signal"]} skipped as weak); '
           f'wrote {args.json}')
     return 0
 

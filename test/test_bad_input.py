@@ -23,8 +23,9 @@ from std_msgs.msg import Float64
 
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
-from srcseek_ros.nodes._conversions import (clock_msg, ns_from_sec, odometry_msg,
-                                            stamp_from_ns, temperature_msg, twist_msg)
+from srcseek_ros.nodes._conversions import (clock_msg, ns_from_sec, ns_from_stamp,
+                                            odometry_msg, stamp_from_ns, temperature_msg,
+                                            twist_msg)
 
 pytestmark = pytest.mark.ros
 
@@ -252,10 +253,19 @@ def test_estimator_rejects_stamps_range_and_gates_outliers(driver, ros_env,  # n
         want = {'gated': 1, 'out_of_range': 1, 'stamp_in_future': 2, 'stamp_too_old': 1}
         assert spin_until(ex, lambda: all(diag.count('estimator', k) >= v
                                           for k, v in want.items()), 15.0, proc), diag.latest
-        assert len(estimates) == 1
-        e = estimates[0].pose
-        assert all(math.isfinite(v) for v in (e.pose.position.x, e.pose.position.y,
-                                              *e.covariance))
+        # the gated reading publishes the predicted state, as the batch hands it on: the
+        # position untouched by the outlier, nothing from the rejected ones
+        assert spin_until(ex, lambda: len(estimates) == 2, 5.0, proc)
+        spin_for(ex, 0.5)
+        assert len(estimates) == 2
+        estimates.sort(key=lambda e: ns_from_stamp(e.header.stamp))   # by stamp
+        assert [ns_from_stamp(e.header.stamp) for e in estimates] == [now + 10 ** 8,
+                                                                      now + 2 * 10 ** 8]
+        for e in estimates:
+            assert all(math.isfinite(v) for v in (e.pose.pose.position.x,
+                                                  e.pose.pose.position.y, *e.pose.covariance))
+        a, b = (e.pose.pose.position for e in estimates)
+        assert (b.x, b.y) == (a.x, a.y)
         assert diag.levels.get('estimator') is not None
         assert proc.poll() is None
     assert proc.returncode == 0

@@ -305,3 +305,40 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
         assert float(h.diag['amplitude']) == pytest.approx(got['field'][last].vector.x,
                                                            rel=1e-4)
     assert proc.returncode == 0
+
+
+def test_estimator_publishes_its_state_for_readings_without_signal(driver, ros_env,  # noqa
+                                                                   tmp_path):
+    """
+    Far out of signal range every reading is skipped as weak, and still publishes the state.
+
+    The batch hands guidance the filter's state after every measurement; over DDS a robot
+    that starts where the readings are noise must get that (the prior, predicted) too,
+    or guidance would wait for an estimate instead of exploring (``on_no_signal``).
+    """
+    node, ex = driver
+    h = Harness(node, ex)
+    far = Pose2D(120.0, 120.0, 0.0)                # about 7 sigma from the prior mean
+    config = EstimatorConfig(weak_signal_sigma=2.0)
+    params = dict(PARAMS, **{'estimator.weak_signal_sigma': 2.0})
+    n = 20
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        sent = []
+        h.odom(ns_from_sec(0.0), far)
+        for k in range(n):
+            mid_ns = ns_from_sec(0.1 * k + 0.05)
+            h.meas(mid_ns, 0.05)                   # noise only: < 2 sd (0.2) above 0
+            h.odom(ns_from_sec(0.1 * (k + 1)), far)
+            assert h.wait_estimate(mid_ns, proc), h.diag
+            sent.append((mid_ns, 0.05, far))
+        assert len(h.estimates) == n
+        want = _replay(sent, h.estimates, GaussianField(), config)
+        _assert_same_estimates(h.estimates, want)
+        first, last = (estimate_from_msg(h.estimates[ns]) for ns in (min(want), max(want)))
+        for xy, _ in (first, last):   # readings without signal leave the position alone
+            assert tuple(xy) == pytest.approx(config.initial_estimate, abs=1e-12)
+        assert np.trace(last[1]) > np.trace(first[1])   # predicted: the prior widens
+        assert h.wait_diag({'weak_signal': n, 'estimates': n}, proc), h.diag
+        assert h.diag.get('gated') is None, h.diag
+    assert proc.returncode == 0

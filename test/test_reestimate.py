@@ -89,6 +89,25 @@ def test_unscented_filter_offline(tmp_path):
     assert not np.allclose(final, _ekf_over(sim, sim['params'], poses), atol=1e-4)
 
 
+def test_skipped_and_gated_readings_keep_an_estimate_as_the_node_publishes(tmp_path):
+    """Weak (skipped) and gated readings: counted apart, and each still gives an estimate."""
+    sim = simulate(duration=30.0)
+    bag = write_bag(tmp_path / 'run', sim)
+    for setting, count in (('weak_signal_sigma=200.0', 'weak_signal'),   # 20 > A: all
+                           ('gate_sigma=0.1', 'gated')):
+        out = tmp_path / f'{count}.json'
+        res = run_cli('reestimate', bag, '--params', PARAMS, '--json', out,
+                      '--set', f'estimator.{setting}')
+        assert res.returncode == 0, res.stderr
+        doc = json.loads(out.read_text())
+        pairing = doc['pairing']
+        assert pairing['fused'] == len(sim['rows'])
+        assert pairing[count] > 0, pairing
+        assert doc['reestimated']['metrics']['estimates'] == len(sim['rows'])
+        assert (f'({pairing["gated"]} gated, {pairing["weak_signal"]} skipped as weak)'
+                in res.stdout)
+
+
 def test_bad_arguments_and_bags(tmp_path):
     """Unknown parameters exit 2, a bag without measurements exits 1; no traceback."""
     sim = simulate(duration=10.0)

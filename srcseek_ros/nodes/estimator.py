@@ -7,18 +7,19 @@ batch simulator.
 Odometry goes into a :class:`PoseBuffer`; each ``measurement`` is paired with the agent
 pose *at the measurement's stamp* (interpolated between the neighbouring odometry
 samples), the filter predicts by the stamp difference to the previous fused measurement
-and then updates, exactly as the batch loop does.  Every accepted update publishes
-``estimate`` (PoseWithCovarianceStamped, stamp = measurement stamp), the field
-parameters ``estimate/field`` and their standard deviations ``estimate/field_sd``
-(Vector3Stamped: x = amplitude, y = sigma, z = background; sd 0 for a known parameter),
-the source velocity ``estimate/velocity`` (TwistWithCovarianceStamped; zero for a
-random-walk model) and, at most every ``estimator.marker_period``, ``estimate/markers``.
-Every fused measurement - accepted, skipped as weak or gated - publishes
-``estimate/signal`` (Vector3Stamped, stamp = measurement stamp: x = readings above the
-noise in the monitor's window, y = readings in it, z = the motion bank's stationary
-probability or NaN; :func:`srcseek_ros.core.signal_monitor.to_vector`), so guidance's
-``on_no_signal`` and ``stop_rule: auto`` act over DDS as in the batch, also while no
-estimate is published because the readings carry no signal.
+and then updates, exactly as the batch loop does.  Every fused measurement - accepted,
+skipped as weak or gated - publishes the filter's state after it (what the batch hands
+guidance after every measurement; out of signal range that is the prior, predicted, which
+guidance explores from), all stamped with the measurement's stamp: ``estimate``
+(PoseWithCovarianceStamped), the field parameters ``estimate/field`` and their standard
+deviations ``estimate/field_sd`` (Vector3Stamped: x = amplitude, y = sigma, z =
+background; sd 0 for a known parameter), the source velocity ``estimate/velocity``
+(TwistWithCovarianceStamped; zero for a random-walk model), ``estimate/signal``
+(Vector3Stamped: x = readings above the noise in the monitor's window, y = readings in
+it, z = the motion bank's stationary probability or NaN;
+:func:`srcseek_ros.core.signal_monitor.to_vector`), so guidance's ``on_no_signal`` and
+``stop_rule: auto`` act over DDS as in the batch, and, at most every
+``estimator.marker_period``, ``estimate/markers``.
 
 Field model and signal.  With ``estimator.<amplitude|sigma|background>.mode: estimated``
 the range check follows the current field estimate (no upper bound while the amplitude
@@ -318,11 +319,12 @@ class EstimatorNode(Node):
         self._publish_signal(m.ns)
         if not result.accepted and result.uninformative:
             self._counts['weak_signal'] += 1
-            return
-        if not result.accepted:
+        elif not result.accepted:
             self._reject('gated', f'measurement at {m.ns * 1e-9:.3f} s outside the '
                          f'innovation gate (NIS {result.nis:.1f})')
-            return
+        # Published whether or not the update was accepted: the batch hands guidance the
+        # filter's state after every measurement, and a robot out of signal range must
+        # still get the (predicted) estimate to explore from instead of waiting for one.
         self._counts['estimates'] += 1
         stamp = stamp_from_ns(m.ns)
         position = ekf.position
