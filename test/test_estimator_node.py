@@ -17,6 +17,7 @@ from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.pose_buffer import interpolate
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._common import sensor_reliable_overrides
 from srcseek_ros.nodes._conversions import (estimate_from_msg, ns_from_sec, ns_from_stamp,
                                             odometry_msg, stamp_from_ns, temperature_msg)
 
@@ -92,6 +93,10 @@ def _stream(h, proc, field, rng, n, variance=0.01, t0=0.0):
         h.odom(ns_from_sec(tb), _circle(tb))
         h.wait_estimate(mid_ns, proc)
         sent.append((mid_ns, z, mid))
+    # every fused measurement gives an estimate: one late under load must be in before a
+    # replay compares them (the replay takes a missing one for one not fused); the
+    # callers check how many there are
+    spin_until(h.ex, lambda: all(ns in h.estimates for ns, _, _ in sent), 10.0, proc)
     return sent
 
 
@@ -122,7 +127,10 @@ def _assert_same_estimates(got, want):
 
 PARAMS = {'estimator.pose_buffer_length': 50, 'estimator.diagnostics_period': 0.2,
           'estimator.max_stamp_skew': 0.0,  # wall clock against stamps near 0
-          'estimator.pair_timeout': 0.25, 'estimator.max_extrapolation': 0.1}
+          'estimator.pair_timeout': 0.25, 'estimator.max_extrapolation': 0.1,
+          # reliable inputs, as the simulated graph asks: a best-effort reader loses an
+          # odometry sample when its process falls behind, and pairs across the gap
+          **sensor_reliable_overrides('', {topics.ODOM: 200, topics.MEASUREMENT: 200})}
 
 
 def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,  # noqa: F811

@@ -9,6 +9,7 @@ header stamps: every ``estimate/signal`` is stamped with a recorded measurement,
 one guidance reports as its newest is one the estimator published, with its value.
 """
 
+import math
 from pathlib import Path
 import subprocess
 import sys
@@ -32,6 +33,8 @@ TRUTH_AMPLITUDE = 24.0     # x 2 the prior mean of estimator.amplitude
 TRUTH_BACKGROUND = 1.2     # 10 % of the prior peak
 RTF = 5.0
 DURATION = 250.0
+FAR_START = (-60.0, -60.0, 0.0)   # ~117 m from the source (23, 23)
+FAR_DURATION = 60.0
 
 
 class TopicListener:
@@ -81,35 +84,45 @@ def _stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-@pytest.mark.ros
-def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_signal(
-        tmp_path):
-    out = tmp_path / 'run'
+def _sim(out: Path, duration: float, *sets: str, listen: bool = True):
+    """Run ``sim`` on unknown_field.yaml with ``--set``s; return (returncode, stderr, listener)."""
     mp = pytest.MonkeyPatch()
+    listener = None
     with claim_domain() as claim:
         env = graph_env(claim.domain_id)
         mp.setenv('ROS_DOMAIN_ID', str(claim.domain_id))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         mp.delenv('ROS_LOCALHOST_ONLY', raising=False)
-        listener = TopicListener(claim.domain_id)
-        argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
-                '--set', f'truth.amplitude={TRUTH_AMPLITUDE}',
-                '--set', f'truth.background={TRUTH_BACKGROUND}',
-                '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
-                '--domain-id', str(claim.domain_id)]
+        if listen:
+            listener = TopicListener(claim.domain_id)
+        argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET)]
+        for setting in sets:
+            argv += ['--set', setting]
+        argv += ['--rtf', str(RTF), '--duration', str(duration), '--out', str(out),
+                 '--domain-id', str(claim.domain_id)]
         proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, process_group=0, cwd=str(ROOT))
         try:
-            _, err = proc.communicate(timeout=60 + 4 * DURATION / RTF)
+            _, err = proc.communicate(timeout=60 + 4 * duration / RTF)
         except subprocess.TimeoutExpired:
             kill_group(proc)
             _, err = proc.communicate()
             pytest.fail(f'sim did not finish; stderr: {err[-2000:]}')
         finally:
             kill_group(proc)
-            listener.close()
+            if listener is not None:
+                listener.close()
             mp.undo()
-    assert proc.returncode == 0, err[-3000:]
+    return proc.returncode, err, listener
+
+
+@pytest.mark.ros
+def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_signal(
+        tmp_path):
+    out = tmp_path / 'run'
+    returncode, err, listener = _sim(out, DURATION, f'truth.amplitude={TRUTH_AMPLITUDE}',
+                                     f'truth.background={TRUTH_BACKGROUND}')
+    assert returncode == 0, err[-3000:]
     summary = yaml.safe_load((out / 'summary.json').read_text())
     # converges on the true source although the model's amplitude is half the truth's and
     # it knows no background (measured 0.41 m / 0.42 m after 250-300 s)
@@ -151,3 +164,33 @@ def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_
     # count is only bounded; the stamps above are the check
     taken = max(int(r['signal_estimates']) for r in reported)
     assert 1 <= taken <= len(measured)
+
+
+@pytest.mark.ros
+def test_sim_starting_out_of_signal_range_explores_instead_of_waiting(tmp_path):
+    """
+    Readings that are only noise: the estimator skips them as weak yet publishes its state.
+
+    The agent starts about 110 m from the source and 100 m from the prior mean, where the
+    field is 0 to many digits: every reading is skipped as weak
+    (``estimator.weak_signal_sigma``).  Guidance gets the (predicted) prior with each
+    one, as the batch hands it, and explores by ``on_no_signal: explore``; were no estimate
+    published it would wait at the start for one that never comes.
+    """
+    out = tmp_path / 'far'
+    returncode, err, _ = _sim(out, FAR_DURATION, f'agent.start={list(FAR_START)}',
+                              listen=False)
+    assert returncode == 0, err[-3000:]
+    bag = _read_bag(out / 'bag')
+    measured = {_stamp_ns(m) for m in bag[topics.MEASUREMENT]}
+    estimated = {_stamp_ns(m) for m in bag[topics.ESTIMATE]}
+    assert len(measured) > 0.8 * FAR_DURATION / 0.1, len(measured)
+    assert estimated == measured       # one estimate per measurement, by stamp
+    odom = sorted(bag[topics.ODOM], key=_stamp_ns)
+    path = sum(math.dist((a.pose.pose.position.x, a.pose.pose.position.y),
+                         (b.pose.pose.position.x, b.pose.pose.position.y))
+               for a, b in zip(odom, odom[1:]))
+    # 0.6 m/s for most of the run (measured: SEE_NOTE m of 36 m possible)
+    assert path > 0.5 * 0.6 * FAR_DURATION, path
+    est = max(bag[topics.ESTIMATE], key=_stamp_ns).pose.pose.position
+    assert (est.x, est.y) == pytest.approx((15.0, 15.0), abs=1e-9)   # the prior, untouched
