@@ -27,8 +27,19 @@ def in_process_ros(ros_domain, monkeypatch):
     yield ros_domain
 
 
+@pytest.fixture
+def ros_context(in_process_ros):
+    """Give the test an rclpy context of its own, in its own domain."""
+    import rclpy   # here, so that the core's unit tests need no ROS
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
 # Fixtures that mean "this test starts real processes over DDS".
-_DDS_FIXTURES = {'ros_env', 'ros_domain', 'in_process_ros', 'driver'}
+_DDS_FIXTURES = {'ros_env', 'ros_domain', 'in_process_ros', 'driver', 'ros_context'}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -12,6 +12,7 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import threading
 import time
 from typing import Dict, List, Optional, Sequence
 
@@ -157,6 +158,55 @@ def run_node_once(name: str, env: Dict[str, str], params: Dict[str, object],
         if proc.poll() is None:
             kill_group(proc)
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+class SpinningNode:
+    """A test-side node in ``domain_id``, spun in a thread while a bring-up runs."""
+
+    def __init__(self, domain_id: int, name: str):
+        """Join ``domain_id`` (localhost discovery comes from the environment)."""
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+
+    def start(self) -> None:
+        """Start spinning (after the subscriptions are made)."""
+        self.thread.start()
+
+    def _spin(self):
+        while self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - context shut down under us
+                return
+
+    def close(self):
+        """Stop spinning and leave the domain."""
+        rclpy.try_shutdown(context=self.ctx)
+        self.thread.join(timeout=5.0)
+
+
+def run_bringup(argv: Sequence[str], env: Dict[str, str], timeout: float,
+                cwd: Optional[Path] = None) -> subprocess.CompletedProcess:
+    """Run a bring-up; on timeout SIGINT it (it stops its children), then kill the tree."""
+    proc = subprocess.Popen(list(argv), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, process_group=0, cwd=None if cwd is None else str(cwd))
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            kill_group(proc)
+            out, err = proc.communicate()
+        pytest.fail(f'{argv[3]} did not finish in {timeout} s; stderr: {err[-2000:]}')
+    finally:
+        kill_group(proc)
+    return subprocess.CompletedProcess(list(argv), proc.returncode, out, err)
 
 
 @pytest.fixture

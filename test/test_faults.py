@@ -24,8 +24,7 @@ from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import String
-from test_guidance_node import (_guidance, _spin_until, _step, CLOCK_STEP, Driver,  # noqa
-                                ros_context)
+from test_guidance_node import _guidance, _spin_until, _step, CLOCK_STEP, Driver
 import yaml
 
 from srcseek_ros.core.unicycle import Pose2D
@@ -99,7 +98,7 @@ def _moving(c):
     return c.linear.x == pytest.approx(1.0) and abs(c.angular.z) <= 2.0 + 1e-9
 
 
-def test_no_measurements_stop_hold_and_resume(ros_context):  # noqa: F811
+def test_no_measurements_stop_hold_and_resume(ros_context):
     """No measurement for measurement_timeout: holding, zero Twist, the loop resumes."""
     loop = Loop(ros_context, **{'guidance.measurement_timeout': 1.0})
     g, d = loop.g, loop.d
@@ -124,7 +123,7 @@ def test_no_measurements_stop_hold_and_resume(ros_context):  # noqa: F811
         loop.close()
 
 
-def test_no_measurements_circle_is_bounded_then_new_initial_loop(ros_context):  # noqa: F811
+def test_no_measurements_circle_is_bounded_then_new_initial_loop(ros_context):
     """circle: the agent keeps turning in place (within 2 u/omega), then starts over."""
     loop = Loop(ros_context, **{'guidance.measurement_timeout': 1.0,
                                 'guidance.on_measurement_timeout': 'circle'})
@@ -147,7 +146,7 @@ def test_no_measurements_circle_is_bounded_then_new_initial_loop(ros_context):  
         loop.close()
 
 
-def test_estimator_lost_waits_for_a_fresh_estimate(ros_context):  # noqa: F811
+def test_estimator_lost_waits_for_a_fresh_estimate(ros_context):
     """Measurements but no estimate for estimate_timeout: waiting, zero Twist, resume."""
     loop = Loop(ros_context, **{'guidance.estimate_timeout': 1.0})
     g, d = loop.g, loop.d
@@ -167,7 +166,7 @@ def test_estimator_lost_waits_for_a_fresh_estimate(ros_context):  # noqa: F811
         loop.close()
 
 
-def test_no_odometry_commands_zero(ros_context):  # noqa: F811
+def test_no_odometry_commands_zero(ros_context):
     """Odometry older than pose_timeout: zero Twist every tick, counted as stale ticks."""
     loop = Loop(ros_context, **{'guidance.pose_timeout': 0.5})
     g, d = loop.g, loop.d

@@ -57,15 +57,6 @@ def test_command_history_carries_pose_along_the_commanded_arcs():
     assert h.carry(p0, 2.0, 1.0) == p0
 
 
-@pytest.fixture
-def ros_context(in_process_ros):
-    """Give the test an rclpy context of its own, in its own domain."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def _guidance(ctx, **overrides):
     values = {'use_sim_time': True, 'agent.speed': SPEED, 'agent.turn_rate': TURN_RATE,
               'guidance.max_speed': MAX_SPEED, 'guidance.max_turn_rate': MAX_TURN,

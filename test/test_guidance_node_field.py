@@ -27,15 +27,6 @@ from srcseek_ros.nodes.guidance import GuidanceNode
 pytestmark = pytest.mark.ros
 
 
-@pytest.fixture
-def ros_context(in_process_ros):
-    """Give the test an rclpy context of its own, in its own domain."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def _spin_until(executor, cond, limit=1000):
     for _ in range(limit):
         if cond():

@@ -10,7 +10,6 @@ best-effort reader drops whatever arrives while its process is held up).
 from pathlib import Path
 
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
 
@@ -26,15 +25,6 @@ PARAMS = str(ROOT / 'config' / 'paper_stationary.yaml')
 NODES = {'field': FieldNode, 'estimator': EstimatorNode, 'guidance': GuidanceNode}
 INPUTS = {'field': {topics.ODOM}, 'estimator': {topics.ODOM, topics.MEASUREMENT},
           'guidance': {topics.ODOM, topics.MEASUREMENT}}
-
-
-@pytest.fixture
-def ros_context(in_process_ros):
-    """Give the test an rclpy context of its own, in its own domain."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def _reliability(node, ns=''):

@@ -10,14 +10,11 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import threading
 
 from geometry_msgs.msg import Twist
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from ros_harness import kill_group, stop_process
+from ros_harness import kill_group, run_bringup, SpinningNode, stop_process
 from rosbags.highlevel import AnyReader
 import yaml
 
@@ -46,51 +43,15 @@ def _read_bag(path: Path):
     return out
 
 
-class CmdListener:
+class CmdListener(SpinningNode):
     """A test-side cmd_vel subscriber in the graph's domain, spun in a thread."""
 
     def __init__(self, domain_id: int, topic: str = 'cmd_vel'):
         """Join ``domain_id`` on localhost and record every Twist on ``topic``."""
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = rclpy.create_node('test_cmd_listener', context=self.ctx)
+        super().__init__(domain_id, 'test_cmd_listener')
         self.cmds = []
         self.node.create_subscription(Twist, topic, self.cmds.append, qos.COMMAND)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        while self.ctx.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - context shut down under us
-                return
-
-    def close(self):
-        """Stop spinning and leave the domain."""
-        rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(timeout=5.0)
-
-
-def _run_sim(argv, env, timeout):
-    """Run a bring-up; on timeout SIGINT it (it stops its children), then kill the tree."""
-    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, process_group=0)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGINT)
-        try:
-            out, err = proc.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            kill_group(proc)
-            out, err = proc.communicate()
-        pytest.fail(f'{argv[3]} did not finish in {timeout} s; stderr: {err[-2000:]}')
-    finally:
-        kill_group(proc)
-    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+        self.start()
 
 
 @pytest.fixture(scope='module')
@@ -105,7 +66,7 @@ def graph_run(tmp_path_factory):
         mp.delenv('ROS_LOCALHOST_ONLY', raising=False)
         listener = CmdListener(claim.domain_id)
         try:
-            proc = _run_sim(
+            proc = run_bringup(
                 [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
                  '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
                  '--domain-id', str(claim.domain_id)], env, 240)

@@ -11,15 +11,11 @@ one guidance reports as its newest is one the estimator published, with its valu
 
 import math
 from pathlib import Path
-import subprocess
 import sys
-import threading
 
 from geometry_msgs.msg import Vector3Stamped
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from ros_harness import kill_group
+from ros_harness import run_bringup, SpinningNode
 from rosbags.highlevel import AnyReader
 import yaml
 
@@ -37,14 +33,12 @@ FAR_START = (-60.0, -60.0, 0.0)   # ~117 m from the source (23, 23)
 FAR_DURATION = 60.0
 
 
-class TopicListener:
+class TopicListener(SpinningNode):
     """A test-side subscriber of estimate/signal and estimate/field, spun in a thread."""
 
     def __init__(self, domain_id: int):
         """Join ``domain_id`` and keep every message with its header stamp (ns)."""
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = rclpy.create_node('test_signal_listener', context=self.ctx)
+        super().__init__(domain_id, 'test_signal_listener')
         self.got = {topics.ESTIMATE_SIGNAL: {}, topics.ESTIMATE_FIELD: {}}
         for name, store in self.got.items():
             self.node.create_subscription(
@@ -52,22 +46,7 @@ class TopicListener:
                 lambda m, store=store: store.__setitem__(
                     m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
                     (m.vector.x, m.vector.y, m.vector.z)), qos.STREAM)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        while self.ctx.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - context shut down under us
-                return
-
-    def close(self):
-        """Stop spinning and leave the domain."""
-        rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(timeout=5.0)
+        self.start()
 
 
 def _read_bag(path: Path):
@@ -100,20 +79,13 @@ def _sim(out: Path, duration: float, *sets: str, listen: bool = True):
             argv += ['--set', setting]
         argv += ['--rtf', str(RTF), '--duration', str(duration), '--out', str(out),
                  '--domain-id', str(claim.domain_id)]
-        proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, process_group=0, cwd=str(ROOT))
         try:
-            _, err = proc.communicate(timeout=60 + 4 * duration / RTF)
-        except subprocess.TimeoutExpired:
-            kill_group(proc)
-            _, err = proc.communicate()
-            pytest.fail(f'sim did not finish; stderr: {err[-2000:]}')
+            proc = run_bringup(argv, env, 60 + 4 * duration / RTF, cwd=ROOT)
         finally:
-            kill_group(proc)
             if listener is not None:
                 listener.close()
             mp.undo()
-    return proc.returncode, err, listener
+    return proc.returncode, proc.stderr, listener
 
 
 @pytest.mark.ros
