@@ -17,6 +17,7 @@ from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.pose_buffer import interpolate
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._common import sensor_reliable_overrides
 from srcseek_ros.nodes._conversions import (estimate_from_msg, ns_from_sec, ns_from_stamp,
                                             odometry_msg, stamp_from_ns, temperature_msg)
 
@@ -92,6 +93,10 @@ def _stream(h, proc, field, rng, n, variance=0.01, t0=0.0):
         h.odom(ns_from_sec(tb), _circle(tb))
         h.wait_estimate(mid_ns, proc)
         sent.append((mid_ns, z, mid))
+    # every fused measurement gives an estimate: one late under load must be in before a
+    # replay compares them (the replay takes a missing one for one not fused); the
+    # callers check how many there are
+    spin_until(h.ex, lambda: all(ns in h.estimates for ns, _, _ in sent), 10.0, proc)
     return sent
 
 
@@ -122,7 +127,10 @@ def _assert_same_estimates(got, want):
 
 PARAMS = {'estimator.pose_buffer_length': 50, 'estimator.diagnostics_period': 0.2,
           'estimator.max_stamp_skew': 0.0,  # wall clock against stamps near 0
-          'estimator.pair_timeout': 0.25, 'estimator.max_extrapolation': 0.1}
+          'estimator.pair_timeout': 0.25, 'estimator.max_extrapolation': 0.1,
+          # reliable inputs, as the simulated graph asks: a best-effort reader loses an
+          # odometry sample when its process falls behind, and pairs across the gap
+          **sensor_reliable_overrides('', {topics.ODOM: 200, topics.MEASUREMENT: 200})}
 
 
 def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,  # noqa: F811
@@ -304,4 +312,41 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
         assert h.diag['signal'] == 'ok' and h.diag.get('out_of_range') is None, h.diag
         assert float(h.diag['amplitude']) == pytest.approx(got['field'][last].vector.x,
                                                            rel=1e-4)
+    assert proc.returncode == 0
+
+
+def test_estimator_publishes_its_state_for_readings_without_signal(driver, ros_env,  # noqa
+                                                                   tmp_path):
+    """
+    Far out of signal range every reading is skipped as weak, and still publishes the state.
+
+    The batch hands guidance the filter's state after every measurement; over DDS a robot
+    that starts where the readings are noise must get that (the prior, predicted) too,
+    or guidance would wait for an estimate instead of exploring (``on_no_signal``).
+    """
+    node, ex = driver
+    h = Harness(node, ex)
+    far = Pose2D(120.0, 120.0, 0.0)                # about 7 sigma from the prior mean
+    config = EstimatorConfig(weak_signal_sigma=2.0)
+    params = dict(PARAMS, **{'estimator.weak_signal_sigma': 2.0})
+    n = 20
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        sent = []
+        h.odom(ns_from_sec(0.0), far)
+        for k in range(n):
+            mid_ns = ns_from_sec(0.1 * k + 0.05)
+            h.meas(mid_ns, 0.05)                   # noise only: < 2 sd (0.2) above 0
+            h.odom(ns_from_sec(0.1 * (k + 1)), far)
+            assert h.wait_estimate(mid_ns, proc), h.diag
+            sent.append((mid_ns, 0.05, far))
+        assert len(h.estimates) == n
+        want = _replay(sent, h.estimates, GaussianField(), config)
+        _assert_same_estimates(h.estimates, want)
+        first, last = (estimate_from_msg(h.estimates[ns]) for ns in (min(want), max(want)))
+        for xy, _ in (first, last):   # readings without signal leave the position alone
+            assert tuple(xy) == pytest.approx(config.initial_estimate, abs=1e-12)
+        assert np.trace(last[1]) > np.trace(first[1])   # predicted: the prior widens
+        assert h.wait_diag({'weak_signal': n, 'estimates': n}, proc), h.diag
+        assert h.diag.get('gated') is None, h.diag
     assert proc.returncode == 0

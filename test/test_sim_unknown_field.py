@@ -9,16 +9,13 @@ header stamps: every ``estimate/signal`` is stamped with a recorded measurement,
 one guidance reports as its newest is one the estimator published, with its value.
 """
 
+import math
 from pathlib import Path
-import subprocess
 import sys
-import threading
 
 from geometry_msgs.msg import Vector3Stamped
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from ros_harness import kill_group
+from ros_harness import run_bringup, SpinningNode
 from rosbags.highlevel import AnyReader
 import yaml
 
@@ -32,16 +29,16 @@ TRUTH_AMPLITUDE = 24.0     # x 2 the prior mean of estimator.amplitude
 TRUTH_BACKGROUND = 1.2     # 10 % of the prior peak
 RTF = 5.0
 DURATION = 250.0
+FAR_START = (-60.0, -60.0, 0.0)   # ~117 m from the source (23, 23)
+FAR_DURATION = 60.0
 
 
-class TopicListener:
+class TopicListener(SpinningNode):
     """A test-side subscriber of estimate/signal and estimate/field, spun in a thread."""
 
     def __init__(self, domain_id: int):
         """Join ``domain_id`` and keep every message with its header stamp (ns)."""
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = rclpy.create_node('test_signal_listener', context=self.ctx)
+        super().__init__(domain_id, 'test_signal_listener')
         self.got = {topics.ESTIMATE_SIGNAL: {}, topics.ESTIMATE_FIELD: {}}
         for name, store in self.got.items():
             self.node.create_subscription(
@@ -49,22 +46,7 @@ class TopicListener:
                 lambda m, store=store: store.__setitem__(
                     m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
                     (m.vector.x, m.vector.y, m.vector.z)), qos.STREAM)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        while self.ctx.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - context shut down under us
-                return
-
-    def close(self):
-        """Stop spinning and leave the domain."""
-        rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(timeout=5.0)
+        self.start()
 
 
 def _read_bag(path: Path):
@@ -81,35 +63,38 @@ def _stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-@pytest.mark.ros
-def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_signal(
-        tmp_path):
-    out = tmp_path / 'run'
+def _sim(out: Path, duration: float, *sets: str, listen: bool = True):
+    """Run ``sim`` on unknown_field.yaml with ``--set``s; return (returncode, stderr, listener)."""
     mp = pytest.MonkeyPatch()
+    listener = None
     with claim_domain() as claim:
         env = graph_env(claim.domain_id)
         mp.setenv('ROS_DOMAIN_ID', str(claim.domain_id))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         mp.delenv('ROS_LOCALHOST_ONLY', raising=False)
-        listener = TopicListener(claim.domain_id)
-        argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
-                '--set', f'truth.amplitude={TRUTH_AMPLITUDE}',
-                '--set', f'truth.background={TRUTH_BACKGROUND}',
-                '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
-                '--domain-id', str(claim.domain_id)]
-        proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, process_group=0, cwd=str(ROOT))
+        if listen:
+            listener = TopicListener(claim.domain_id)
+        argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET)]
+        for setting in sets:
+            argv += ['--set', setting]
+        argv += ['--rtf', str(RTF), '--duration', str(duration), '--out', str(out),
+                 '--domain-id', str(claim.domain_id)]
         try:
-            _, err = proc.communicate(timeout=60 + 4 * DURATION / RTF)
-        except subprocess.TimeoutExpired:
-            kill_group(proc)
-            _, err = proc.communicate()
-            pytest.fail(f'sim did not finish; stderr: {err[-2000:]}')
+            proc = run_bringup(argv, env, 60 + 4 * duration / RTF, cwd=ROOT)
         finally:
-            kill_group(proc)
-            listener.close()
+            if listener is not None:
+                listener.close()
             mp.undo()
-    assert proc.returncode == 0, err[-3000:]
+    return proc.returncode, proc.stderr, listener
+
+
+@pytest.mark.ros
+def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_signal(
+        tmp_path):
+    out = tmp_path / 'run'
+    returncode, err, listener = _sim(out, DURATION, f'truth.amplitude={TRUTH_AMPLITUDE}',
+                                     f'truth.background={TRUTH_BACKGROUND}')
+    assert returncode == 0, err[-3000:]
     summary = yaml.safe_load((out / 'summary.json').read_text())
     # converges on the true source although the model's amplitude is half the truth's and
     # it knows no background (measured 0.41 m / 0.42 m after 250-300 s)
@@ -151,3 +136,36 @@ def test_sim_with_a_stronger_field_and_a_background_converges_and_guidance_gets_
     # count is only bounded; the stamps above are the check
     taken = max(int(r['signal_estimates']) for r in reported)
     assert 1 <= taken <= len(measured)
+
+
+@pytest.mark.ros
+def test_sim_starting_out_of_signal_range_explores_instead_of_waiting(tmp_path):
+    """
+    Readings that are only noise: the estimator skips them as weak yet publishes its state.
+
+    The agent starts about 110 m from the source and 100 m from the prior mean, where the
+    field is 0 to many digits: every reading is skipped as weak
+    (``estimator.weak_signal_sigma``).  Guidance gets the (predicted) prior with each
+    one, as the batch hands it, and explores by ``on_no_signal: explore``; were no estimate
+    published it would wait at the start for one that never comes.
+    """
+    out = tmp_path / 'far'
+    returncode, err, _ = _sim(out, FAR_DURATION, f'agent.start={list(FAR_START)}',
+                              listen=False)
+    assert returncode == 0, err[-3000:]
+    bag = _read_bag(out / 'bag')
+    measured = {_stamp_ns(m) for m in bag[topics.MEASUREMENT]}
+    estimated = {_stamp_ns(m) for m in bag[topics.ESTIMATE]}
+    assert len(measured) > 0.8 * FAR_DURATION / 0.1, len(measured)
+    # an estimate for each fused measurement, by stamp (a loaded host may drop a few as
+    # too old; were skipped readings not published, there would be none at all)
+    assert estimated <= measured and len(estimated) > 0.5 * len(measured), \
+        (len(estimated), len(measured))
+    odom = sorted(bag[topics.ODOM], key=_stamp_ns)
+    path = sum(math.dist((a.pose.pose.position.x, a.pose.pose.position.y),
+                         (b.pose.pose.position.x, b.pose.pose.position.y))
+               for a, b in zip(odom, odom[1:]))
+    # 0.6 m/s for most of the run, exploring (it would not move from the start if waiting)
+    assert path > 0.5 * 0.6 * FAR_DURATION, path
+    est = max(bag[topics.ESTIMATE], key=_stamp_ns).pose.pose.position
+    assert (est.x, est.y) == pytest.approx((15.0, 15.0), abs=1e-9)   # the prior, untouched
