@@ -4,11 +4,12 @@ import json
 import math
 from pathlib import Path
 import re
+import shutil
 
 import pytest
 
 from srcseek_ros.bench import cli
-from srcseek_ros.bench.report import f
+from srcseek_ros.bench.report import f, RECOMMENDATION, section_key, splice_sections
 from srcseek_ros.bench.table import cell_key, CELLS
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
 
@@ -210,3 +211,39 @@ def test_peers_part_takes_cells_of_truth_overrides(tmp_path):
     assert p['source.start'] == (5.0, 5.0) and p['guidance.method'] == 'esc'
     peers.plot(part, tmp_path / 'p.png')
     assert (tmp_path / 'p.png').is_file()
+
+
+def test_splice_replaces_only_the_fresh_sections():
+    """Sections run from one ``## `` heading to the next; a new part goes in number order."""
+    old = ['# Benchmarks', 'header', '## 1. Table', 'one', '### 1a. sub', 'one-a',
+           '## 3. Cost', 'hand-written three', '## 6. Mismatch', 'six', '## Recommendation',
+           'rec']
+    fresh = {3: ['## 3. Cost', 'new three'], 5: ['## 5. Estimators', 'five']}
+    got = splice_sections(old, fresh)
+    assert [k for k, _ in got] == [1, 3, 5, 6, RECOMMENDATION]
+    assert got[0][1] == ['## 1. Table', 'one', '### 1a. sub', 'one-a']
+    assert got[1][1] == ['## 3. Cost', 'new three']
+    assert got[2][1] == ['## 5. Estimators', 'five']
+    assert got[3][1] == ['## 6. Mismatch', 'six']
+    assert section_key('## Recommendation') == RECOMMENDATION
+    assert section_key('## Notes') is None
+
+
+def test_update_rewrites_only_the_sections_of_its_parts(bench_out, tmp_path):
+    """``--update --parts 5``: part 5's section is regenerated, part 4's hand text stays."""
+    out = tmp_path / 'bench'
+    shutil.copytree(bench_out, out)
+    report = out / 'report.md'
+    text = report.read_text()
+    for n in (4, 5):
+        heading = next(line for line in text.splitlines() if line.startswith(f'## {n}.'))
+        text = text.replace(heading, f'{heading}\n\nHAND-WRITTEN {n}', 1)
+    report.write_text(text)
+    rc = cli.main(['--update', '--parts', '5', '--quick', '--seeds', str(SEEDS),
+                   '--duration', '20', '--no-ros', '--out', str(out)])
+    assert rc == 0
+    new = report.read_text()
+    assert 'HAND-WRITTEN 4' in new and 'HAND-WRITTEN 5' not in new
+    assert 'Part(s) 5 rerun and merged by' in new
+    assert [line for line in new.splitlines() if line.startswith('## ')] == \
+        [line for line in text.splitlines() if line.startswith('## ')]

@@ -126,7 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--mismatch-filters', type=_filters, default=list(FILTERS),
                     help='part 6: filters (default extended,unscented,particle)')
     ap.add_argument('--update', action='store_true',
-                    help='rerun only --parts and merge them into the existing OUT/bench.json')
+                    help='rerun only --parts, merge them into the existing OUT/bench.json and '
+                    'rewrite only their sections of the report (the others keep their text)')
     ap.add_argument('--duration', type=float,
                     help='override sim.duration of every run (s); for smoke tests')
     ap.add_argument('--workers', type=int, default=MAX_WORKERS,
@@ -384,7 +385,7 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
     if runs:
         _write_json(out / 'runs.json', _run_scalars(runs))
     res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
-    report.write_report(res, report_path)
+    report.write_report(res, report_path, update_parts=args.parts if args.update else None)
     print(f'wrote {report_path}, {out / "bench.json"}, {out / "runs.json"} '
           f'({res["wall_time_s"]:.0f} s)', file=sys.stderr)
     return 0

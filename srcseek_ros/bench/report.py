@@ -522,27 +522,81 @@ def _recommendation(res: dict) -> List[str]:
     return out
 
 
-def write_report(res: dict, path: Path) -> None:
-    """Write the Markdown report of ``res`` to ``path``."""
+def write_report(res: dict, path: Path, update_parts: Optional[List[int]] = None) -> None:
+    """
+    Write the Markdown report of ``res`` to ``path``.
+
+    With ``update_parts`` (``bench --update``) and an existing report, only the sections of
+    those parts (and the header, and the recommendation when part 1 or 2 ran) are
+    rewritten; every other section keeps its text as it stands, so a part reported by hand
+    or from another run is not lost.
+    """
     lines = _header(res)
+    sections: List[tuple] = []
     if 'part1' in res and 1 in res['parts']:
-        lines += _part1(res, path)
+        sections.append((1, _part1(res, path)))
     if 'part1' in res and 2 in res['parts']:
-        lines += _part2(res, path)
+        sections.append((2, _part2(res, path)))
     if 'part3' in res:
-        lines += _part3(res)
+        sections.append((3, _part3(res)))
     elif 'part3c' in res:
-        lines += ['## 3. Compute cost', ''] + _part3c(res)
-    if 'part4' in res:
-        lines += _part4(res, path)
-    if 'part5' in res:
-        lines += _part5(res)
-    if 'part6' in res:
-        lines += _part6(res, path)
-    if 'part7' in res:
-        lines += _part7(res, path)
-    lines += _recommendation(res)
+        sections.append((3, ['## 3. Compute cost', ''] + _part3c(res)))
+    for n, key, render in ((4, 'part4', _part4), (5, 'part5', lambda r, _: _part5(r)),
+                           (6, 'part6', _part6), (7, 'part7', _part7)):
+        if key in res:
+            sections.append((n, render(res, path)))
+    rec = _recommendation(res)
+    if rec:
+        sections.append((RECOMMENDATION, rec))
+    if update_parts is not None and path.exists():
+        wanted = set(update_parts)
+        if wanted & {1, 2}:
+            wanted.add(RECOMMENDATION)
+        fresh = {n: body for n, body in sections if n in wanted}
+        sections = splice_sections(path.read_text(encoding='utf-8').splitlines(), fresh)
+    for _, body in sections:
+        lines += body
     path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
+
+
+RECOMMENDATION = 99   # the recommendation's place among the numbered parts
+
+
+def section_key(heading: str) -> Optional[int]:
+    """Return the part number of a ``## N. ...`` heading (99: Recommendation), else None."""
+    title = heading[3:].strip()
+    if title.startswith('Recommendation'):
+        return RECOMMENDATION
+    number = title.split('.', 1)[0]
+    return int(number) if number.isdigit() else None
+
+
+def splice_sections(old: List[str], fresh: Dict[int, List[str]]) -> List[tuple]:
+    """
+    Return ``(key, lines)`` sections: ``old``'s below its header, ``fresh`` replacing its own.
+
+    A section runs from its ``## `` heading to the next; a fresh section the old report
+    does not have goes in the order of the part numbers.
+    """
+    out: List[tuple] = []
+    key: Optional[int] = None
+    body: Optional[List[str]] = None
+    for line in old:
+        if line.startswith('## '):
+            if body is not None:
+                out.append((key, body))
+            key, body = section_key(line), [line]
+        elif body is not None:
+            body.append(line)
+    if body is not None:
+        out.append((key, body))
+    out = [(k, fresh.get(k, b)) for k, b in out]
+    have = {k for k, _ in out}
+    for k in sorted(set(fresh) - have):
+        at = next((i for i, (other, _) in enumerate(out)
+                   if other is not None and other > k), len(out))
+        out.insert(at, (k, fresh[k]))
+    return out
 
 
 def recommendation(res: dict) -> Optional[dict]:
