@@ -13,8 +13,21 @@ Each measurement reweights the models by their predictive likelihood
 ``N(z; z_hat_i, S_i)`` (NIS capped at ``NIS_CAP`` so one outlier cannot decide), after a
 Markov switch of rate ``bank_switch_rate`` (1/s) spread evenly over the other models; no
 probability falls below ``bank_floor``, so a model can come back when the source starts
-or stops moving.  The filters do not exchange states (no IMM mixing: the state sizes
-differ and the particle filter has no Gaussian to mix).
+or stops moving.
+
+``bank_mixing``: ``none`` - the filters never exchange states; ``imm`` - interacting
+multiple models (Blom and Bar-Shalom): before each predict, every Kalman member restarts
+from the moment-matched mixture of all members weighted by ``mu_{i|j} = p_ij mu_i / c_j``
+(``p_ij`` the Markov switch over the step, ``c_j = sum_i p_ij mu_i``).  The states are
+compared in the constant-velocity layout ``[sx, sy, vx, vy, field parameters]``: a
+stationary or random-walk member has velocity zero with zero covariance, and takes the
+mixture's ``[sx, sy, field parameters]`` back.  Why: without mixing, a model that has lost
+keeps its own estimate, and its floored weight drags the mixture.  On the paper's straight
+source the stationary member stayed near where the source started while the source moved
+on; at weight 0.01 it pulled the mixture mean about 0.5 m behind the source and added tens
+of m^2 to ``tr(P)`` (the spread of the members' means), which widened the
+information-seeking blend for the rest of the run.  Particle members are not mixed (there
+is no Gaussian to mix); their probabilities still switch.
 
 Outputs are the mixture's: position mean and covariance (moment-matched, the spread of
 the members' means included), velocity (stationary and random walk contribute zero with
@@ -40,8 +53,11 @@ NIS_CAP = 25.0
 
 def _mixture(weights: np.ndarray, means: List[np.ndarray], covs: List[np.ndarray]) -> tuple:
     """Moment-matched mean and covariance of a Gaussian mixture."""
-    mean = sum(w * m for w, m in zip(weights, means))
-    cov = sum(w * (c + np.outer(m - mean, m - mean)) for w, m, c in zip(weights, means, covs))
+    w = np.asarray(weights, dtype=float)
+    m = np.asarray(means, dtype=float)
+    mean = w @ m
+    d = m - mean
+    cov = np.tensordot(w, np.asarray(covs, dtype=float), axes=1) + (d.T * w) @ d
     return mean, 0.5 * (cov + cov.T)
 
 
@@ -61,6 +77,8 @@ class MotionModelBank:
             replace(c, model='random_walk'),
             replace(c, model='constant_velocity', process_noise=c.bank_cv_noise),
         )
+        # IMM mixing needs a Gaussian per member: Kalman filters only.
+        self._mixing = c.bank_mixing == 'imm' and c.filter_type != 'particle'
         self.members = []
         for i, mc in enumerate(member_configs):
             if c.filter_type == 'particle':
@@ -68,6 +86,9 @@ class MotionModelBank:
                 self.members.append(ParticleSourceEstimator(field, mc, seed))
             else:
                 self.members.append(SourceEstimator(field, mc))
+        self._full_n = 4 + len(self.members[0]._pidx)
+        self._keep = [self._layout(m) for m in self.members]
+        self._keep_ix = [np.ix_(k, k) for k in self._keep]
         self.reset()
 
     def reset(self) -> None:
@@ -83,21 +104,60 @@ class MotionModelBank:
 
     # -- steps ---------------------------------------------------------------------------
     def predict(self, dt: float) -> None:
-        """Propagate every member ``dt`` seconds."""
+        """Propagate every member ``dt`` seconds (IMM: mix them first)."""
+        if self._mixing and dt > 0.0:
+            self._mix(self._pending_dt + dt)
+        else:
+            self._pending_dt += dt
         for m in self.members:
             m.predict(dt)
-        self._pending_dt += dt
         self._refresh()
 
+    def _transition(self, dt: float) -> np.ndarray:
+        """Markov switch matrix over ``dt``: ``T[i, j]`` = P(model i -> model j)."""
+        n = len(self.members)
+        leave = min(self.config.bank_switch_rate * dt, (n - 1.0) / n)
+        t = np.full((n, n), leave / (n - 1))
+        np.fill_diagonal(t, 1.0 - leave)
+        return t
+
     def _switch(self) -> None:
-        """Markov switch over the time since the last update, then the floor."""
+        """Markov switch over the time since the last switch, then the floor."""
         dt, self._pending_dt = self._pending_dt, 0.0
         p = self.probabilities
         n = len(p)
         leave = min(self.config.bank_switch_rate * dt, (n - 1.0) / n)
-        if leave > 0.0:
+        if leave > 0.0:   # = _transition(dt).T @ p, in the arithmetic of before
             p = p * (1.0 - leave) + (1.0 - p) * leave / (n - 1)
         self.probabilities = self._floored(p)
+
+    def _mix(self, dt: float) -> None:
+        """IMM mixing over ``dt``: each member restarts from its mixed prior; switch."""
+        self._pending_dt = 0.0
+        t = self._transition(dt)
+        mu = self.probabilities
+        c = t.T @ mu
+        weights = t * mu[:, None] / c[None, :]   # weights[i, j] = mu_{i|j}
+        n = self._full_n
+        means = np.zeros((len(self.members), n))
+        covs = np.zeros((len(self.members), n, n))
+        for i, member in enumerate(self.members):   # into the layout; no velocity = 0, certain
+            means[i, self._keep[i]] = member.state_mean()
+            covs[i][self._keep_ix[i]] = member.covariance
+        mixed_means = weights.T @ means
+        for j, member in enumerate(self.members):
+            w = weights[:, j]
+            d = means - mixed_means[j]
+            cov = (w[:, None, None] * covs).sum(axis=0) + (d.T * w) @ d
+            member.set_state(mixed_means[j, self._keep[j]], cov[self._keep_ix[j]])
+        self.probabilities = self._floored(c)
+
+    def _layout(self, member) -> np.ndarray:
+        """Return the indices of a member's state in the ``[sx, sy, vx, vy, parameters]`` layout."""
+        n_params = len(member._pidx)
+        if member._motion_n == 4:
+            return np.arange(4 + n_params)
+        return np.array([0, 1] + list(range(4, 4 + n_params)))
 
     def _floored(self, p: np.ndarray) -> np.ndarray:
         p = p / p.sum()
@@ -131,11 +191,18 @@ class MotionModelBank:
         return result
 
     def _refresh(self) -> None:
-        """Recompute the mixture's position and state moments."""
+        """Mark the mixture's moments stale: :meth:`_moments` recomputes them when asked."""
+        self._stale = True
+
+    def _moments(self) -> None:
+        """Recompute the mixture's position, state and velocity moments if stale."""
+        if not self._stale:
+            return
+        self._stale = False
         w = self.probabilities
+        reduced = [self._reduced(m) for m in self.members]
         self._state_mean, self._state_cov = _mixture(
-            w, [self._reduced(m)[0] for m in self.members],
-            [self._reduced(m)[1] for m in self.members])
+            w, [r[0] for r in reduced], [r[1] for r in reduced])
         vel = [m.velocity() for m in self.members]
         vcov = [m.velocity_covariance() for m in self.members]
         self._vel, self._vel_cov = _mixture(w, vel, vcov)
@@ -152,41 +219,50 @@ class MotionModelBank:
     @property
     def position(self) -> np.ndarray:
         """Return the mixture mean of where the source is (m)."""
+        self._moments()
         return self._state_mean[:2].copy()
 
     def position_xy(self) -> tuple:
         """Return the mixture position as a plain ``(x, y)`` tuple."""
+        self._moments()
         return (float(self._state_mean[0]), float(self._state_mean[1]))
 
     @property
     def position_covariance(self) -> np.ndarray:
         """Mixture covariance of the position (m^2)."""
+        self._moments()
         return self._state_cov[:2, :2].copy()
 
     @property
     def covariance(self) -> np.ndarray:
         """Mixture covariance of ``[sx, sy, field parameters]``."""
+        self._moments()
         return self._state_cov.copy()
 
     def state_mean(self) -> np.ndarray:
         """Mixture mean of ``[sx, sy, field parameters]``."""
+        self._moments()
         return self._state_mean.copy()
 
     def trace_position_covariance(self) -> float:
         """``tr(P)`` of the mixture's position block (m^2)."""
+        self._moments()
         return float(self._state_cov[0, 0] + self._state_cov[1, 1])
 
     def velocity(self) -> np.ndarray:
         """Return the mixture mean of the source speed vector (m/s); stationary counts zero."""
+        self._moments()
         return self._vel.copy()
 
     def velocity_covariance(self) -> np.ndarray:
         """Mixture velocity covariance ((m/s)^2)."""
+        self._moments()
         return self._vel_cov.copy()
 
     def field_estimate(self) -> FieldEstimate:
         """Mixture of the members' field parameters."""
         index = {name: 2 + k for k, name in enumerate(self.members[0]._pidx)}
+        self._moments()
         return estimate_from_state(self.field, index, self._state_mean, self._state_cov)
 
     def stationary_probability(self) -> float:

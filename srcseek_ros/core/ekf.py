@@ -54,6 +54,7 @@ from srcseek_ros.core.scalar_ekf import ScalarEKF
 from srcseek_ros.core.signal_monitor import Observability, SignalMonitor
 
 MODELS = ('random_walk', 'constant_velocity', 'bank')
+BANK_MIXINGS = ('none', 'imm')
 FILTERS = ('extended', 'unscented', 'particle')
 BACKENDS = ('fast', 'filterpy')
 # Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
@@ -83,6 +84,7 @@ class EstimatorConfig:
     bank_switch_rate: float = 0.01
     bank_floor: float = 0.01
     backend: str = 'fast'
+    bank_mixing: str = 'none'
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -115,6 +117,9 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')
+        if self.bank_mixing not in BANK_MIXINGS:
+            raise ValueError(f'estimator bank_mixing must be one of {BANK_MIXINGS}, '
+                             f'got {self.bank_mixing!r}')
         if not (math.isfinite(self.bank_floor) and 0.0 <= self.bank_floor < 1.0 / 3.0):
             raise ValueError(f'estimator bank_floor must be in [0, 1/3), got {self.bank_floor}')
         if not isinstance(self.field_model, FieldModelConfig):
@@ -347,6 +352,24 @@ class SourceEstimator(SourceFilterBase):
             self._kf.x = x
             self._kf.P = p
         self._reset_counters()
+
+    def set_state(self, mean, covariance) -> None:
+        """Replace the full state mean and covariance (the motion bank's IMM mixing)."""
+        mean = np.asarray(mean, dtype=float).reshape(-1)
+        cov = np.asarray(covariance, dtype=float)
+        if mean.shape != (self._n,) or cov.shape != (self._n, self._n) \
+                or not (np.isfinite(mean).all() and np.isfinite(cov).all()):
+            raise ValueError(f'state must be {self._n} finite values with a {self._n}x{self._n} '
+                             'finite covariance')
+        cov = 0.5 * (cov + cov.T)
+        if self._fast:
+            self._f.assign(mean, cov)
+        elif self._unscented:
+            self._kf.x = mean.copy()
+            self._kf.P = cov
+        else:
+            self._kf.x = mean.reshape(-1, 1).copy()
+            self._kf.P = cov
 
     # -- state ---------------------------------------------------------------------------
     @property

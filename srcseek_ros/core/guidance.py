@@ -69,6 +69,7 @@ SCALES = ('sigma', 'loop_radius')
 INITIAL_LOOPS = ('full', 'arc')
 ZIGZAG_WIDTHS = ('fixed', 'adaptive')
 NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
+AIMS = ('estimate', 'lead')
 SIGNAL_STATES = ('none', 'weak', 'ok')
 TWO_PI = 2.0 * math.pi
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))   # 137.5 deg: search legs never repeat
@@ -106,6 +107,8 @@ class GuidanceConfig:
     stationary_chi2: float = 5.991
     on_no_signal: str = 'chase'
     stop_radius: float = 0.25
+    aim: str = 'estimate'
+    lead_max_s: float = 30.0
 
     def __post_init__(self):
         checks = [
@@ -141,6 +144,9 @@ class GuidanceConfig:
              f'on_no_signal must be one of {NO_SIGNAL_ACTIONS}'),
             (math.isfinite(self.stop_radius) and self.stop_radius > 0.0,
              'stop_radius must be > 0'),
+            (self.aim in AIMS, f'aim must be one of {AIMS}'),
+            (math.isfinite(self.lead_max_s) and self.lead_max_s >= 0.0,
+             'lead_max_s must be >= 0'),
         ]
         for ok, message in checks:
             if not ok:
@@ -191,6 +197,31 @@ class FieldParameters:
     amplitude_sd: float = 0.0
     sigma_sd: float = 0.0
     background_sd: float = 0.0
+
+
+def intercept_point(agent, estimate, velocity, speed: float, max_s: float) -> tuple:
+    """
+    Where a source at ``estimate`` moving at ``velocity`` meets an agent at ``speed``.
+
+    The smallest ``t >= 0`` with ``|estimate + velocity t - agent| = speed t``, capped at
+    ``max_s`` (a velocity estimate is not to be extrapolated far); a source as fast as the
+    agent or faster, running away, gives ``max_s``.  Returns ``estimate + velocity t``.
+    """
+    ex, ey = float(estimate[0]), float(estimate[1])
+    vx, vy = float(velocity[0]), float(velocity[1])
+    if not (math.isfinite(vx) and math.isfinite(vy)) or max_s <= 0.0:
+        return (ex, ey)
+    rx, ry = ex - float(agent[0]), ey - float(agent[1])
+    a = vx * vx + vy * vy - speed * speed
+    b = 2.0 * (rx * vx + ry * vy)
+    c = rx * rx + ry * ry
+    t = max_s
+    if a < 0.0:
+        t = (-b - math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)   # the positive root
+    elif a > 0.0 and b < 0.0 and b * b >= 4.0 * a * c:
+        t = (-b - math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+    t = min(max(t, 0.0), max_s)
+    return (ex + vx * t, ey + vy * t)
 
 
 def believed_field(field: GaussianField, estimate=None) -> GaussianField:
@@ -601,7 +632,10 @@ class LoopSwitchingGuidance:
         field = believed_field(self.field, self.field_estimate)
         model = field_model(self.field, self.field_estimate) \
             if cfg.info_direction == 'd_optimal' else None
-        chosen = choose_direction(cfg.strategy, field, at.xy, estimate, trace_p,
+        aim = estimate
+        if cfg.aim == 'lead' and self.estimate is not None and self.velocity is not None:
+            aim = intercept_point(at.xy, estimate, self.velocity, cfg.speed, cfg.lead_max_s)
+        chosen = choose_direction(cfg.strategy, field, at.xy, aim, trace_p,
                                   cfg.lambda_c, cfg.lambda_mode, at.yaw, cfg.info_direction,
                                   self.covariance, model, self.scale)
         d = chosen.vector

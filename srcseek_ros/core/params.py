@@ -223,6 +223,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=0.0, maximum=1e3),
     _p('estimator.bank_floor', 0.01, 'bank: least probability of any model.',
        minimum=0.0, maximum=0.3),
+    _p('estimator.bank_mixing', 'none',
+       'bank: none (the members never exchange states) or imm (before each predict every '
+       'Kalman member restarts from the mixture its Markov switch implies: IMM).',
+       choices=('none', 'imm')),
     # estimator: field model (known = fixed at field.amplitude / field.sigma / 0)
     _p('estimator.amplitude.mode', 'known',
        'Amplitude A: known (field.amplitude) or estimated (log A in the state).',
@@ -318,6 +322,13 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('guidance.stop_radius', 0.25,
        'stop_rule auto: and only with the switching point within this many s (the scale) '
        'of the estimate.', minimum=1e-3, maximum=100.0),
+    _p('guidance.aim', 'estimate',
+       'Where the loops head: estimate = the source estimate; lead = where a source moving '
+       'at the estimated velocity meets the agent (at most guidance.lead_max_s ahead).',
+       choices=('estimate', 'lead')),
+    _p('guidance.lead_max_s', 30.0,
+       'aim lead: the longest time the velocity estimate is extrapolated (s).',
+       minimum=0.0, maximum=1e6),
     _p('guidance.control_period', 0.1, 'Period of the guidance command ticks (s).',
        minimum=1e-3, maximum=10.0),
     # peer seekers (guidance.method); defaults = tuned once on paper_stationary.yaml

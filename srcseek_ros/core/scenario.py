@@ -78,7 +78,7 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         p['estimator.pf_particles'], p['estimator.pf_seed'], field_model_from(p),
         p['estimator.bank_stationary_noise'], p['estimator.bank_cv_noise'],
         p['estimator.bank_switch_rate'], p['estimator.bank_floor'],
-        backend=p['estimator.backend'])
+        backend=p['estimator.backend'], bank_mixing=p['estimator.bank_mixing'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
@@ -97,7 +97,8 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         stationary_probability=p['guidance.stationary_probability'],
         stationary_speed=p['guidance.stationary_speed'],
         stationary_chi2=p['guidance.stationary_chi2'], on_no_signal=p['guidance.on_no_signal'],
-        stop_radius=p['guidance.stop_radius'])
+        stop_radius=p['guidance.stop_radius'], aim=p['guidance.aim'],
+        lead_max_s=p['guidance.lead_max_s'])
 
 
 def peers_from(p: Dict[str, Any]) -> PeerConfigs:

@@ -1,0 +1,185 @@
+"""IMM mixing of the motion bank, and guidance that leads a moving source (issue 10, item 3)."""
+
+from dataclasses import replace
+import math
+
+import numpy as np
+import pytest
+
+from srcseek_ros.core.bank import MotionModelBank
+from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
+from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
+from srcseek_ros.core.guidance import GuidanceConfig, intercept_point, LoopSwitchingGuidance
+from srcseek_ros.core.unicycle import Pose2D, propagate
+
+FIELD = GaussianField(12.0, 14.0, 0.01)
+ESTIMATED = FieldModelConfig(ParameterPrior('estimated', 12.0, 1.0),
+                             ParameterPrior('estimated', 14.0, 0.5),
+                             ParameterPrior('estimated', 0.0, 1.0))
+SOURCE0 = np.array([23.0, 23.0])
+SOURCE_V = np.array([0.1, 0.0])
+
+
+def bank(mixing='imm', **kw):
+    # initial velocity sd 0.1 m/s, as unknown_field.yaml (with 0.2 m/s the early position
+    # corrections pass for velocity and IMM mixing hands the error to every member)
+    kw.setdefault('initial_velocity_variance', 0.01)
+    cfg = EstimatorConfig(model='bank', field_model=ESTIMATED, initial_estimate=(20.0, 20.0),
+                          initial_variance=10.0, bank_mixing=mixing, **kw)
+    return MotionModelBank(FIELD, cfg)
+
+
+def feed(b, seconds, velocity=SOURCE_V, seed=0, dt=0.1):
+    """Measurements of a source moving at ``velocity`` from circles 3-8 m around it."""
+    rng = np.random.default_rng(seed)
+    for k in range(int(round(seconds / dt))):
+        t = k * dt
+        s = SOURCE0 + velocity * t
+        r = 3.0 + 5.0 * (0.5 + 0.5 * math.sin(0.05 * t))
+        xy = (s[0] + r * math.cos(0.6 * t), s[1] + r * math.sin(0.6 * t))
+        if k:
+            b.predict(dt)
+        b.update(FIELD.sample(xy, tuple(s), rng), xy)
+    return SOURCE0 + velocity * (seconds - dt)
+
+
+def test_imm_mixing_keeps_the_mixture_mean_and_covariance():
+    b = bank(bank_floor=0.0)
+    feed(b, 60.0)
+    mean0, cov0 = b.state_mean(), b.covariance
+    members0 = [m.state_mean() for m in b.members]
+    b._mix(0.1)
+    b._refresh()
+    # the members moved towards each other, the mixture (position, field parameters) did not
+    assert b.state_mean() == pytest.approx(mean0, abs=1e-9)
+    assert b.covariance == pytest.approx(cov0, abs=1e-9)
+    assert any(np.abs(m.state_mean() - m0).max() > 1e-6 for m, m0 in zip(b.members, members0))
+    assert b.probabilities.sum() == pytest.approx(1.0)
+
+
+def test_imm_mixing_is_the_markov_switch_of_the_probabilities():
+    b = bank(bank_floor=0.0, bank_switch_rate=0.5)
+    b.probabilities = np.array([0.7, 0.2, 0.1])
+    b._mix(0.2)   # leave = 0.1, spread over the other two models
+    assert b.probabilities == pytest.approx([0.7 * 0.9 + 0.3 * 0.05, 0.2 * 0.9 + 0.8 * 0.05,
+                                             0.1 * 0.9 + 0.9 * 0.05])
+
+
+def test_without_mixing_nothing_is_exchanged():
+    b = bank('none')
+    feed(b, 5.0)
+    before = [m.state_mean() for m in b.members]
+    b.predict(0.0)
+    assert all(np.array_equal(m.state_mean(), x) for m, x in zip(b.members, before))
+
+
+@pytest.mark.parametrize('mixing', ['none', 'imm'])
+def test_bank_picks_constant_velocity_on_a_moving_source(mixing):
+    b = bank(mixing)
+    truth = feed(b, 200.0)
+    probs = b.model_probabilities()
+    assert max(probs, key=probs.get) == 'constant_velocity', probs
+    assert b.velocity() == pytest.approx(SOURCE_V, abs=0.03)
+    assert math.dist(b.position_xy(), truth) < 0.6
+
+
+def test_imm_keeps_the_losing_members_with_the_source():
+    """Without mixing the stationary member stays behind and drags the mixture."""
+    out = {}
+    for mixing in ('none', 'imm'):
+        b = bank(mixing)
+        truth = feed(b, 200.0)
+        out[mixing] = (math.dist(b.members[0].position_xy(), truth),
+                       math.dist(b.position_xy(), truth), b.trace_position_covariance())
+    assert out['none'][0] > 5.0 and out['imm'][0] < 2.0
+    assert out['imm'][1] < out['none'][1]
+    assert out['imm'][2] < out['none'][2]
+
+
+def test_bank_on_a_stationary_source_judges_it_stationary_with_imm():
+    b = bank('imm')
+    truth = feed(b, 200.0, velocity=np.zeros(2))
+    assert b.stationary_probability() > 0.5, b.model_probabilities()
+    assert np.hypot(*b.velocity()) < 0.02
+    assert math.dist(b.position_xy(), truth) < 0.5
+
+
+def test_particle_members_are_not_mixed():
+    cfg = EstimatorConfig(model='bank', filter_type='particle', pf_particles=50,
+                          bank_mixing='imm')
+    b = MotionModelBank(FIELD, cfg, seed=1)
+    assert not b._mixing
+    b.predict(0.1)
+    b.update(1.0, (0.0, 0.0))
+
+
+def test_set_state_and_bad_input():
+    est = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED))
+    mean = np.array([1.0, 2.0, 2.5, 2.6, 0.1])
+    est.set_state(mean, np.eye(5) * 2.0)
+    assert est.state_mean() == pytest.approx(mean)
+    assert est.covariance == pytest.approx(np.eye(5) * 2.0)
+    with pytest.raises(ValueError, match='5 finite values'):
+        est.set_state(mean[:4], np.eye(4))
+    with pytest.raises(ValueError, match='finite'):
+        est.set_state(mean, np.full((5, 5), math.nan))
+    with pytest.raises(ValueError, match='bank_mixing'):
+        EstimatorConfig(model='bank', bank_mixing='blend')
+    with pytest.raises(ValueError, match='aim'):
+        GuidanceConfig(aim='ahead')
+    with pytest.raises(ValueError, match='lead_max_s'):
+        GuidanceConfig(lead_max_s=-1.0)
+
+
+@pytest.mark.parametrize('kind', ['extended', 'unscented'])
+def test_set_state_for_each_kalman_filter(kind):
+    est = SourceEstimator(FIELD, EstimatorConfig(filter_type=kind, backend='filterpy'))
+    est.set_state([3.0, 4.0], [[1.0, 0.2], [0.2, 2.0]])
+    assert est.position_xy() == pytest.approx((3.0, 4.0))
+    assert est.position_covariance == pytest.approx(np.array([[1.0, 0.2], [0.2, 2.0]]))
+    est.predict(0.1)
+    assert est.update(5.0, (2.0, 4.0)).accepted
+
+
+# -- guidance: lead the source ----------------------------------------------------------
+def test_intercept_point_closed_form():
+    # |(10, 0.3 t)| = 0.5 t  ->  t = 25 s, where the source is at (10, 7.5)
+    assert intercept_point((0.0, 0.0), (10.0, 0.0), (0.0, 0.3), 0.5, 60.0) \
+        == pytest.approx((10.0, 7.5))
+    assert intercept_point((0.0, 0.0), (10.0, 0.0), (0.0, 0.3), 0.5, 10.0) \
+        == pytest.approx((10.0, 3.0))   # capped
+    assert intercept_point((0.0, 0.0), (10.0, 0.0), (0.0, 0.0), 0.5, 60.0) == (10.0, 0.0)
+    # a source faster than the agent, running away: the cap
+    assert intercept_point((0.0, 0.0), (10.0, 0.0), (1.0, 0.0), 0.5, 20.0) \
+        == pytest.approx((30.0, 0.0))
+    # ... coming closer: where they meet
+    meet = intercept_point((0.0, 0.0), (10.0, 0.0), (-1.0, 0.0), 0.5, 60.0)
+    assert meet[0] == pytest.approx(10.0 / 1.5 * 0.5)
+    assert intercept_point((0.0, 0.0), (10.0, 0.0), (math.nan, 0.0), 0.5, 60.0) == (10.0, 0.0)
+
+
+@pytest.mark.parametrize('aim, expected', [('estimate', (0.0, 1.0)), ('lead', (0.6, 0.8))])
+def test_lead_aims_where_the_source_will_be(aim, expected):
+    # source estimate 12 m ahead (+y), moving +x at 0.36 m/s, agent 0.6 m/s: meet at t = 25 s
+    # where the source is at (9, 12): direction (0.6, 0.8)
+    g = LoopSwitchingGuidance(FIELD, GuidanceConfig(
+        strategy='est', switching='zigzag', stop_rule='never', initial_loop='arc', aim=aim,
+        lead_max_s=60.0))
+    pose = Pose2D(0.0, 0.0, math.pi / 2)
+    g.set_estimate((0.0, 12.0), 1.0, velocity=np.array([0.36, 0.0]),
+                   velocity_cov=np.eye(2) * 1e-4)
+    command = g.step(0.0, pose, 0.1)
+    assert command.events and command.events[0].direction == pytest.approx(expected)
+    assert command.events[0].estimate == (0.0, 12.0)   # the stop rule sees the estimate
+    propagate(pose, command.v, command.omega, 0.1)
+
+
+def test_lead_without_a_velocity_is_the_estimate():
+    cfg = GuidanceConfig(strategy='est', switching='zigzag', stop_rule='never',
+                         initial_loop='arc', aim='lead')
+    g = LoopSwitchingGuidance(FIELD, cfg)
+    g.set_estimate((0.0, 12.0), 1.0)
+    command = g.step(0.0, Pose2D(0.0, 0.0, 0.0), 0.1)
+    assert command.events[0].direction == pytest.approx((0.0, 1.0))
+    assert replace(cfg, aim='estimate').aim == 'estimate'
