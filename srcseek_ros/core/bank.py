@@ -153,7 +153,7 @@ class MotionModelBank:
         self.probabilities = self._floored(c)
 
     def _layout(self, member) -> np.ndarray:
-        """Return the indices of a member's state in the ``[sx, sy, vx, vy, parameters]`` layout."""
+        """Return where a member's state sits in ``[sx, sy, vx, vy, parameters]``."""
         n_params = len(member._pidx)
         if member._motion_n == 4:
             return np.arange(4 + n_params)
