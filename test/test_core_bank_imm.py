@@ -10,7 +10,7 @@ from srcseek_ros.core.bank import MotionModelBank
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
-from srcseek_ros.core.guidance import GuidanceConfig, intercept_point, LoopSwitchingGuidance
+from srcseek_ros.core.guidance import GuidanceConfig, lead_point, LoopSwitchingGuidance
 from srcseek_ros.core.unicycle import Pose2D, propagate
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
@@ -128,8 +128,9 @@ def test_set_state_and_bad_input():
         EstimatorConfig(model='bank', bank_mixing='blend')
     with pytest.raises(ValueError, match='aim'):
         GuidanceConfig(aim='ahead')
-    with pytest.raises(ValueError, match='lead_max_s'):
-        GuidanceConfig(lead_max_s=-1.0)
+    for bad in (-1.0, 91.0, math.nan):
+        with pytest.raises(ValueError, match='lead_max_deg'):
+            GuidanceConfig(lead_max_deg=bad)
 
 
 @pytest.mark.parametrize('kind', ['extended', 'unscented'])
@@ -143,29 +144,34 @@ def test_set_state_for_each_kalman_filter(kind):
 
 
 # -- guidance: lead the source ----------------------------------------------------------
-def test_intercept_point_closed_form():
-    # |(10, 0.3 t)| = 0.5 t  ->  t = 25 s, where the source is at (10, 7.5)
-    assert intercept_point((0.0, 0.0), (10.0, 0.0), (0.0, 0.3), 0.5, 60.0) \
-        == pytest.approx((10.0, 7.5))
-    assert intercept_point((0.0, 0.0), (10.0, 0.0), (0.0, 0.3), 0.5, 10.0) \
-        == pytest.approx((10.0, 3.0))   # capped
-    assert intercept_point((0.0, 0.0), (10.0, 0.0), (0.0, 0.0), 0.5, 60.0) == (10.0, 0.0)
-    # a source faster than the agent, running away: the cap
-    assert intercept_point((0.0, 0.0), (10.0, 0.0), (1.0, 0.0), 0.5, 20.0) \
-        == pytest.approx((30.0, 0.0))
-    # ... coming closer: where they meet
-    meet = intercept_point((0.0, 0.0), (10.0, 0.0), (-1.0, 0.0), 0.5, 60.0)
-    assert meet[0] == pytest.approx(10.0 / 1.5 * 0.5)
-    assert intercept_point((0.0, 0.0), (10.0, 0.0), (math.nan, 0.0), 0.5, 60.0) == (10.0, 0.0)
+def test_lead_point_is_the_constant_bearing_course():
+    # agent at 0, estimate 10 m along +x; across the line of sight the source moves at 0.3
+    # m/s, the agent at 0.6: the course leads by asin(0.5) = 30 deg, whatever the velocity
+    # along the line of sight (not observable while the agent closes in)
+    for along in (-0.2, 0.0, 0.3):
+        x, y = lead_point((0.0, 0.0), (10.0, 0.0), (along, 0.3), 0.6, 60.0)
+        assert (x, y) == pytest.approx((10.0 * math.cos(math.pi / 6), 5.0))
+    # the constant-bearing course meets the source: |s0 + v t - u t d| = 0 for some t
+    d = np.array(lead_point((0.0, 0.0), (10.0, 0.0), (0.1, 0.3), 0.6, 60.0)) / 10.0
+    t = 10.0 / (0.6 * d[0] - 0.1)
+    assert np.array([10.0, 0.0]) + np.array([0.1, 0.3]) * t == pytest.approx(0.6 * t * d)
+    # capped, mirrored, no velocity, no distance, a nonsense velocity
+    cap = math.radians(20.0)
+    assert lead_point((0.0, 0.0), (10.0, 0.0), (0.0, 0.6), 0.6, 20.0) \
+        == pytest.approx((10.0 * math.cos(cap), 10.0 * math.sin(cap)))
+    assert lead_point((0.0, 0.0), (10.0, 0.0), (0.0, -0.3), 0.6, 60.0)[1] == pytest.approx(-5.0)
+    assert lead_point((1.0, 1.0), (1.0, 11.0), (0.0, 0.0), 0.6, 30.0) == pytest.approx((1.0, 11.0))
+    assert lead_point((1.0, 1.0), (1.0, 1.0), (0.3, 0.0), 0.6, 30.0) == (1.0, 1.0)
+    assert lead_point((0.0, 0.0), (10.0, 0.0), (math.nan, 0.3), 0.6, 30.0) == (10.0, 0.0)
 
 
 @pytest.mark.parametrize('aim, expected', [('estimate', (0.0, 1.0)), ('lead', (0.6, 0.8))])
 def test_lead_aims_where_the_source_will_be(aim, expected):
-    # source estimate 12 m ahead (+y), moving +x at 0.36 m/s, agent 0.6 m/s: meet at t = 25 s
-    # where the source is at (9, 12): direction (0.6, 0.8)
+    # source estimate 12 m ahead (+y), moving +x at 0.36 m/s, agent 0.6 m/s: the course leads
+    # the line of sight by asin(0.6) towards +x, direction (0.6, 0.8)
     g = LoopSwitchingGuidance(FIELD, GuidanceConfig(
         strategy='est', switching='zigzag', stop_rule='never', initial_loop='arc', aim=aim,
-        lead_max_s=60.0))
+        lead_max_deg=60.0))
     pose = Pose2D(0.0, 0.0, math.pi / 2)
     g.set_estimate((0.0, 12.0), 1.0, velocity=np.array([0.36, 0.0]),
                    velocity_cov=np.eye(2) * 1e-4)

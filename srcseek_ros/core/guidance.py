@@ -108,7 +108,7 @@ class GuidanceConfig:
     on_no_signal: str = 'chase'
     stop_radius: float = 0.25
     aim: str = 'estimate'
-    lead_max_s: float = 30.0
+    lead_max_deg: float = 30.0
 
     def __post_init__(self):
         checks = [
@@ -145,8 +145,7 @@ class GuidanceConfig:
             (math.isfinite(self.stop_radius) and self.stop_radius > 0.0,
              'stop_radius must be > 0'),
             (self.aim in AIMS, f'aim must be one of {AIMS}'),
-            (math.isfinite(self.lead_max_s) and self.lead_max_s >= 0.0,
-             'lead_max_s must be >= 0'),
+            (0.0 <= self.lead_max_deg <= 90.0, 'lead_max_deg must be in [0, 90]'),
         ]
         for ok, message in checks:
             if not ok:
@@ -199,29 +198,32 @@ class FieldParameters:
     background_sd: float = 0.0
 
 
-def intercept_point(agent, estimate, velocity, speed: float, max_s: float) -> tuple:
+def lead_point(agent, estimate, velocity, speed: float, max_deg: float) -> tuple:
     """
-    Where a source at ``estimate`` moving at ``velocity`` meets an agent at ``speed``.
+    Return the estimate turned about the agent onto the collision course with the source.
 
-    The smallest ``t >= 0`` with ``|estimate + velocity t - agent| = speed t``, capped at
-    ``max_s`` (a velocity estimate is not to be extrapolated far); a source as fast as the
-    agent or faster, running away, gives ``max_s``.  Returns ``estimate + velocity t``.
+    A constant-bearing course meets a source moving at ``velocity`` when the agent's speed
+    across the line of sight equals the source's: the course leads the line of sight by
+    ``asin(v_t / speed)``, ``v_t`` the velocity across it, whatever the velocity along it.
+    That matters here: along the line of sight the velocity is not observable while the
+    agent closes in (a source farther than estimated looks like one moving away; the motion
+    bank's velocity carries that error), across it it is (the bearing drifts).  The lead
+    is capped at ``max_deg``; returns the point at the estimate's distance on that course.
     """
-    ex, ey = float(estimate[0]), float(estimate[1])
+    ax, ay = float(agent[0]), float(agent[1])
+    rx, ry = float(estimate[0]) - ax, float(estimate[1]) - ay
+    dist = math.hypot(rx, ry)
     vx, vy = float(velocity[0]), float(velocity[1])
-    if not (math.isfinite(vx) and math.isfinite(vy)) or max_s <= 0.0:
-        return (ex, ey)
-    rx, ry = ex - float(agent[0]), ey - float(agent[1])
-    a = vx * vx + vy * vy - speed * speed
-    b = 2.0 * (rx * vx + ry * vy)
-    c = rx * rx + ry * ry
-    t = max_s
-    if a < 0.0:
-        t = (-b - math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)   # the positive root
-    elif a > 0.0 and b < 0.0 and b * b >= 4.0 * a * c:
-        t = (-b - math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
-    t = min(max(t, 0.0), max_s)
-    return (ex + vx * t, ey + vy * t)
+    if dist == 0.0 or not (math.isfinite(vx) and math.isfinite(vy)) or max_deg <= 0.0:
+        return (float(estimate[0]), float(estimate[1]))
+    lx, ly = rx / dist, ry / dist
+    across = (-ly * vx + lx * vy) / speed
+    limit = math.sin(math.radians(min(max_deg, 90.0)))
+    sin_lead = min(max(across, -limit), limit)
+    cos_lead = math.sqrt(1.0 - sin_lead * sin_lead)
+    dx = cos_lead * lx - sin_lead * ly
+    dy = cos_lead * ly + sin_lead * lx
+    return (ax + dist * dx, ay + dist * dy)
 
 
 def believed_field(field: GaussianField, estimate=None) -> GaussianField:
@@ -634,7 +636,7 @@ class LoopSwitchingGuidance:
             if cfg.info_direction == 'd_optimal' else None
         aim = estimate
         if cfg.aim == 'lead' and self.estimate is not None and self.velocity is not None:
-            aim = intercept_point(at.xy, estimate, self.velocity, cfg.speed, cfg.lead_max_s)
+            aim = lead_point(at.xy, estimate, self.velocity, cfg.speed, cfg.lead_max_deg)
         chosen = choose_direction(cfg.strategy, field, at.xy, aim, trace_p,
                                   cfg.lambda_c, cfg.lambda_mode, at.yaw, cfg.info_direction,
                                   self.covariance, model, self.scale)

@@ -323,12 +323,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'stop_rule auto: and only with the switching point within this many s (the scale) '
        'of the estimate.', minimum=1e-3, maximum=100.0),
     _p('guidance.aim', 'estimate',
-       'Where the loops head: estimate = the source estimate; lead = where a source moving '
-       'at the estimated velocity meets the agent (at most guidance.lead_max_s ahead).',
+       'Where the loops head: estimate = the source estimate; lead = on the collision course '
+       'with the estimated velocity across the line of sight (core.guidance.lead_point).',
        choices=('estimate', 'lead')),
-    _p('guidance.lead_max_s', 30.0,
-       'aim lead: the longest time the velocity estimate is extrapolated (s).',
-       minimum=0.0, maximum=1e6),
+    _p('guidance.lead_max_deg', 30.0, 'aim lead: the largest lead of the course (deg).',
+       minimum=0.0, maximum=90.0),
     _p('guidance.control_period', 0.1, 'Period of the guidance command ticks (s).',
        minimum=1e-3, maximum=10.0),
     # peer seekers (guidance.method); defaults = tuned once on paper_stationary.yaml

@@ -98,7 +98,7 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         stationary_speed=p['guidance.stationary_speed'],
         stationary_chi2=p['guidance.stationary_chi2'], on_no_signal=p['guidance.on_no_signal'],
         stop_radius=p['guidance.stop_radius'], aim=p['guidance.aim'],
-        lead_max_s=p['guidance.lead_max_s'])
+        lead_max_deg=p['guidance.lead_max_deg'])
 
 
 def peers_from(p: Dict[str, Any]) -> PeerConfigs:
