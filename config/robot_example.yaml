@@ -35,8 +35,9 @@
       pf_seed: 0               # ours: seed of the particle draws (particle only)
       model: bank              # stationary / random walk / constant velocity, weighted by
                                # their likelihoods (core/bank.py)
+      bank_mixing: imm         # IMM mixing of the members (unknown_field.yaml says why)
       bank_stationary_noise: 1.0e-5  # stationary model's random walk (m^2/s)
-      bank_cv_noise: 1.0e-4    # constant-velocity model's white acceleration (m^2/s^3)
+      bank_cv_noise: 1.0e-5    # constant-velocity model's white acceleration (m^2/s^3)
       bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s)
       bank_floor: 0.01         # least probability of any model
       amplitude:               # A: estimated as log A
@@ -56,7 +57,7 @@
         process_noise: 1.0e-5  # (field units^2/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I
-      initial_velocity_variance: 0.04  # constant_velocity model only
+      initial_velocity_variance: 0.01  # constant-velocity model: sd 0.1 m/s
       process_noise: 0.01      # ours: q (m^2/s), Q = 1e-3 I per 0.1 s step (paper: unstated)
       max_step_m: 0.0          # ours: off
       gate_sigma: 0.0          # ours: no innovation gate in the paper scenario
