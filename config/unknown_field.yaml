@@ -1,6 +1,7 @@
 # Unknown field (issue 10): the estimator is told neither the amplitude, the spread nor
 # the background, nor whether the source moves; guidance is scale-free (README "Scale-free
-# guidance" and "Unknown fields", docs/BENCHMARKS.md part 6).  EKF with the fixed zigzag:
+# guidance" and "Unknown fields", docs/BENCHMARKS.md part 6; its "Session 5: moving
+# sources" says why the bank is mixed (IMM) and its velocity bounded).  EKF with the fixed zigzag:
 # the particle-filter variant the guidance measurements favour (filter particle,
 # zigzag_width adaptive) took 3-5x the EKF bank's wall time per run (one run each, loaded
 # machine) and was not measured with the estimated field this round.  The source below is only what the batch simulator
@@ -48,6 +49,11 @@
       bank_stationary_noise: 1.0e-5  # stationary model's random walk (m^2/s)
       bank_cv_noise: 1.0e-5    # constant-velocity model's white acceleration (m^2/s^3);
                                # 1e-4 let the velocity run away with IMM (docs part 6, S5)
+      bank_max_speed: 0.3      # (m/s) half the agent's speed: a constant-velocity member
+                               # faster than this is a runaway (the velocity along the line
+                               # of sight takes up the range error while the agent closes
+                               # in), reset to zero; paper straight source, seed 6: lost
+                               # 59 m out without, 0.14 m with
       bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s)
       bank_floor: 0.01         # least probability of any model
       amplitude:               # A: estimated as log A
@@ -83,7 +89,13 @@
       scale: sigma             # s = the estimated spread (m)
       info_direction: d_optimal  # grad log det(P^-1 + J): uses the covariance's shape
       switching: zigzag        # ours: bounded zigzag; "literal" is the paper's rule
-      zigzag_angle_deg: 60.0   # ours: heading passes d by 60 deg before switching (lost)
+      zigzag_angle_deg: 60.0   # ours: heading passes d by 60 deg before switching (lost);
+                               # it advances at sin(60)/(pi/3) = 0.83 u, so a 0.1 m/s source
+                               # caps arrival at 1.33x the straight-line time (45 deg: 1.21x,
+                               # but the bearing estimate suffers: docs part 6, Session 5)
+      aim: estimate            # lead = the collision course with the velocity across the
+                               # line of sight: no arrival gain at 60 deg (2 seeds a case)
+      lead_max_deg: 30.0       # aim lead only
       zigzag_width: fixed      # EKF: fixed (its P collapses early; README); adaptive with the PF
       zigzag_min_deg: 20.0     #   by tr(P) / (tr(P) + zigzag_c s^2)
       zigzag_c: 0.05           # dimensionless

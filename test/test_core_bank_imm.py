@@ -189,3 +189,28 @@ def test_lead_without_a_velocity_is_the_estimate():
     command = g.step(0.0, Pose2D(0.0, 0.0, 0.0), 0.1)
     assert command.events[0].direction == pytest.approx((0.0, 1.0))
     assert replace(cfg, aim='estimate').aim == 'estimate'
+
+
+def test_a_runaway_velocity_is_reset():
+    b = bank(bank_max_speed=0.3)
+    cv = b.members[2]
+    mean, cov = cv.state_mean(), cv.covariance
+    mean[2:4] = (0.5, 0.2)
+    cv.set_state(mean, cov)
+    b.predict(0.1)
+    b.update(1.0, (10.0, 10.0))
+    v = cv.state_mean()[2:4]
+    assert v == pytest.approx([0.0, 0.0]) and b.speed_resets == 1
+    assert cv.covariance[2, 2] == pytest.approx(0.01) and cv.covariance[0, 2] == 0.0
+    assert abs(cv.state_mean()[0] - mean[0]) < 1.0   # the position is kept
+    # below the limit, or with the limit off, nothing is reset
+    for limit, speed in ((0.3, 0.2), (0.0, 5.0)):
+        b = bank(bank_max_speed=limit)
+        mean = b.members[2].state_mean()
+        mean[2] = speed
+        b.members[2].set_state(mean, b.members[2].covariance)
+        b.predict(0.1)
+        b.update(1.0, (10.0, 10.0))
+        assert b.speed_resets == 0 and b.members[2].state_mean()[2] != 0.0
+    with pytest.raises(ValueError, match='bank_max_speed'):
+        EstimatorConfig(model='bank', bank_max_speed=-1.0)

@@ -78,7 +78,8 @@ class MotionModelBank:
             replace(c, model='constant_velocity', process_noise=c.bank_cv_noise),
         )
         # IMM mixing needs a Gaussian per member: Kalman filters only.
-        self._mixing = c.bank_mixing == 'imm' and c.filter_type != 'particle'
+        self._particle = c.filter_type == 'particle'
+        self._mixing = c.bank_mixing == 'imm' and not self._particle
         self.members = []
         for i, mc in enumerate(member_configs):
             if c.filter_type == 'particle':
@@ -100,6 +101,7 @@ class MotionModelBank:
         self.updates = 0
         self.rejected = 0
         self.skipped_weak = 0
+        self.speed_resets = 0
         self._refresh()
 
     # -- steps ---------------------------------------------------------------------------
@@ -174,6 +176,7 @@ class MotionModelBank:
         self._switch()
         top = int(np.argmax(self.probabilities))
         results = [m.update(z, agent_xy, variance) for m in self.members]
+        self._limit_speed()
         loglik = np.array([-0.5 * (min(r.nis, NIS_CAP) + math.log(2.0 * math.pi * r.variance))
                            if math.isfinite(r.variance) and r.variance > 0.0 else 0.0
                            for r in results])
@@ -189,6 +192,33 @@ class MotionModelBank:
         else:
             self.rejected += 1
         return result
+
+    def _limit_speed(self) -> None:
+        """
+        ``bank_max_speed``: a Kalman member's velocity beyond it is reset (zero, prior sd).
+
+        While the agent closes in, a source farther than estimated reads like one moving
+        away (range, amplitude and the velocity along the line of sight are confounded):
+        the constant-velocity member's speed can grow without bound and, winning, take the
+        estimate with it (IMM mixing hands it to every member).  A source faster than the
+        agent's loops can follow is not one to track, so such a velocity is a runaway.
+        """
+        limit = self.config.bank_max_speed
+        if limit <= 0.0 or self._particle:
+            return
+        for member in self.members:
+            if member._motion_n != 4:
+                continue
+            mean = member.state_mean()
+            if math.hypot(mean[2], mean[3]) <= limit:
+                continue
+            cov = member.covariance
+            mean[2:4] = 0.0
+            cov[2:4, :] = 0.0
+            cov[:, 2:4] = 0.0
+            cov[2, 2] = cov[3, 3] = self.config.initial_velocity_variance
+            member.set_state(mean, cov)
+            self.speed_resets += 1
 
     def _refresh(self) -> None:
         """Mark the mixture's moments stale: :meth:`_moments` recomputes them when asked."""

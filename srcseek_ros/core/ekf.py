@@ -85,6 +85,7 @@ class EstimatorConfig:
     bank_floor: float = 0.01
     backend: str = 'fast'
     bank_mixing: str = 'none'
+    bank_max_speed: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -113,7 +114,8 @@ class EstimatorConfig:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'estimator {name} must be finite and > 0, got {value}')
         for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma',
-                     'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate'):
+                     'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate',
+                     'bank_max_speed'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')

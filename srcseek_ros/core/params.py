@@ -227,6 +227,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'bank: none (the members never exchange states) or imm (before each predict every '
        'Kalman member restarts from the mixture its Markov switch implies: IMM).',
        choices=('none', 'imm')),
+    _p('estimator.bank_max_speed', 0.0,
+       'bank: a constant-velocity member faster than this (m/s) has its velocity reset to '
+       'zero with the initial velocity variance (a runaway, not a source); 0 = off.',
+       minimum=0.0, maximum=1e6),
     # estimator: field model (known = fixed at field.amplitude / field.sigma / 0)
     _p('estimator.amplitude.mode', 'known',
        'Amplitude A: known (field.amplitude) or estimated (log A in the state).',

@@ -78,7 +78,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         p['estimator.pf_particles'], p['estimator.pf_seed'], field_model_from(p),
         p['estimator.bank_stationary_noise'], p['estimator.bank_cv_noise'],
         p['estimator.bank_switch_rate'], p['estimator.bank_floor'],
-        backend=p['estimator.backend'], bank_mixing=p['estimator.bank_mixing'])
+        backend=p['estimator.backend'], bank_mixing=p['estimator.bank_mixing'],
+        bank_max_speed=p['estimator.bank_max_speed'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
