@@ -69,6 +69,7 @@ SCALES = ('sigma', 'loop_radius')
 INITIAL_LOOPS = ('full', 'arc')
 ZIGZAG_WIDTHS = ('fixed', 'adaptive')
 NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
+AIMS = ('estimate', 'lead')
 SIGNAL_STATES = ('none', 'weak', 'ok')
 TWO_PI = 2.0 * math.pi
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))   # 137.5 deg: search legs never repeat
@@ -106,6 +107,8 @@ class GuidanceConfig:
     stationary_chi2: float = 5.991
     on_no_signal: str = 'chase'
     stop_radius: float = 0.25
+    aim: str = 'estimate'
+    lead_max_deg: float = 30.0
 
     def __post_init__(self):
         checks = [
@@ -141,6 +144,8 @@ class GuidanceConfig:
              f'on_no_signal must be one of {NO_SIGNAL_ACTIONS}'),
             (math.isfinite(self.stop_radius) and self.stop_radius > 0.0,
              'stop_radius must be > 0'),
+            (self.aim in AIMS, f'aim must be one of {AIMS}'),
+            (0.0 <= self.lead_max_deg <= 90.0, 'lead_max_deg must be in [0, 90]'),
         ]
         for ok, message in checks:
             if not ok:
@@ -191,6 +196,34 @@ class FieldParameters:
     amplitude_sd: float = 0.0
     sigma_sd: float = 0.0
     background_sd: float = 0.0
+
+
+def lead_point(agent, estimate, velocity, speed: float, max_deg: float) -> tuple:
+    """
+    Return the estimate turned about the agent onto the collision course with the source.
+
+    A constant-bearing course meets a source moving at ``velocity`` when the agent's speed
+    across the line of sight equals the source's: the course leads the line of sight by
+    ``asin(v_t / speed)``, ``v_t`` the velocity across it, whatever the velocity along it.
+    That matters here: along the line of sight the velocity is not observable while the
+    agent closes in (a source farther than estimated looks like one moving away; the motion
+    bank's velocity carries that error), across it it is (the bearing drifts).  The lead
+    is capped at ``max_deg``; returns the point at the estimate's distance on that course.
+    """
+    ax, ay = float(agent[0]), float(agent[1])
+    rx, ry = float(estimate[0]) - ax, float(estimate[1]) - ay
+    dist = math.hypot(rx, ry)
+    vx, vy = float(velocity[0]), float(velocity[1])
+    if dist == 0.0 or not (math.isfinite(vx) and math.isfinite(vy)) or max_deg <= 0.0:
+        return (float(estimate[0]), float(estimate[1]))
+    lx, ly = rx / dist, ry / dist
+    across = (-ly * vx + lx * vy) / speed
+    limit = math.sin(math.radians(min(max_deg, 90.0)))
+    sin_lead = min(max(across, -limit), limit)
+    cos_lead = math.sqrt(1.0 - sin_lead * sin_lead)
+    dx = cos_lead * lx - sin_lead * ly
+    dy = cos_lead * ly + sin_lead * lx
+    return (ax + dist * dx, ay + dist * dy)
 
 
 def believed_field(field: GaussianField, estimate=None) -> GaussianField:
@@ -631,7 +664,10 @@ class LoopSwitchingGuidance:
         field = believed_field(self.field, self.field_estimate)
         model = field_model(self.field, self.field_estimate) \
             if cfg.info_direction == 'd_optimal' else None
-        chosen = choose_direction(cfg.strategy, field, at.xy, estimate, trace_p,
+        aim = estimate
+        if cfg.aim == 'lead' and self.estimate is not None and self.velocity is not None:
+            aim = lead_point(at.xy, estimate, self.velocity, cfg.speed, cfg.lead_max_deg)
+        chosen = choose_direction(cfg.strategy, field, at.xy, aim, trace_p,
                                   cfg.lambda_c, cfg.lambda_mode, at.yaw, cfg.info_direction,
                                   self.covariance, model, self.scale)
         d = chosen.vector
