@@ -1,8 +1,12 @@
 """Part 7's mismatch matrix, its report table and figure, and the terminal-orbit measurement."""
 
+import pytest
+
+from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bench import mismatch, peers
 from srcseek_ros.bench.common import default_config_dir, preset_params
 from srcseek_ros.bench.report import _part7
+from srcseek_ros.core.scenario import source_from, truth_from
 
 CONFIG = default_config_dir()
 
@@ -42,3 +46,104 @@ def test_orbit_measures_distance_and_cross_track():
     assert 0.0 <= run['cross_track'] <= 1.0 and run['error_m'] >= 0.0
     esc = peers.orbit(CONFIG, 'esc', [0], last_s=10.0, extra={'sim.duration': 30.0})
     assert 'error_m' not in esc['runs'][0]   # no estimate: no error, no cross-track
+
+
+def _world(p):
+    """Return the world a run faces: truth, source motion, start, duration, periods, bounds."""
+    return (truth_from(p), source_from(p), p['agent.start'], p['sim.duration'],
+            p['sim.measurement_period'], p['guidance.control_period'], p['agent.speed'],
+            p['agent.turn_rate'])
+
+
+def test_unknown_field_row_tasks_share_the_peers_world_and_seeds():
+    cells = list(peers.PAPER_CELLS) + peers.mismatch_cells(
+        CONFIG, ('stationary', 'straight'), ['amplitude_x0.5', 'sigma_x0.7', 'far_start'])
+    rows = peers.parse_rows('switched_turn,mts,unknown_field.yaml')
+    assert rows == ['switched_turn', 'mts', peers.UNKNOWN_FIELD_ROW]
+    assert peers.UNKNOWN_FIELD_ROW == 'switched_turn (unknown_field.yaml)'
+    tasks = peers.build_tasks(CONFIG, [3, 4], cells, rows)
+    assert len(tasks) == len(cells) * len(rows) * 2
+    own = load_scenario_params(str(CONFIG / 'unknown_field.yaml'), {})
+    for cell in cells:
+        by_row = {m: [t for t in tasks if t.cell == cell['name'] and t.method == m]
+                  for m in rows}
+        assert all([t.seed for t in ts] == [3, 4] for ts in by_row.values())
+        new = by_row[peers.UNKNOWN_FIELD_ROW][0].params
+        # the peers' world of this cell ...
+        assert _world(new) == _world(by_row['mts'][0].params)
+        # ... is part 6's world for the file, with the file's own beliefs and rules
+        kind = own['estimator.filter']
+        ref = mismatch.cell_params(CONFIG, str(CONFIG / 'unknown_field.yaml'), cell['motion'],
+                                   peers.cell_of(cell), kind, 600.0)
+        assert new == ref
+        assert new['guidance.method'] == 'switched_turn'
+        for name in ('estimator.model', 'estimator.amplitude.mode', 'guidance.stop_rule',
+                     'guidance.initial_loop', 'guidance.lambda_mode'):
+            assert new[name] == own[name]
+        if cell['motion'] != 'stationary':   # the peers track; the file keeps its own rule
+            assert by_row['mts'][0].params['mts.stop_patience'] == 0
+            assert new['guidance.stop_rule'] == 'auto'
+    # the figure path: the first seed of the first cell, for every row
+    assert {t.method for t in tasks if t.keep_trace} == set(rows)
+    assert all(t.seed == 3 and t.cell == 'stationary' for t in tasks if t.keep_trace)
+
+
+def test_rows_of_a_bad_name_or_cell_are_rejected():
+    with pytest.raises(ValueError, match='unknown method'):
+        peers.parse_rows('mts,nope')
+    with pytest.raises(ValueError, match='no part 6 key'):
+        peers.cell_of({'name': 'x', 'motion': 'stationary', 'truth': {'truth.amplitude': 2}})
+    assert peers.cell_of(peers.PAPER_CELLS[1]) == peers.MATCHED
+    assert peers.row_method(peers.UNKNOWN_FIELD_ROW) == 'switched_turn'
+    assert peers.row_config('esc') is None
+
+
+def test_merge_replaces_rows_of_the_same_cell_and_row_only():
+    def row(cell, method, v):
+        return {'cell': cell, 'method': method, 'success_rate': v}
+    old = {'seeds': [0, 1], 'methods': ['switched_turn', 'mts'],
+           'cells': [{'name': 'a'}, {'name': 'b'}],
+           'rows': [row('a', 'switched_turn', 1.0), row('a', 'mts', 0.5),
+                    row('b', 'switched_turn', 0.0), row('b', 'mts', 0.5)]}
+    new = {'seeds': [0, 1], 'methods': ['mts', peers.UNKNOWN_FIELD_ROW],
+           'cells': [{'name': 'b'}, {'name': 'c'}],
+           'rows': [row('b', 'mts', 1.0), row('b', peers.UNKNOWN_FIELD_ROW, 0.9),
+                    row('c', 'mts', 0.1), row('c', peers.UNKNOWN_FIELD_ROW, 0.2)]}
+    out = peers.merge_rows(old, new, ['a', 'b', 'c'])
+    assert out['methods'] == ['switched_turn', 'mts', peers.UNKNOWN_FIELD_ROW]
+    assert [c['name'] for c in out['cells']] == ['a', 'b', 'c']
+    got = {(r['cell'], r['method']): r['success_rate'] for r in out['rows']}
+    assert got == {('a', 'switched_turn'): 1.0, ('a', 'mts'): 0.5, ('b', 'switched_turn'): 0.0,
+                   ('b', 'mts'): 1.0, ('b', peers.UNKNOWN_FIELD_ROW): 0.9,
+                   ('c', 'mts'): 0.1, ('c', peers.UNKNOWN_FIELD_ROW): 0.2}
+    with pytest.raises(ValueError, match='cannot merge'):
+        peers.merge_rows(old, {**new, 'seeds': [0]})
+
+
+def test_runs_log_keeps_each_run_and_a_second_call_reuses_them(tmp_path, monkeypatch):
+    log = tmp_path / 'runs.jsonl'
+    cells, rows = peers.PAPER_CELLS[:1], ('mts', 'esc')
+    first = peers.run_part(CONFIG, [0, 1], 1, 5.0, cells, rows, runs_log=log)
+    lines = log.read_text().splitlines()
+    assert len(lines) == 4
+    log.write_text('\n'.join(lines) + '\n{"cell": "stationary", "meth')   # a cut last line
+
+    def no_run(task):
+        raise AssertionError(f'ran {task.method} seed {task.seed} again')
+    monkeypatch.setattr(peers, 'run_peer', no_run)
+    again = peers.run_part(CONFIG, [0, 1], 1, 5.0, cells, rows, runs_log=log)
+    assert again['rows'] == first['rows']
+    with pytest.raises(AssertionError, match='ran mts seed 2 again'):
+        peers.run_part(CONFIG, [0, 1, 2], 1, 5.0, cells, rows, runs_log=log)
+
+
+def test_unknown_field_row_runs_and_reaches_the_report(tmp_path):
+    part = peers.run_part(CONFIG, [0], 1, 10.0, peers.PAPER_CELLS[:1],
+                          ('switched_turn', peers.UNKNOWN_FIELD_ROW))
+    row = next(r for r in part['rows'] if r['method'] == peers.UNKNOWN_FIELD_ROW)
+    assert row['runs'] == 1 and row['terminal_error_m'] is not None   # it has an estimate
+    assert set(part['tuning']) == set()                   # no peer, no frozen parameters
+    blob = part['config_rows'][peers.UNKNOWN_FIELD_ROW]['git_blob']
+    assert len(blob) == 40
+    text = '\n'.join(_part7({'part7': part}, tmp_path / 'r.md'))
+    assert '| stationary | switched_turn (unknown_field.yaml) |' in text

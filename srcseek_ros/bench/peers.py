@@ -8,10 +8,23 @@ more cells).  The peers' own parameters are the schema defaults, tuned once on t
 stationary paper case (``config/peers_tuned.yaml``, :func:`tune`) and frozen; for a
 moving source every method tracks (no stop: the switched-turn config files already say
 ``stop_rule: never`` there).
+
+A row may also be the paper's method run from another params file of ``config/``,
+named ``switched_turn (FILE)`` (:func:`config_row`; on the command line ``--methods
+unknown_field.yaml``): it runs in the world of part 6's :func:`mismatch.cell_params`
+for that file (the paper's source, start, truth and sensor mean; the file's own model,
+priors, estimator and guidance, its own stop rule), which is the peers' world of the
+same cell (``test_bench_peers``).  :data:`UNKNOWN_FIELD_ROW` is the paper's method
+with the real-fields estimator (``config/unknown_field.yaml``).
+
+Runs can be logged one JSON line each as they finish (``--runs-log``); a later call
+with the same log reuses every run whose parameters and seed are unchanged, so a
+stopped measurement loses nothing.
 """
 
 import argparse
 from dataclasses import dataclass
+import hashlib
 import itertools
 import json
 import math
@@ -21,9 +34,10 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bench import mismatch
-from srcseek_ros.bench.common import (default_config_dir, preset_params, quantiles, rate,
-                                      run_tasks, straight_line_time)
+from srcseek_ros.bench.common import (default_config_dir, MOTIONS, preset_params, quantiles,
+                                      rate, run_tasks, straight_line_time)
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.methods import METHODS, uses_estimate
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
@@ -50,6 +64,55 @@ TUNING_GRIDS = {
 }
 
 
+# A row that runs the paper's method from a params file of config/: 'switched_turn (FILE)'.
+CONFIG_ROW_PREFIX = 'switched_turn ('
+UNKNOWN_FIELD_ROW = CONFIG_ROW_PREFIX + mismatch.UNKNOWN_FIELD + ')'
+# The world of a paper cell, as a part 6 cell: the matched one.
+MATCHED = mismatch.Cell('amplitude', 1.0)
+
+
+def config_row(name: str) -> str:
+    """Return the row of the paper's method run from params file ``name`` of ``config/``."""
+    return f'{CONFIG_ROW_PREFIX}{Path(name).name})'
+
+
+def row_config(row: str) -> Optional[str]:
+    """Return the params file of a :func:`config_row` row (``None`` for a method's own row)."""
+    if row.startswith(CONFIG_ROW_PREFIX) and row.endswith(')'):
+        return row[len(CONFIG_ROW_PREFIX):-1]
+    return None
+
+
+def row_method(row: str) -> str:
+    """Return the guidance method of a row (``switched_turn`` for a config row)."""
+    return 'switched_turn' if row_config(row) is not None else row
+
+
+def parse_rows(text: str) -> List[str]:
+    """Return the rows named in a comma-separated list (a ``*.yaml`` name is a config row)."""
+    rows = []
+    for name in (n.strip() for n in text.split(',')):
+        if not name:
+            continue
+        if name.endswith('.yaml'):
+            name = config_row(name)
+        elif name not in METHODS and row_config(name) is None:
+            raise ValueError(f'unknown method {name!r}: use one of {", ".join(METHODS)} '
+                             'or a params file of config/ (e.g. unknown_field.yaml)')
+        rows.append(name)
+    return rows
+
+
+def cell_of(cell: dict) -> mismatch.Cell:
+    """Return the part 6 cell whose world ``cell`` is (a paper cell: the matched one)."""
+    key = cell.get('key')
+    if key is None:
+        if cell.get('truth'):
+            raise ValueError(f'cell {cell["name"]!r} has truth overrides but no part 6 key')
+        return MATCHED
+    return mismatch.select_cells([key])[0]
+
+
 @dataclass(frozen=True)
 class PeerTask:
     """One seeded run of one method in one cell."""
@@ -63,7 +126,25 @@ class PeerTask:
 
 def cell_params(config_dir: Path, cell: dict, method: str,
                 duration: Optional[float] = None, extra: Optional[dict] = None) -> dict:
-    """Resolve the parameters of ``method`` in ``cell`` (truth overrides, frozen tuning)."""
+    """
+    Resolve the parameters of row ``method`` in ``cell`` (truth overrides, frozen tuning).
+
+    A :func:`config_row` resolves to part 6's :func:`mismatch.cell_params` of its file in
+    the cell's world, with its own filter, for the paper file's duration (unless given).
+    """
+    config = row_config(method)
+    if config is not None:
+        path = str(Path(config_dir) / config)
+        if duration is None:
+            duration = float(preset_params(config_dir, cell['motion'], 'recommended')
+                             ['sim.duration'])
+        kind = str(load_scenario_params(path, {})['estimator.filter'])
+        p = mismatch.cell_params(config_dir, path, cell['motion'], cell_of(cell), kind,
+                                 duration)
+        if p['guidance.method'] != 'switched_turn' or extra:
+            p = load_scenario_params(path, {**p, 'guidance.method': 'switched_turn',
+                                            **(extra or {})})
+        return p
     overrides = {'guidance.method': method, **cell.get('truth', {})}
     if cell['motion'] != 'stationary':
         overrides.update(NO_STOP)
@@ -89,7 +170,8 @@ def mismatch_cells(config_dir: Path, motions: Sequence[str] = ('stationary',),
                     cell.value == (0.0 if cell.group == 'background' else 1.0):
                 continue
             out.append({'name': cell.key if motion == 'stationary' else f'{motion} {cell.key}',
-                        'motion': motion, 'truth': truth, 'label': cell.label})
+                        'motion': motion, 'truth': truth, 'label': cell.label,
+                        'key': cell.key})
     return out
 
 
@@ -113,7 +195,7 @@ def orbit(config_dir: Path, method: str, seeds: List[int], last_s: float = 200.0
         d = np.array([math.hypot(r[1] - r[4], r[2] - r[5]) for r in tail])
         row = {'seed': seed, 'min_m': float(d.min()), 'median_m': float(np.median(d)),
                'max_m': float(d.max())}
-        if uses_estimate(method):
+        if uses_estimate(row_method(method)):
             row['error_m'] = float(np.median([math.hypot(r[6] - r[4], r[7] - r[5])
                                               for r in tail]))
             cross = [abs(math.sin(math.atan2(r[7] - r[2], r[6] - r[1]) - r[3])) for r in tr]
@@ -154,17 +236,55 @@ def summarize(group: List[dict], method: str) -> dict:
         'path_length_m': quantiles(r['path_length_m'] for r in group),
         'final_distance_m': quantiles(finals),
         'terminal_error_m': (quantiles(r['terminal_error_m'] for r in group)
-                             if uses_estimate(method) else None),
+                             if uses_estimate(row_method(method)) else None),
         'max_abs_omega_rad_s': max(r['max_abs_omega_rad_s'] for r in group),
         'max_omega_change_rad_s': quantiles(r['max_omega_change_rad_s'] for r in group),
         'stopped_early_rate': rate(bool(r['stopped_early']) for r in group),
     }
 
 
-def run_part(config_dir: Path, seeds: List[int], workers,
-             duration: Optional[float] = None, cells: Sequence[dict] = PAPER_CELLS,
-             methods: Sequence[str] = METHODS, figure_seed: Optional[int] = None) -> dict:
-    """Every method in every cell over ``seeds``; rows, and one path per method."""
+def params_digest(params: dict) -> str:
+    """Return a short digest of resolved parameters (a logged run is reused only if equal)."""
+    text = json.dumps(params, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class LoggedRun:
+    """:func:`run_peer` that appends each result to a JSON-lines log as it finishes."""
+
+    path: Optional[str] = None
+
+    def __call__(self, task: PeerTask) -> dict:
+        """Run ``task``; append ``{cell, method, seed, digest, result}`` to the log."""
+        result = run_peer(task)
+        if self.path:
+            line = json.dumps({'cell': task.cell, 'method': task.method, 'seed': task.seed,
+                               'digest': params_digest(task.params),
+                               'keep_trace': task.keep_trace, 'result': result})
+            with open(self.path, 'a') as fh:
+                fh.write(line + '\n')
+        return result
+
+
+def read_runs_log(path: Optional[Path]) -> Dict[tuple, dict]:
+    """Return the logged runs by ``(cell, method, seed, digest, keep_trace)`` (last wins)."""
+    out: Dict[tuple, dict] = {}
+    if path is None or not Path(path).exists():
+        return out
+    for line in Path(path).read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue   # a line cut short by a stop
+        out[(r['cell'], r['method'], r['seed'], r['digest'], r['keep_trace'])] = r['result']
+    return out
+
+
+def build_tasks(config_dir: Path, seeds: List[int], cells: Sequence[dict],
+                methods: Sequence[str], duration: Optional[float] = None,
+                figure_seed: Optional[int] = None) -> List[PeerTask]:
+    """Every row ``methods`` (methods or config rows) in every cell over ``seeds``."""
     figure_seed = seeds[0] if figure_seed is None else figure_seed
     tasks = []
     for cell in cells:
@@ -172,7 +292,30 @@ def run_part(config_dir: Path, seeds: List[int], workers,
             p = cell_params(config_dir, cell, method, duration)
             tasks += [PeerTask(cell['name'], method, s, p,
                                s == figure_seed and cell is cells[0]) for s in seeds]
-    runs = run_tasks(run_peer, tasks, workers, 'part 7 runs')
+    return tasks
+
+
+def run_part(config_dir: Path, seeds: List[int], workers,
+             duration: Optional[float] = None, cells: Sequence[dict] = PAPER_CELLS,
+             methods: Sequence[str] = METHODS, figure_seed: Optional[int] = None,
+             runs_log: Optional[Path] = None) -> dict:
+    """
+    Every row in every cell over ``seeds``; rows, and one path per row.
+
+    With ``runs_log`` every run is appended to that JSON-lines file as it finishes, and
+    runs already there (same cell, row, seed and parameters) are not run again.
+    """
+    figure_seed = seeds[0] if figure_seed is None else figure_seed
+    tasks = build_tasks(config_dir, seeds, cells, methods, duration, figure_seed)
+    logged = read_runs_log(runs_log)
+    keys = [(t.cell, t.method, t.seed, params_digest(t.params), t.keep_trace) for t in tasks]
+    todo = [t for t, k in zip(tasks, keys) if k not in logged]
+    if runs_log is not None:
+        print(f'[part 7] {len(tasks) - len(todo)} of {len(tasks)} runs from {runs_log}',
+              file=sys.stderr, flush=True)
+    fresh = iter(run_tasks(LoggedRun(None if runs_log is None else str(runs_log)), todo,
+                           workers, 'part 7 runs'))
+    runs = [logged[k] if k in logged else next(fresh) for k in keys]
     rows, paths = [], {}
     for cell in cells:
         for method in methods:
@@ -184,10 +327,21 @@ def run_part(config_dir: Path, seeds: List[int], workers,
                 if 'path' in r:
                     paths[method] = {'path': r['path'], 'truth_path': r['truth_path'],
                                      'seed': r['seed'], 'cell': cell['name']}
+    configs = {m: config_files(config_dir, m) for m in methods if row_config(m) is not None}
     return {'seeds': list(seeds), 'methods': list(methods), 'cells': [dict(c) for c in cells],
             'rows': rows, 'paths': paths, 'figure_seed': figure_seed,
             'tuning': {m: {k: v for k, v in cell_params(config_dir, cells[0], m).items()
-                           if k.startswith(m + '.')} for m in methods if m != 'switched_turn'}}
+                           if k.startswith(m + '.')} for m in methods
+                       if m != 'switched_turn' and row_config(m) is None},
+            **({'config_rows': configs} if configs else {})}
+
+
+def config_files(config_dir: Path, row: str) -> dict:
+    """Return which version of a config row's file ran: its path and git blob hash."""
+    path = Path(config_dir) / row_config(row)
+    data = path.read_bytes()
+    blob = hashlib.sha1(b'blob %d\0' % len(data) + data).hexdigest()
+    return {'file': str(path.resolve()), 'git_blob': blob}
 
 
 def plot(part: dict, path: Path) -> None:
@@ -256,30 +410,87 @@ def tune(config_dir: Path, method: str, seeds: List[int], workers: int,
     return out
 
 
+def union_rows(a: Sequence[str], b: Sequence[str]) -> List[str]:
+    """Return the rows of ``a`` and ``b``: the methods in :data:`METHODS` order, then the rest."""
+    out = list(a) + [m for m in b if m not in a]
+    return sorted(out, key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
+
+
+def merge_rows(old: dict, new: dict, order: Sequence[str] = ()) -> dict:
+    """
+    ``old`` with the rows of ``new`` (same seeds) in place of its rows of the same cell and row.
+
+    Cells and rows (``methods``) are the union; cells in ``order`` (names) come first, in
+    that order.  A block's seeds must match: rows over other seeds are not comparable.
+    """
+    if old['seeds'] != new['seeds']:
+        raise ValueError(f'cannot merge rows over seeds {new["seeds"]} into rows over '
+                         f'{old["seeds"]}')
+    ran = {(r['cell'], r['method']) for r in new['rows']}
+    rows = [r for r in old['rows'] if (r['cell'], r['method']) not in ran] + new['rows']
+    names = [c['name'] for c in old['cells']]
+    cells = list(old['cells']) + [c for c in new['cells'] if c['name'] not in names]
+    order = list(order)
+    cells.sort(key=lambda c: order.index(c['name']) if c['name'] in order else len(order))
+    methods = union_rows(old.get('methods', []), new.get('methods', []))
+    cell_rank = {c['name']: i for i, c in enumerate(cells)}
+    rows.sort(key=lambda r: (cell_rank.get(r['cell'], len(cells)), methods.index(r['method'])
+                             if r['method'] in methods else len(methods)))
+    out = dict(old)
+    out.update({'cells': cells, 'rows': rows})
+    if 'methods' in old or 'methods' in new:
+        out['methods'] = methods
+    return out
+
+
 def run_full(config_dir: Path, seeds: int, matrix_seeds: int, workers,
              matrix_keys: Optional[Sequence[str]] = None,
              matrix_motions: Sequence[str] = ('stationary',),
-             part: Optional[dict] = None) -> dict:
+             part: Optional[dict] = None, methods: Sequence[str] = METHODS,
+             paper: Optional[bool] = None, runs_log: Optional[Path] = None) -> dict:
     """
     Part 7 at the issue's size: the paper cells over ``seeds``, the matrix over fewer.
 
-    Given ``part`` (an earlier result), only the matrix is run and added to it (to its
-    matrix, if that has the same seeds: cells run again replace theirs).
+    Given ``part`` (an earlier result), the rows run here replace its rows of the same
+    cell and row (:func:`merge_rows`); the paper cells are run only if ``paper`` (default:
+    only without ``part``).  A matrix over the seeds of ``part``'s matrix joins it, one
+    over other seeds joins (or starts) the entry of ``part['more_matrices']`` with its
+    seeds (the report shows ``matrix`` only).
     """
-    if part is None:
-        part = run_part(config_dir, list(range(seeds)), workers)
+    paper = part is None if paper is None else paper
+    if paper:
+        p = run_part(config_dir, list(range(seeds)), workers, methods=methods,
+                     runs_log=runs_log)
+        if part is None:
+            part = p
+        else:
+            merged = merge_rows(part, p, [c['name'] for c in PAPER_CELLS])
+            for key in ('paths', 'tuning', 'config_rows'):
+                both = {**part.get(key, {}), **p.get(key, {})}
+                if both:
+                    merged[key] = both
+            part = merged
     if matrix_seeds > 0:
         cells = mismatch_cells(config_dir, matrix_motions, matrix_keys)
-        m = run_part(config_dir, list(range(matrix_seeds)), workers, cells=cells)
+        m = run_part(config_dir, list(range(matrix_seeds)), workers, cells=cells,
+                     methods=methods, runs_log=runs_log)
+        block = {'seeds': m['seeds'], 'cells': m['cells'], 'rows': m['rows']}
+        order = [c['name'] for c in mismatch_cells(config_dir, MOTIONS)]
         old = part.get('matrix')
-        if old and old['seeds'] == m['seeds']:   # more cells over the same seeds: add them
-            names = {c['name'] for c in m['cells']}
-            order = [c['name'] for c in mismatch_cells(config_dir, matrix_motions)]
-            m['cells'] = sorted([c for c in old['cells'] if c['name'] not in names]
-                                + m['cells'], key=lambda c: order.index(c['name'])
-                                if c['name'] in order else len(order))
-            m['rows'] = [r for r in old['rows'] if r['cell'] not in names] + m['rows']
-        part['matrix'] = {'seeds': m['seeds'], 'cells': m['cells'], 'rows': m['rows']}
+        if not old:
+            part['matrix'] = block
+        elif old['seeds'] == block['seeds']:
+            part['matrix'] = merge_rows(old, block, order)
+        else:
+            more = part.setdefault('more_matrices', [])
+            same = next((i for i, b in enumerate(more) if b['seeds'] == block['seeds']), None)
+            if same is None:
+                more.append(block)
+            else:
+                more[same] = merge_rows(more[same], block, order)
+        if m.get('config_rows'):
+            part['config_rows'] = {**part.get('config_rows', {}), **m['config_rows']}
+        part['methods'] = union_rows(part.get('methods', []), methods)
     return part
 
 
@@ -306,6 +517,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help='--tune: a JSON grid {name: [values]} in place of TUNING_GRIDS')
     ap.add_argument('--matrix-only', action='store_true',
                     help='--part7: keep the paper cells of OUT/peers.json, add the matrix')
+    ap.add_argument('--merge', action='store_true',
+                    help='--part7: keep OUT/peers.json; the rows run replace theirs')
+    ap.add_argument('--methods', type=parse_rows, default=list(METHODS),
+                    help='--part7: rows, comma-separated: methods, or params files of '
+                         'config/ run as switched_turn (e.g. unknown_field.yaml); '
+                         'default every method')
+    ap.add_argument('--runs-log', type=Path, default=None, metavar='FILE',
+                    help='--part7: append every run to FILE (JSON lines) and reuse the '
+                         'runs already there')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                     help='--orbit: a parameter override (YAML value)')
     ap.add_argument('--workers', type=int, default=2)
@@ -325,11 +545,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     else:
         keys = [k for k in args.matrix_cells.split(',') if k] or None
         earlier = json.loads((args.part7 / 'peers.json').read_text()) \
-            if args.matrix_only else None
+            if args.matrix_only or args.merge else None
         command = 'python -m srcseek_ros.bench.peers ' + ' '.join(
             sys.argv[1:] if argv is None else argv)
         part = run_full(config_dir, args.seeds, args.matrix_seeds, args.workers, keys,
-                        [m for m in args.matrix_motions.split(',') if m], earlier)
+                        [m for m in args.matrix_motions.split(',') if m], earlier,
+                        args.methods, not args.matrix_only, args.runs_log)
         args.part7.mkdir(parents=True, exist_ok=True)
         part['commands'] = part.get('commands', []) + [command]
         plot(part, args.part7 / 'peers.png')
