@@ -55,6 +55,44 @@ def test_initial_loop_ends_at_the_measured_maximum():
     assert first.time == pytest.approx((2 * math.pi + math.pi) / W, abs=DT)
 
 
+@pytest.mark.parametrize('delay_ticks', [0, 1, 3, 5])
+def test_initial_loop_maximum_is_placed_at_the_readings_stamp_not_its_arrival(delay_ticks):
+    """Stamped readings that arrive late (DDS) put the maximum where they were made."""
+    peak = np.array([0.0, 2.0 * RADIUS])
+    g = LoopSwitchingGuidance(FIELD, literal())
+    g.set_estimate(far_target(0.3), 1.0)
+    pose, events, queue = Pose2D(0.0, 0.0, 0.0), [], []
+    for k in range(int(round(30.0 / DT))):
+        command = g.step(k * DT, pose, DT)
+        events.extend(command.events)
+        # the reading made at this tick's pose, delivered delay_ticks ticks later
+        queue.append((k * DT, -math.hypot(pose.x - peak[0], pose.y - peak[1])))
+        while queue and queue[0][0] <= (k - delay_ticks) * DT + 1e-9:
+            t, z = queue.pop(0)
+            g.observe(z, t)
+        pose = propagate(pose, command.v, command.omega, DT)
+    first = events[0]
+    # where the undelayed readings put it: at the maximum, after 2 pi + pi of turn
+    assert np.linalg.norm(np.array(first.position) - peak) < U * DT
+    assert first.time == pytest.approx(3 * math.pi / W, abs=DT)
+
+
+def test_initial_loop_maximum_between_ticks_interpolates_the_turn():
+    """A reading stamped between two ticks is placed at the turn the agent had then."""
+    g = LoopSwitchingGuidance(FIELD, literal())
+    g.set_estimate(far_target(0.3), 1.0)
+    pose = Pose2D(0.0, 0.0, 0.0)
+    for k in range(20):
+        command = g.step(k * DT, pose, DT)
+        pose = propagate(pose, command.v, command.omega, DT)
+    g.observe(1.0, 0.55)          # made at 0.55 s, when the agent had turned 0.33 rad
+    assert g.planned_turn == pytest.approx(2 * math.pi + W * 0.55)
+    g.observe(0.5, 0.75)          # lower: the maximum stays
+    assert g.planned_turn == pytest.approx(2 * math.pi + W * 0.55)
+    g.observe(2.0, 1.96)          # after the latest tick (1.9 s): on at the tick's rate
+    assert g.planned_turn == pytest.approx(2 * math.pi + W * 1.96)
+
+
 def test_initial_loop_state_then_seeking():
     g = LoopSwitchingGuidance(FIELD, literal())
     assert g.state == INITIAL_LOOP

@@ -45,9 +45,12 @@ whose stamped boundaries enclose it: loop k holds the samples stamped in ``[t_{k
 stopping rule of a switching point is therefore decided once its loop is complete, when
 the first sample stamped at or after ``t_k`` arrives; if it fires, the run converged at
 ``t_k`` (:attr:`converged_time`, :attr:`converging_event`).  The batch simulator and the
-guidance node both feed stamps, so both apply this one rule.  Without stamps
-(``observe(z)``) a sample belongs to the loop in progress and the rule is decided at the
-switch.
+guidance node both feed stamps, so both apply this one rule.  The initial loop's
+maximum is placed likewise at the turn the agent had at the reading's stamp (interpolated
+between the ticks' headings), not at the turn when the reading arrives: a transport
+delay no longer moves its switching point on by ``delay x omega``.  Without stamps
+(``observe(z)``) a sample belongs to the loop in progress, made at the latest pose given
+to :meth:`~LoopSwitchingGuidance.step`, and the rule is decided at the switch.
 """
 
 from dataclasses import dataclass
@@ -367,6 +370,9 @@ class LoopSwitchingGuidance:
         self._yaw_unwrapped = None
         self._last_yaw = None
         self._yaw_ref = 0.0
+        # (t, unwrapped yaw, commanded turn rate) of the initial loop's ticks: a stamped
+        # reading's turn is the turn at its stamp, not at its arrival (:meth:`_turned_at`)
+        self._ticks: List[tuple] = []
         self._max_z = -math.inf
         self._max_turn = 0.0
         self._loop_sum = 0.0
@@ -429,11 +435,11 @@ class LoopSwitchingGuidance:
 
     def observe(self, z: float, t: Optional[float] = None) -> None:
         """
-        Take in a measurement made at the latest pose given to :meth:`step`.
+        Take in a measurement stamped ``t`` (``None``: made at the latest pose given to step).
 
-        ``t`` is the measurement's stamp: it assigns the sample to its loop (module
-        docstring); samples must come in stamp order (one older than the previous is
-        ignored by the stopping rule).
+        ``t`` assigns the sample to its loop (module docstring) and, in the initial loop,
+        to the turn the agent had at ``t`` (:meth:`_turned_at`); samples must come in
+        stamp order (one older than the previous is ignored by the stopping rule).
         """
         if not math.isfinite(z):
             return
@@ -451,7 +457,7 @@ class LoopSwitchingGuidance:
         self._loop_n += 1
         if self.state == INITIAL_LOOP and self._yaw_unwrapped is not None \
                 and self.config.initial_loop == 'full':
-            turned = self._turned()
+            turned = self._turned() if t is None else self._turned_at(t)
             if turned <= TWO_PI and z > self._max_z:
                 self._max_z = z
                 self._max_turn = max(turned, 0.0)
@@ -479,6 +485,29 @@ class LoopSwitchingGuidance:
     def _turned(self) -> float:
         return self.turn_sign * (self._yaw_unwrapped - self._yaw_ref)
 
+    def _turned_at(self, t: float) -> float:
+        """
+        Turn of the initial loop at time ``t`` (a reading's stamp), from the ticks' headings.
+
+        Linear between ticks (a tick's turn rate is constant); before the first tick the
+        first tick's turn, after the latest on at that tick's commanded rate.  Ticks older
+        than ``t`` but the one before it are dropped (readings come in stamp order).
+        """
+        ticks = self._ticks
+        if not ticks:
+            return self._turned()
+        while len(ticks) > 1 and ticks[1][0] <= t:
+            ticks.pop(0)
+        t0, yaw0, w0 = ticks[0]
+        if t <= t0:
+            yaw = yaw0
+        elif len(ticks) == 1:
+            yaw = yaw0 + w0 * (t - t0)
+        else:
+            t1, yaw1, _ = ticks[1]
+            yaw = yaw0 + (yaw1 - yaw0) * (t - t0) / (t1 - t0)
+        return self.turn_sign * (yaw - self._yaw_ref)
+
     def _track_yaw(self, yaw: float) -> None:
         if self._yaw_unwrapped is None:
             self._yaw_unwrapped = yaw
@@ -503,8 +532,14 @@ class LoopSwitchingGuidance:
         cfg = self.config
         # An initial arc ends no sooner than the first estimate: its direction needs one.
         wait = self.state == INITIAL_LOOP and cfg.initial_loop == 'arc' and self.estimate is None
-        return turn_tick(self, t, pose, dt, cfg.speed, cfg.turn_rate, self._yaw_unwrapped,
-                         self._turned(), cfg.max_switches_per_tick, wait)
+        yaw = self._yaw_unwrapped
+        command = turn_tick(self, t, pose, dt, cfg.speed, cfg.turn_rate, yaw, self._turned(),
+                            cfg.max_switches_per_tick, wait)
+        if self.state == INITIAL_LOOP and cfg.initial_loop == 'full':
+            self._ticks.append((t, yaw, command.omega))
+        else:
+            self._ticks.clear()
+        return command
 
     # -- switching -----------------------------------------------------------------------
     def _close_loop(self, event: SwitchEvent) -> None:
