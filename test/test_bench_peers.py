@@ -147,3 +147,29 @@ def test_unknown_field_row_runs_and_reaches_the_report(tmp_path):
     assert len(blob) == 40
     text = '\n'.join(_part7({'part7': part}, tmp_path / 'r.md'))
     assert '| stationary | switched_turn (unknown_field.yaml) |' in text
+
+
+def test_run_full_adds_a_row_to_an_earlier_part_and_keeps_the_rest():
+    keys = ['amplitude_x2']
+    earlier = peers.run_full(CONFIG, 1, 2, 1, keys, ('stationary',), methods=('mts',),
+                             duration=5.0)
+    earlier['paper_cells_note'] = 'kept'
+    before = {(r['cell'], r['method']): r for r in earlier['rows']}
+    part = peers.run_full(CONFIG, 1, 2, 1, keys, ('stationary',), dict(earlier),
+                          peers.parse_rows('unknown_field.yaml'), True,
+                          duration=5.0)
+    assert part['methods'] == ['mts', peers.UNKNOWN_FIELD_ROW]
+    assert part['paper_cells_note'] == 'kept'
+    for cell in ('stationary', 'straight', 'circular'):
+        assert part['rows'][[r['cell'] for r in part['rows']].index(cell)] == \
+            before[(cell, 'mts')]   # the earlier rows stay, first in their cell
+        assert any(r['cell'] == cell and r['method'] == peers.UNKNOWN_FIELD_ROW
+                   for r in part['rows'])
+    assert {r['method'] for r in part['matrix']['rows']} == {'mts', peers.UNKNOWN_FIELD_ROW}
+    assert set(part['paths']) == {'mts', peers.UNKNOWN_FIELD_ROW}
+    assert peers.UNKNOWN_FIELD_ROW in part['config_rows']
+    # a matrix over other seeds joins more_matrices, not the report's matrix
+    moving = peers.run_full(CONFIG, 1, 1, 1, keys, ('straight',), dict(part),
+                            ('mts',), False, duration=5.0)
+    assert moving['matrix'] == part['matrix']
+    assert [c['name'] for c in moving['more_matrices'][0]['cells']] == ['straight amplitude_x2']

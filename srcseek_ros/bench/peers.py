@@ -447,7 +447,8 @@ def run_full(config_dir: Path, seeds: int, matrix_seeds: int, workers,
              matrix_keys: Optional[Sequence[str]] = None,
              matrix_motions: Sequence[str] = ('stationary',),
              part: Optional[dict] = None, methods: Sequence[str] = METHODS,
-             paper: Optional[bool] = None, runs_log: Optional[Path] = None) -> dict:
+             paper: Optional[bool] = None, runs_log: Optional[Path] = None,
+             duration: Optional[float] = None) -> dict:
     """
     Part 7 at the issue's size: the paper cells over ``seeds``, the matrix over fewer.
 
@@ -459,7 +460,7 @@ def run_full(config_dir: Path, seeds: int, matrix_seeds: int, workers,
     """
     paper = part is None if paper is None else paper
     if paper:
-        p = run_part(config_dir, list(range(seeds)), workers, methods=methods,
+        p = run_part(config_dir, list(range(seeds)), workers, duration, methods=methods,
                      runs_log=runs_log)
         if part is None:
             part = p
@@ -472,7 +473,7 @@ def run_full(config_dir: Path, seeds: int, matrix_seeds: int, workers,
             part = merged
     if matrix_seeds > 0:
         cells = mismatch_cells(config_dir, matrix_motions, matrix_keys)
-        m = run_part(config_dir, list(range(matrix_seeds)), workers, cells=cells,
+        m = run_part(config_dir, list(range(matrix_seeds)), workers, duration, cells=cells,
                      methods=methods, runs_log=runs_log)
         block = {'seeds': m['seeds'], 'cells': m['cells'], 'rows': m['rows']}
         order = [c['name'] for c in mismatch_cells(config_dir, MOTIONS)]
