@@ -14,6 +14,7 @@ from pathlib import Path
 import sys
 
 import pytest
+from ros_harness import run_bringup
 import yaml
 
 from srcseek_ros.ros_env import claim_domain, graph_env
@@ -37,11 +38,10 @@ def _bag_commands(bag: Path):
 @pytest.mark.ros
 @pytest.mark.parametrize('method', ['mts', 'esc'])
 def test_sim_with_a_peer_method_reaches_the_stationary_source(method, tmp_path):
-    from test_sim_graph import _run_sim
     out = tmp_path / 'run'
     duration = DURATIONS[method]
     with claim_domain() as claim:
-        proc = _run_sim(
+        proc = run_bringup(
             [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
              '--method', method, '--rtf', str(RTF), '--duration', str(duration),
              '--out', str(out), '--domain-id', str(claim.domain_id)],
