@@ -115,10 +115,15 @@ class MotionModelBank:
             m.predict(dt)
         self._refresh()
 
+    def _leave(self, dt: float) -> float:
+        """Probability of leaving a model over ``dt`` (spread evenly over the others)."""
+        n = len(self.members)
+        return min(self.config.bank_switch_rate * dt, (n - 1.0) / n)
+
     def _transition(self, dt: float) -> np.ndarray:
         """Markov switch matrix over ``dt``: ``T[i, j]`` = P(model i -> model j)."""
         n = len(self.members)
-        leave = min(self.config.bank_switch_rate * dt, (n - 1.0) / n)
+        leave = self._leave(dt)
         t = np.full((n, n), leave / (n - 1))
         np.fill_diagonal(t, 1.0 - leave)
         return t
@@ -128,7 +133,7 @@ class MotionModelBank:
         dt, self._pending_dt = self._pending_dt, 0.0
         p = self.probabilities
         n = len(p)
-        leave = min(self.config.bank_switch_rate * dt, (n - 1.0) / n)
+        leave = self._leave(dt)
         if leave > 0.0:   # = _transition(dt).T @ p, in the arithmetic of before
             p = p * (1.0 - leave) + (1.0 - p) * leave / (n - 1)
         self.probabilities = self._floored(p)

@@ -108,8 +108,6 @@ class TrueField:
 
     def value(self, x, s) -> float:
         """Return the true noise-free field at ``x`` for the main source at ``s``."""
-        if self.second_amplitude == 0.0:
-            return self.main_value(x, s) + self.background + 0.0
         return self.main_value(x, s) + self.background + self.second_value(x, s)
 
 
@@ -261,11 +259,7 @@ class SimulatedSensor:
         self.readings += 1
         z = self._f.value(x, s) + self._e.bias
         if self._plain:
-            if self._next >= len(self._block):
-                return z + self._sd * self._unit_normal()
-            u = self._block[self._next]
-            self._next += 1
-            return z + self._sd * u
+            return z + self._sd * self._unit_normal()
         if self._e.drift_rate != 0.0 or self._e.drift_walk > 0.0:
             z += self.drift(t)
         return z + self.noise()

@@ -21,12 +21,11 @@ and the pose is exact at the tick.  A period with no odometry at all (odometry s
 the control period, or lost) is counted in ``merged_ticks`` on ``/diagnostics``.  A
 watchdog timer on the node clock still runs the tick when odometry goes stale or time
 jumps back, so every safety stop below holds without odometry.  ``timer`` (the default):
-a node-clock
-timer every control period (sim time under ``use_sim_time``); odometry lags that tick by
-up to one odometry period plus transport, so the pose handed to the core is the latest
-odometry pose carried forward to the tick time along the commands this node has sent
-since (exact unicycle arcs; ``guidance.extrapolate_pose``), which keeps the geometric
-switching of the core exact to within the plant's own delay.
+a node-clock timer every control period (sim time under ``use_sim_time``); odometry lags
+that tick by up to one odometry period plus transport, so the pose handed to the core is
+the latest odometry pose carried forward to the tick time along the commands this node
+has sent since (exact unicycle arcs; ``guidance.extrapolate_pose``), which keeps the
+geometric switching of the core exact to within the plant's own delay.
 
 Safety (``docs/SAFETY.md``): ``agent.speed`` / ``agent.turn_rate`` must be within
 ``guidance.max_speed`` / ``guidance.max_turn_rate`` (checked at start, and every command is
