@@ -173,3 +173,31 @@ def test_run_full_adds_a_row_to_an_earlier_part_and_keeps_the_rest():
                             ('mts',), False, duration=5.0)
     assert moving['matrix'] == part['matrix']
     assert [c['name'] for c in moving['more_matrices'][0]['cells']] == ['straight amplitude_x2']
+
+
+def _row(cell, method, success):
+    stat = {'median': 1.5, 'mean': 1.5, 'p90': 2.0, 'n': 1}
+    return {'cell': cell, 'method': method, 'success_rate': success,
+            'time_to_2m_ratio': stat, 'final_distance_m': stat}
+
+
+def test_report_shows_every_matrix_block_by_motion_with_missing_rows_as_a_dash(tmp_path):
+    stationary = [{'name': 'amplitude_x2', 'motion': 'stationary', 'label': 'amplitude x 2'},
+                  {'name': 'sigma_x2', 'motion': 'stationary', 'label': 'sigma x 2'}]
+    moving = [{'name': 'straight amplitude_x2', 'motion': 'straight', 'label': 'amplitude x 2'}]
+    part = {'seeds': [0], 'methods': ['mts', 'esc', 'gdts'], 'cells': [], 'rows': [],
+            'tuning': {},
+            'matrix': {'seeds': [0, 1], 'cells': stationary,
+                       'rows': [_row('amplitude_x2', 'mts', 1.0),
+                                _row('amplitude_x2', 'esc', 0.5),
+                                _row('sigma_x2', 'mts', 0.0)]},   # no esc row for sigma x 2
+            'more_matrices': [{'seeds': [0, 1, 2], 'cells': moving,
+                               'rows': [_row('straight amplitude_x2', 'esc', 1.0)]}]}
+    text = '\n'.join(_part7({'part7': part}, tmp_path / 'r.md'))
+    lines = text.splitlines()
+    assert 'The mismatch matrix, stationary source' in text and '2 seeds a cell' in text
+    assert 'The mismatch matrix, straight source' in text and '3 seeds a cell' in text
+    assert '| mismatch | mts | esc |' in lines   # gdts ran in no cell of the block: no column
+    assert '| sigma x 2 | 0%, 1.50, 1.50 | - |' in lines
+    assert '| mismatch | esc |' in lines
+    assert '| amplitude x 2 | 100%, 1.50, 1.50 |' in lines

@@ -486,29 +486,45 @@ def _part7(res: dict, report: Path) -> List[str]:
             f'{f(r["max_abs_omega_rad_s"])} | '
             f'{f(r["max_omega_change_rad_s"]["median"])} '
             f'({f(r["max_omega_change_rad_s"]["p90"])}) |')
-    if p7.get('matrix'):
-        m = p7['matrix']
-        labels = {c['name']: c.get('label', c['name']) for c in m['cells']}
-        out += ['', f'The mismatch matrix (part 6\'s cells, {len(m["seeds"])} seeds a cell, '
-                    'the same frozen parameters): success, time to 2 m / straight-line '
-                    '(median), final distance (median, m).', '',
-                '| mismatch | ' + ' | '.join(p7['methods']) + ' |',
-                '| --- |' + ' --- |' * len(p7['methods'])]
-        for c in m['cells']:
-            cells = []
-            for method in p7['methods']:
-                r = next(r for r in m['rows'] if r['cell'] == c['name']
-                         and r['method'] == method)
-                cells.append(f'{f(r["success_rate"], pct=True)}, '
-                             f'{f(r["time_to_2m_ratio"]["median"])}, '
-                             f'{f(r["final_distance_m"]["median"])}')
-            out.append(f'| {labels[c["name"]]} | ' + ' | '.join(cells) + ' |')
+    for m in [p7['matrix']] * bool(p7.get('matrix')) + list(p7.get('more_matrices', [])):
+        out += _matrix_tables(m, p7['methods'])
     if p7.get('figure'):
         out += ['', f'![one path per method, success against mismatch per method]'
                     f'({_rel(Path(p7["figure"]), report)})']
     out += ['', 'Frozen peer parameters: ' + '; '.join(
         f'{m}: ' + ', '.join(f'{k}={v}' for k, v in params.items())
         for m, params in p7['tuning'].items()) + '.', '']
+    return out
+
+
+def _matrix_tables(m: dict, methods: List[str]) -> List[str]:
+    """
+    One table per source motion of a part 7 matrix block (its seeds, its cells).
+
+    A method with no row in a cell (not run there, e.g. a row added later over fewer
+    cells) shows "-", as does a method the block never ran.
+    """
+    labels = {c['name']: c.get('label', c['name']) for c in m['cells']}
+    rows = {(r['cell'], r['method']): r for r in m['rows']}
+    shown = [x for x in methods if any(k[1] == x for k in rows)]
+    out: List[str] = []
+    for motion in dict.fromkeys(c.get('motion', 'stationary') for c in m['cells']):
+        cells = [c for c in m['cells'] if c.get('motion', 'stationary') == motion]
+        out += ['', f"The mismatch matrix, {motion} source (part 6's cells, "
+                    f'{len(m["seeds"])} seeds a cell, the same frozen parameters): success, '
+                    'time to 2 m / straight-line (median), final distance (median, m); '
+                    '"-" = not run.', '',
+                '| mismatch | ' + ' | '.join(shown) + ' |',
+                '| --- |' + ' --- |' * len(shown)]
+        for c in cells:
+            entries = []
+            for method in shown:
+                r = rows.get((c['name'], method))
+                entries.append('-' if r is None else
+                               f'{f(r["success_rate"], pct=True)}, '
+                               f'{f(r["time_to_2m_ratio"]["median"])}, '
+                               f'{f(r["final_distance_m"]["median"])}')
+            out.append(f'| {labels[c["name"]]} | ' + ' | '.join(entries) + ' |')
     return out
 
 
