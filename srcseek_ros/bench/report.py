@@ -486,7 +486,7 @@ def _part7(res: dict, report: Path) -> List[str]:
             f'{f(r["max_abs_omega_rad_s"])} | '
             f'{f(r["max_omega_change_rad_s"]["median"])} '
             f'({f(r["max_omega_change_rad_s"]["p90"])}) |')
-    for m in [p7['matrix']] * bool(p7.get('matrix')) + list(p7.get('more_matrices', [])):
+    for m in ([p7['matrix']] if p7.get('matrix') else []) + list(p7.get('more_matrices', [])):
         out += _matrix_tables(m, p7['methods'])
     if p7.get('figure'):
         out += ['', f'![one path per method, success against mismatch per method]'
