@@ -413,3 +413,115 @@ def test_odometry_ticks_one_command_per_period_and_a_watchdog_without_odometry(r
         ex.shutdown()
         g.destroy_node()
         d.node.destroy_node()
+
+
+def _stamp_s(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+@pytest.mark.ros
+def test_odometry_ticks_every_period_while_guidance_lags_its_odometry(ros_context):
+    """
+    A guidance behind its odometry (a backlog queued) still ticks every control period.
+
+    The executor hands a subscription one message per round of the node's callbacks; a
+    guidance lagging the graph (measured in ``sim`` at 10x: 0.55 s of sim time behind,
+    a fifth of the odometry lost from its queue) got one round per several odometry
+    messages and lost periods when its queue overflowed.  Here odometry comes in bursts of
+    8 (four control periods) into a queue 10 deep, one odometry callback per burst:
+    every period still gets exactly one tick and one command, stamped at its start.
+    """
+    g = _guidance(ros_context, **{
+        'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
+        'qos_overrides./odom.subscription.reliability': 'reliable',
+        'qos_overrides./odom.subscription.depth': 10})
+    d = Driver(ros_context, cmd_type=TwistStamped)
+    every = []          # every command (the driver's plant keeps only the newest)
+    d.node.create_subscription(TwistStamped, topics.CMD_VEL, every.append, qos.STREAM)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 1
+                           and d.clock_pub.get_subscription_count() > 0
+                           and d.odom_pub.get_subscription_count() > 0
+                           and d.est_pub.get_subscription_count() > 0
+                           and d.states == ['waiting'])
+        d.estimate()
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        d.t = 0.1
+        bursts, per_burst = 6, 8
+        for _ in range(bursts):
+            before = g._pose_t
+            for _ in range(per_burst):
+                d.measurement()
+                d.estimate()
+                d.odom()
+                d.t += CLOCK_STEP
+            d.clock()      # the node clock runs ahead of the odometry it has handled
+            assert _spin_until(ex, lambda: g._pose_t > before)   # one odometry callback
+            cmd = d.cmds[-1].twist if d.cmds else Twist()
+            d.pose = propagate(d.pose, cmd.linear.x, cmd.angular.z, per_burst * CLOCK_STEP)
+        last = d.t - CLOCK_STEP
+        assert _spin_until(ex, lambda: g._pose_t == pytest.approx(last)
+                           and len(every) == g.counters['commands'])
+        periods = bursts * per_burst // 2            # 0.1, 0.2, ..., 2.4 s
+        assert g.counters['merged_ticks'] == 0
+        assert g.counters['ticks'] == g.counters['commands'] == len(every) == periods
+        assert g.counters['estimate_lost'] == 0 and g.state == 'initial_loop'
+        assert [_stamp_s(c) for c in every] == pytest.approx(
+            [0.1 * (k + 1) for k in range(periods)], abs=1e-9)
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.node.destroy_node()
+
+
+@pytest.mark.ros
+def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_context):
+    """
+    Periods no odometry reached are counted merged, and the core still steps through them.
+
+    An initial arc of 90 deg at 2 rad/s ends at t = pi/4 s, inside the control period
+    [0.7, 0.8) s; odometry stamped 0.6-0.75 s never comes.  The core steps through the two
+    merged periods on the pose carried along the commands sent (the plant kept the last
+    one), so the switching point is at pi/4 s on the arc, where the robot reached it, not
+    at the next odometry (0.8 s) after a period's overshoot.  No command for those periods.
+    """
+    g = _guidance(ros_context, **{
+        'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
+        'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 90.0})
+    d = Driver(ros_context, cmd_type=TwistStamped)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
+                           and d.clock_pub.get_subscription_count() > 0
+                           and d.odom_pub.get_subscription_count() > 0
+                           and d.est_pub.get_subscription_count() > 0
+                           and d.states == ['waiting'])
+        d.estimate()
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+
+        def no_odometry():
+            d.measurement()
+            d.estimate()
+        for k in range(20):                          # t = 0, 0.05, ..., 0.95 s
+            gap = 12 <= k < 16                       # odometry 0.6, 0.65, 0.7, 0.75 s lost
+            _step(ex, g, d, no_odometry if gap else _inputs(d), odom=not gap)
+        assert _spin_until(ex, lambda: len(d.switches) == 1
+                           and len(d.cmds) == g.counters['commands'])
+        t_switch = (math.pi / 2.0) / TURN_RATE
+        assert _stamp_s(d.switches[0]) == pytest.approx(t_switch, abs=1e-6)
+        at = propagate(Pose2D(0.0, 0.0, 0.0), SPEED, TURN_RATE, t_switch)
+        sp = d.switches[0].pose.position
+        assert (sp.x, sp.y) == pytest.approx((at.x, at.y), abs=1e-6)
+        assert g.counters['merged_ticks'] == 2 and g.counters['missed_steps'] == 2
+        assert g.counters['ticks'] == g.counters['commands'] == len(d.cmds) == 10 - 2
+        assert [_stamp_s(c) for c in d.cmds] == pytest.approx(
+            [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.8, 0.9], abs=1e-9)
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.node.destroy_node()

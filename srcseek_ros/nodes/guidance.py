@@ -12,20 +12,25 @@ spread sets the scale of the scale-free settings, and amplitude and background t
 measurement range check) and source velocity (``estimate/velocity``: stop rule ``auto``).
 Without them (an estimator that publishes neither) guidance works as before.
 
-Ticks (``guidance.tick_source``).  ``odometry`` (experimental): the first odometry message
-stamped in each new control period (``guidance.control_period`` on the odometry stamps'
-grid, ``floor(stamp / period)``) runs the tick at its stamp with its pose.  Every period
-odometry reaches gets exactly one command, however late the node handles the message (a
-timer lagging the clock on a busy host merges ticks instead; docs/SOAK.md measured 3-12 %),
-and the pose is exact at the tick.  A period with no odometry at all (odometry slower than
-the control period, or lost) is counted in ``merged_ticks`` on ``/diagnostics``.  A
+Ticks (``guidance.tick_source``).  ``odometry`` (the default of ``sim``): the first
+odometry message stamped in each new control period (``guidance.control_period`` on the
+odometry stamps' grid, ``floor(stamp / period)``) runs the tick at its stamp with its
+pose.  Each odometry callback takes the subscription's whole queue, in stamp order, so a
+node that lags its odometry still ticks every period odometry reached (one executor round
+per message lost 19-33 % of the odometry to queue overflow at 10x, docs/SOAK.md), and
+the pose is exact at the tick.  A period with no odometry at all (odometry slower than
+the control period, or lost) is counted in ``merged_ticks`` on ``/diagnostics``; the core
+still steps through it on the pose carried forward along the commands sent
+(``missed_steps``), so a switching point due in it is placed where the robot reached it
+rather than a period late, but no command goes out for a period already over.  A
 watchdog timer on the node clock still runs the tick when odometry goes stale or time
-jumps back, so every safety stop below holds without odometry.  ``timer`` (the default):
-a node-clock timer every control period (sim time under ``use_sim_time``); odometry lags
-that tick by up to one odometry period plus transport, so the pose handed to the core is
-the latest odometry pose carried forward to the tick time along the commands this node
-has sent since (exact unicycle arcs; ``guidance.extrapolate_pose``), which keeps the
-geometric switching of the core exact to within the plant's own delay.
+jumps back, so every safety stop below holds without odometry.  ``timer`` (the node's
+default): a node-clock timer every control period (sim time under ``use_sim_time``; ticks
+merge when the node lags the clock); odometry lags that tick by up to one odometry period
+plus transport, so the pose handed to the core is the latest odometry pose carried
+forward to the tick time along the commands this node has sent since (exact unicycle
+arcs; ``guidance.extrapolate_pose``), which keeps the geometric switching of the core
+exact to within the plant's own delay.
 
 Safety (``docs/SAFETY.md``): ``agent.speed`` / ``agent.turn_rate`` must be within
 ``guidance.max_speed`` / ``guidance.max_turn_rate`` (checked at start, and every command is
@@ -77,7 +82,7 @@ from srcseek_ros.core.scenario import field_from, guidance_from, peers_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import (run_node, StartupError, subscribe_sensor,
-                                       ValidatedParams)
+                                       take_delivered, ValidatedParams)
 from srcseek_ros.nodes._conversions import (cmd_vel_class, command_msg, quaternion_to_yaw,
                                             Rejections, scalar_value, sec_from_stamp,
                                             sensor_class, sensor_from_key, stamp_from_sec,
@@ -134,8 +139,9 @@ NODE_PARAMS = (
               'What runs a control tick: timer = a node-clock timer every '
               'guidance.control_period (ticks merge when the node lags the clock); odometry '
               '= the first odometry message stamped in each control period (one command per '
-              'period that odometry reaches; a watchdog still stops the robot when odometry '
-              'goes stale; experimental, see the README).', choices=('timer', 'odometry')),
+              'period that odometry reaches, however late; a watchdog still stops the robot '
+              'when odometry goes stale; sim default, see the README).',
+              choices=('timer', 'odometry')),
     ParamSpec('guidance.range_sigma', 20.0,
               'Reject a measurement outside [mu_v - k sd, A + mu_v + k sd] of the field '
               'model (k = this; A and the background from estimate/field once one arrives, '
@@ -236,7 +242,7 @@ class GuidanceNode(Node):
              'clamped_commands', 'switches', 'restarts', 'commands', 'measurements',
              'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost',
              'field_estimates', 'velocity_estimates', 'signal_estimates', 'ticks',
-             'merged_ticks', 'watchdog_ticks'), 0)
+             'merged_ticks', 'watchdog_ticks', 'missed_steps'), 0)
         self._tick_time = math.nan   # time of the last control tick (odometry stamp)
         self.rejections = Rejections(self.get_logger())
         self._meas_t = self._now()
@@ -262,6 +268,7 @@ class GuidanceNode(Node):
         self._on_odometry = p['guidance.tick_source'] == 'odometry'
         self._period_ns = max(1, round(self.dt * 1e9))
         self._period: Optional[int] = None            # control period of the last tick
+        self._stepped = False                         # the last tick stepped the core
         self._events: List[SwitchEvent] = []
         self._converged_reported = False
 
@@ -278,7 +285,7 @@ class GuidanceNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, topics.GUIDANCE_MARKERS,
                                                 qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        subscribe_sensor(self, Odometry, topics.ODOM, self._on_odom)
+        self._odom_sub = subscribe_sensor(self, Odometry, topics.ODOM, self._on_odom)
         subscribe_sensor(self, sensor_class(self._sensor), topics.MEASUREMENT,
                          self._on_measurement)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
@@ -330,6 +337,22 @@ class GuidanceNode(Node):
         return False
 
     def _on_odom(self, msg: Odometry) -> None:
+        """
+        Take odometry, and every message queued behind this one, in stamp order.
+
+        The executor hands a subscription one message per round of all the node's
+        callbacks; a guidance that falls behind (at 10x real time one round costs about
+        as much as the period between two odometry messages) would let the reader's queue
+        overflow and, with ticks on odometry, lose whole control periods, or, with the
+        timer, act on a pose from the back of a deep queue.  Taking the queue empty here
+        sees every period odometry reached and ends on the newest pose, whatever the lag.
+        """
+        self._take_odom(msg)
+        for queued, _ in take_delivered(self._odom_sub):
+            self._take_odom(queued)
+
+    def _take_odom(self, msg: Odometry) -> None:
+        """Check one odometry message and keep its pose; the first of a period ticks."""
         pos = msg.pose.pose.position
         q = msg.pose.pose.orientation
         yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
@@ -346,17 +369,17 @@ class GuidanceNode(Node):
             self._reject('rejected_odom', f'odometry out of order ({t:.3f} s after '
                          f'{self._pose_t:.3f} s)', 'odom_out_of_order')
             return
-        self._pose = Pose2D(pos.x, pos.y, yaw)
-        self._pose_t = t
         if msg.header.frame_id:
             self._odom_frame = msg.header.frame_id
-        if self._on_odometry:
-            period = round(t * 1e9) // self._period_ns
-            if self._period is None or period > self._period:
-                if self._period is not None:
-                    self.counters['merged_ticks'] += period - self._period - 1
-                self._period = period
-                self._tick(t)
+        period = round(t * 1e9) // self._period_ns
+        tick = self._on_odometry and (self._period is None or period > self._period)
+        if tick and self._period is not None and period > self._period + 1:
+            self._step_missed_periods(period)
+        self._pose = Pose2D(pos.x, pos.y, yaw)
+        self._pose_t = t
+        if tick:
+            self._period = period
+            self._tick(t)
 
     def _on_measurement(self, msg) -> None:
         z, _ = scalar_value(self._sensor, msg)
@@ -498,6 +521,33 @@ class GuidanceNode(Node):
             self.counters['watchdog_ticks'] += 1
             self._tick(watchdog=True)
 
+    def _step_missed_periods(self, period: int) -> None:
+        """
+        With ticks on odometry: step the core through the periods no odometry reached.
+
+        Periods ``self._period + 1 .. period - 1`` had no odometry (lost, or odometry
+        slower than the control period); each is counted in ``merged_ticks``.  The core
+        still steps through each at its start time, on the latest pose carried forward
+        along the commands sent (``guidance.extrapolate_pose``), as the batch steps it
+        every period: a switching point due in a merged period is placed where the robot
+        reached it, not a period later at the next odometry.  No command goes out for
+        these periods (they are over); the next tick's, on the new odometry, does.  Only
+        while the core was being stepped (not waiting, holding or converged) and the pose
+        is not stale (``guidance.pose_timeout``).
+        """
+        for k in range(self._period + 1, period):
+            self.counters['merged_ticks'] += 1
+            t = k * self._period_ns * 1e-9
+            if (not self._stepped or self.core.converged
+                    or t - self._pose_t > self.params['guidance.pose_timeout']):
+                continue
+            pose = self._pose
+            if self.params['guidance.extrapolate_pose']:
+                pose = self._history.carry(pose, self._pose_t, t)
+            self.counters['missed_steps'] += 1
+            self._step_core(t, pose)
+            self._report_convergence()
+
     def _count_timer_merges(self, now: float) -> None:
         """With ticks on the timer: count the periods a late timer callback merged."""
         if self._on_odometry or self._last_tick is None:
@@ -515,6 +565,7 @@ class GuidanceNode(Node):
         from the first tick to ``tick_time``, exactly.
         """
         now = self._now()
+        self._stepped = False
         if self._last_tick is not None and now < self._last_tick:
             self.get_logger().warning(f'time jumped back ({self._last_tick:.3f} -> {now:.3f} '
                                       's): dropping odometry and command history')
@@ -552,13 +603,19 @@ class GuidanceNode(Node):
         pose = self._pose
         if self.params['guidance.extrapolate_pose']:
             pose = self._history.carry(pose, self._pose_t, t)
+        command = self._step_core(t, pose)
+        self._stepped = True
+        self._command(t, command.v, command.omega)
+        if not self._report_convergence():
+            self._set_state(self.core.state)
+
+    def _step_core(self, t: float, pose: Pose2D):
+        """Step the core one control period from ``pose`` at ``t``; publish its switches."""
         command = self.core.step(t, pose, self.dt)
         if has_switching_points(self.method):
             for event in command.events:
                 self._publish_event(event)
-        self._command(t, command.v, command.omega)
-        if not self._report_convergence():
-            self._set_state(self.core.state)
+        return command
 
     def _report_convergence(self) -> bool:
         """Once per convergence: publish ``guidance/converged`` and the state; True if so."""
