@@ -65,8 +65,8 @@ def test_sensor_inputs_best_effort_unless_overridden(ros_context, name):
     overrides = [Parameter(k, value=v) for k, v in sim.items() if k.startswith('qos_')]
     node = NODES[name](context=ros_context, namespace='ns1', parameter_overrides=overrides)
     try:
-        want = {t: (ReliabilityPolicy.RELIABLE, 20 if (name, t) == ('guidance', 'odom') else 200)
-                for t in INPUTS[name]}
+        want = {t: (ReliabilityPolicy.RELIABLE, 100 if (name, t) == ('guidance', 'odom')
+                    else 200) for t in INPUTS[name]}
         assert _reliability(node, 'ns1') == want
     finally:
         node.destroy_node()

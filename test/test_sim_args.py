@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
+import yaml
 
 from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bringup import sim
@@ -46,6 +47,24 @@ def test_bad_set_values_stop_sim_with_one_line_before_anything_starts(tmp_path, 
         err = capsys.readouterr().err.strip()
         assert err.startswith('error:') and word in err and len(err.splitlines()) == 1, err
         assert not out.exists()
+
+
+def test_sim_ticks_guidance_on_odometry_unless_told_otherwise(tmp_path, capsys):
+    """Ticks on odometry by default; the params file or ``--tick-source`` choose the timer."""
+    def tick_source(params):
+        return sim.sim_node_params(params, 10.0, None, tmp_path / 'bag')['guidance'].get(
+            'guidance.tick_source')
+    assert tick_source(PAPER) == sim.SIM_TICK_SOURCE == 'odometry'
+    doc = yaml.safe_load(Path(PAPER).read_text())
+    doc['/**']['ros__parameters']['guidance']['tick_source'] = 'timer'
+    timer = tmp_path / 'timer.yaml'
+    timer.write_text(yaml.safe_dump(doc))
+    assert tick_source(str(timer)) is None        # the params file's value stands
+    assert sim.parse_args(['--params', PAPER]).tick_source is None
+    assert sim.parse_args(['--params', PAPER, '--tick-source', 'timer']).tick_source == 'timer'
+    with pytest.raises(SystemExit) as e:
+        sim.parse_args(['--params', PAPER, '--tick-source', 'clock'])
+    assert e.value.code == 2 and '--tick-source' in capsys.readouterr().err
 
 
 @pytest.mark.ros

@@ -2,8 +2,8 @@
 ``sim``: the whole simulated graph as separate processes over DDS, recorded and summarised.
 
 ``python -m srcseek_ros sim --params FILE [--set NAME=VALUE ...] [--strategy S]
-[--method M] [--duration S] [--rtf X] [--out DIR] [--namespace NS] [--domain-id N]
-[--isolated-clock] [--composed [--executor single|multi]]``
+[--method M] [--tick-source odometry|timer] [--duration S] [--rtf X] [--out DIR]
+[--namespace NS] [--domain-id N] [--isolated-clock] [--composed [--executor single|multi]]``
 
 Starts plant, field, estimator, guidance and recorder, each its own process (what a launch
 file would do), on localhost discovery in a domain of their own (claimed unless
@@ -56,15 +56,17 @@ SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 # Depth of the sensor subscriptions sim asks for (reliable: the simulated publishers are):
 # deep where every message counts - 10 s of odometry at 20 Hz, 1 s of wall time at 10x -
 # (the field samples every odometry period, the estimator pairs every measurement with
-# odometry, guidance's loops hold every reading), shallower for guidance's odometry: 1 s
-# of it (the shortest guidance.pose_timeout sim sets), so a controller that falls further
-# behind acts on the newest pose and counts the periods it skipped (merged_ticks) instead
-# of commanding from a backlog its watchdog would call stale (ticks on odometry; the timer
-# ticks use the newest pose anyway).  Measured with ticks on odometry at 10x on an idle
-# host: depth 5 merged 11 % of the periods, 20 merged 1.6-17 % (runs differ), 60 12 %; 200
-# left guidance 10 s behind on a loaded host (load average 12) and commanding zero.
+# odometry, guidance's loops hold every reading); guidance's odometry 100, 5 s of it: with
+# ticks on odometry guidance takes its whole odometry queue at each callback, so a backlog
+# shorter than the queue costs no control period, and a longer one is older than the
+# pose timeout sim sets at 20x (6 s) anyway.  Measured with ticks on odometry (sim
+# --params config/paper_stationary.yaml --rtf 20 --duration 150): depth 20 (1 s) merged
+# 28 of 1,498 periods, each queue overflow of a guidance more than 50 wall ms behind.
 DEEP = 200
-SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 20}
+SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 100}
+# guidance.tick_source sim gives guidance unless the params file sets it (README, "Guidance
+# ticks"; the node's own default, for robots, stays the timer).
+SIM_TICK_SOURCE = 'odometry'
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD,
             topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
@@ -211,10 +213,14 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
              'plant.wait_for_matched': format_pairs(graph_pairs(monitor))}
     guidance = dict(sim_time, **reliable['guidance'],
                     **({'guidance.strategy': strategy} if strategy else {}))
+    given = read_all_params(params_file)
+    # Ticks on odometry: one command per control period odometry reaches, however late
+    # guidance handles it (a sim-time timer merges the periods guidance lags /clock by).
+    if 'guidance.tick_source' not in given:
+        guidance['guidance.tick_source'] = SIM_TICK_SOURCE
     # Timeouts are in sim seconds; at a high real-time factor a few tens of wall ms of
     # scheduling delay on a busy host would trip the defaults.  Scale them unless the
     # params file sets them.
-    given = read_all_params(params_file)
     # /clock only as often as guidance's sim-time timer needs it (odometry and the
     # integration keep plant.clock_period): half the /clock traffic of every node.
     if 'plant.clock_publish_period' not in given:
@@ -280,6 +286,9 @@ def parse_args(argv) -> argparse.Namespace:
                     help='override guidance.strategy')
     ap.add_argument('--method', choices=METHODS,
                     help="override guidance.method (the paper's switched_turn or a peer)")
+    ap.add_argument('--tick-source', choices=('odometry', 'timer'),
+                    help='override guidance.tick_source (default: the params file, else '
+                    f'{SIM_TICK_SOURCE}: a tick on the first odometry of each control period)')
     ap.add_argument('--duration', type=float, help='sim seconds (default: sim.duration)')
     ap.add_argument('--rtf', type=float, default=10.0, help='real-time factor (default 10)')
     ap.add_argument('--out', type=Path, help='run directory (default runs/sim_<time>)')
@@ -338,6 +347,8 @@ def main(argv=None) -> int:
     node_params = sim_node_params(params_file, args.rtf, args.strategy, bag, namespace=ns)
     if args.method:
         node_params['guidance']['guidance.method'] = args.method
+    if args.tick_source:
+        node_params['guidance']['guidance.tick_source'] = args.tick_source
     # --set values to the nodes that declare them (--strategy wins, as in batch).
     for name, values in overrides_by_node(p, overrides).items():
         node_params[name] = dict(values, **node_params[name])
