@@ -1,9 +1,11 @@
 """
 The whole simulated graph over DDS, started by ``python -m srcseek_ros sim``.
 
-One full run on the stationary paper scenario (real-time factor 10) is shared by the
-convergence, bag, command-limit and batch-agreement tests; a second test runs two agents
-side by side in one domain.
+One full run on the stationary paper scenario (real-time factor 10, sim's default ticks on
+odometry, commands as TwistStamped so they can be counted by their stamps) is shared by
+the convergence, bag, command-limit and batch-agreement tests; a shorter run checks the
+timer ticks (``--tick-source timer``); another test runs two agents side by side in one
+domain.
 """
 
 from pathlib import Path
@@ -11,7 +13,7 @@ import signal
 import subprocess
 import sys
 
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 import numpy as np
 import pytest
 from ros_harness import kill_group, run_bringup, SpinningNode, stop_process
@@ -32,6 +34,10 @@ BATCH_SEEDS = 50
 # How far outside the batch's min-max the one graph run may fall (measured: see the test).
 LOOP_FLOOR_FACTOR = 0.8
 ERROR_FACTOR = 1.0
+# Largest share of the control periods ticks on odometry may merge (measured: none; one
+# merges only when guidance falls 5 s of odometry, its whole queue, behind).
+MERGED_BOUND = 0.01
+TIMER_DURATION = 100.0
 
 
 def _read_bag(path: Path):
@@ -46,36 +52,45 @@ def _read_bag(path: Path):
 class CmdListener(SpinningNode):
     """A test-side cmd_vel subscriber in the graph's domain, spun in a thread."""
 
-    def __init__(self, domain_id: int, topic: str = 'cmd_vel'):
-        """Join ``domain_id`` on localhost and record every Twist on ``topic``."""
+    def __init__(self, domain_id: int, topic: str = 'cmd_vel', msg_type=Twist):
+        """Join ``domain_id`` on localhost and record every command on ``topic``."""
         super().__init__(domain_id, 'test_cmd_listener')
         self.cmds = []
-        self.node.create_subscription(Twist, topic, self.cmds.append, qos.COMMAND)
+        self.node.create_subscription(msg_type, topic, self.cmds.append, qos.COMMAND)
         self.start()
 
 
-@pytest.fixture(scope='module')
-def graph_run(tmp_path_factory):
-    """One sim run, with a test-side cmd_vel listener; yields (exit code, summary, bag)."""
-    out = tmp_path_factory.mktemp('sim') / 'run'
+def _sim(out: Path, params: Path, duration: float, extra=(), msg_type=Twist):
+    """Run ``sim`` with a test-side cmd_vel listener; return (process, summary, bag, cmds)."""
     mp = pytest.MonkeyPatch()
     with claim_domain() as claim:
         env = graph_env(claim.domain_id)
         mp.setenv('ROS_DOMAIN_ID', str(claim.domain_id))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         mp.delenv('ROS_LOCALHOST_ONLY', raising=False)
-        listener = CmdListener(claim.domain_id)
+        listener = CmdListener(claim.domain_id, msg_type=msg_type)
         try:
             proc = run_bringup(
-                [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
-                 '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
-                 '--domain-id', str(claim.domain_id)], env, 240)
-            # the zero Twist sent at shutdown has been acked before guidance exits
+                [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(params),
+                 '--rtf', str(RTF), '--duration', str(duration), '--out', str(out),
+                 '--domain-id', str(claim.domain_id), *extra], env, 240)
+            # the zero command sent at shutdown has been acked before guidance exits
         finally:
             listener.close()
             mp.undo()
     summary = yaml.safe_load((out / 'summary.json').read_text())
-    yield proc, summary, _read_bag(out / 'bag'), listener.cmds
+    return proc, summary, _read_bag(out / 'bag'), listener.cmds
+
+
+@pytest.fixture(scope='module')
+def graph_run(tmp_path_factory):
+    """One sim run (ticks on odometry, TwistStamped commands); (process, summary, bag, cmds)."""
+    tmp = tmp_path_factory.mktemp('sim')
+    doc = yaml.safe_load(PRESET.read_text())
+    doc['/**']['ros__parameters']['cmd_vel'] = {'type': 'twist_stamped'}
+    params = tmp / 'stamped.yaml'
+    params.write_text(yaml.safe_dump(doc))
+    yield _sim(tmp / 'run', params, DURATION, msg_type=TwistStamped)
 
 
 @pytest.mark.ros
@@ -99,7 +114,7 @@ def test_cmd_vel_within_limits_and_zero_after_shutdown(graph_run):
     """Every command (bag and live listener) is within u, omega; the last one is zero."""
     p = load(str(PRESET))
     _, _, bag, live = graph_run
-    for cmds in ([m for _, m in bag['/cmd_vel']], live):
+    for cmds in ([m.twist for _, m in bag['/cmd_vel']], [m.twist for m in live]):
         assert len(cmds) > 100
         assert max(abs(c.linear.x) for c in cmds) <= p['agent.speed'] + 1e-9
         assert max(abs(c.angular.z) for c in cmds) <= p['agent.turn_rate'] + 1e-9
@@ -108,6 +123,10 @@ def test_cmd_vel_within_limits_and_zero_after_shutdown(graph_run):
 
 def _stamp(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def _stamp_rate(entries):
@@ -148,21 +167,21 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     """
     Every topic is in the bag, at its publisher's rate in sim time.
 
-    Stamped topics are timed by their header stamps, cmd_vel (a Twist) by the bag's log
-    times (the recorder runs on sim time) after the first 5 s.
+    Stamped topics are timed by their header stamps.  Tolerances: odom (plant, paced by
+    the clock itself) +-2 % of 1/plant.odom_period; measurement (field, one per 0.1 s of
+    received odometry) +-5 %.
 
-    Tolerances: odom (plant, paced by the clock itself) +-2 % of 1/plant.odom_period;
-    measurement (field, one per 0.1 s of received odometry) +-5 %.
-
-    Guidance's ticks (the timer, the default): by its last diagnostics, the ticks and the
-    periods it counted as merged add up to the control periods up to its last tick (+-2),
-    merged at most 40 %; cmd_vel in the bag (a Twist, timed by log time after the first
-    5 s) -40 % / +2 % of one per control period.  Measured on an idle host at 10x
-    (paper_stationary, 150 s): 25 % of the periods merged, 0.75 of them in the bag; the
-    timer merges whenever guidance lags /clock.  Ticks on odometry (guidance.tick_source:
-    odometry) merged 15 %, but made 16 switching points where the timer made 34 in the
-    same 150 s: the core steps by the control period, so a merged period overshoots its
-    planned turn (open, see the notes).
+    Guidance's ticks (on odometry, sim's default): by its last diagnostics, ticks and
+    merged periods add up to the control periods up to its last tick exactly, merged at
+    most MERGED_BOUND of them; by the commands' header stamps (TwistStamped), never two
+    commands in one period and, from the first command (once an estimate arrived) to the
+    last tick, one in every period but the merged ones.  Measured (``sim --params
+    config/paper_stationary.yaml --rtf 10 --duration 150`` and 250, stamped commands,
+    load average 4-10 from other jobs): none of 1,342-1,641 periods merged in 4 runs at
+    10x (before guidance took its whole odometry queue at each callback: 10-22 %, a
+    fifth of the odometry lost from a queue that overflowed while guidance lagged 0.55 s),
+    none of 1,483 at 20x (28 of 1,494 with the queue of 1 s, now 5 s); composed: none at
+    10x and 20x.
     """
     p = load(str(PRESET))
     _, summary, bag, _ = graph_run
@@ -174,13 +193,21 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     assert _stamp_rate(bag['/odom']) == pytest.approx(1.0 / 0.05, rel=0.02)
     period = p['sim.measurement_period']
     assert _stamp_rate(bag['/measurement']) == pytest.approx(1.0 / period, rel=0.05)
-    dt = p['guidance.control_period']
+    period_ns = round(p['guidance.control_period'] * 1e9)
     g = _last_diagnostics(bag, 'guidance')
-    periods = round(float(g['tick_time']) / dt) + 1
-    assert abs(int(g['ticks']) + int(g['merged_ticks']) - periods) <= 2
-    assert int(g['merged_ticks']) <= 0.40 * periods
-    cmd_rate = _log_rate(bag['/cmd_vel']) * dt
-    assert 0.6 <= cmd_rate <= 1.02
+    last_ns = round(float(g['tick_time']) * 1e9)
+    periods = last_ns // period_ns + 1            # the first tick: the start pose at 0 s
+    merged = int(g['merged_ticks'])
+    assert int(g['ticks']) + merged == periods
+    assert merged <= MERGED_BOUND * periods
+    cmds = [m for _, m in bag['/cmd_vel']]
+    # the last is shutdown's zero, stamped with the node clock, not a tick's
+    assert cmds[-1].twist.linear.x == 0.0 and cmds[-1].twist.angular.z == 0.0
+    ticked = [_stamp_ns(c) // period_ns for c in cmds[:-1]]
+    assert len(set(ticked)) == len(ticked)        # never two commands in one period
+    upto = [k for k in ticked if k <= last_ns // period_ns]
+    assert len(upto) > 100
+    assert 0 <= (max(upto) - min(upto) + 1) - len(upto) <= merged
     n = summary['loops']
     # The run ends at the converging switching point's stamp (guidance/converged): every
     # switching point up to it counts, whatever order the recorder received them in.
@@ -194,6 +221,38 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     odom_stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in bag['/odom']]
     running = [t for t in odom_stamps if t > 0.0]
     assert np.all(np.diff(running) > 0) and np.all(np.diff(odom_stamps) >= 0)
+
+
+@pytest.fixture(scope='module')
+def timer_run(tmp_path_factory):
+    """Run sim with guidance's ticks on its sim-time timer (shorter; Twist commands)."""
+    yield _sim(tmp_path_factory.mktemp('sim_timer') / 'run', PRESET, TIMER_DURATION,
+               extra=('--tick-source', 'timer'))
+
+
+@pytest.mark.ros
+@pytest.mark.shared_run
+def test_timer_ticks_count_the_periods_they_merge(timer_run):
+    """
+    Ticks on the timer (``--tick-source timer``): merged periods are counted.
+
+    By guidance's last diagnostics, the ticks and the periods it counted as merged add up
+    to the control periods up to its last tick (+-2), merged at most 40 %; cmd_vel in the
+    bag (a Twist, timed by log time after the first 5 s) -40 % / +2 % of one per control
+    period.  Measured on an idle host at 10x (paper_stationary, 150 s): 25 % of the
+    periods merged, 0.75 of them in the bag; with other jobs at load average 4-8, 34 %
+    (10x) and 36 % (20x): the timer merges whenever guidance lags /clock.
+    """
+    p = load(str(PRESET))
+    proc, summary, bag, _ = timer_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    dt = p['guidance.control_period']
+    g = _last_diagnostics(bag, 'guidance')
+    periods = round(float(g['tick_time']) / dt) + 1
+    assert abs(int(g['ticks']) + int(g['merged_ticks']) - periods) <= 2
+    assert int(g['merged_ticks']) <= 0.40 * periods
+    cmd_rate = _log_rate(bag['/cmd_vel']) * dt
+    assert 0.6 <= cmd_rate <= 1.02
 
 
 @pytest.mark.ros
@@ -214,6 +273,10 @@ def test_graph_agrees_with_the_batch_simulator(graph_run):
       the notes), but within 0.84x the batch's fewest even under heavy load;
     - terminal error: graph 0.03-0.37 m, batch 0.02-0.59 m (the first 50 seeds at most
       0.48 m).
+
+    Those graph runs had the timer ticks; with ticks on odometry (sim's default since
+    session 6; 2 runs, load average 9-10): 35 and 36 loops, terminal error 0.11-0.13 m
+    (the timer in the same hour: 41 loops, 0.07 m).
 
     So the loop count must lie between LOOP_FLOOR_FACTOR x the batch's fewest and its
     most, and the terminal error at most ERROR_FACTOR x the batch's largest.  A graph that
