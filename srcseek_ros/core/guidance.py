@@ -33,11 +33,13 @@ the estimated spread, else the configured one; ``loop_radius``: ``u / omega``), 
 which ``lambda_mode: scaled`` and ``zigzag_width: adaptive`` measure ``tr(P)``.  The
 arrival cost: ``initial_loop: arc`` replaces the full initial loop by a turn of
 ``initial_arc_deg`` (0: the first switching point is the start), and ``zigzag_width:
-adaptive`` narrows the zigzag's overshoot from ``zigzag_angle_deg`` (lost) towards
-``zigzag_min_deg`` (confident).  When the estimator reports no signal above the noise,
-``on_no_signal`` says what to do: ``chase`` (follow the estimate, as before), ``explore``
-(loops along the direction to the prior mean - the first estimate received - then on
-along the last direction, at the widest zigzag) or ``hold`` (zero command until a signal).
+adaptive`` (by ``tr(P)``) or ``bearing`` (by the bearing sd of the estimate seen from the
+agent) narrows the zigzag's overshoot from ``zigzag_angle_deg`` (lost) towards
+``zigzag_min_deg`` (confident) (:mod:`~srcseek_ros.core.zigzag_width`).  When the
+estimator reports no signal above the noise, ``on_no_signal`` says what to do: ``chase``
+(follow the estimate, as before), ``explore`` (loops along the direction to the prior
+mean - the first estimate received - then on along the last direction, at the widest
+zigzag) or ``hold`` (zero command until a signal).
 
 Loops by stamps.  A measurement given with its stamp (``observe(z, t)``) belongs to the loop
 whose stamped boundaries enclose it: loop k holds the samples stamped in ``[t_{k-1}, t_k)``,
@@ -65,12 +67,12 @@ from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.information import FieldModel
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
+from srcseek_ros.core.zigzag_width import bearing_sd, lost_share, overshoot, ZIGZAG_WIDTHS
 
 SWITCHING_MODES = ('literal', 'zigzag')
 STOP_RULES = ('paper', 'robust', 'never', 'auto')
 SCALES = ('sigma', 'loop_radius')
 INITIAL_LOOPS = ('full', 'arc')
-ZIGZAG_WIDTHS = ('fixed', 'adaptive')
 NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
 AIMS = ('estimate', 'lead')
 SIGNAL_STATES = ('none', 'weak', 'ok')
@@ -105,6 +107,8 @@ class GuidanceConfig:
     zigzag_width: str = 'fixed'
     zigzag_min_deg: float = 20.0
     zigzag_c: float = 1.0
+    zigzag_bearing_deg: float = 11.5
+    zigzag_floor: float = 0.2
     stationary_probability: float = 0.9
     stationary_speed: float = 0.02
     stationary_chi2: float = 5.991
@@ -137,6 +141,9 @@ class GuidanceConfig:
             (0.0 < self.zigzag_min_deg <= self.zigzag_angle_deg,
              'zigzag_min_deg must be in (0, zigzag_angle_deg]'),
             (math.isfinite(self.zigzag_c) and self.zigzag_c > 0.0, 'zigzag_c must be > 0'),
+            (0.01 <= self.zigzag_bearing_deg <= 90.0,
+             'zigzag_bearing_deg must be in [0.01, 90]'),
+            (0.0 <= self.zigzag_floor <= 10.0, 'zigzag_floor must be in [0, 10]'),
             (0.0 < self.stationary_probability < 1.0,
              'stationary_probability must be in (0, 1)'),
             (math.isfinite(self.stationary_speed) and self.stationary_speed > 0.0,
@@ -486,15 +493,23 @@ class LoopSwitchingGuidance:
             return self.config.speed / self.config.turn_rate
         return believed_field(self.field, self.field_estimate).sigma
 
-    def zigzag_angle(self, trace_p: float) -> float:
-        """Overshoot past ``d`` (rad): fixed, or narrowing with ``tr(P) / s^2``."""
+    def zigzag_angle(self, trace_p: float, agent=None, estimate=None) -> float:
+        """
+        Overshoot past ``d`` (rad) by ``zigzag_width`` (:mod:`~srcseek_ros.core.zigzag_width`).
+
+        ``bearing`` needs the ``agent`` position and the ``estimate`` (with the latest
+        covariance); without them the zigzag is at its widest.
+        """
         cfg = self.config
         if cfg.zigzag_width == 'fixed':
             return math.radians(cfg.zigzag_angle_deg)
-        cs2 = cfg.zigzag_c * self.scale ** 2
-        lost = trace_p / (trace_p + cs2)
-        return math.radians(cfg.zigzag_min_deg
-                            + (cfg.zigzag_angle_deg - cfg.zigzag_min_deg) * lost)
+        bearing = None
+        if cfg.zigzag_width == 'bearing' and agent is not None and estimate is not None:
+            bearing = bearing_sd(agent, estimate, self.covariance, trace_p,
+                                 cfg.zigzag_floor * self.scale)
+        lost = lost_share(cfg.zigzag_width, trace_p, self.scale, cfg.zigzag_c, bearing,
+                          math.radians(cfg.zigzag_bearing_deg))
+        return overshoot(cfg.zigzag_min_deg, cfg.zigzag_angle_deg, lost)
 
     def observe(self, z: float, t: Optional[float] = None) -> None:
         """
@@ -706,12 +721,12 @@ class LoopSwitchingGuidance:
                                   cfg.lambda_c, cfg.lambda_mode, at.yaw, cfg.info_direction,
                                   self.covariance, model, self.scale)
         d = chosen.vector
-        overshoot = self.zigzag_angle(trace_p)
+        past = self.zigzag_angle(trace_p, at.xy, self.estimate)
         if self.signal == 'none' and cfg.on_no_signal == 'explore':
             explore = self._explore_direction(at.xy)
             d = explore if explore is not None else np.array([math.cos(at.yaw),
                                                               math.sin(at.yaw)])
-            overshoot = math.radians(cfg.zigzag_angle_deg)
+            past = math.radians(cfg.zigzag_angle_deg)
         alpha = wrap_angle(math.atan2(d[1], d[0]) - at.yaw)
         if cfg.switching == 'literal':
             sign = -self.turn_sign
@@ -720,7 +735,7 @@ class LoopSwitchingGuidance:
             planned = max(planned, math.radians(cfg.min_turn_deg))
         else:
             sign = (1 if alpha > 0.0 else -1) if alpha != 0.0 else -self.turn_sign
-            planned = abs(alpha) + overshoot
+            planned = abs(alpha) + past
         event = SwitchEvent(t, self.loop, at.xy, at.yaw, (float(d[0]), float(d[1])),
                             chosen.lam, alpha, planned, sign, self.last_z,
                             tuple(estimate), trace_p, chosen.fallback)

@@ -290,13 +290,23 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=0.0, maximum=359.0),
     _p('guidance.zigzag_width', 'fixed',
        'zigzag: fixed = overshoot zigzag_angle_deg; adaptive = from zigzag_min_deg '
-       '(confident) to zigzag_angle_deg (lost) by tr(P)/(tr(P)+zigzag_c s^2).',
-       choices=('fixed', 'adaptive')),
+       '(confident) to zigzag_angle_deg (lost) by tr(P)/(tr(P)+zigzag_c s^2); bearing = '
+       'by min(1, (b/zigzag_bearing_deg)^2), b the bearing sd of the estimate seen from '
+       'the agent (core.zigzag_width).',
+       choices=('fixed', 'adaptive', 'bearing')),
     _p('guidance.zigzag_min_deg', 20.0, 'zigzag adaptive: overshoot when confident (deg).',
        minimum=1.0, maximum=179.0),
     _p('guidance.zigzag_c', 1.0,
        'zigzag adaptive: tr(P) = zigzag_c s^2 is half way from min to max (dimensionless).',
        minimum=1e-12, maximum=1e12),
+    _p('guidance.zigzag_bearing_deg', 11.5,
+       'zigzag bearing: the bearing sd (deg) from which the overshoot is zigzag_angle_deg '
+       '(widest); below it (b/this)^2 of the way from zigzag_min_deg.',
+       minimum=0.01, maximum=90.0),
+    _p('guidance.zigzag_floor', 0.2,
+       'zigzag bearing: least position sd across the line of sight, in s (the scale): the '
+       'zigzag widens near the source however small P is (dimensionless).',
+       minimum=0.0, maximum=10.0),
     _p('guidance.on_no_signal', 'chase',
        'Estimator reports no signal above noise: chase = follow the estimate (as before); '
        'explore = loops towards the prior mean, then on, widest zigzag; hold = zero command.',
