@@ -99,6 +99,8 @@
       zigzag_width: fixed      # EKF: fixed (its P collapses early; README); adaptive with the PF
       zigzag_min_deg: 20.0     #   by tr(P) / (tr(P) + zigzag_c s^2)
       zigzag_c: 0.05           # dimensionless
+                               # zigzag_width bearing (by the estimate's bearing sd): 1.10 /
+                               # 1.47 / 1.34x, worse terminal error (docs part 6, Session 6)
       min_turn_deg: 0.0        # literal rule only
       initial_loop: arc        # no full initial loop: switch at the first switching point
       initial_arc_deg: 0.0     # arc only: turn before the first switching point (deg)
