@@ -146,7 +146,10 @@ def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
 def test_refuses_to_start_on_inconsistent_scale_free_settings(ros_context):
     """A zigzag minimum above its maximum or an unknown info direction: one-line refusal."""
     for name, value, match in (('guidance.zigzag_min_deg', 90.0, 'zigzag_min_deg'),
-                               ('guidance.info_direction', 'e_optimal', 'info_direction')):
+                               ('guidance.info_direction', 'e_optimal', 'info_direction'),
+                               ('guidance.zigzag_floor', -0.1, 'zigzag_floor'),
+                               ('guidance.zigzag_bearing_deg', 0.0, 'zigzag_bearing_deg'),
+                               ('guidance.zigzag_width', 'wide', 'zigzag_width')):
         with pytest.raises(StartupError, match=match):
             GuidanceNode(context=ros_context, parameter_overrides=[Parameter(name, value=value)])
 
