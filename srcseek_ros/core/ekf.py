@@ -47,6 +47,7 @@ import filterpy.kalman.EKF as _filterpy_ekf
 import numpy as np
 import scipy.linalg
 
+from srcseek_ros.core.consistency import InnovationBias
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate, \
     FieldModelConfig, known_estimate, PARAMETERS
@@ -60,6 +61,10 @@ BACKENDS = ('fast', 'filterpy')
 # Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
 # prior), kappa = 3 - n (fourth moments of a Gaussian matched along each axis).
 UKF_BETA = 2.0
+# The iterated EKF's most linearisations per measurement (estimator.iterations), and the
+# step below which it stops early (largest change of any state, in state units).
+MAX_ITERATIONS = 50
+ITERATION_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,8 @@ class EstimatorConfig:
     backend: str = 'fast'
     bank_mixing: str = 'none'
     bank_max_speed: float = 0.0
+    iterations: int = 1
+    consistency_sigma: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -114,6 +121,7 @@ class EstimatorConfig:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'estimator {name} must be finite and > 0, got {value}')
         for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma',
+                     'consistency_sigma',
                      'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate',
                      'bank_max_speed'):
             value = getattr(self, name)
@@ -122,6 +130,10 @@ class EstimatorConfig:
         if self.bank_mixing not in BANK_MIXINGS:
             raise ValueError(f'estimator bank_mixing must be one of {BANK_MIXINGS}, '
                              f'got {self.bank_mixing!r}')
+        if isinstance(self.iterations, bool) or not isinstance(self.iterations, int) \
+                or not 1 <= self.iterations <= MAX_ITERATIONS:
+            raise ValueError(f'estimator iterations must be an integer in [1, {MAX_ITERATIONS}], '
+                             f'got {self.iterations!r}')
         if not (math.isfinite(self.bank_floor) and 0.0 <= self.bank_floor < 1.0 / 3.0):
             raise ValueError(f'estimator bank_floor must be in [0, 1/3), got {self.bank_floor}')
         if not isinstance(self.field_model, FieldModelConfig):
@@ -357,6 +369,8 @@ class SourceEstimator(SourceFilterBase):
             self._kf.R = np.array([[field.noise_variance]])
         self._cache_dt = None
         self._q_fast = None   # fast: Q's diagonal (random walk) or its blocks (cv), cached dt
+        self._consistency = None if config.consistency_sigma <= 0.0 \
+            else InnovationBias(config.consistency_sigma)
         self.reset()
 
     def reset(self) -> None:
@@ -376,6 +390,9 @@ class SourceEstimator(SourceFilterBase):
             self._kf.x = x
             self._kf.P = p
         self._reset_counters()
+        if self._consistency is not None:
+            self._consistency.reset()
+        self.consistency_resets = 0
 
     def set_state(self, mean, covariance) -> None:
         """Replace the full state mean and covariance (the motion bank's IMM mixing)."""
@@ -541,9 +558,14 @@ class SourceEstimator(SourceFilterBase):
         mean, cov = unscented_transform(zs, kf.Wm, kf.Wc, np.array([[r]]))
         return float(mean[0]), 0.0, float(cov[0, 0])
 
-    def _augmented_jacobian(self, ax: float, ay: float) -> tuple:
-        """EKF: (field value, background, H as a list) over the augmented state at the mean."""
-        x = self._f.x if self._fast else self._kf.x[:, 0].tolist()
+    def _mean_list(self) -> list:
+        """EKF: the state mean as a list of floats."""
+        return list(self._f.x) if self._fast else self._kf.x[:, 0].tolist()
+
+    def _augmented_jacobian(self, ax: float, ay: float, x: Optional[list] = None) -> tuple:
+        """EKF: (field value, background, H as a list) over the whole state at ``x`` (mean)."""
+        if x is None:
+            x = self._f.x if self._fast else self._kf.x[:, 0].tolist()
         a = self.field.amplitude if self._ia is None else math.exp(x[self._ia])
         s2 = self._sigma2 if self._is is None else math.exp(2.0 * x[self._is])
         d2 = (ax - x[0]) ** 2 + (ay - x[1]) ** 2
@@ -568,9 +590,10 @@ class SourceEstimator(SourceFilterBase):
         r = self._r if variance is None else float(variance)
         background = 0.0
         h = None
+        iterated = not self._unscented and self.config.iterations > 1
         if self._unscented:
             value, background, s = self._predicted_unscented(ax, ay, r)
-        elif self._augmented:
+        elif self._augmented or iterated:
             value, background, h = self._augmented_jacobian(ax, ay)
             if self._fast:
                 s = self._f.innovation_variance(h, r)
@@ -598,15 +621,84 @@ class SourceEstimator(SourceFilterBase):
         innovation, nis, refused = self._screen(z, value, s, background)
         if refused is not None:
             return refused
+        hx = value + background + self._bias
+        if iterated:
+            hx, h = self._relinearised(z, ax, ay, r, hx, h)
         if self._fast:
-            clipped = self._fuse_fast(z, value + background + self._bias, h, r)
+            clipped = self._fuse_fast(z, hx, h, r)
         else:
-            clipped = self._fuse_filterpy(z, value + background + self._bias, h,
-                                          None if variance is None else r, (ax, ay))
+            clipped = self._fuse_filterpy(z, hx, h, None if variance is None else r, (ax, ay))
         if self._augmented:
             self._reset_implausible()
+        if self._consistency is not None and self._consistency.observe(innovation, s):
+            self._forget_confidence()
         self.updates += 1
         return accepted(innovation, nis, clipped, s)
+
+    def _forget_confidence(self) -> None:
+        """
+        ``estimator.consistency_sigma``: the innovations are biased; back to prior variances.
+
+        The position and every estimated field parameter get their prior variance back
+        (``initial_variance``, ``prior_sd^2``) with no correlations; the means stay, and so
+        does the velocity block.  Why: a filter locked onto a wrong field (traced in
+        docs/BENCHMARKS.md part 6, "Session 6": the amplitude at 3x the truth and the
+        spread at a third, the source put a few metres ahead of the agent that follows it)
+        reads less than it predicts at every step but is too sure of itself to move; with
+        its prior variances the next readings correct the field parameters instead.
+        """
+        self.consistency_resets += 1
+        self._consistency.reset()
+        c = self.config
+        targets = {0: c.initial_variance, 1: c.initial_variance}
+        for k, i in enumerate(self._pidx.values()):
+            targets[i] = float(self._p_sd[k] ** 2)
+        p = self.covariance
+        for i, v in targets.items():
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = v
+        self.set_state(self.state_mean(), p)
+
+    def _gain(self, h: list, r: float) -> list:
+        """EKF: the Kalman gain ``P H^T / (H P H^T + R)`` of the prior, as a list."""
+        if self._fast:
+            return self._f.gain(h, r)[0]
+        u = self._kf.P @ np.asarray(h, dtype=float)
+        return (u / (float(np.dot(h, u)) + r)).tolist()
+
+    def _relinearised(self, z: float, ax: float, ay: float, r: float, hx: float,
+                      h: list) -> tuple:
+        """
+        Iterated EKF: return ``(hx, H)`` linearised at the updated state, not the prior.
+
+        Gauss-Newton on ``|x - x0|^2_{P^-1} + (z - h(x))^2 / R`` from the prior mean
+        ``x0``: ``x_{i+1} = x0 + K_i (z - h(x_i) - H_i (x0 - x_i))`` with ``H_i``, ``K_i``
+        at ``x_i``, up to ``estimator.iterations`` linearisations.  The update from the
+        prior with ``H`` and ``hx = h(x_i) + H (x0 - x_i)`` then lands on ``x_{i+1}`` and
+        its covariance uses ``H`` where the state now is.  Why: far from the source the
+        field is exponential in the state, and the EKF's one step from the prior overshoots
+        (a reading of 0.4 against a predicted 3.8 moved log A, log sigma and b so far that
+        the next, equal reading had the opposite innovation); each such jump changes ``H``,
+        and a few readings taken at one spot then look like information on every field
+        parameter: the amplitude's sd fell from 1 to 0.08 in one second, 32 m out, on a
+        wrong value (docs/BENCHMARKS.md part 6, "Session 6").
+        """
+        x0 = self._mean_list()
+        xi = x0
+        for _ in range(self.config.iterations - 1):
+            k = self._gain(h, r)
+            y = z - hx - sum(hj * (a - b) for hj, a, b in zip(h, x0, xi))
+            nxt = [a + kj * y for a, kj in zip(x0, k)]
+            if not all(math.isfinite(v) for v in nxt):
+                break
+            step = max(abs(a - b) for a, b in zip(nxt, xi))
+            xi = nxt
+            value, background, h = self._augmented_jacobian(ax, ay, xi)
+            hx = value + background + self._bias
+            if step < ITERATION_TOLERANCE:
+                break
+        return hx + sum(hj * (a - b) for hj, a, b in zip(h, x0, xi)), h
 
     def _clip_scale(self) -> int:
         """How many leading states the step clip scales: the source state, or all of it."""

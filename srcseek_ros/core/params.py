@@ -231,6 +231,15 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'bank: a constant-velocity member faster than this (m/s) has its velocity reset to '
        'zero with the initial velocity variance (a runaway, not a source); 0 = off.',
        minimum=0.0, maximum=1e6),
+    _p('estimator.iterations', 1,
+       'EKF linearisations per measurement: 1 = the EKF; more = the iterated EKF '
+       '(Gauss-Newton on each measurement, H taken at the updated state); extended only.',
+       minimum=1, maximum=50),
+    _p('estimator.consistency_sigma', 0.0,
+       'Kalman filters: when the mean of the last 50 normalised innovations is this many '
+       'standard errors from 0, the position and field parameters get their prior '
+       'variances back (a filter locked onto a wrong field); 0 = off.',
+       minimum=0.0, maximum=1e6),
     # estimator: field model (known = fixed at field.amplitude / field.sigma / 0)
     _p('estimator.amplitude.mode', 'known',
        'Amplitude A: known (field.amplitude) or estimated (log A in the state).',

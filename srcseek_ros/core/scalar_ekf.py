@@ -92,6 +92,15 @@ class ScalarEKF:
                 total += hi * sum(row[j] * h[j] for j in range(n))
         return total + r
 
+    def gain(self, h: Sequence[float], r: float) -> tuple:
+        """Return ``(K, S)``: the gain ``P H^T / S`` (a list) and ``S = H P H^T + R``."""
+        p = self.p
+        n = self.n
+        nz = [j for j in range(n) if h[j] != 0.0]
+        u = [sum(p[i][j] * h[j] for j in nz) for i in range(n)]
+        s = sum(h[j] * u[j] for j in nz) + r
+        return [ui / s for ui in u], s
+
     def update(self, h: Sequence[float], y: float, r: float) -> None:
         """Fuse innovation ``y`` of a measurement with row ``h`` and variance ``r``."""
         n = self.n
