@@ -69,6 +69,8 @@
       weak_signal_sigma: 2.0   # skip samples whose reading and prediction are both below
                                # 2 noise sd above the background: the position estimate
                                # does not run away while there is no signal
+      iterations: 1            # the EKF (unknown_field.yaml says why not iterated)
+      consistency_sigma: 0.0   # off (unknown_field.yaml)
     guidance:
       strategy: joint          # issue 10: d_joint with the scale-free blend below
       lambda_mode: scaled      # ours: lambda = tr(P)-free of units: c s^2 / (tr(P) + c s^2)

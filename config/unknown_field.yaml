@@ -82,6 +82,11 @@
       weak_signal_sigma: 2.0   # skip samples whose reading and prediction are both below
                                # 2 noise sd above the background: the position estimate
                                # does not run away while there is no signal
+      iterations: 1            # the EKF; > 1 = iterated EKF.  Off: it cured the amplitude's
+                               # first-second collapse at x0.5 but lost matched seeds (docs
+                               # part 6, Session 6)
+      consistency_sigma: 0.0   # off: the bias reset changed which x0.5 seeds fail, not
+                               # how many (Session 6)
     guidance:
       strategy: joint          # issue 10: d_joint with the scale-free blend below
       lambda_mode: scaled      # ours: lambda = tr(P)-free of units: c s^2 / (tr(P) + c s^2)

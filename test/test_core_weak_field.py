@@ -57,8 +57,8 @@ def test_iterated_update_is_the_map_point_of_one_measurement(backend):
     assert abs(z - _h(x, agent)) < 0.5 * abs(z - _h(ekf.state_mean(), agent))
 
 
-def test_one_iteration_is_the_ekf_and_a_linear_problem_needs_no_more():
-    """iterations = 1 is the EKF to the bit; the known field's position update converges."""
+def test_one_iteration_is_the_ekf_to_the_bit():
+    """One linearisation (``iterations`` 1, set or by default) is the EKF, bit for bit."""
     rng = np.random.default_rng(3)
     a = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED))
     b = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED, iterations=1))

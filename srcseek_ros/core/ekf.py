@@ -670,7 +670,7 @@ class SourceEstimator(SourceFilterBase):
     def _relinearised(self, z: float, ax: float, ay: float, r: float, hx: float,
                       h: list) -> tuple:
         """
-        Iterated EKF: return ``(hx, H)`` linearised at the updated state, not the prior.
+        Return ``(hx, H)`` of the iterated EKF: linearised at the updated state, not the prior.
 
         Gauss-Newton on ``|x - x0|^2_{P^-1} + (z - h(x))^2 / R`` from the prior mean
         ``x0``: ``x_{i+1} = x0 + K_i (z - h(x_i) - H_i (x0 - x_i))`` with ``H_i``, ``K_i``
