@@ -164,6 +164,15 @@ def _spin_until(executor, cond, limit=400):
     return cond()
 
 
+def _connected(ex, g, d, estimates=True, cmd_subscribers=1):
+    """Spin until guidance and the driver see each other and guidance reports waiting."""
+    return _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() >= cmd_subscribers
+                       and d.clock_pub.get_subscription_count() > 0
+                       and d.odom_pub.get_subscription_count() > 0
+                       and (not estimates or d.est_pub.get_subscription_count() > 0)
+                       and d.states == ['waiting'])
+
+
 def _step(ex, g, d, publish, odom=True):
     """
     One clock step of the test world: ``publish()`` the inputs, run the due tick, move.
@@ -231,11 +240,7 @@ def test_closed_loop_switching_limits_bad_input_and_shutdown(ros_context, tick_s
     ex.add_node(g)
     ex.add_node(d.node)
     try:
-        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
-                           and d.clock_pub.get_subscription_count() > 0
-                           and d.odom_pub.get_subscription_count() > 0
-                           and d.est_pub.get_subscription_count() > 0
-                           and d.states == ['waiting'])
+        assert _connected(ex, g, d)
         d.clock()
         # no odometry / estimate yet: no command, state stays waiting
         for _ in range(3):
@@ -330,10 +335,7 @@ def test_peer_method_drives_without_an_estimate_and_without_switching_topics(ros
     ex.add_node(g)
     ex.add_node(d.node)
     try:
-        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
-                           and d.clock_pub.get_subscription_count() > 0
-                           and d.odom_pub.get_subscription_count() > 0
-                           and d.states == ['waiting'])
+        assert _connected(ex, g, d, estimates=False)
         d.clock()
         for _ in range(3):   # the timer runs (no odometry yet: no command)
             d.t += CLOCK_STEP
@@ -374,11 +376,7 @@ def test_odometry_ticks_one_command_per_period_and_a_watchdog_without_odometry(r
     ex.add_node(g)
     ex.add_node(d.node)
     try:
-        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
-                           and d.clock_pub.get_subscription_count() > 0
-                           and d.odom_pub.get_subscription_count() > 0
-                           and d.est_pub.get_subscription_count() > 0
-                           and d.states == ['waiting'])
+        assert _connected(ex, g, d)
         d.estimate()
         assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
         steps = 80
@@ -442,11 +440,7 @@ def test_odometry_ticks_every_period_while_guidance_lags_its_odometry(ros_contex
     ex.add_node(g)
     ex.add_node(d.node)
     try:
-        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 1
-                           and d.clock_pub.get_subscription_count() > 0
-                           and d.odom_pub.get_subscription_count() > 0
-                           and d.est_pub.get_subscription_count() > 0
-                           and d.states == ['waiting'])
+        assert _connected(ex, g, d, cmd_subscribers=2)
         d.estimate()
         assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
         d.t = 0.1
@@ -496,11 +490,7 @@ def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_
     ex.add_node(g)
     ex.add_node(d.node)
     try:
-        assert _spin_until(ex, lambda: g.cmd_pub.get_subscription_count() > 0
-                           and d.clock_pub.get_subscription_count() > 0
-                           and d.odom_pub.get_subscription_count() > 0
-                           and d.est_pub.get_subscription_count() > 0
-                           and d.states == ['waiting'])
+        assert _connected(ex, g, d)
         d.estimate()
         assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
 
