@@ -201,5 +201,9 @@ def test_report_shows_every_matrix_block_by_motion_with_missing_rows_as_a_dash(t
     assert '| sigma x 2 | 0%, 1.50, 1.50 | - |' in lines
     assert '| mismatch | esc |' in lines
     assert '| amplitude x 2 | 100%, 1.50, 1.50 |' in lines
+    part['paths'] = {'mts': {'path': [[0.0, 0.0], [1.0, 1.0]], 'truth_path': [[5.0, 5.0]],
+                             'cell': 'stationary', 'seed': 0}}
+    peers.plot(part, tmp_path / 'p.png')   # the figure takes every block too
+    assert (tmp_path / 'p.png').stat().st_size > 0
     del part['matrix'], part['more_matrices']   # the paper cells alone: no matrix table
     assert 'The mismatch matrix' not in '\n'.join(_part7({'part7': part}, tmp_path / 'r.md'))

@@ -362,22 +362,25 @@ def plot(part: dict, path: Path) -> None:
     ax.set_xlabel('x (m)')
     ax.set_ylabel('y (m)')
     ax.legend(fontsize=8)
-    # success against mismatch: the paper cells, then the matrix cells (if run)
-    rows = list(part['rows']) + list(part.get('matrix', {}).get('rows', []))
-    cells = [c['name'] for c in part['cells']] + [
-        c['name'] for c in part.get('matrix', {}).get('cells', [])]
+    # success against mismatch: the paper cells, then the matrix cells (every block, a row
+    # taken from the first block that has it: a row added over fewer seeds shows too)
+    blocks = ([part['matrix']] if part.get('matrix') else []) + list(
+        part.get('more_matrices', []))
+    rows = list(part['rows']) + [r for b in blocks for r in b['rows']]
+    cells = list(dict.fromkeys([c['name'] for c in part['cells']]
+                               + [c['name'] for b in blocks for c in b['cells']]))
     for method in part['methods']:
         vals = [next((100 * (r['success_rate'] or 0.0) for r in rows
                       if r['cell'] == c and r['method'] == method), float('nan'))
                 for c in cells]
         bx.plot(range(len(cells)), vals, 'o-', ms=4, lw=1.0, label=method)
-    if 'matrix' in part:
+    if blocks:
         bx.axvline(len(part['cells']) - 0.5, color='0.6', lw=0.8, ls='--')
     bx.set_xticks(range(len(cells)))
     bx.set_xticklabels(cells, rotation=60, ha='right', fontsize=7)
     bx.set_ylim(-5, 105)
     bx.set_ylabel('success (final distance <= 3 m), %')
-    matrix_seeds = len(part.get('matrix', {}).get('seeds', []))
+    matrix_seeds = ' / '.join(dict.fromkeys(str(len(b['seeds'])) for b in blocks))
     bx.set_title(f'success per method: paper cells {len(part["seeds"])} seeds'
                  + (f', mismatch cells {matrix_seeds}' if matrix_seeds else ''))
     bx.legend(fontsize=8)
