@@ -199,7 +199,12 @@ class ReplayNode(Node):
         return out
 
     def linger(self, timeout: float) -> None:
-        """Give reliable subscribers up to ``timeout`` s to acknowledge what was sent."""
+        """
+        Give reliable subscribers up to ``timeout`` s to acknowledge what was sent.
+
+        A best-effort subscriber acknowledges nothing and may miss the last messages; a
+        rerun that must see every message subscribes reliable (README, replaying).
+        """
         deadline = time.monotonic() + timeout
         for pub in self._pubs.values():
             left = deadline - time.monotonic()

@@ -515,3 +515,66 @@ def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_
         ex.shutdown()
         g.destroy_node()
         d.node.destroy_node()
+
+
+@pytest.mark.ros
+def test_on_sim_time_an_odometry_stamp_of_zero_is_time_zero_not_now(ros_context):
+    """
+    On sim time a zero stamp is the start of time: the start pose ticks period 0.
+
+    The simulated plant repeats its start pose stamped 0 s until time starts; a guidance
+    whose clock has already run to 0.4 s when that pose arrives read it as "now" (meant
+    for a driver that does not stamp, on the wall clock): period 0 was neither ticked nor
+    counted and odometry stamped 0.05-0.35 s came out of order (a fresh-clone
+    test_sim_graph run: 1,340 + 0 of 1,341 periods; docs/SOAK.md).
+    """
+    g = _guidance(ros_context, **{'cmd_vel.type': 'twist_stamped',
+                                  'guidance.tick_source': 'odometry'})
+    d = Driver(ros_context, cmd_type=TwistStamped)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        assert _connected(ex, g, d)
+        d.estimate()
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        d.t = 0.4
+        d.clock()                                    # guidance's clock runs ahead ...
+        assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(0.4e9) - 1)
+        for k in range(9):                           # ... of odometry 0, 0.05, ..., 0.4 s
+            d.t = CLOCK_STEP * k
+            d.odom()
+            assert _spin_until(ex, lambda: g._pose_t == pytest.approx(d.t)
+                               and len(d.cmds) == g.counters['commands'])
+        assert g.counters['rejected_odom'] == 0
+        assert g.counters['merged_ticks'] == 0
+        assert g.counters['ticks'] == g.counters['commands'] == len(d.cmds) == 5
+        assert [_stamp_s(c) for c in d.cmds] == pytest.approx(
+            [0.0, 0.1, 0.2, 0.3, 0.4], abs=1e-9)
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.node.destroy_node()
+
+
+@pytest.mark.ros
+def test_on_the_wall_clock_an_odometry_stamp_of_zero_reads_as_now(ros_context):
+    """A driver that does not stamp its odometry (stamp 0, no skew check): the pose is now."""
+    g = _guidance(ros_context, **{'use_sim_time': False, 'guidance.max_stamp_skew': 0.0,
+                                  'guidance.tick_source': 'odometry'})
+    d = Driver(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        assert _spin_until(ex, lambda: d.odom_pub.get_subscription_count() > 0)
+        before = g.get_clock().now().nanoseconds * 1e-9
+        d.t = 0.0
+        d.odom()
+        assert _spin_until(ex, lambda: g._pose_t > 0.0)
+        assert before <= g._pose_t <= g.get_clock().now().nanoseconds * 1e-9
+        assert g.counters['rejected_odom'] == 0
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.node.destroy_node()

@@ -37,12 +37,22 @@ def _stop(proc):
 
 
 def test_replay_into_fresh_estimator_reproduces_estimates(tmp_path, ros_env, in_process_ros):
-    """Every recorded estimate comes back from the replayed graph, to 1e-6."""
+    """
+    Every recorded estimate comes back from the replayed graph, to 1e-6.
+
+    The estimator subscribes its sensor streams best effort by default (a SensorDataQoS
+    driver must match), and a best-effort reader gets no retransmission: once a run lost the
+    last measurement (299 of 300 estimates).  Exact re-estimation asks for reliable inputs,
+    as ``sim`` does, so replay's linger waits until they are acknowledged.
+    """
     sim = simulate(duration=30.0)
     bag = write_bag(tmp_path / 'run', sim)
     recorded = {int(round(r['t'] * 1e9)): r for r in sim['rows']}
     est = subprocess.Popen([PYTHON, '-m', 'srcseek_ros', 'estimator', '--ros-args',
-                            '--params-file', str(PARAMS), '-p', 'use_sim_time:=true'],
+                            '--params-file', str(PARAMS), '-p', 'use_sim_time:=true',
+                            '-p', 'qos_overrides./odom.subscription.reliability:=reliable',
+                            '-p', 'qos_overrides./measurement.subscription.reliability:='
+                            'reliable'],
                            env=ros_env, cwd=ROOT, stdout=subprocess.DEVNULL,
                            stderr=subprocess.PIPE, text=True)
     rclpy.init()
@@ -61,6 +71,12 @@ def test_replay_into_fresh_estimator_reproduces_estimates(tmp_path, ros_env, in_
         while node.count_publishers('/estimate') == 0 and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.1)
         assert node.count_publishers('/estimate') > 0, est.stderr.read() if est.poll() else ''
+        for topic in ('/odom', '/measurement'):
+            while (not node.get_subscriptions_info_by_topic(topic)
+                   and time.monotonic() < deadline):
+                ex.spin_once(timeout_sec=0.1)
+            subs = node.get_subscriptions_info_by_topic(topic)
+            assert [s.qos_profile.reliability for s in subs] == [ReliabilityPolicy.RELIABLE]
         replay = subprocess.Popen(
             [PYTHON, '-m', 'srcseek_ros', 'replay', str(bag), '--rate', '5', '--topics', 'odom',
              'measurement', '--wait-for-subscriber', 'odom', '--wait-for-subscriber',

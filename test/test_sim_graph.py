@@ -198,11 +198,10 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     last_ns = round(float(g['tick_time']) * 1e9)
     periods = last_ns // period_ns + 1            # the first tick: the start pose at 0 s
     merged = int(g['merged_ticks'])
-    # The start pose is stamped 0 s and guidance reads a zero stamp as "now" (an unstamped
-    # driver): when that first odometry reaches it after /clock moved on, period 0 is
-    # neither ticked nor counted (a fresh-clone run: 1,340 + 0 of 1,341).  That zero-stamp
-    # rule is a known fault, open; every later period adds up exactly.
-    assert periods - 1 <= int(g['ticks']) + merged <= periods
+    # The start pose is stamped 0 s; on sim time guidance reads that as time 0, not "now",
+    # so period 0 ticks however far /clock has moved when it arrives (read as now, it was
+    # lost: 1,340 + 0 of 1,341 in a fresh-clone run; test_guidance_node covers the rule).
+    assert int(g['ticks']) + merged == periods
     assert merged <= MERGED_BOUND * periods
     cmds = [m for _, m in bag['/cmd_vel']]
     # the last is shutdown's zero, stamped with the node clock, not a tick's

@@ -30,7 +30,9 @@ merge when the node lags the clock); odometry lags that tick by up to one odomet
 plus transport, so the pose handed to the core is the latest odometry pose carried
 forward to the tick time along the commands this node has sent since (exact unicycle
 arcs; ``guidance.extrapolate_pose``), which keeps the geometric switching of the core
-exact to within the plant's own delay.
+exact to within the plant's own delay.  An odometry stamp of exactly 0 on the wall clock
+is a driver that does not stamp and reads as "now"; on sim time (``use_sim_time``) it is the
+start of time, e.g. the simulated plant's start pose, and ticks period 0.
 
 Safety (``docs/SAFETY.md``): ``agent.speed`` / ``agent.turn_rate`` must be within
 ``guidance.max_speed`` / ``guidance.max_turn_rate`` (checked at start, and every command is
@@ -364,8 +366,8 @@ class GuidanceNode(Node):
         if not self._stamp_ok(msg.header.stamp, 'rejected_odom', 'odom'):
             return
         t = sec_from_stamp(msg.header.stamp)
-        if t == 0.0:
-            t = self._now()
+        if t == 0.0 and not self.get_clock().ros_time_is_active:
+            t = self._now()     # a driver that does not stamp; on sim time 0 is a time
         if t < self._pose_t:
             self._reject('rejected_odom', f'odometry out of order ({t:.3f} s after '
                          f'{self._pose_t:.3f} s)', 'odom_out_of_order')
