@@ -33,6 +33,14 @@ Outputs are the mixture's: position mean and covariance (moment-matched, the spr
 the members' means included), velocity (stationary and random walk contribute zero with
 zero covariance), field parameters, and :meth:`stationary_probability` = the stationary
 model's weight.
+
+Arithmetic.  With EKF members on the ``fast`` backend (the default) the mixing, the
+mixture's moments and the probabilities run in plain floats on the members' own lists
+(:class:`~srcseek_ros.core.scalar_ekf.ScalarEKF`): the states are 5-7 numbers, and numpy's
+per-call cost on 3x7 and 7x7 arrays was most of the bank's step.  Every other member type
+(``backend: filterpy``, the UKF, particles) runs the numpy arithmetic of before, which is
+also the reference: test/test_core_bank_fastpath.py runs both side by side on the same
+members (1e-9 relative).
 """
 
 from dataclasses import replace
@@ -64,6 +72,9 @@ def _mixture(weights: np.ndarray, means: List[np.ndarray], covs: List[np.ndarray
 class MotionModelBank:
     """Stationary / random-walk / constant-velocity filters weighted by their likelihoods."""
 
+    # False: the numpy arithmetic for every member type (the reference the tests compare to)
+    _float_arithmetic = True
+
     def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
                  seed: Optional[int] = None):
         """Build the three member filters of ``config.filter_type``."""
@@ -90,6 +101,11 @@ class MotionModelBank:
         self._full_n = 4 + len(self.members[0]._pidx)
         self._keep = [self._layout(m) for m in self.members]
         self._keep_ix = [np.ix_(k, k) for k in self._keep]
+        # Plain floats when every member is a float EKF (ScalarEKF holds its state).
+        self._plain = self._float_arithmetic and len(self.members) == 3 \
+            and all(getattr(m, '_fast', False) for m in self.members)
+        self._t_cache = (None, None)   # (dt, T) of the last IMM mixing
+        self._field_index = {name: 2 + k for k, name in enumerate(self.members[0]._pidx)}
         self.reset()
 
     def reset(self) -> None:
@@ -140,6 +156,90 @@ class MotionModelBank:
 
     def _mix(self, dt: float) -> None:
         """IMM mixing over ``dt``: each member restarts from its mixed prior; switch."""
+        if self._plain:
+            self._mix_plain(dt)
+        else:
+            self._mix_arrays(dt)
+
+    def _layout_lists(self, full: bool) -> tuple:
+        """
+        Every member's mean and covariance as lists in one layout: ``(xs, ps)``.
+
+        ``full``: ``[sx, sy, vx, vy, parameters]``, a member without a velocity has zeros
+        there (zero velocity, certain), as in :meth:`_mix_arrays`; otherwise ``[sx, sy,
+        parameters]`` (a velocity left out), as :meth:`_reduced`.
+        """
+        xs, ps = [], []
+        for m in self.members:
+            x, p = m._f.x, m._f.p
+            if (m._motion_n == 4) == full:
+                xs.append(x)
+                ps.append(p)
+            elif full:
+                zeros = [0.0, 0.0]
+                xs.append(x[:2] + zeros + x[2:])
+                rows = [r[:2] + zeros + r[2:] for r in p]
+                blank = [0.0] * len(rows[0])
+                ps.append(rows[:2] + [blank, blank] + rows[2:])
+            else:
+                xs.append(x[:2] + x[4:])
+                ps.append([r[:2] + r[4:] for r in p[:2] + p[4:]])
+        return xs, ps
+
+    @staticmethod
+    def _mixture_plain(xs: list, ps: list, w: list) -> tuple:
+        """
+        :func:`_mixture` of three members (means and covariances in one layout), in floats.
+
+        Mean ``sum_i w_i x_i``; covariance ``sum_i w_i P_i + sum_i (w_i d_i) d_i^T`` with
+        ``d_i = x_i - mean``, computed on its upper triangle and mirrored.
+        """
+        w0, w1, w2 = w
+        x0, x1, x2 = xs
+        mean = [w0 * a + w1 * b + w2 * c for a, b, c in zip(x0, x1, x2)]
+        d0 = [a - m for a, m in zip(x0, mean)]
+        d1 = [a - m for a, m in zip(x1, mean)]
+        d2 = [a - m for a, m in zip(x2, mean)]
+        cov = []
+        for i, (r0, r1, r2) in enumerate(zip(*ps)):
+            e0, e1, e2 = d0[i] * w0, d1[i] * w1, d2[i] * w2
+            # the upper triangle (columns i on), the lower one mirrored from the rows above
+            cov.append([row[i] for row in cov]
+                       + [(w0 * a + w1 * b + w2 * c) + (e0 * f0 + e1 * f1 + e2 * f2)
+                          for a, b, c, f0, f1, f2
+                          in zip(r0[i:], r1[i:], r2[i:], d0[i:], d1[i:], d2[i:])])
+        return mean, cov
+
+    def _mix_plain(self, dt: float) -> None:
+        """:meth:`_mix_arrays` in plain floats on the members' ScalarEKF lists."""
+        self._pending_dt = 0.0
+        leave = self._leave(dt)
+        stay, move = 1.0 - leave, leave / 2.0
+        mu0, mu1, mu2 = self.probabilities.tolist()
+        # c = T^T mu by the same numpy product as _mix_arrays: the model probabilities
+        # take the same bits, so models tied at the start stay tied alike (the top one's
+        # update result is the bank's)
+        if self._t_cache[0] != dt:
+            self._t_cache = (dt, self._transition(dt))
+        c = (self._t_cache[1].T @ self.probabilities).tolist()
+        layouts = {False: self._layout_lists(False), True: self._layout_lists(True)}
+        mixed = []
+        for j, m in enumerate(self.members):
+            cj = c[j]
+            w = [(stay if j == 0 else move) * mu0 / cj, (stay if j == 1 else move) * mu1 / cj,
+                 (stay if j == 2 else move) * mu2 / cj]
+            mixed.append(self._mixture_plain(*layouts[m._motion_n == 4], w))
+        for m, (mean, cov) in zip(self.members, mixed):
+            if not math.isfinite(sum(mean) + sum(map(sum, cov))):
+                n = len(mean)
+                raise ValueError(f'state must be {n} finite values with a {n}x{n} '
+                                 'finite covariance')
+            m._f.x = mean
+            m._f.p = cov
+        self.probabilities = np.array(self._floored_list(c))
+
+    def _mix_arrays(self, dt: float) -> None:
+        """IMM mixing in numpy (any Kalman member; the reference of :meth:`_mix_plain`)."""
         self._pending_dt = 0.0
         t = self._transition(dt)
         mu = self.probabilities
@@ -166,6 +266,23 @@ class MotionModelBank:
             return np.arange(4 + n_params)
         return np.array([0, 1] + list(range(4, 4 + n_params)))
 
+    def _floored_list(self, p: list) -> list:
+        """:meth:`_floored` of a list of floats, as a list."""
+        total = 0.0
+        for v in p:
+            total += v
+        p = [v / total for v in p]
+        floor = self.config.bank_floor
+        if floor > 0.0 and min(p) < floor:
+            low = [v < floor for v in p]
+            rest = 1.0 - floor * sum(low)
+            high = 0.0
+            for v, is_low in zip(p, low):
+                if not is_low:
+                    high += v
+            p = [floor if is_low else v * rest / high for v, is_low in zip(p, low)]
+        return p
+
     def _floored(self, p: np.ndarray) -> np.ndarray:
         p = p / p.sum()
         floor = self.config.bank_floor
@@ -178,16 +295,20 @@ class MotionModelBank:
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse ``z`` in every member and reweight the models by their likelihoods."""
-        self._switch()
-        top = int(np.argmax(self.probabilities))
-        results = [m.update(z, agent_xy, variance) for m in self.members]
-        self._limit_speed()
-        loglik = np.array([-0.5 * (min(r.nis, NIS_CAP) + math.log(2.0 * math.pi * r.variance))
-                           if math.isfinite(r.variance) and r.variance > 0.0 else 0.0
-                           for r in results])
-        w = self.probabilities * np.exp(loglik - loglik.max())
-        if np.isfinite(w).all() and w.sum() > 0.0:
-            self.probabilities = self._floored(w)
+        if self._plain:
+            results, top = self._update_plain(z, agent_xy, variance)
+        else:
+            self._switch()
+            top = int(np.argmax(self.probabilities))
+            results = [m.update(z, agent_xy, variance) for m in self.members]
+            self._limit_speed()
+            loglik = np.array([-0.5 * (min(r.nis, NIS_CAP)
+                                       + math.log(2.0 * math.pi * r.variance))
+                               if math.isfinite(r.variance) and r.variance > 0.0 else 0.0
+                               for r in results])
+            w = self.probabilities * np.exp(loglik - loglik.max())
+            if np.isfinite(w).all() and w.sum() > 0.0:
+                self.probabilities = self._floored(w)
         self._refresh()
         result = results[top]
         if result.accepted:
@@ -197,6 +318,34 @@ class MotionModelBank:
         else:
             self.rejected += 1
         return result
+
+    def _update_plain(self, z: float, agent_xy, variance: Optional[float]) -> tuple:
+        """Update the members and reweight the models in floats; return (results, top)."""
+        dt, self._pending_dt = self._pending_dt, 0.0
+        p = self.probabilities.tolist()
+        n = len(p)
+        leave = self._leave(dt)
+        if leave > 0.0:
+            p = [v * (1.0 - leave) + (1.0 - v) * leave / (n - 1) for v in p]
+        p = self._floored_list(p)
+        self.probabilities = np.array(p)   # (switched, as :meth:`_switch` leaves them)
+        top = max(range(n), key=p.__getitem__)
+        results = [m.update(z, agent_xy, variance) for m in self.members]
+        limit = self.config.bank_max_speed
+        if limit > 0.0:
+            for member in self.members:
+                x = member._f.x
+                if member._motion_n == 4 and math.hypot(x[2], x[3]) > limit:
+                    self._limit_speed()   # (rare) the reset, as in every backend
+                    break
+        loglik = [-0.5 * (min(r.nis, NIS_CAP) + math.log(2.0 * math.pi * r.variance))
+                  if math.isfinite(r.variance) and r.variance > 0.0 else 0.0
+                  for r in results]
+        # numpy's exp (SIMD: not always math.exp's last bit), as in the numpy arithmetic
+        w = [v * e for v, e in zip(p, np.exp(np.array(loglik) - max(loglik)).tolist())]
+        if all(math.isfinite(v) for v in w) and sum(w) > 0.0:
+            self.probabilities = np.array(self._floored_list(w))
+        return results, top
 
     def _limit_speed(self) -> None:
         """
@@ -230,17 +379,39 @@ class MotionModelBank:
         self._stale = True
 
     def _moments(self) -> None:
-        """Recompute the mixture's position, state and velocity moments if stale."""
+        """
+        Recompute the mixture's position, state and velocity moments if stale.
+
+        They are kept as lists of floats (``_mean``, ``_cov``, ``_vel``, ``_vel_cov``); the
+        accessors hand out fresh arrays.
+        """
         if not self._stale:
             return
         self._stale = False
+        if self._plain:
+            self._moments_plain()
+            return
         w = self.probabilities
         reduced = [self._reduced(m) for m in self.members]
-        self._state_mean, self._state_cov = _mixture(
-            w, [r[0] for r in reduced], [r[1] for r in reduced])
+        mean, cov = _mixture(w, [r[0] for r in reduced], [r[1] for r in reduced])
         vel = [m.velocity() for m in self.members]
         vcov = [m.velocity_covariance() for m in self.members]
-        self._vel, self._vel_cov = _mixture(w, vel, vcov)
+        vel, vel_cov = _mixture(w, vel, vcov)
+        self._mean, self._cov = mean.tolist(), cov.tolist()
+        self._vel, self._vel_cov = vel.tolist(), vel_cov.tolist()
+
+    def _moments_plain(self) -> None:
+        """Compute the moments of :meth:`_moments` in floats on the members' lists."""
+        w = self.probabilities.tolist()
+        self._mean, self._cov = self._mixture_plain(*self._layout_lists(False), w)
+        zero = [0.0, 0.0]
+        vels, vcovs = [], []
+        for m in self.members:   # a member without a velocity: zero, certain
+            x, p = m._f.x, m._f.p
+            moving = m._motion_n == 4
+            vels.append(x[2:4] if moving else zero)
+            vcovs.append([p[2][2:4], p[3][2:4]] if moving else [zero, zero])
+        self._vel, self._vel_cov = self._mixture_plain(vels, vcovs, w)
 
     @staticmethod
     def _reduced(member) -> tuple:
@@ -255,50 +426,50 @@ class MotionModelBank:
     def position(self) -> np.ndarray:
         """Return the mixture mean of where the source is (m)."""
         self._moments()
-        return self._state_mean[:2].copy()
+        return np.array(self._mean[:2])
 
     def position_xy(self) -> tuple:
         """Return the mixture position as a plain ``(x, y)`` tuple."""
         self._moments()
-        return (float(self._state_mean[0]), float(self._state_mean[1]))
+        return (self._mean[0], self._mean[1])
 
     @property
     def position_covariance(self) -> np.ndarray:
         """Mixture covariance of the position (m^2)."""
         self._moments()
-        return self._state_cov[:2, :2].copy()
+        c = self._cov
+        return np.array((c[0][0], c[0][1], c[1][0], c[1][1])).reshape(2, 2)
 
     @property
     def covariance(self) -> np.ndarray:
         """Mixture covariance of ``[sx, sy, field parameters]``."""
         self._moments()
-        return self._state_cov.copy()
+        return np.array(self._cov)
 
     def state_mean(self) -> np.ndarray:
         """Mixture mean of ``[sx, sy, field parameters]``."""
         self._moments()
-        return self._state_mean.copy()
+        return np.array(self._mean)
 
     def trace_position_covariance(self) -> float:
         """``tr(P)`` of the mixture's position block (m^2)."""
         self._moments()
-        return float(self._state_cov[0, 0] + self._state_cov[1, 1])
+        return self._cov[0][0] + self._cov[1][1]
 
     def velocity(self) -> np.ndarray:
         """Return the mixture mean of the source speed vector (m/s); stationary counts zero."""
         self._moments()
-        return self._vel.copy()
+        return np.array(self._vel)
 
     def velocity_covariance(self) -> np.ndarray:
         """Mixture velocity covariance ((m/s)^2)."""
         self._moments()
-        return self._vel_cov.copy()
+        return np.array(self._vel_cov)
 
     def field_estimate(self) -> FieldEstimate:
         """Mixture of the members' field parameters."""
-        index = {name: 2 + k for k, name in enumerate(self.members[0]._pidx)}
         self._moments()
-        return estimate_from_state(self.field, index, self._state_mean, self._state_cov)
+        return estimate_from_state(self.field, self._field_index, self._mean, self._cov)
 
     def stationary_probability(self) -> float:
         """Weight of the stationary model."""
@@ -317,7 +488,8 @@ class MotionModelBank:
         return self._top().observability()
 
     def _top(self):
-        return self.members[int(np.argmax(self.probabilities))]
+        p = self.probabilities.tolist()
+        return self.members[max(range(len(p)), key=p.__getitem__)]
 
     @property
     def parameter_resets(self) -> dict:

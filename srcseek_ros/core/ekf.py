@@ -232,6 +232,9 @@ class SourceFilterBase:
         self._ia = self._pidx.get('amplitude')
         self._is = self._pidx.get('sigma')
         self._ib = self._pidx.get('background')
+        # (name, state index, centre, half width): field_model's plausible range, once
+        self._bands = [(name, i) + config.field_model.plausible_band(name)
+                       for name, i in self._pidx.items()]
         self._monitor = SignalMonitor(self._noise_std)
         self.parameter_resets = dict.fromkeys(PARAMETERS, 0)
         # Frozen, so one object serves every call (and guidance checks it only once).
@@ -295,8 +298,9 @@ class SourceFilterBase:
 
     def _implausible_parameters(self, mean: np.ndarray) -> list:
         """Names of the estimated parameters whose state value left its plausible range."""
-        fm = self.config.field_model
-        bad = [name for name, i in self._pidx.items() if not fm.plausible(name, float(mean[i]))]
+        # = not field_model.plausible(name, mean[i]): a NaN or inf fails the comparison too
+        bad = [name for name, i, centre, half in self._bands
+               if not abs(float(mean[i]) - centre) <= half]
         for name in bad:
             self.parameter_resets[name] += 1
         return bad
@@ -590,13 +594,15 @@ class SourceEstimator(SourceFilterBase):
         r = self._r if variance is None else float(variance)
         background = 0.0
         h = None
+        projected = None   # fast EKF: (P H^T, S), handed on to the update
         iterated = not self._unscented and self.config.iterations > 1
         if self._unscented:
             value, background, s = self._predicted_unscented(ax, ay, r)
         elif self._augmented or iterated:
             value, background, h = self._augmented_jacobian(ax, ay)
             if self._fast:
-                s = self._f.innovation_variance(h, r)
+                projected = self._f.project(h, r)
+                s = projected[1]
             else:
                 hm = np.array([h])
                 s = float((hm @ self._kf.P @ hm.T)[0, 0]) + r
@@ -624,8 +630,9 @@ class SourceEstimator(SourceFilterBase):
         hx = value + background + self._bias
         if iterated:
             hx, h = self._relinearised(z, ax, ay, r, hx, h)
+            projected = None   # H moved
         if self._fast:
-            clipped = self._fuse_fast(z, hx, h, r)
+            clipped = self._fuse_fast(z, hx, h, r, projected)
         else:
             clipped = self._fuse_filterpy(z, hx, h, None if variance is None else r, (ax, ay))
         if self._augmented:
@@ -704,11 +711,12 @@ class SourceEstimator(SourceFilterBase):
         """How many leading states the step clip scales: the source state, or all of it."""
         return self._motion_n if self._augmented else self._n
 
-    def _fuse_fast(self, z: float, hx: float, h: list, r: float) -> bool:
+    def _fuse_fast(self, z: float, hx: float, h: list, r: float,
+                   projected: Optional[tuple] = None) -> bool:
         """Float EKF update and step clip; return whether the step was clipped."""
         f = self._f
         prior = f.x
-        f.update(h, z - hx, r)
+        f.update(h, z - hx, r, projected)
         step = self.config.max_step_m
         if step > 0.0:
             delta = [a - b for a, b in zip(f.x, prior)]
@@ -754,7 +762,7 @@ class SourceEstimator(SourceFilterBase):
 
     def _reset_implausible(self) -> None:
         """Return a field parameter that left its plausible range to its prior."""
-        bad = self._implausible_parameters(self.state_mean())
+        bad = self._implausible_parameters(self._f.x if self._fast else self.state_mean())
         for name in bad:
             i = self._pidx[name]
             k = i - self._motion_n

@@ -96,14 +96,19 @@ class FieldModelConfig:
                 qs.append(prior.process_noise)
         return names, means, sds, qs
 
+    def plausible_band(self, name: str) -> Tuple[float, float]:
+        """``(centre, half width)`` of a parameter's plausible state values (log for A, sigma)."""
+        prior = getattr(self, name)
+        if name == 'background':
+            return prior.prior_mean, PLAUSIBLE_SDS * prior.prior_sd
+        return math.log(prior.prior_mean), math.log(PLAUSIBLE_FACTOR)
+
     def plausible(self, name: str, state_value: float) -> bool:
         """Whether an estimated parameter's state value (log for A, sigma) is plausible."""
         if not math.isfinite(state_value):
             return False
-        prior = getattr(self, name)
-        if name == 'background':
-            return abs(state_value - prior.prior_mean) <= PLAUSIBLE_SDS * prior.prior_sd
-        return abs(state_value - math.log(prior.prior_mean)) <= math.log(PLAUSIBLE_FACTOR)
+        centre, half = self.plausible_band(name)
+        return abs(state_value - centre) <= half
 
 
 @dataclass(frozen=True)
@@ -138,12 +143,16 @@ def known_estimate(field: GaussianField) -> FieldEstimate:
 
 def estimate_from_state(field: GaussianField, index: dict, mean: np.ndarray,
                         cov: np.ndarray) -> FieldEstimate:
-    """Build a :class:`FieldEstimate` from state ``mean`` / ``cov`` and parameter ``index``."""
+    """
+    Build a :class:`FieldEstimate` from state ``mean`` / ``cov`` and parameter ``index``.
+
+    ``mean`` and ``cov`` are arrays or (nested) lists of floats.
+    """
     def part(name, known):
         i = index.get(name)
         if i is None:
             return known, 0.0
-        return float(mean[i]), math.sqrt(max(float(cov[i, i]), 0.0))
+        return float(mean[i]), math.sqrt(max(float(cov[i][i]), 0.0))
 
     la, la_sd = part('amplitude', math.log(field.amplitude))
     ls, ls_sd = part('sigma', math.log(field.sigma))

@@ -17,7 +17,7 @@ Equal to filterpy's result to rounding: test/test_core_fastpath.py compares the 
 backends through the estimator's public API on random seeded inputs (1e-9 relative).
 """
 
-from typing import List, Sequence
+from typing import List, Optional, Sequence
 
 
 class ScalarEKF:
@@ -52,23 +52,14 @@ class ScalarEKF:
         x[0] += dt * x[2]
         x[1] += dt * x[3]
         p = self.p
-        n = self.n
-        # G = F P: rows 0 and 1 take dt times rows 2 and 3.
-        g0 = [p[0][j] + dt * p[2][j] for j in range(n)]
-        g1 = [p[1][j] + dt * p[3][j] for j in range(n)]
-        g = [g0, g1] + [list(row) for row in p[2:]]
+        # G = F P: rows 0 and 1 take dt times rows 2 and 3, the others are P's.
+        g0 = [a + dt * b for a, b in zip(p[0], p[2])]
+        g1 = [a + dt * b for a, b in zip(p[1], p[3])]
         # P = G F^T: columns 0 and 1 take dt times columns 2 and 3 (upper triangle, mirrored).
-        out = [[0.0] * n for _ in range(n)]
-        for i in range(n):
-            gi = g[i]
-            for j in range(i, n):
-                if j == 0:
-                    v = gi[0] + dt * gi[2]
-                elif j == 1:
-                    v = gi[1] + dt * gi[3]
-                else:
-                    v = gi[j]
-                out[i][j] = out[j][i] = v
+        row0 = [g0[0] + dt * g0[2], g0[1] + dt * g0[3]] + g0[2:]
+        out = [row0, [row0[1], g1[1] + dt * g1[3]] + g1[2:]]
+        for i in range(2, self.n):
+            out.append([row[i] for row in out] + p[i][i:])
         out[0][0] += q11
         out[1][1] += q11
         out[2][2] += q22
@@ -79,6 +70,25 @@ class ScalarEKF:
         for k, qk in enumerate(q_rest):
             out[4 + k][4 + k] += qk
         self.p = out
+
+    def project(self, h: Sequence[float], r: float) -> tuple:
+        """
+        Return ``(u, S)``: ``u = P H^T`` (a list) and ``S = H u + R``, for :meth:`update`.
+
+        The same sums, in the same order, as :meth:`update` and :meth:`innovation_variance`
+        (so the same bits): a caller that needs ``S`` before it updates computes them once.
+        """
+        hz = [(j, hj) for j, hj in enumerate(h) if hj != 0.0]
+        u = []
+        for row in self.p:
+            acc = 0.0
+            for j, hj in hz:
+                acc += row[j] * hj
+            u.append(acc)
+        s = 0.0
+        for j, hj in hz:
+            s += hj * u[j]
+        return u, s + r
 
     def innovation_variance(self, h: Sequence[float], r: float) -> float:
         """``H P H^T + R`` for the row ``h``."""
@@ -101,8 +111,14 @@ class ScalarEKF:
         s = sum(h[j] * u[j] for j in nz) + r
         return [ui / s for ui in u], s
 
-    def update(self, h: Sequence[float], y: float, r: float) -> None:
-        """Fuse innovation ``y`` of a measurement with row ``h`` and variance ``r``."""
+    def update(self, h: Sequence[float], y: float, r: float,
+               projected: Optional[tuple] = None) -> None:
+        """
+        Fuse innovation ``y`` of a measurement with row ``h`` and variance ``r``.
+
+        ``projected``: :meth:`project` of this ``h``, ``r`` and the current ``P``, if the
+        caller has it (n > 2; the same numbers this computes otherwise).
+        """
         n = self.n
         p = self.p
         if n == 2:
@@ -119,18 +135,15 @@ class ScalarEKF:
             p11 = p[1][1] - 2.0 * k1 * u1 + s * k1 * k1
             self.p = [[p00, p01], [p01, p11]]
             return
-        nz = [j for j in range(n) if h[j] != 0.0]
-        u = [sum(p[i][j] * h[j] for j in nz) for i in range(n)]
-        s = sum(h[j] * u[j] for j in nz) + r
+        u, s = self.project(h, r) if projected is None else projected
         si = 1.0 / s
         k = [ui * si for ui in u]
         self.x = [xi + ki * y for xi, ki in zip(self.x, k)]
-        out = [[0.0] * n for _ in range(n)]
-        for i in range(n):
-            ki = k[i]
-            ui = u[i]
-            pi = p[i]
-            for j in range(i, n):
-                kj = k[j]
-                out[i][j] = out[j][i] = pi[j] - ki * u[j] - ui * kj + s * ki * kj
+        # the upper triangle (i <= j), mirrored: out[i][j] = out[j][i]
+        out = []
+        for i, (pi, ki, ui) in enumerate(zip(p, k, u)):
+            ski = s * ki   # s * ki * kj = (s * ki) * kj
+            out.append([row[i] for row in out]
+                       + [a - ki * b - ui * c + ski * c
+                          for a, b, c in zip(pi[i:], u[i:], k[i:])])
         self.p = out
