@@ -94,6 +94,9 @@ def test_report_agrees_with_json(bench_out):
     cost = res['part3']
     assert cost['ekf_update']['median_us'] > 0 and cost['guidance_step']['median_us'] > 0
     assert f'{f(cost["ekf_update"]["median_us"], 1)} us' in text
+    bank = cost['bank_step']   # the motion bank of unknown_field.yaml
+    assert bank['cpu_us'] > cost['ekf_update']['median_us'] / 10 and bank['steps'] == 500
+    assert f'{f(bank["wall_us"], 1)} us wall, {f(bank["cpu_us"], 1)} us CPU' in text
     for row in res['part4']['rows']:
         assert 0.0 <= row['success_rate'] <= 1.0
     assert res['part4']['unique_runs'] <= len(res['part4']['rows'])

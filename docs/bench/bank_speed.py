@@ -11,6 +11,7 @@ shared, loaded host the wall time includes the waits for a core, the CPU time do
 Prints one JSON line with every repeat, the medians and the load average.
 """
 
+import importlib.util
 import json
 import os
 from pathlib import Path
@@ -18,33 +19,16 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
 import srcseek_ros
 from srcseek_ros.core import closed_loop, params as core_params
-from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.guidance import estimator_reader
 from srcseek_ros.core.scenario import scenario_from
-from srcseek_ros.core.unicycle import Pose2D, propagate
 
-
-def bank_step_us(sc, n: int = 3000) -> tuple:
-    """Mean (wall, CPU) time of predict + update + read over ``n`` steps (us)."""
-    pose = Pose2D(20.0, 20.0, 0.0)
-    rng = np.random.default_rng(0)
-    truth = sc.source.position_xy(0.0)
-    inputs = []
-    for _ in range(n):
-        inputs.append((pose.xy, sc.field.measure(pose.xy, truth, float(rng.standard_normal()))))
-        pose = propagate(pose, 0.6, 0.6, 0.1)
-    est = make_estimator(sc.field, sc.estimator, 0)
-    read = estimator_reader(est)
-    t0, c0 = time.perf_counter(), time.process_time()
-    for xy, z in inputs:
-        est.predict(0.1)
-        est.update(z, xy)
-        read()
-    return ((time.perf_counter() - t0) / n * 1e6, (time.process_time() - c0) / n * 1e6)
+# The step's timing loop is bench part 3a's (srcseek_ros/bench/cost.py of the tree this
+# script is in), run against the srcseek_ros on PYTHONPATH: an older tree has no copy of it.
+_COST = Path(__file__).resolve().parents[2] / 'srcseek_ros' / 'bench' / 'cost.py'
+_spec = importlib.util.spec_from_file_location('_bank_cost', _COST)
+_cost = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_cost)
 
 
 def main() -> None:
@@ -56,7 +40,8 @@ def main() -> None:
     keys = ('step_wall_us', 'step_cpu_us', 'run_wall_s', 'run_cpu_s')
     out = {'label': sys.argv[1], 'load': os.getloadavg(), **{k: [] for k in keys}}
     for _ in range(repeats):
-        wall, cpu = bank_step_us(sc)
+        step = _cost.bank_step_us(sc)
+        wall, cpu = step['wall_us'], step['cpu_us']
         out['step_wall_us'].append(round(wall, 1))
         out['step_cpu_us'].append(round(cpu, 1))
         c0 = time.process_time()

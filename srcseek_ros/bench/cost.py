@@ -1,5 +1,5 @@
 """
-Part 3a - compute cost of the core: EKF update, guidance step, batch speed, profile.
+Part 3a - compute cost of the core: EKF update, guidance step, batch speed, profile, bank.
 
 Every figure is measured in this process on one core (the part runs while no worker pool
 is alive).  The estimators are measured side by side in the same run: the EKF on both
@@ -17,11 +17,12 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bench.common import preset_params
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.ekf import BACKENDS
 from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.guidance import LoopSwitchingGuidance
+from srcseek_ros.core.guidance import estimator_reader, LoopSwitchingGuidance
 from srcseek_ros.core.scenario import scenario_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 
@@ -52,6 +53,34 @@ def ekf_update_us(sc, n: int = 5000, repeats: int = 5) -> Dict[str, float]:
         times.append((time.perf_counter() - t0) / n * 1e6)
     return {'median_us': float(np.median(times)), 'min_us': float(np.min(times)),
             'measurements': n, 'repeats': repeats}
+
+
+def bank_step_us(sc, n: int = 3000) -> Dict[str, float]:
+    """
+    Wall and CPU time of one estimator step as the batch simulator runs it (us).
+
+    Predict + update + the estimate guidance reads (:func:`estimator_reader`), the mean
+    over ``n`` steps of a 1 m loop near the source; meant for the motion bank
+    (``config/unknown_field.yaml``), whose mixture moments are computed when read.  CPU
+    time (``time.process_time``) leaves out the waits for a core on a loaded host.
+    """
+    pose = Pose2D(20.0, 20.0, 0.0)
+    rng = np.random.default_rng(0)
+    truth = sc.source.position(0.0)
+    inputs = []
+    for _ in range(n):
+        inputs.append((pose.xy, sc.field.measure(pose.xy, truth,
+                                                 float(rng.standard_normal()))))
+        pose = propagate(pose, 0.6, 0.6, 0.1)
+    est = make_estimator(sc.field, sc.estimator, 0)
+    read = estimator_reader(est)
+    t0, c0 = time.perf_counter(), time.process_time()
+    for xy, z in inputs:
+        est.predict(0.1)
+        est.update(z, xy)
+        read()
+    return {'wall_us': (time.perf_counter() - t0) / n * 1e6,
+            'cpu_us': (time.process_time() - c0) / n * 1e6, 'steps': n}
 
 
 ESTIMATORS = ('ekf_fast', 'ekf_filterpy', 'pf')
@@ -179,7 +208,9 @@ def run_part(config_dir: Path, duration: Optional[float], quick: bool) -> dict:
     speeds = {kind: batch_speed(config_dir, duration, seeds, kind) for kind in ESTIMATORS}
     profiles = {kind: profile_run(config_dir, duration, estimator=kind)
                 for kind in ('ekf_fast', 'pf')}
-    return {'ekf_update': updates['ekf_fast'], 'update_by_estimator': updates,
+    bank = scenario_from(load_scenario_params(str(config_dir / 'unknown_field.yaml'), {}))
+    return {'bank_step': bank_step_us(bank, n // 2),
+            'ekf_update': updates['ekf_fast'], 'update_by_estimator': updates,
             'pf_particles': sc.estimator.pf_particles,
             'guidance_step': guid, 'plant_sensor_us_per_step': floor,
             'batch': speeds['ekf_fast'], 'batch_by_estimator': speeds,

@@ -162,8 +162,14 @@ def _part3(res: dict) -> List[str]:
            f'(median of {c["ekf_update"]["repeats"]} x {c["ekf_update"]["measurements"]}).',
            f'- Guidance tick (step + observe + set_estimate): '
            f'{f(c["guidance_step"]["median_us"], 1)} us.',
-           f'- Plant + sensor alone per 0.1 s step: {f(c["plant_sensor_us_per_step"], 1)} us.',
-           '']
+           f'- Plant + sensor alone per 0.1 s step: {f(c["plant_sensor_us_per_step"], 1)} us.']
+    bank = c.get('bank_step')
+    if bank:
+        out.append(f'- Motion bank (`config/unknown_field.yaml`: three EKF members, IMM, A, '
+                   f'sigma and b estimated) predict + update + the estimate guidance reads, '
+                   f'per 0.1 s step: {f(bank["wall_us"], 1)} us wall, {f(bank["cpu_us"], 1)} us '
+                   f'CPU (mean of {bank["steps"]}).')
+    out.append('')
     updates = c.get('update_by_estimator')
     speeds = c.get('batch_by_estimator')
     if updates and speeds:
