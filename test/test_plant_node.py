@@ -7,6 +7,7 @@ from nav_msgs.msg import Odometry
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Temperature
@@ -169,3 +170,64 @@ def test_time_waits_for_matched_pairs_and_names_the_missing(driver, ros_env,  # 
         with node_process('estimator', ros_env, {}, tmp_path):
             assert spin_until(ex, lambda: ns_from_stamp(clocks[-1].clock) > 0, 30.0, proc), \
                 'time did not start once the estimator matched its inputs'
+
+
+DELAYED = {'plant.real_time_factor': 10.0, 'plant.clock_period': 0.05,
+           'plant.odom_period': 0.1, 'plant.clock_publish_period': 0.1,
+           'plant.diagnostics_period': 0.0}
+
+
+def test_late_timer_callbacks_catch_up_with_rtf_times_wall(ros_context):
+    """
+    A blocked executor delays the plant's 5 ms wall timer; simulated time still follows it.
+
+    A second node's timer sleeps 30 ms of every 50 ms on the plant's executor, so most of
+    the plant's timer periods pass while it cannot run (an rcl timer skips the periods it
+    missed).  Each plant callback then advances every step the wall time owes, up to
+    ``plant.max_catch_up_steps`` (10 steps = 50 ms at 10x, more than the 30 ms blocked):
+    simulated time stays within a few steps of ``rtf x wall``, and odometry is stamped at
+    every odometry period, in order, with no gap (counted from the stamps).  With one step
+    per callback (``plant.max_catch_up_steps: 1``, the behaviour before catching up) the
+    same run reaches about half the factor and this test fails.
+    """
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from srcseek_ros.nodes.plant import PlantNode
+
+    params = dict(DELAYED, **{'plant.max_catch_up_steps': 10})
+    plant = PlantNode(context=ros_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    other = Node('blocker', context=ros_context)
+    odoms, clocks = [], []
+    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+    other.create_subscription(Odometry, topics.ODOM, odoms.append, deep)
+    other.create_subscription(Clock, topics.CLOCK, clocks.append, deep)
+    other.create_timer(0.05, lambda: time.sleep(0.03))
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(plant)
+    ex.add_node(other)
+    try:
+        assert spin_until(ex, lambda: plant.achieved_real_time_factor() > 0.0, 10.0)
+        spin_for(ex, 3.0)
+        rtf = plant.achieved_real_time_factor()
+        counts = dict(plant._counts)
+        spin_for(ex, 0.3)  # the last odometry reaches the subscriber
+    finally:
+        ex.shutdown()
+        plant.destroy_node()
+        other.destroy_node()
+    # Within 10 %: a correct pacing misses at most the steps owed since its last callback
+    # (30 ms blocked = 6 steps = 0.3 s of about 30 s simulated) and any stall beyond 50 ms.
+    assert rtf >= 0.9 * DELAYED['plant.real_time_factor'], (rtf, counts)
+    assert counts['catch_up_steps'] > 0
+    moving = sorted({ns_from_stamp(m.header.stamp) for m in odoms} - {0})
+    assert len(moving) > 200
+    assert moving[0] == 100_000_000
+    assert all(b - a == 100_000_000 for a, b in zip(moving, moving[1:])), 'odometry gap'
+    assert all(ns_from_stamp(c.clock) % 100_000_000 == 0 for c in clocks)
+    ticks = [ns_from_stamp(c.clock) for c in clocks]
+    assert all(b >= a for a, b in zip(ticks, ticks[1:]))

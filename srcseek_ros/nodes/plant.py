@@ -10,10 +10,18 @@ is no longer applied, and the integration is split at the instant it expires.
 Two ways to run:
 
 - ``plant.publish_clock: true`` (simulation): the plant *is* the clock.  A wall-clock
-  timer fires every ``clock_period / real_time_factor`` wall seconds; each tick advances
-  simulated time by exactly ``clock_period`` with the latest command, publishes ``odom``
-  (every ``odom_period``) and then ``/clock`` (every ``clock_publish_period``, by default
-  every tick).  Odometry is stamped with the simulated
+  timer fires every ``clock_period / real_time_factor`` wall seconds; each callback
+  advances simulated time by as many whole steps of ``clock_period`` as the wall time since
+  time started owes (``real_time_factor`` x wall), each with the latest command, publishing
+  ``odom`` for every ``odom_period`` it passes (each stamped at its own step) and then
+  ``/clock`` once (the newest multiple of ``clock_publish_period`` reached, by default every
+  step).  An rcl timer that fires late skips the periods it missed, so one step per
+  callback lost simulated time on a busy host; catching up keeps simulated time on
+  ``rtf x wall``.  A callback advances at most ``plant.max_catch_up_steps`` steps: a longer
+  stall is forgotten (simulated time then runs behind, ``skipped_steps`` on /diagnostics)
+  rather than replayed as a burst; ``catch_up_steps`` counts the steps beyond one per
+  callback.  The integration is the same step by step whatever the grouping.  Odometry is
+  stamped with the simulated
   time the plant itself publishes, so the plant keeps ``use_sim_time`` false (it is
   switched off if given: following its own ``/clock`` would only add a DDS round trip and
   CPU per tick).  Time does not start until ``plant.start_delay`` wall seconds have
@@ -67,6 +75,11 @@ PARAMS = (
     ParamSpec('plant.real_time_factor', 1.0,
               'Simulated seconds per wall second when publishing /clock.',
               minimum=0.01, maximum=1000.0),
+    ParamSpec('plant.max_catch_up_steps', 10,
+              'Most clock steps one late wall-timer callback advances to catch up with '
+              'real_time_factor x wall time; a longer stall is not replayed (simulated time '
+              'falls behind).  1 = one step per callback, never catching up.',
+              minimum=1, maximum=1000),
     ParamSpec('plant.odom_period', 0.05,
               'Odometry period (s, simulated time); rounded up to whole clock ticks.',
               minimum=1e-4, maximum=10.0),
@@ -106,9 +119,9 @@ WAIT_PERIOD = 0.1  # wall s between start-condition checks (and time-0 odometry)
 class PlantNode(Node):
     """Unicycle plant: cmd_vel in, odom out, and /clock in simulation."""
 
-    def __init__(self):
-        """Declare parameters, set up topics and wait for the graph before starting time."""
-        super().__init__(NODE_NAME)
+    def __init__(self, **kwargs):
+        """Declare parameters, set up topics, wait for the graph (``kwargs`` go to ``Node``)."""
+        super().__init__(NODE_NAME, **kwargs)
         self._p = ValidatedParams(self, CORE_PARAMS, extra=PARAMS, on_change=self._on_change)
         p = self._p
         self._pose: Pose2D = start_pose_from(p.values)
@@ -134,7 +147,13 @@ class PlantNode(Node):
         self._cmd: Tuple[float, float] = (0.0, 0.0)
         self._cmd_ns: Optional[int] = None
         self._applied: Tuple[float, float] = (0.0, 0.0)
-        self._counts: Dict[str, int] = {'commands': 0, 'timeouts': 0, 'ticks': 0, 'odom': 0}
+        self._counts: Dict[str, int] = {'commands': 0, 'timeouts': 0, 'ticks': 0, 'odom': 0,
+                                        'callbacks': 0, 'catch_up_steps': 0,
+                                        'skipped_steps': 0}
+        self._max_burst = int(p['plant.max_catch_up_steps'])
+        self._pace_wall0 = 0  # monotonic ns: the wall anchor of the pacing
+        self._pace_steps0 = 0  # steps done at that anchor
+        self._late_max_ns = 0  # largest wall time owed at a callback beyond one period
         self._stopped_by_timeout = False
         self._now_ns = 0
         self._next_odom_ns = 0
@@ -229,6 +248,9 @@ class PlantNode(Node):
         p = self._p
         if self._clock_mode:
             period = p['plant.clock_period'] / p['plant.real_time_factor']
+            # Pacing restarts from here (also after a live real-time factor change).
+            self._pace_wall0 = time.monotonic_ns()
+            self._pace_steps0 = self._counts['ticks']
             self._tick_timer = self.create_timer(period, self._clock_tick, clock=self._wall)
         else:
             self._tick_timer = self.create_timer(p['plant.odom_period'], self._follow_tick)
@@ -304,18 +326,43 @@ class PlantNode(Node):
                 self.get_logger().info(
                     f'cmd_vel older than {self._p["plant.cmd_timeout"]} s: stopping')
 
+    def steps_owed(self, now_ns: int) -> int:
+        """Return the clock steps ``rtf x`` the wall time since the pacing anchor owes now."""
+        rtf = self._p['plant.real_time_factor']
+        due = int((now_ns - self._pace_wall0) * rtf / self._dt_ns)
+        return due - (self._counts['ticks'] - self._pace_steps0)
+
     def _clock_tick(self) -> None:
-        t0 = self._now_ns
-        t1 = t0 + self._dt_ns
-        self._advance(t0, t1)
-        self._now_ns = t1
-        self._counts['ticks'] += 1
-        if t1 >= self._next_odom_ns:
-            self._publish_odom(t1)
-            while self._next_odom_ns <= t1:
-                self._next_odom_ns += self._odom_ns
-        if self._counts['ticks'] % self._clock_every == 0:
-            self._clock_pub.publish(clock_msg(t1))
+        """Advance the steps the wall time owes (at most max_catch_up_steps), then /clock."""
+        now = time.monotonic_ns()
+        owed = self.steps_owed(now)
+        self._counts['callbacks'] += 1
+        if owed <= 0:
+            return
+        period_ns = self._dt_ns / self._p['plant.real_time_factor']
+        self._late_max_ns = max(self._late_max_ns, int((owed - 1) * period_ns))
+        if owed > self._max_burst:
+            # Forget the rest: move the anchor so that exactly max_burst steps are owed.
+            skipped = owed - self._max_burst
+            self._counts['skipped_steps'] += skipped
+            self._pace_steps0 -= skipped
+            owed = self._max_burst
+        self._counts['catch_up_steps'] += owed - 1
+        clock_ns = None
+        for _ in range(owed):
+            t0 = self._now_ns
+            t1 = t0 + self._dt_ns
+            self._advance(t0, t1)
+            self._now_ns = t1
+            self._counts['ticks'] += 1
+            if t1 >= self._next_odom_ns:
+                self._publish_odom(t1)
+                while self._next_odom_ns <= t1:
+                    self._next_odom_ns += self._odom_ns
+            if self._counts['ticks'] % self._clock_every == 0:
+                clock_ns = t1
+        if clock_ns is not None:
+            self._clock_pub.publish(clock_msg(clock_ns))
 
     def _follow_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -361,6 +408,7 @@ class PlantNode(Node):
                   'x': f'{self._pose.x:.4f}', 'y': f'{self._pose.y:.4f}',
                   'yaw': f'{self._pose.yaw:.4f}', 'v': self._applied[0],
                   'omega': self._applied[1], 'achieved_real_time_factor': f'{rtf:.3f}',
+                  'late_max_ms': f'{self._late_max_ns * 1e-6:.3f}',
                   **self._counts,
                   **self._reject.counts}
         stamp = stamp_from_ns(self._now_ns) if self._clock_mode else \
