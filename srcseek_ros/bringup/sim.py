@@ -40,7 +40,7 @@ import rclpy
 import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
-from srcseek_ros.bringup import composed
+from srcseek_ros.bringup import composed, dds_profile
 from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
@@ -354,6 +354,10 @@ def main(argv=None) -> int:
         node_params[name] = dict(values, **node_params[name])
     stop = Stop()
     env = graph_env(domain_id)
+    # Reliable repairs in 20 ms rather than Fast DDS's 3 s heartbeat (dds_profile), for the
+    # node processes and this process's own participants (monitor, composed graph).
+    profile = dds_profile.apply(env, out)
+    dds_profile.apply_here(env)
     summary: Dict[str, object] = {
         'params_file': params_file, 'overrides': {k: p[k] for k in overrides},
         'strategy': strategy, 'filter': p['estimator.filter'],
@@ -362,7 +366,8 @@ def main(argv=None) -> int:
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,
         'bag': str(bag), 'summary': str(out / 'summary.json'), 'logs': str(out / 'logs'),
-        'bringup': 'composed' if args.composed else 'processes'}
+        'bringup': 'composed' if args.composed else 'processes',
+        'dds_profile': str(profile) if profile else None}
     wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
     if args.composed:
         summary['executor'] = args.executor
