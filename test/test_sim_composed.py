@@ -22,7 +22,7 @@ from rosbags.highlevel import AnyReader
 import yaml
 
 from srcseek_ros.bringup.composed import nest, ros_args, write_node_params
-from srcseek_ros.bringup.sim import clock_publish_period, sim_node_params
+from srcseek_ros.bringup.sim import clock_publish_period, odometry_period, sim_node_params
 from srcseek_ros.core.params import load
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.ros_env import claim_domain, graph_env
@@ -217,3 +217,21 @@ def test_sim_publishes_clock_at_the_control_period_where_it_is_whole_steps(tmp_p
                      '      clock_publish_period: 0.05\n', encoding='utf-8')
     plant = sim_node_params(str(given), 20.0, None, tmp_path / 'bag')['plant']
     assert 'plant.clock_publish_period' not in plant  # the params file's value stands
+
+
+def test_sim_publishes_odometry_at_the_longest_period_guidance_and_field_allow(tmp_path):
+    """Odometry every 0.1 s for the paper's periods; one step where no longer one divides."""
+    assert odometry_period({}) == pytest.approx(0.1)
+    assert odometry_period({'guidance.control_period': 0.25}) == pytest.approx(0.05)
+    assert odometry_period({'sim.measurement_period': 0.05}) == pytest.approx(0.05)
+    assert odometry_period({'guidance.control_period': 0.2,
+                            'sim.measurement_period': 0.3}) == pytest.approx(0.1)
+    assert odometry_period({'guidance.control_period': 0.02}) == pytest.approx(0.05)
+    assert odometry_period({'plant.clock_period': 0.1, 'guidance.control_period': 0.3,
+                            'sim.measurement_period': 0.2}) == pytest.approx(0.1)
+    plant = sim_node_params(str(PRESET), 20.0, None, tmp_path / 'bag')['plant']
+    assert plant['plant.odom_period'] == pytest.approx(0.1)
+    given = tmp_path / 'p.yaml'
+    given.write_text(PRESET.read_text() + '    plant:\n      odom_period: 0.05\n')
+    assert 'plant.odom_period' not in sim_node_params(str(given), 20.0, None,
+                                                      tmp_path / 'bag')['plant']

@@ -20,6 +20,7 @@ from ros_harness import kill_group, run_bringup, SpinningNode, stop_process
 from rosbags.highlevel import AnyReader
 import yaml
 
+from srcseek_ros.bringup.sim import odometry_period
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.params import load
 from srcseek_ros.core.scenario import scenario_from
@@ -168,7 +169,7 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     Every topic is in the bag, at its publisher's rate in sim time.
 
     Stamped topics are timed by their header stamps.  Tolerances: odom (plant, paced by
-    the clock itself) +-2 % of 1/plant.odom_period; measurement (field, one per 0.1 s of
+    the clock itself) +-2 % of 1/plant.odom_period (``sim``: 0.1 s, ``odometry_period``); measurement (field, one per 0.1 s of
     received odometry) +-5 %.
 
     Guidance's ticks (on odometry, sim's default): by its last diagnostics, ticks and
@@ -190,7 +191,7 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
                 '/guidance/direction', '/guidance/lambda', '/guidance/state',
                 '/guidance/converged', '/guidance/markers', '/clock'}
     assert expected <= set(bag)
-    assert _stamp_rate(bag['/odom']) == pytest.approx(1.0 / 0.05, rel=0.02)
+    assert _stamp_rate(bag['/odom']) == pytest.approx(1.0 / odometry_period(p), rel=0.02)
     period = p['sim.measurement_period']
     assert _stamp_rate(bag['/measurement']) == pytest.approx(1.0 / period, rel=0.05)
     period_ns = round(p['guidance.control_period'] * 1e9)
@@ -345,7 +346,8 @@ def test_two_agents_in_one_domain_without_crosstalk(tmp_path):
         assert {f'/{ns}/odom', f'/{ns}/cmd_vel', f'/{ns}/clock', f'/{ns}/estimate'} <= set(bag)
         first = bag[f'/{ns}/odom'][0][1].pose.pose.position
         assert (first.x, first.y) == pytest.approx(starts[ns])
-        assert _stamp_rate(bag[f'/{ns}/odom']) == pytest.approx(20.0, rel=0.02)
+        assert _stamp_rate(bag[f'/{ns}/odom']) == pytest.approx(
+            1.0 / odometry_period(load(str(PRESET))), rel=0.02)
         stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                   for _, m in bag[f'/{ns}/odom'] if m.header.stamp.sec or m.header.stamp.nanosec]
         assert np.all(np.diff(stamps) > 0)

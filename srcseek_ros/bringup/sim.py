@@ -191,6 +191,28 @@ def clock_publish_period(given: Dict[str, object]) -> float:
     return k * step if k >= 1 and abs(k * step - period) <= 1e-9 * period else 0.0
 
 
+def odometry_period(given: Dict[str, object]) -> float:
+    """
+    Return the odometry period ``sim`` gives the plant: the longest one nothing misses.
+
+    The longest whole number of plant steps that divides both guidance's control period
+    (guidance ticks on the first odometry of each period) and the measurement period (the
+    field samples at an odometry pose, so every measurement then has odometry of its own
+    stamp): 0.1 s for the paper's 0.1 s periods and 0.05 s steps, half the odometry
+    messages of every subscriber.  The integration keeps ``plant.clock_period``.  One step
+    where no longer period divides both.
+    """
+    step = float(given.get('plant.clock_period', 0.05))
+    periods = [float(given.get(name, CORE_PARAMS[name].default))
+               for name in ('guidance.control_period', 'sim.measurement_period')]
+
+    def divides(k: int) -> bool:
+        return all(abs(q / (k * step) - round(q / (k * step))) <= 1e-9 * q / (k * step)
+                   for q in periods)
+    longest = max(1, int(min(periods) / step + 1e-9))
+    return next(k * step for k in range(longest, 0, -1) if k == 1 or divides(k))
+
+
 def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
                     monitor: bool = True, namespace: str = '') -> Dict[str, Dict[str, object]]:
     """
@@ -225,6 +247,11 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     # integration keep plant.clock_period): half the /clock traffic of every node.
     if 'plant.clock_publish_period' not in given:
         plant['plant.clock_publish_period'] = clock_publish_period(given)
+    # Odometry only as often as guidance and the field use it (the integration keeps
+    # plant.clock_period): measured at 20x, odometry was 100 of the graph's ~280 message
+    # deliveries per simulated second (five subscribers at 20 Hz).
+    if 'plant.odom_period' not in given:
+        plant['plant.odom_period'] = odometry_period(given)
     if 'plant.cmd_timeout' not in given:
         plant['plant.cmd_timeout'] = max(0.5, 0.15 * rtf)
     if 'guidance.pose_timeout' not in given:
