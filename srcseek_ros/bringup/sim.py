@@ -54,9 +54,11 @@ from srcseek_ros.ros_env import claim_domain, graph_env
 
 SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 # Depth of the sensor subscriptions sim asks for (reliable: the simulated publishers are):
-# deep where every message counts - 10 s of odometry at 20 Hz, 1 s of wall time at 10x -
+# deep where every message counts - 20 s of odometry at sim's 10 Hz (odometry_period),
+# 2 s of wall time at 10x -
 # (the field samples every odometry period, the estimator pairs every measurement with
-# odometry, guidance's loops hold every reading); guidance's odometry 100, 5 s of it: with
+# odometry, guidance's loops hold every reading); guidance's odometry 100 (5 s of it at
+# the plant's 20 Hz default, 10 s at sim's 10 Hz): with
 # ticks on odometry guidance takes its whole odometry queue at each callback, so a backlog
 # shorter than the queue costs no control period, and a longer one is older than the
 # pose timeout sim sets at 20x (6 s) anyway.  Measured with ticks on odometry (sim
@@ -398,6 +400,12 @@ def main(argv=None) -> int:
     wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
     if args.composed:
         summary['executor'] = args.executor
+        # One executor runs the plant's timer only between the other nodes' callbacks: one
+        # step per callback keeps simulated time from running ahead of its subscribers (a
+        # short CPU slows time down instead of dropping samples).  Catching up (the plant's
+        # default) measured at load 6-7: 152 of 300 measurements dropped at 10x asked.
+        if 'plant.max_catch_up_steps' not in read_all_params(params_file):
+            node_params['plant']['plant.max_catch_up_steps'] = 1
         try:
             return run_composed(params_file, node_params, remaps, ns, domain_id, out, summary,
                                 stop, duration, wall_timeout, wall0, args.executor,
