@@ -472,6 +472,63 @@ def test_odometry_ticks_every_period_while_guidance_lags_its_odometry(ros_contex
 
 
 @pytest.mark.ros
+def test_a_lagging_guidance_observes_readings_before_the_ticks_stamped_after_them(
+        ros_context):
+    """
+    Both queues backlogged: readings go into the core in stamp order with the ticks.
+
+    Odometry is taken whole at each callback; measurements came one per executor round,
+    so a guidance behind both streams ticked (and switched) on poses whose readings it had
+    not observed, and decided convergence loops late (``sim`` at 10x under load: four
+    switching points after the converging one).  Here 8 readings and 8 odometry messages
+    are queued before guidance runs at all: every reading is observed before each tick
+    stamped after it (stamps read from the messages, not from delivery order).
+    """
+    g = _guidance(ros_context, **{
+        'guidance.tick_source': 'odometry',
+        'qos_overrides./odom.subscription.reliability': 'reliable',
+        'qos_overrides./measurement.subscription.reliability': 'reliable'})
+    d = Driver(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    order = []
+    observe, tick = g.core.observe, g._tick
+
+    def logged_observe(z, t):
+        order.append(('reading', round(t, 6)))
+        return observe(z, t)
+
+    def logged_tick(t):
+        order.append(('tick', round(t, 6)))
+        return tick(t)
+    try:
+        assert _connected(ex, g, d)
+        d.estimate()
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        g.core.observe, g._tick = logged_observe, logged_tick
+        d.t = 0.1
+        for _ in range(8):
+            d.measurement()
+            d.odom()
+            d.t += CLOCK_STEP
+        d.clock()
+        assert _spin_until(ex, lambda: g.counters['measurements'] == 8
+                           and g._pose_t == pytest.approx(0.45))
+        ticks = [t for kind, t in order if kind == 'tick']
+        readings = [t for kind, t in order if kind == 'reading']
+        assert len(ticks) == 4 and len(readings) == 8
+        for i, (kind, t) in enumerate(order):
+            if kind == 'tick':
+                seen = {r for k, r in order[:i] if k == 'reading'}
+                assert {r for r in readings if r < t} <= seen, (t, order)
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.node.destroy_node()
+
+
+@pytest.mark.ros
 def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_context):
     """
     Periods no odometry reached are counted merged, and the core still steps through them.

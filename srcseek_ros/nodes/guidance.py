@@ -83,10 +83,10 @@ from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import (run_node, StartupError, subscribe_sensor,
                                        take_delivered, ValidatedParams)
-from srcseek_ros.nodes._conversions import (cmd_vel_class, command_msg, quaternion_to_yaw,
-                                            Rejections, scalar_value, sec_from_stamp,
-                                            sensor_class, sensor_from_key, stamp_from_sec,
-                                            yaw_to_quaternion)
+from srcseek_ros.nodes._conversions import (cmd_vel_class, command_msg, ns_from_stamp,
+                                            quaternion_to_yaw, Rejections, scalar_value,
+                                            sec_from_stamp, sensor_class, sensor_from_key,
+                                            stamp_from_sec, yaw_to_quaternion)
 from srcseek_ros.nodes.readiness import MatchReport
 
 WAITING = 'waiting'
@@ -287,8 +287,8 @@ class GuidanceNode(Node):
                                                 qos.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._odom_sub = subscribe_sensor(self, Odometry, topics.ODOM, self._on_odom)
-        subscribe_sensor(self, sensor_class(self._sensor), topics.MEASUREMENT,
-                         self._on_measurement)
+        self._meas_sub = subscribe_sensor(self, sensor_class(self._sensor),
+                                          topics.MEASUREMENT, self._on_measurement)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
                                  self._on_estimate, qos.LATEST)
         self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD, self._on_field,
@@ -347,10 +347,27 @@ class GuidanceNode(Node):
         overflow and, with ticks on odometry, lose whole control periods, or, with the
         timer, act on a pose from the back of a deep queue.  Taking the queue empty here
         sees every period odometry reached and ends on the newest pose, whatever the lag.
+
+        The measurements already delivered are taken with it, in stamp order (a measurement
+        before every odometry message stamped after it): otherwise a guidance whose
+        measurement queue lags its odometry (one message per round, while odometry is taken
+        whole) would tick and switch on poses whose readings it has not observed yet, and
+        decide convergence loops late.  Measured (``sim --params
+        config/paper_stationary.yaml --rtf 10``, load 5-7 from other jobs): the plant
+        catching up, guidance observed 1,617 of 1,810 readings and declared the converging
+        switching point four loops after it.
         """
-        self._take_odom(msg)
-        for queued, _ in take_delivered(self._odom_sub):
-            self._take_odom(queued)
+        odoms = [msg] + [queued for queued, _ in take_delivered(self._odom_sub)]
+        readings = [queued for queued, _ in take_delivered(self._meas_sub)]
+        i = 0
+        for odom in odoms:
+            ns = ns_from_stamp(odom.header.stamp)
+            while i < len(readings) and ns_from_stamp(readings[i].header.stamp) < ns:
+                self._on_measurement(readings[i])
+                i += 1
+            self._take_odom(odom)
+        for reading in readings[i:]:
+            self._on_measurement(reading)
 
     def _take_odom(self, msg: Odometry) -> None:
         """Check one odometry message and keep its pose; the first of a period ticks."""
