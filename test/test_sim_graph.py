@@ -169,8 +169,8 @@ def test_bag_holds_every_topic_at_the_publishers_rates(graph_run):
     Every topic is in the bag, at its publisher's rate in sim time.
 
     Stamped topics are timed by their header stamps.  Tolerances: odom (plant, paced by
-    the clock itself) +-2 % of 1/plant.odom_period (``sim``: 0.1 s, ``odometry_period``); measurement (field, one per 0.1 s of
-    received odometry) +-5 %.
+    the clock itself) +-2 % of 1/plant.odom_period (``sim``: 0.1 s, ``odometry_period``);
+    measurement (field, one per 0.1 s of received odometry) +-5 %.
 
     Guidance's ticks (on odometry, sim's default): by its last diagnostics, ticks and
     merged periods add up to the control periods up to its last tick exactly, merged at
