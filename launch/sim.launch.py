@@ -7,7 +7,8 @@ The simulated graph with ``ros2 launch``: what ``ros2 run srcseek_ros sim`` star
 Starts plant, field, estimator, guidance and recorder (``srcseek_ros.bringup.sim.SIM_NODES``,
 in that order) with the params file and the parameters the ``sim`` bring-up gives them
 (``sim_node_params``: sim time, the plant as the clock, timeouts scaled to the real-time
-factor).  The plant starts simulated time once the other four subscribe to ``odom``.
+factor) and the Fast DDS profile ``sim`` writes (``OUT/fastdds_sim.xml``).  The plant
+starts simulated time once the other four subscribe to ``odom``.
 Unlike ``sim``, launch does not end the run at convergence or stop the nodes in
 guidance-first order: stop it with Ctrl-C.
 
@@ -30,6 +31,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from srcseek_ros.bringup import dds_profile
 from srcseek_ros.bringup.sim import sim_node_params, SIM_NODES
 
 PACKAGE = 'srcseek_ros'
@@ -46,8 +48,14 @@ def _nodes(context):
         'runs', f'launch_sim_{datetime.now():%Y%m%d_%H%M%S}')
     params = sim_node_params(params_file, rtf, strategy, Path(out).resolve() / 'bag',
                              monitor=False, namespace=namespace)
+    # The Fast DDS profile sim gives its nodes (reliable repairs in 20 ms, dds_profile).
+    env = dict(os.environ)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    dds_profile.apply(env, Path(out))
+    profile_env = {k: env[k] for k in dds_profile.PROFILE_VARS if k in env}
     return [Node(package=PACKAGE, executable=name, name=name, namespace=namespace or None,
-                 parameters=[params_file, params[name]], output='screen')
+                 parameters=[params_file, params[name]], output='screen',
+                 additional_env=profile_env)
             for name in SIM_NODES]
 
 
