@@ -40,7 +40,7 @@ import rclpy
 import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
-from srcseek_ros.bringup import composed
+from srcseek_ros.bringup import composed, dds_profile
 from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
@@ -54,9 +54,11 @@ from srcseek_ros.ros_env import claim_domain, graph_env
 
 SIM_NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 # Depth of the sensor subscriptions sim asks for (reliable: the simulated publishers are):
-# deep where every message counts - 10 s of odometry at 20 Hz, 1 s of wall time at 10x -
+# deep where every message counts - 20 s of odometry at sim's 10 Hz (odometry_period),
+# 2 s of wall time at 10x -
 # (the field samples every odometry period, the estimator pairs every measurement with
-# odometry, guidance's loops hold every reading); guidance's odometry 100, 5 s of it: with
+# odometry, guidance's loops hold every reading); guidance's odometry 100 (5 s of it at
+# the plant's 20 Hz default, 10 s at sim's 10 Hz): with
 # ticks on odometry guidance takes its whole odometry queue at each callback, so a backlog
 # shorter than the queue costs no control period, and a longer one is older than the
 # pose timeout sim sets at 20x (6 s) anyway.  Measured with ticks on odometry (sim
@@ -191,6 +193,28 @@ def clock_publish_period(given: Dict[str, object]) -> float:
     return k * step if k >= 1 and abs(k * step - period) <= 1e-9 * period else 0.0
 
 
+def odometry_period(given: Dict[str, object]) -> float:
+    """
+    Return the odometry period ``sim`` gives the plant: the longest one nothing misses.
+
+    The longest whole number of plant steps that divides both guidance's control period
+    (guidance ticks on the first odometry of each period) and the measurement period (the
+    field samples at an odometry pose, so every measurement then has odometry of its own
+    stamp): 0.1 s for the paper's 0.1 s periods and 0.05 s steps, half the odometry
+    messages of every subscriber.  The integration keeps ``plant.clock_period``.  One step
+    where no longer period divides both.
+    """
+    step = float(given.get('plant.clock_period', 0.05))
+    periods = [float(given.get(name, CORE_PARAMS[name].default))
+               for name in ('guidance.control_period', 'sim.measurement_period')]
+
+    def divides(k: int) -> bool:
+        return all(abs(q / (k * step) - round(q / (k * step))) <= 1e-9 * q / (k * step)
+                   for q in periods)
+    longest = max(1, int(min(periods) / step + 1e-9))
+    return next(k * step for k in range(longest, 0, -1) if k == 1 or divides(k))
+
+
 def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
                     monitor: bool = True, namespace: str = '') -> Dict[str, Dict[str, object]]:
     """
@@ -225,6 +249,11 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     # integration keep plant.clock_period): half the /clock traffic of every node.
     if 'plant.clock_publish_period' not in given:
         plant['plant.clock_publish_period'] = clock_publish_period(given)
+    # Odometry only as often as guidance and the field use it (the integration keeps
+    # plant.clock_period): measured at 20x, odometry was 100 of the graph's ~280 message
+    # deliveries per simulated second (five subscribers at 20 Hz).
+    if 'plant.odom_period' not in given:
+        plant['plant.odom_period'] = odometry_period(given)
     if 'plant.cmd_timeout' not in given:
         plant['plant.cmd_timeout'] = max(0.5, 0.15 * rtf)
     if 'guidance.pose_timeout' not in given:
@@ -354,6 +383,10 @@ def main(argv=None) -> int:
         node_params[name] = dict(values, **node_params[name])
     stop = Stop()
     env = graph_env(domain_id)
+    # Reliable repairs in 20 ms rather than Fast DDS's 3 s heartbeat (dds_profile), for the
+    # node processes and this process's own participants (monitor, composed graph).
+    profile = dds_profile.apply(env, out)
+    dds_profile.apply_here(env)
     summary: Dict[str, object] = {
         'params_file': params_file, 'overrides': {k: p[k] for k in overrides},
         'strategy': strategy, 'filter': p['estimator.filter'],
@@ -362,10 +395,17 @@ def main(argv=None) -> int:
         'domain_id': domain_id, 'real_time_factor': args.rtf, 'duration_s': duration,
         'clock_topic': f'{ns}{topics.CLOCK}' if args.isolated_clock else topics.CLOCK,
         'bag': str(bag), 'summary': str(out / 'summary.json'), 'logs': str(out / 'logs'),
-        'bringup': 'composed' if args.composed else 'processes'}
+        'bringup': 'composed' if args.composed else 'processes',
+        'dds_profile': str(profile) if profile else None}
     wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
     if args.composed:
         summary['executor'] = args.executor
+        # One executor runs the plant's timer only between the other nodes' callbacks: one
+        # step per callback keeps simulated time from running ahead of its subscribers (a
+        # short CPU slows time down instead of dropping samples).  Catching up (the plant's
+        # default) measured at load 6-7: 152 of 300 measurements dropped at 10x asked.
+        if 'plant.max_catch_up_steps' not in read_all_params(params_file):
+            node_params['plant']['plant.max_catch_up_steps'] = 1
         try:
             return run_composed(params_file, node_params, remaps, ns, domain_id, out, summary,
                                 stop, duration, wall_timeout, wall0, args.executor,
