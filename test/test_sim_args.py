@@ -79,6 +79,15 @@ def test_startup_timeout_is_an_option_with_a_checked_value(capsys):
         assert '--startup-timeout must be > 0' in capsys.readouterr().err
 
 
+def test_the_plant_takes_one_step_per_callback_composed_or_under_a_timer_guidance():
+    """Catching up makes /clock jump: not under one executor, nor for a sim-time timer."""
+    assert not sim.one_step_per_callback({}, False, 'odometry')
+    assert sim.one_step_per_callback({}, True, 'odometry')
+    assert sim.one_step_per_callback({}, False, 'timer')
+    assert not sim.one_step_per_callback({'plant.max_catch_up_steps': 4}, False, 'timer')
+    assert not sim.one_step_per_callback({'plant.max_catch_up_steps': 4}, True, 'odometry')
+
+
 def test_sim_measures_the_set_truth_and_only_field_reads_it(ros_env, ros_domain, tmp_path):
     """A short graph run with ``--set truth.*``: the bag's readings are the truth's."""
     out = tmp_path / 'run'

@@ -245,7 +245,9 @@ def test_timer_ticks_count_the_periods_they_merge(timer_run):
     bag (a Twist, timed by log time after the first 5 s) -40 % / +2 % of one per control
     period.  Measured on an idle host at 10x (paper_stationary, 150 s): 25 % of the
     periods merged, 0.75 of them in the bag; with other jobs at load average 4-8, 34 %
-    (10x) and 36 % (20x): the timer merges whenever guidance lags /clock.
+    (10x) and 36 % (20x): the timer merges whenever guidance lags /clock.  ``sim`` gives
+    the plant one step per callback under a timer guidance (a catching-up clock jumps and
+    merged 594 of 991 periods at load 7).
     """
     p = load(str(PRESET))
     proc, summary, bag, _ = timer_run

@@ -215,6 +215,23 @@ def odometry_period(given: Dict[str, object]) -> float:
     return next(k * step for k in range(longest, 0, -1) if k == 1 or divides(k))
 
 
+def one_step_per_callback(given: Dict[str, object], composed: bool, tick_source: str) -> bool:
+    """
+    Whether ``sim`` gives the plant ``plant.max_catch_up_steps: 1`` (unless the file sets it).
+
+    Composed: one executor runs the plant's timer only between the other nodes' callbacks;
+    one step per callback keeps simulated time from running ahead of its subscribers (a
+    short CPU slows time down instead of dropping samples).  Catching up (the plant's
+    default) measured at load 6-7: 152 of 300 measurements dropped at 10x asked.  Guidance
+    on its sim-time timer (``--tick-source timer``): a timer fires once per /clock jump, so a
+    clock that catches up several steps at once merges the periods it jumps (measured at
+    load 7, 10x: 594 of 991 periods merged, against 25-36 % one step per callback).
+    """
+    if 'plant.max_catch_up_steps' in given:
+        return False
+    return composed or tick_source == 'timer'
+
+
 def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: Path,
                     monitor: bool = True, namespace: str = '') -> Dict[str, Dict[str, object]]:
     """
@@ -398,14 +415,13 @@ def main(argv=None) -> int:
         'bringup': 'composed' if args.composed else 'processes',
         'dds_profile': str(profile) if profile else None}
     wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
+    given = read_all_params(params_file)
+    tick_source = node_params['guidance'].get('guidance.tick_source',
+                                              given.get('guidance.tick_source'))
+    if one_step_per_callback(given, args.composed, tick_source):
+        node_params['plant']['plant.max_catch_up_steps'] = 1
     if args.composed:
         summary['executor'] = args.executor
-        # One executor runs the plant's timer only between the other nodes' callbacks: one
-        # step per callback keeps simulated time from running ahead of its subscribers (a
-        # short CPU slows time down instead of dropping samples).  Catching up (the plant's
-        # default) measured at load 6-7: 152 of 300 measurements dropped at 10x asked.
-        if 'plant.max_catch_up_steps' not in read_all_params(params_file):
-            node_params['plant']['plant.max_catch_up_steps'] = 1
         try:
             return run_composed(params_file, node_params, remaps, ns, domain_id, out, summary,
                                 stop, duration, wall_timeout, wall0, args.executor,
