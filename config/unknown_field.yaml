@@ -2,9 +2,10 @@
 # the background, nor whether the source moves; guidance is scale-free (README "Scale-free
 # guidance" and "Unknown fields", docs/BENCHMARKS.md part 6; its "Session 5: moving
 # sources" says why the bank is mixed (IMM) and its velocity bounded).  EKF with the fixed zigzag:
-# the particle-filter variant the guidance measurements favour (filter particle,
-# zigzag_width adaptive) took 3-5x the EKF bank's wall time per run (one run each, loaded
-# machine) and was not measured with the estimated field this round.  The source below is only what the batch simulator
+# the particle bank (filter particle) found every stationary source the EKF bank lost in
+# session 7's probe (18 of 18 runs: amplitude x0.25, x0.5, x4, far start) but lost every
+# moving source tried (0 of 8) at about 10x the wall time (docs/BENCHMARKS.md part 6,
+# "Session 7: three more estimators").  The source below is only what the batch simulator
 # simulates (switch it with --set source.motion=... or the paper files' source block); the
 # true field is truth.* (default: the model's prior means), e.g. --set truth.amplitude=24.
 # ROS 2 params file: read by every node (--ros-args --params-file) and by the batch
