@@ -5,6 +5,7 @@ The test publishes ``/clock`` itself and advances it only once the node has answ
 previous tick, so the closed loop is deterministic however slow the machine is.
 """
 
+from contextlib import contextmanager
 import math
 import subprocess
 import sys
@@ -65,6 +66,22 @@ def _guidance(ctx, **overrides):
     values.update(overrides)
     return GuidanceNode(context=ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in values.items()])
+
+
+@contextmanager
+def _running(ctx, cmd_type=TwistStamped, **overrides):
+    """Guidance (``overrides``) and a driver on one executor; destroyed on the way out."""
+    g = _guidance(ctx, **overrides)
+    d = Driver(ctx, cmd_type=cmd_type)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(g)
+    ex.add_node(d.node)
+    try:
+        yield g, d, ex
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.node.destroy_node()
 
 
 @pytest.mark.ros
@@ -539,14 +556,9 @@ def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_
     one), so the switching point is at pi/4 s on the arc, where the robot reached it, not
     at the next odometry (0.8 s) after a period's overshoot.  No command for those periods.
     """
-    g = _guidance(ros_context, **{
-        'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
-        'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 90.0})
-    d = Driver(ros_context, cmd_type=TwistStamped)
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(g)
-    ex.add_node(d.node)
-    try:
+    with _running(ros_context, **{
+            'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
+            'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 90.0}) as (g, d, ex):
         assert _connected(ex, g, d)
         d.estimate()
         assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
@@ -568,10 +580,6 @@ def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_
         assert g.counters['ticks'] == g.counters['commands'] == len(d.cmds) == 10 - 2
         assert [_stamp_s(c) for c in d.cmds] == pytest.approx(
             [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.8, 0.9], abs=1e-9)
-    finally:
-        ex.shutdown()
-        g.destroy_node()
-        d.node.destroy_node()
 
 
 @pytest.mark.ros
@@ -585,13 +593,8 @@ def test_on_sim_time_an_odometry_stamp_of_zero_is_time_zero_not_now(ros_context)
     counted and odometry stamped 0.05-0.35 s came out of order (a fresh-clone
     test_sim_graph run: 1,340 + 0 of 1,341 periods; docs/SOAK.md).
     """
-    g = _guidance(ros_context, **{'cmd_vel.type': 'twist_stamped',
-                                  'guidance.tick_source': 'odometry'})
-    d = Driver(ros_context, cmd_type=TwistStamped)
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(g)
-    ex.add_node(d.node)
-    try:
+    with _running(ros_context, **{'cmd_vel.type': 'twist_stamped',
+                                  'guidance.tick_source': 'odometry'}) as (g, d, ex):
         assert _connected(ex, g, d)
         d.estimate()
         assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
@@ -608,22 +611,14 @@ def test_on_sim_time_an_odometry_stamp_of_zero_is_time_zero_not_now(ros_context)
         assert g.counters['ticks'] == g.counters['commands'] == len(d.cmds) == 5
         assert [_stamp_s(c) for c in d.cmds] == pytest.approx(
             [0.0, 0.1, 0.2, 0.3, 0.4], abs=1e-9)
-    finally:
-        ex.shutdown()
-        g.destroy_node()
-        d.node.destroy_node()
 
 
 @pytest.mark.ros
 def test_on_the_wall_clock_an_odometry_stamp_of_zero_reads_as_now(ros_context):
     """A driver that does not stamp its odometry (stamp 0, no skew check): the pose is now."""
-    g = _guidance(ros_context, **{'use_sim_time': False, 'guidance.max_stamp_skew': 0.0,
-                                  'guidance.tick_source': 'odometry'})
-    d = Driver(ros_context)
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(g)
-    ex.add_node(d.node)
-    try:
+    with _running(ros_context, cmd_type=Twist, **{
+            'use_sim_time': False, 'guidance.max_stamp_skew': 0.0,
+            'guidance.tick_source': 'odometry'}) as (g, d, ex):
         assert _spin_until(ex, lambda: d.odom_pub.get_subscription_count() > 0)
         before = g.get_clock().now().nanoseconds * 1e-9
         d.t = 0.0
@@ -631,7 +626,3 @@ def test_on_the_wall_clock_an_odometry_stamp_of_zero_reads_as_now(ros_context):
         assert _spin_until(ex, lambda: g._pose_t > 0.0)
         assert before <= g._pose_t <= g.get_clock().now().nanoseconds * 1e-9
         assert g.counters['rejected_odom'] == 0
-    finally:
-        ex.shutdown()
-        g.destroy_node()
-        d.node.destroy_node()
