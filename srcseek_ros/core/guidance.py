@@ -27,6 +27,12 @@ tracked).  Without the second test a field weaker than the prior stopped the age
 the estimate runs away from an agent that reads less than the model predicts, the agent
 mills about 10-20 m from the source, its loop means stop improving, and the robust rule
 fired there (amplitude x0.5: 3 of 5 seeds stopped 12-17 m out, the estimate 19-28 m off).
+``found_slope_chi2`` (0 = off) adds a test of the data: the readings of the last two loops
+must not slope towards a peak farther than ``found_radius`` loop radii
+(:meth:`~LoopSwitchingGuidance.slope_refutes`), since an estimate that is wrong is still
+where the agent circles; ``slope_steering: climb`` heads a loop up that slope wherever it
+passes the test (:mod:`~srcseek_ros.core.loop_gradient`; docs/BENCHMARKS.md part 6,
+"Session 7").
 
 Scale-free settings (issue 10): ``scale`` names the problem's own length ``s`` (``sigma``:
 the estimated spread, else the configured one; ``loop_radius``: ``u / omega``), against
@@ -55,6 +61,7 @@ delay no longer moves its switching point on by ``delay x omega``.  Without stam
 to :meth:`~LoopSwitchingGuidance.step`, and the rule is decided at the switch.
 """
 
+from collections import deque
 from dataclasses import dataclass
 import math
 from typing import Callable, List, Optional, Protocol, Sequence
@@ -65,6 +72,7 @@ from srcseek_ros.core.directions import (choose_direction, d_est, INFO_DIRECTION
                                          LAMBDA_MODES, STRATEGIES)
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.information import FieldModel
+from srcseek_ros.core.loop_gradient import PlaneFit, refutes_peak
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
 from srcseek_ros.core.zigzag_width import bearing_sd, lost_share, overshoot, ZIGZAG_WIDTHS
@@ -75,10 +83,13 @@ SCALES = ('sigma', 'loop_radius')
 INITIAL_LOOPS = ('full', 'arc')
 NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
 AIMS = ('estimate', 'lead')
+SLOPE_STEERINGS = ('none', 'climb')
+SLOPE_LOOPS = 2   # loops whose readings the slope tests fit: one zigzag period
 SIGNAL_STATES = ('none', 'weak', 'ok')
 TWO_PI = 2.0 * math.pi
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))   # 137.5 deg: search legs never repeat
 
+POSE_HISTORY = 256   # ticks of pose kept to place stamped readings (25.6 s at 10 Hz)
 INITIAL_LOOP = 'initial_loop'
 SEEKING = 'seeking'
 CONVERGED = 'converged'
@@ -116,6 +127,9 @@ class GuidanceConfig:
     stop_radius: float = 0.25
     aim: str = 'estimate'
     lead_max_deg: float = 30.0
+    found_slope_chi2: float = 0.0
+    found_radius: float = 1.0
+    slope_steering: str = 'none'
 
     def __post_init__(self):
         checks = [
@@ -156,6 +170,14 @@ class GuidanceConfig:
              'stop_radius must be > 0'),
             (self.aim in AIMS, f'aim must be one of {AIMS}'),
             (0.0 <= self.lead_max_deg <= 90.0, 'lead_max_deg must be in [0, 90]'),
+            (math.isfinite(self.found_slope_chi2) and self.found_slope_chi2 >= 0.0,
+             'found_slope_chi2 must be finite and >= 0 (0 = off)'),
+            (math.isfinite(self.found_radius) and self.found_radius > 0.0,
+             'found_radius must be > 0'),
+            (self.slope_steering in SLOPE_STEERINGS,
+             f'slope_steering must be one of {SLOPE_STEERINGS}'),
+            (self.slope_steering == 'none' or self.found_slope_chi2 > 0.0,
+             'slope_steering climb needs found_slope_chi2 > 0 (the slope test it uses)'),
         ]
         for ok, message in checks:
             if not ok:
@@ -422,6 +444,12 @@ class LoopSwitchingGuidance:
         self.velocity_cov = None
         self.stationary_probability: Optional[float] = None
         self.signal: Optional[str] = None
+        # found_slope_chi2: where the agent was (t, x, y) at recent ticks, and the origin of
+        # the readings' plane fits (the first pose: small coordinates, kept across reset)
+        self._poses: deque = deque(maxlen=POSE_HISTORY)
+        self._fit_origin: Optional[tuple] = None
+        self.found_refusals = 0   # stops the readings' slope refused (kept across reset)
+        self.climbs = 0           # loops steered up the readings' slope (kept across reset)
         self.reset()
 
     def reset(self) -> None:
@@ -456,6 +484,8 @@ class LoopSwitchingGuidance:
         self.converging_event: Optional[SwitchEvent] = None
         self._explore_out: Optional[np.ndarray] = None
         self._explore_leg = 0
+        self._loop_fit: Optional[PlaneFit] = None   # readings of the loop in progress
+        self._recent_fits: deque = deque(maxlen=SLOPE_LOOPS)   # of the last loops
 
     # -- inputs --------------------------------------------------------------------------
     def set_estimate(self, position: tuple, trace_p: float, covariance=None, field=None,
@@ -533,6 +563,8 @@ class LoopSwitchingGuidance:
         self.last_z = z
         self._loop_sum += z
         self._loop_n += 1
+        if self.config.found_slope_chi2 > 0.0:
+            self._add_reading(z, t)
         if self.state == INITIAL_LOOP and self._yaw_unwrapped is not None \
                 and self.config.initial_loop == 'full':
             turned = self._turned() if t is None else self._turned_at(t)
@@ -599,6 +631,8 @@ class LoopSwitchingGuidance:
         if self.state == CONVERGED:
             return Command(0.0, 0.0)
         self._track_yaw(pose.yaw)
+        if self.config.found_slope_chi2 > 0.0:
+            self._poses.append((t, pose.x, pose.y))
         if self.signal == 'none' and self.config.on_no_signal == 'hold':
             return Command(0.0, 0.0)
         if self.state == INITIAL_LOOP and self.origin is None:
@@ -622,6 +656,9 @@ class LoopSwitchingGuidance:
     # -- switching -----------------------------------------------------------------------
     def _close_loop(self, event: SwitchEvent) -> None:
         """Decide the stop rule of the loop ending at switching point ``event`` (complete)."""
+        if self._loop_fit is not None:
+            self._recent_fits.append(self._loop_fit)
+            self._loop_fit = None
         stop = self._stop_check(event)
         self._loop_sum = 0.0
         self._loop_n = 0
@@ -646,6 +683,10 @@ class LoopSwitchingGuidance:
             if robust and not (self.judged_stationary() and self.found(event)):
                 self.stop_reason = ''
                 return False
+            if robust and self.slope_refutes():
+                self.found_refusals += 1
+                self.stop_reason = ''
+                return False
             return robust
         if rule == 'robust':
             return self._robust_stop()
@@ -657,6 +698,79 @@ class LoopSwitchingGuidance:
             return False
         return (math.dist(event.position, event.estimate)
                 <= self.config.stop_radius * self.scale)
+
+    def slope_refutes(self) -> bool:
+        """
+        ``found_slope_chi2``: the readings of the last two loops slope too much to be found.
+
+        A plane through them (:mod:`~srcseek_ros.core.loop_gradient`) with a slope that is
+        significant (chi-square above ``found_slope_chi2``, noise variance R of the model)
+        and, against the readings' level above the estimated background, implies a peak
+        farther than ``found_radius`` loop radii: the agent is not at the source, whatever
+        the estimate says.  Off (0): False.
+        """
+        cfg = self.config
+        if cfg.found_slope_chi2 <= 0.0 or not self._recent_fits:
+            return False
+        window = PlaneFit(self._fit_origin)
+        for fit in self._recent_fits:
+            window.merge(fit)
+        return self._window_refutes(window)
+
+    def _window_refutes(self, window: PlaneFit) -> bool:
+        """:func:`refutes_peak` of ``window`` with the believed field and the config's test."""
+        cfg = self.config
+        field = believed_field(self.field, self.field_estimate)
+        radius = cfg.found_radius * cfg.speed / cfg.turn_rate
+        return refutes_peak(window, self.field.noise_variance, field.noise_bias, field.sigma,
+                            radius, cfg.found_slope_chi2)
+
+    def _uphill(self) -> Optional[np.ndarray]:
+        """
+        ``slope_steering: climb``: the readings' uphill direction, where they refute a peak.
+
+        The plane through the readings of the loop just driven and the one before (one
+        zigzag period): where its slope passes :meth:`slope_refutes`' test the agent is
+        not near the peak and the readings alone say which way it lies; the loop heads up
+        the slope instead of along the strategy's direction.  ``None``: no clear slope.
+        """
+        if self._loop_fit is None:
+            return None
+        window = PlaneFit(self._fit_origin)
+        window.merge(self._loop_fit)
+        if self._recent_fits:
+            window.merge(self._recent_fits[-1])
+        if not self._window_refutes(window):
+            return None
+        s = window.solve()
+        norm = math.hypot(s[0], s[1])
+        return np.array([s[0] / norm, s[1] / norm])
+
+    def _position_at(self, t: Optional[float]) -> Optional[tuple]:
+        """Where the agent was at ``t`` (linear between ticks; ``None``: the latest pose)."""
+        poses = self._poses
+        if not poses:
+            return None
+        if t is None or t >= poses[-1][0]:
+            return poses[-1][1], poses[-1][2]
+        for k in range(len(poses) - 1, 0, -1):
+            t0, x0, y0 = poses[k - 1]
+            if t0 <= t:
+                t1, x1, y1 = poses[k]
+                f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+                return x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+        return poses[0][1], poses[0][2]
+
+    def _add_reading(self, z: float, t: Optional[float]) -> None:
+        """Add a reading at the agent's position at its stamp to the loop's plane fit."""
+        xy = self._position_at(t)
+        if xy is None:
+            return
+        if self._fit_origin is None:
+            self._fit_origin = xy
+        if self._loop_fit is None:
+            self._loop_fit = PlaneFit(self._fit_origin)
+        self._loop_fit.add(xy[0], xy[1], z)
 
     def judged_stationary(self) -> bool:
         """:func:`judged_stationary` on the latest motion estimate, with the config's bounds."""
@@ -721,6 +835,11 @@ class LoopSwitchingGuidance:
                                   cfg.lambda_c, cfg.lambda_mode, at.yaw, cfg.info_direction,
                                   self.covariance, model, self.scale)
         d = chosen.vector
+        if cfg.slope_steering == 'climb':
+            up = self._uphill()
+            if up is not None:
+                d = up
+                self.climbs += 1
         past = self.zigzag_angle(trace_p, at.xy, self.estimate)
         if self.signal == 'none' and cfg.on_no_signal == 'explore':
             explore = self._explore_direction(at.xy)

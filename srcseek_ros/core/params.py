@@ -345,6 +345,19 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('guidance.stop_radius', 0.25,
        'stop_rule auto: and only with the switching point within this many s (the scale) '
        'of the estimate.', minimum=1e-3, maximum=100.0),
+    _p('guidance.found_slope_chi2', 0.0,
+       'stop_rule auto: and only if the readings of the last two loops show no '
+       'slope (a plane fit) both significant (chi-square, 2 dof, above this) and steeper '
+       'than the believed field has within found_radius of its peak; 0 = off.',
+       minimum=0.0, maximum=1e6),
+    _p('guidance.found_radius', 1.0,
+       'found_slope_chi2: the distance from the peak (in loop radii u / omega) whose slope '
+       'the readings may show and still be found.', minimum=1e-3, maximum=100.0),
+    _p('guidance.slope_steering', 'none',
+       'none = the strategy steers every loop; climb = a loop heads up the slope of the '
+       'readings of the last two loops wherever that slope passes the found_slope_chi2 '
+       'test (the agent is not at the peak, whatever the estimate says).',
+       choices=('none', 'climb')),
     _p('guidance.aim', 'estimate',
        'Where the loops head: estimate = the source estimate; lead = on the collision course '
        'with the estimated velocity across the line of sight (core.guidance.lead_point).',

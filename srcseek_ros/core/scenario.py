@@ -101,7 +101,10 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         stationary_speed=p['guidance.stationary_speed'],
         stationary_chi2=p['guidance.stationary_chi2'], on_no_signal=p['guidance.on_no_signal'],
         stop_radius=p['guidance.stop_radius'], aim=p['guidance.aim'],
-        lead_max_deg=p['guidance.lead_max_deg'])
+        lead_max_deg=p['guidance.lead_max_deg'],
+        found_slope_chi2=p['guidance.found_slope_chi2'],
+        found_radius=p['guidance.found_radius'],
+        slope_steering=p['guidance.slope_steering'])
 
 
 def peers_from(p: Dict[str, Any]) -> PeerConfigs:
