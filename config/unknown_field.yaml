@@ -114,6 +114,14 @@
       stationary_probability: 0.9  # judged stationary above this (motion bank) ...
       stationary_speed: 0.02   # ... or |v| below this (m/s) and
       stationary_chi2: 5.991   # ... v^T C^-1 v below this (95 %, 2 dof)
+      found_slope_chi2: 13.8   # ... and the readings of the last two loops show no slope
+                               # (plane fit; chi-square 2 dof, 99.9 %) implying a peak
+                               # farther than found_radius: the estimate, wrong but where
+                               # the agent circles, stopped 12 of 120 stationary runs 3-21 m
+                               # out (docs part 6, Session 7)
+      found_radius: 2.0        # loop radii (m here); d = sigma^2 |slope| / (z - b)
+      slope_steering: climb    # a loop heads up the readings' slope wherever it passes the
+                               # test above, whatever the estimate says (Session 7)
       on_no_signal: explore    # no signal above noise: loops along the prior, star search
       control_period: 0.1      # ours: guidance tick (s)
     sim:
