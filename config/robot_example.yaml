@@ -96,6 +96,10 @@
       stationary_probability: 0.9  # judged stationary above this (motion bank) ...
       stationary_speed: 0.02   # ... or |v| below this (m/s) and
       stationary_chi2: 5.991   # ... v^T C^-1 v below this (95 %, 2 dof)
+      found_slope_chi2: 13.8   # ... and the readings of the last two loops show no
+                               # significant slope towards a peak beyond found_radius
+      found_radius: 2.0        # loop radii (unknown_field.yaml; docs part 6, Session 7)
+      slope_steering: climb    # loops head up a clear slope of the readings
       on_no_signal: explore    # no signal above noise: loops along the prior, star search
       control_period: 0.1      # ours: guidance tick (s)
     sensor:
