@@ -75,8 +75,8 @@ class ScalarEKF:
         """
         Return ``(u, S)``: ``u = P H^T`` (a list) and ``S = H u + R``, for :meth:`update`.
 
-        The same sums, in the same order, as :meth:`update` and :meth:`innovation_variance`
-        (so the same bits): a caller that needs ``S`` before it updates computes them once.
+        What :meth:`update` and :meth:`gain` compute first: a caller that needs ``S`` before
+        it updates computes them once.
         """
         hz = [(j, hj) for j, hj in enumerate(h) if hj != 0.0]
         u = []
@@ -90,25 +90,9 @@ class ScalarEKF:
             s += hj * u[j]
         return u, s + r
 
-    def innovation_variance(self, h: Sequence[float], r: float) -> float:
-        """``H P H^T + R`` for the row ``h``."""
-        p = self.p
-        n = self.n
-        total = 0.0
-        for i in range(n):
-            hi = h[i]
-            if hi != 0.0:
-                row = p[i]
-                total += hi * sum(row[j] * h[j] for j in range(n))
-        return total + r
-
     def gain(self, h: Sequence[float], r: float) -> tuple:
         """Return ``(K, S)``: the gain ``P H^T / S`` (a list) and ``S = H P H^T + R``."""
-        p = self.p
-        n = self.n
-        nz = [j for j in range(n) if h[j] != 0.0]
-        u = [sum(p[i][j] * h[j] for j in nz) for i in range(n)]
-        s = sum(h[j] * u[j] for j in nz) + r
+        u, s = self.project(h, r)
         return [ui / s for ui in u], s
 
     def update(self, h: Sequence[float], y: float, r: float,
