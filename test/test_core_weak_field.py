@@ -9,8 +9,6 @@ near the truth, where the plain EKF ran to 2.5x it within 5 s.
 
 from dataclasses import replace
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -133,18 +131,6 @@ def test_bad_settings_are_refused(kw, match):
 def test_bad_bias_test_is_refused(threshold, window):
     with pytest.raises(ValueError, match='innovation bias'):
         InnovationBias(threshold, window)
-
-
-@pytest.mark.parametrize('setting, name', [
-    ('estimator.iterations=0', 'estimator.iterations'),
-    ('estimator.consistency_sigma=-2', 'estimator.consistency_sigma'),
-])
-def test_batch_refuses_a_bad_setting_with_one_line(setting, name):
-    done = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'batch', '--params', UNKNOWN,
-                           '--set', setting], capture_output=True, text=True, timeout=600)
-    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
-    assert done.returncode == 2
-    assert len(lines) == 1 and lines[0].startswith('error:') and name in lines[0], lines
 
 
 def _amplitude_after(overrides: dict, seconds: float, monkeypatch) -> float:

@@ -217,8 +217,10 @@ def test_nonsense_prior_is_refused_naming_the_parameter(prior, match):
     ('estimator.amplitude.prior_sd=0', 'estimator.amplitude.prior_sd'),
     ('estimator.sigma.prior_mean=-1', 'estimator.sigma.prior_mean'),
     ('estimator.background.prior_sd=.nan', 'estimator.background.prior_sd'),
+    ('estimator.iterations=0', 'estimator.iterations'),
+    ('estimator.consistency_sigma=-2', 'estimator.consistency_sigma'),
 ])
-def test_batch_refuses_a_nonsense_prior_with_one_line(setting, name):
+def test_batch_refuses_a_nonsense_estimator_setting_with_one_line(setting, name):
     done = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'batch', '--params', UNKNOWN,
                            '--set', setting], capture_output=True, text=True, timeout=600)
     lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
