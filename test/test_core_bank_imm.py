@@ -8,6 +8,7 @@ import pytest
 
 from srcseek_ros.core.bank import MotionModelBank
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
+from srcseek_ros.core.estimators import make_estimator, reset_counts
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
 from srcseek_ros.core.guidance import GuidanceConfig, lead_point, LoopSwitchingGuidance
@@ -201,6 +202,8 @@ def test_a_runaway_velocity_is_reset():
     b.update(1.0, (10.0, 10.0))
     v = cv.state_mean()[2:4]
     assert v == pytest.approx([0.0, 0.0]) and b.speed_resets == 1
+    assert reset_counts(b) == {'parameter_resets': 0, 'consistency_resets': 0,
+                               'speed_resets': 1}   # what /diagnostics reports
     assert cv.covariance[2, 2] == pytest.approx(0.01) and cv.covariance[0, 2] == 0.0
     assert abs(cv.state_mean()[0] - mean[0]) < 1.0   # the position is kept
     # below the limit, or with the limit off, nothing is reset
@@ -214,3 +217,15 @@ def test_a_runaway_velocity_is_reset():
         assert b.speed_resets == 0 and b.members[2].state_mean()[2] != 0.0
     with pytest.raises(ValueError, match='bank_max_speed'):
         EstimatorConfig(model='bank', bank_max_speed=-1.0)
+
+
+def test_reset_counts_sum_the_members_and_name_the_same_keys_for_every_filter():
+    b = bank()
+    b.members[0].consistency_resets = 2
+    b.members[2].consistency_resets = 1
+    b.members[1].parameter_resets['sigma'] = 3
+    assert reset_counts(b) == {'parameter_resets': 3, 'consistency_resets': 3,
+                               'speed_resets': 0}
+    pf = make_estimator(FIELD, EstimatorConfig(filter_type='particle', pf_particles=50))
+    assert reset_counts(pf) == {'parameter_resets': 0, 'consistency_resets': 0,
+                                'speed_resets': 0}

@@ -15,6 +15,7 @@ import pytest
 
 from srcseek_ros.core.consistency import InnovationBias
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
+from srcseek_ros.core.estimators import reset_counts
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
 
@@ -104,6 +105,7 @@ def test_a_biased_filter_gets_its_prior_variances_back():
         if est.consistency_resets:
             break
     assert est.consistency_resets == 1
+    assert reset_counts(est)['consistency_resets'] == 1   # what /diagnostics reports
     p = est.covariance
     assert p[0, 0] == p[1, 1] == cfg.initial_variance and p[0, 1] == 0.0
     for i, sd in zip(range(4, 7), (1.0, 0.5, 1.0)):

@@ -185,7 +185,10 @@ def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,
         assert h.wait_estimate(alive_ns, proc)
         assert h.wait_diag({'non_finite': 1, 'bad_variance': 1, 'duplicate_stamp': 1,
                             'out_of_order': 1, 'bad_odometry': 1, 'odom_out_of_order': 1,
-                            'unpaired': 2, 'extrapolated': 1}, proc), h.diag
+                            'unpaired': 2, 'extrapolated': 1,
+                            # the filter's safety resets, reported even when none
+                            'parameter_resets': 0, 'consistency_resets': 0,
+                            'speed_resets': 0}, proc), h.diag
         assert proc.poll() is None
     assert proc.returncode == 0
 

@@ -8,6 +8,7 @@ first switching point) and widens the measurement range check to the estimated a
 
 import math
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, \
     Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -202,6 +203,32 @@ def test_guidance_takes_the_newest_signal_state_by_stamp(ros_context):
         pubs[topics.ESTIMATE].publish(est)
         assert _spin_until(ex, lambda: g.counters['estimates'] == 2)
         assert g.core.signal == 'ok' and g.core.stationary_probability == 0.95
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.destroy_node()
+
+
+def test_guidance_diagnostics_count_refused_stops_and_climbs(ros_context):
+    """/diagnostics carries the core's found_refusals and climbs (the slope test's work)."""
+    ctx = ros_context
+    g = GuidanceNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in {
+        'use_sim_time': True, 'guidance.stop_rule': 'auto', 'guidance.found_slope_chi2': 13.8,
+        'guidance.slope_steering': 'climb',
+        'guidance.measurement_timeout': 0.0}.items()])
+    d = rclpy.create_node('guidance_diag_driver', context=ctx)
+    got = []
+    d.create_subscription(DiagnosticArray, '/diagnostics', got.append, 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(g)
+    ex.add_node(d)
+    try:
+        assert _spin_until(ex, lambda: g.diag_pub.get_subscription_count() > 0)
+        g.core.found_refusals, g.core.climbs = 4, 7
+        g._publish_diagnostics()
+        assert _spin_until(ex, lambda: got)
+        values = {kv.key: kv.value for kv in got[-1].status[0].values}
+        assert (values['found_refusals'], values['climbs']) == ('4', '7')
     finally:
         ex.shutdown()
         g.destroy_node()

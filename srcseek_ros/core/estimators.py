@@ -7,9 +7,10 @@ Every estimator offers the same API: ``predict(dt)``, ``update(z, xy)``, ``reset
 :class:`~srcseek_ros.core.field_model.FieldEstimate`), ``stationary_probability()`` (the
 bank's weight of the stationary model; None for a single motion model, which has no
 opinion), ``signal_state()`` (none / weak / ok) and ``observability()``.
+:func:`reset_counts` gathers what each kind of filter counts of its own safety resets.
 """
 
-from typing import Optional, Union
+from typing import Dict, Optional, Union
 
 from srcseek_ros.core.bank import MotionModelBank
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
@@ -27,3 +28,20 @@ def make_estimator(field: GaussianField, config: EstimatorConfig = EstimatorConf
     if config.filter_type == 'particle':
         return ParticleSourceEstimator(field, config, seed)
     return SourceEstimator(field, config)
+
+
+def reset_counts(estimator: Estimator) -> Dict[str, int]:
+    """
+    Return the estimator's safety resets, the same keys for every kind of filter.
+
+    ``parameter_resets``: field parameters put back to their prior as implausible (all
+    parameters, all members); ``consistency_resets``: the EKF's innovation-bias resets
+    (``estimator.consistency_sigma``; members summed; 0 where a filter has none);
+    ``speed_resets``: the bank's constant-velocity member stopped above
+    ``estimator.bank_max_speed`` (0 without a bank).  An operator reads them on
+    ``/diagnostics``: a count that keeps rising says the model does not fit the field.
+    """
+    members = getattr(estimator, 'members', [estimator])
+    return {'parameter_resets': sum(estimator.parameter_resets.values()),
+            'consistency_resets': sum(getattr(m, 'consistency_resets', 0) for m in members),
+            'speed_resets': getattr(estimator, 'speed_resets', 0)}

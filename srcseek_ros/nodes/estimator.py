@@ -70,7 +70,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core import signal_monitor
-from srcseek_ros.core.estimators import make_estimator
+from srcseek_ros.core.estimators import make_estimator, reset_counts
 from srcseek_ros.core.interfaces import SENSOR_TYPE
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import estimator_config_from, field_from
@@ -410,7 +410,8 @@ class EstimatorNode(Node):
                   'trace_p': f'{ekf.trace_position_covariance():.6g}',
                   'filter': ekf.config.filter_type, 'model': ekf.config.model,
                   'signal': signal, 'amplitude': f'{fe.amplitude:.6g}',
-                  'sigma': f'{fe.sigma:.6g}', 'background': f'{fe.background:.6g}'}
+                  'sigma': f'{fe.sigma:.6g}', 'background': f'{fe.background:.6g}',
+                  **reset_counts(ekf)}
         p_stationary = ekf.stationary_probability()
         if p_stationary is not None:
             values['stationary_probability'] = f'{p_stationary:.4f}'
