@@ -6,7 +6,8 @@ time of ``config/unknown_field.yaml`` in part 6's world (``mismatch.cell_params`
 runs of ``bench --parts 6 --mismatch-filters extended``), one line per cell and motion,
 with ``NAME=VALUE`` overrides.  ``trace``: one run's estimate after each reading (every
 ``--every``-th row): position error, closest approach, tr P, A, sigma, b, their log sds,
-the innovation and the bank's model probabilities.
+the innovation and the bank's model probabilities (with ``estimator.anisotropy=estimated``
+also the estimated ellipse: major and minor spread, orientation in degrees).
 
     python docs/bench/weak_field.py cells amplitude_x0.5 stationary,straight,circular 5 \
         estimator.consistency_sigma=4
@@ -52,6 +53,14 @@ def cells(args) -> None:
                   flush=True)
 
 
+def _shape(fe, sc) -> str:
+    """Return the estimated ellipse's trace columns (empty while the shape is known)."""
+    if not sc.estimator.field_model.anisotropy.estimated:
+        return ''
+    major, minor, theta = fe.ellipse
+    return f' {major:.1f} {minor:.1f} {math.degrees(theta):.0f}'
+
+
 def trace(args) -> None:
     """Print the estimate after every ``--every``-th reading of one run."""
     sc = scenario_from(_params(args.cells, args.motions, args.set))
@@ -79,7 +88,8 @@ def trace(args) -> None:
         closed_loop.make_estimator = make
     print(f'final distance {out["final_distance_m"]:.2f} m, estimate error '
           f'{out["terminal_error_m"]:.2f} m, {out["sim_time_s"]:.0f} s')
-    print('t  agent  z  estimate  err  closest  trP  A  sigma  b  sd(logA)  sd(logs)  innov  p')
+    print('t  agent  z  estimate  err  closest  trP  A  sigma  b  sd(logA)  sd(logs)  innov  p'
+          + ('  major  minor  deg' if sc.estimator.field_model.anisotropy.estimated else ''))
     closest = math.inf
     period = sc.measurement_period
     for i, (xy, z, e, trp, fe, r, p) in enumerate(rows):
@@ -90,7 +100,7 @@ def trace(args) -> None:
                   f'{e[1]:.1f}) {math.dist(e, src):.1f} {closest:.1f} {trp:.1f} '
                   f'{fe.amplitude:.1f} {fe.sigma:.1f} {fe.background:.2f} '
                   f'{fe.log_amplitude_sd:.2f} {fe.log_sigma_sd:.2f} {r.innovation:.2f} '
-                  + ' '.join(f'{v:.2f}' for v in p))
+                  + ' '.join(f'{v:.2f}' for v in p) + _shape(fe, sc))
 
 
 def main() -> None:

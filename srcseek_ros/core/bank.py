@@ -51,7 +51,7 @@ import numpy as np
 
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator, UpdateResult
 from srcseek_ros.core.field import GaussianField
-from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate, PARAMETERS
+from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate
 from srcseek_ros.core.particle import ParticleSourceEstimator
 from srcseek_ros.core.signal_monitor import Observability
 
@@ -495,7 +495,7 @@ class MotionModelBank:
     def parameter_resets(self) -> dict:
         """Field-parameter resets, summed over the members."""
         return {name: sum(m.parameter_resets[name] for m in self.members)
-                for name in PARAMETERS}
+                for name in self.members[0].parameter_resets}
 
     @property
     def resamples(self) -> int:

@@ -21,7 +21,10 @@ Two process models, selected by ``model``:
 
 Field parameters (:mod:`srcseek_ros.core.field_model`).  Each of ``log A``, ``log sigma``
 and the background ``b`` that ``field_model`` marks ``estimated`` is appended to the
-state (in that order), with a random-walk process noise of its own; the EKF's Jacobian is
+state (in that order), then the anisotropy ``(e1, e2)`` where
+``estimator.anisotropy`` is ``estimated`` (the field then is
+:func:`~srcseek_ros.core.field_model.shaped_gaussian`), each with a random-walk process
+noise of its own; the EKF's Jacobian is
 analytic over the whole augmented state, the UKF's sigma points span it (kappa = 0 for an
 augmented state, 3 - n would make the centre weight negative).  With every parameter
 ``known`` (the default) the state and every computation are exactly the paper's.
@@ -49,8 +52,8 @@ import scipy.linalg
 
 from srcseek_ros.core.consistency import InnovationBias
 from srcseek_ros.core.field import GaussianField
-from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate, \
-    FieldModelConfig, known_estimate, PARAMETERS
+from srcseek_ros.core.field_model import ANISOTROPY_STATES, estimate_from_state, \
+    FieldEstimate, FieldModelConfig, known_estimate, PARAMETERS, shaped_gaussian
 from srcseek_ros.core.scalar_ekf import ScalarEKF
 from srcseek_ros.core.signal_monitor import Observability, SignalMonitor
 
@@ -232,11 +235,13 @@ class SourceFilterBase:
         self._ia = self._pidx.get('amplitude')
         self._is = self._pidx.get('sigma')
         self._ib = self._pidx.get('background')
+        self._ie = self._pidx.get(ANISOTROPY_STATES[0])   # e1; e2 follows it
         # (name, state index, centre, half width): field_model's plausible range, once
         self._bands = [(name, i) + config.field_model.plausible_band(name)
                        for name, i in self._pidx.items()]
         self._monitor = SignalMonitor(self._noise_std)
-        self.parameter_resets = dict.fromkeys(PARAMETERS, 0)
+        self.parameter_resets = dict.fromkeys(
+            PARAMETERS + (('anisotropy',) if self._ie is not None else ()), 0)
         # Frozen, so one object serves every call (and guidance checks it only once).
         self._known_field = known_estimate(field)
 
@@ -289,10 +294,14 @@ class SourceFilterBase:
 
     def _field_rows(self, ax: float, ay: float, x: np.ndarray) -> tuple:
         """Field above background and background for each row of augmented states ``x``."""
-        d2 = (ax - x[:, 0]) ** 2 + (ay - x[:, 1]) ** 2
         a = self.field.amplitude if self._ia is None else np.exp(x[:, self._ia])
         s2 = self._sigma2 if self._is is None else np.exp(2.0 * x[:, self._is])
-        g = a * np.exp(-d2 / (2.0 * s2))
+        if self._ie is None:
+            d2 = (ax - x[:, 0]) ** 2 + (ay - x[:, 1]) ** 2
+            g = a * np.exp(-d2 / (2.0 * s2))
+        else:
+            g = shaped_gaussian(ax - x[:, 0], ay - x[:, 1], a, s2, x[:, self._ie],
+                                x[:, self._ie + 1]).g
         b = 0.0 if self._ib is None else x[:, self._ib]
         return g, b
 
@@ -302,7 +311,7 @@ class SourceFilterBase:
         bad = [name for name, i, centre, half in self._bands
                if not abs(float(mean[i]) - centre) <= half]
         for name in bad:
-            self.parameter_resets[name] += 1
+            self.parameter_resets['anisotropy' if name in ANISOTROPY_STATES else name] += 1
         return bad
 
     # -- the core API every estimator offers ------------------------------------------
@@ -572,6 +581,8 @@ class SourceEstimator(SourceFilterBase):
             x = self._f.x if self._fast else self._kf.x[:, 0].tolist()
         a = self.field.amplitude if self._ia is None else math.exp(x[self._ia])
         s2 = self._sigma2 if self._is is None else math.exp(2.0 * x[self._is])
+        if self._ie is not None:
+            return self._shaped_jacobian(ax, ay, x, a, s2)
         d2 = (ax - x[0]) ** 2 + (ay - x[1]) ** 2
         g = a * math.exp(-d2 / (2.0 * s2))
         h = [0.0] * self._n
@@ -582,6 +593,26 @@ class SourceEstimator(SourceFilterBase):
             h[self._ia] = g                       # d h / d log A
         if self._is is not None:
             h[self._is] = g * d2 / s2             # d h / d log sigma
+        background = 0.0
+        if self._ib is not None:
+            h[self._ib] = 1.0
+            background = x[self._ib]
+        return g, background, h
+
+    def _shaped_jacobian(self, ax: float, ay: float, x: list, a: float, s2: float) -> tuple:
+        """:meth:`_augmented_jacobian` of the anisotropic field (``estimator.anisotropy``)."""
+        ie = self._ie
+        f = shaped_gaussian(ax - x[0], ay - x[1], a, s2, float(x[ie]), float(x[ie + 1]))
+        g = float(f.g)
+        h = [0.0] * self._n
+        h[0] = g * f.mr[0]
+        h[1] = g * f.mr[1]
+        if self._ia is not None:
+            h[self._ia] = g                       # d h / d log A
+        if self._is is not None:
+            h[self._is] = g * f.q                 # d h / d log sigma
+        h[ie] = -0.5 * g * f.dq[0]                # d h / d e1
+        h[ie + 1] = -0.5 * g * f.dq[1]            # d h / d e2
         background = 0.0
         if self._ib is not None:
             h[self._ib] = 1.0

@@ -14,6 +14,19 @@ second, in its state units): without it the filter's confidence in a parameter o
 grows, and a parameter learnt wrongly early (far out, where the signal barely rises
 above the noise) would freeze there.
 
+Anisotropy (``estimator.anisotropy``).  The spread may be elongated: ``known`` (the
+default) keeps the isotropic model above, bit for bit; ``estimated`` appends ``(e1, e2)``
+to the state and the field becomes ``b + A exp(-r^T M r / 2)``, ``r = x - s``, with the
+inverse shape ``M = exp(D) / sigma^2``, ``D = [[e1, e2], [e2, -e1]]``.  Why this
+parameterisation: ``D`` is symmetric and traceless, so ``det M = 1 / sigma^4`` keeps
+``sigma`` the geometric-mean spread (everything that reads sigma as the field's scale
+still may), ``e = 0`` is the isotropic model, ``M`` is positive definite for every real
+``(e1, e2)`` (the state needs no constraint), and the prior is a zero-mean Gaussian
+(isotropic expected, no preferred orientation).  The spreads along the axes are
+``sigma exp(+-rho / 2)``, ``rho = |e|`` (axis ratio ``exp(rho)``); the major axis lies
+at ``atan2(e2, e1) / 2 + pi / 2``.  :func:`shaped_gaussian` is the one place the model
+and its derivatives are computed (the filters, the bank, the Fisher information).
+
 Out of range.  An estimate that leaves its plausible range (``A`` or ``sigma`` beyond
 ``PLAUSIBLE_FACTOR`` of its prior mean either way, ``b`` more than ``PLAUSIBLE_SDS``
 prior sds from its prior mean, or non-finite) is reset to the prior (the filters do this
@@ -22,7 +35,7 @@ and count it, :attr:`parameter_resets`), never reported as a finite nonsense val
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -30,6 +43,10 @@ from srcseek_ros.core.field import GaussianField
 
 MODES = ('known', 'estimated')
 PARAMETERS = ('amplitude', 'sigma', 'background')
+# The anisotropy's two state elements (estimator.anisotropy), after the three above.
+ANISOTROPY_STATES = ('anisotropy_e1', 'anisotropy_e2')
+# Below this |e| the series of sinh(rho) / rho and (cosh - sinh / rho) / rho^2 is used.
+SMALL_RHO = 1e-4
 # An amplitude or spread estimate this many times above or below its prior mean is reset.
 PLAUSIBLE_FACTOR = 1e3
 # A background estimate this many prior standard deviations from its prior mean is reset.
@@ -66,22 +83,53 @@ class ParameterPrior:
 
 
 @dataclass(frozen=True)
+class AnisotropyPrior:
+    """The spread's shape ``(e1, e2)``: known (isotropic) or estimated, zero-mean prior."""
+
+    mode: str = 'known'
+    prior_sd: float = 0.5
+    process_noise: float = 1e-5
+
+    def check(self) -> None:
+        """Raise ValueError naming ``estimator.anisotropy.<field>`` for a nonsense prior."""
+        if self.mode not in MODES:
+            raise ValueError(f'estimator.anisotropy.mode must be one of {MODES}, '
+                             f'got {self.mode!r}')
+        if not (math.isfinite(self.prior_sd) and self.prior_sd > 0.0):
+            raise ValueError(f'estimator.anisotropy.prior_sd must be finite and > 0, '
+                             f'got {self.prior_sd}')
+        if not (math.isfinite(self.process_noise) and self.process_noise >= 0.0):
+            raise ValueError(f'estimator.anisotropy.process_noise must be finite and >= 0, '
+                             f'got {self.process_noise}')
+
+    @property
+    def estimated(self) -> bool:
+        """Whether ``(e1, e2)`` is part of the filter state."""
+        return self.mode == 'estimated'
+
+
+@dataclass(frozen=True)
 class FieldModelConfig:
-    """The three field parameters; all ``known`` by default (the paper's model)."""
+    """The field parameters; all ``known`` by default (the paper's isotropic model)."""
 
     amplitude: ParameterPrior = ParameterPrior()
     sigma: ParameterPrior = ParameterPrior()
     background: ParameterPrior = ParameterPrior(prior_mean=0.0)
+    anisotropy: AnisotropyPrior = AnisotropyPrior()
 
     def __post_init__(self):
         self.amplitude.check('amplitude', positive=True)
         self.sigma.check('sigma', positive=True)
         self.background.check('background', positive=False)
+        if not isinstance(self.anisotropy, AnisotropyPrior):
+            raise ValueError('estimator.anisotropy must be an AnisotropyPrior')
+        self.anisotropy.check()
 
     @property
     def any_estimated(self) -> bool:
         """Whether the filter state holds any field parameter."""
-        return self.amplitude.estimated or self.sigma.estimated or self.background.estimated
+        return self.amplitude.estimated or self.sigma.estimated or self.background.estimated \
+            or self.anisotropy.estimated
 
     def state_prior(self) -> Tuple[list, list, list, list]:
         """``(names, means, sds, process noises)`` of the estimated parameters in state units."""
@@ -94,10 +142,23 @@ class FieldModelConfig:
                              else math.log(prior.prior_mean))
                 sds.append(prior.prior_sd)
                 qs.append(prior.process_noise)
+        if self.anisotropy.estimated:
+            for name in ANISOTROPY_STATES:
+                names.append(name)
+                means.append(0.0)
+                sds.append(self.anisotropy.prior_sd)
+                qs.append(self.anisotropy.process_noise)
         return names, means, sds, qs
 
     def plausible_band(self, name: str) -> Tuple[float, float]:
-        """``(centre, half width)`` of a parameter's plausible state values (log for A, sigma)."""
+        """
+        ``(centre, half width)`` of a state element's plausible values (log for A, sigma).
+
+        An anisotropy element: within ``log PLAUSIBLE_FACTOR`` of 0 (an axis ratio up to
+        ``PLAUSIBLE_FACTOR`` along either element).
+        """
+        if name in ANISOTROPY_STATES:
+            return 0.0, math.log(PLAUSIBLE_FACTOR)
         prior = getattr(self, name)
         if name == 'background':
             return prior.prior_mean, PLAUSIBLE_SDS * prior.prior_sd
@@ -129,11 +190,96 @@ class FieldEstimate:
     background_sd: float = 0.0
     log_amplitude_sd: float = 0.0
     log_sigma_sd: float = 0.0
+    anisotropy: Tuple[float, float] = (0.0, 0.0)
+    anisotropy_sd: Tuple[float, float] = (0.0, 0.0)
 
     @property
     def amplitude_estimated(self) -> bool:
         """Whether the amplitude is estimated (it has a spread)."""
         return self.log_amplitude_sd > 0.0
+
+    @property
+    def ellipse(self) -> Tuple[float, float, float]:
+        """``(major spread, minor spread, orientation of the major axis)``: :func:`ellipse`."""
+        return ellipse(self.sigma, self.anisotropy)
+
+
+def ellipse(sigma: float, anisotropy: Tuple[float, float]) -> Tuple[float, float, float]:
+    """
+    Return the spread's ellipse ``(sigma_major, sigma_minor, orientation)`` (m, m, rad).
+
+    ``sigma exp(+-rho / 2)``, ``rho = |(e1, e2)|``; the orientation of the major axis from
+    +x, counter-clockwise, in ``(-pi / 2, pi / 2]`` (0 for an isotropic field).
+    """
+    e1, e2 = float(anisotropy[0]), float(anisotropy[1])
+    rho = math.hypot(e1, e2)
+    if rho == 0.0:
+        return sigma, sigma, 0.0
+    theta = 0.5 * math.atan2(e2, e1) + 0.5 * math.pi
+    if theta > 0.5 * math.pi:
+        theta -= math.pi
+    return sigma * math.exp(0.5 * rho), sigma * math.exp(-0.5 * rho), theta
+
+
+def anisotropy_of(sigma_x: float, sigma_y: float, orientation: float) -> Tuple[float, float]:
+    """``(e1, e2)`` of spreads ``sigma_x`` along ``orientation`` (rad) and ``sigma_y`` across."""
+    rho = math.log(sigma_x / sigma_y)
+    return -rho * math.cos(2.0 * orientation), -rho * math.sin(2.0 * orientation)
+
+
+class Shaped(NamedTuple):
+    """
+    :func:`shaped_gaussian`: the field and the pieces of its derivatives (floats or arrays).
+
+    ``g = A exp(-q / 2)`` above the background, ``q = r^T M r``; ``mr = M r``;
+    ``dq = (dq / de1, dq / de2)``; ``nr = (N1 r, N2 r) / sigma^2`` with ``N_k = d exp(D) /
+    de_k`` (so ``dq_k = r . nr_k``).  The state Jacobian: ``dh / ds = g M r``,
+    ``dh / d log A = g``, ``dh / d log sigma = g q``, ``dh / de_k = -g dq_k / 2``.
+    """
+
+    g: object
+    q: object
+    mr: tuple
+    dq: tuple
+    nr: tuple
+
+
+def shaped_gaussian(rx, ry, amplitude, s2, e1, e2) -> Shaped:
+    """
+    Return ``A exp(-r^T M r / 2)`` and its derivative pieces at offset ``r = x - s``.
+
+    ``M = exp(D) / s2``, ``D = [[e1, e2], [e2, -e1]]``; ``exp(D) = cosh(rho) I +
+    sinh(rho) / rho D``.  Floats (math) or numpy arrays of equal shape (one row per sigma
+    point or particle, each with its own shape).
+    """
+    scalar = isinstance(e1, float) and isinstance(e2, float)
+    lib = math if scalar else np
+    rho2 = e1 * e1 + e2 * e2
+    rho = lib.sqrt(rho2)
+    c = lib.cosh(rho)
+    if scalar:
+        if rho < SMALL_RHO:
+            sh, k = 1.0 + rho2 / 6.0, 1.0 / 3.0 + rho2 / 30.0
+        else:
+            sh = math.sinh(rho) / rho
+            k = (c - sh) / rho2
+    else:
+        small = rho < SMALL_RHO
+        safe = np.where(small, 1.0, rho)
+        sh = np.where(small, 1.0 + rho2 / 6.0, np.sinh(safe) / safe)
+        k = np.where(small, 1.0 / 3.0 + rho2 / 30.0, (c - sh) / (safe * safe))
+    m11, m12, m22 = c + sh * e1, sh * e2, c - sh * e1
+    mrx = (m11 * rx + m12 * ry) / s2
+    mry = (m12 * rx + m22 * ry) / s2
+    q = rx * mrx + ry * mry
+    g = amplitude * lib.exp(-0.5 * q)
+    # N1 = d exp(D) / de1, N2 = d exp(D) / de2 (symmetric; entries 11, 12, 22)
+    a11, a12, a22 = sh * e1 + k * e1 * e1 + sh, k * e1 * e2, sh * e1 - k * e1 * e1 - sh
+    b11, b12, b22 = sh * e2 + k * e2 * e1, k * e2 * e2 + sh, sh * e2 - k * e2 * e1
+    n1 = ((a11 * rx + a12 * ry) / s2, (a12 * rx + a22 * ry) / s2)
+    n2 = ((b11 * rx + b12 * ry) / s2, (b12 * rx + b22 * ry) / s2)
+    dq = (rx * n1[0] + ry * n1[1], rx * n2[0] + ry * n2[1])
+    return Shaped(g, q, (mrx, mry), dq, (n1, n2))
 
 
 def known_estimate(field: GaussianField) -> FieldEstimate:
@@ -159,7 +305,12 @@ def estimate_from_state(field: GaussianField, index: dict, mean: np.ndarray,
     b, b_sd = part('background', 0.0)
     a = field.amplitude if 'amplitude' not in index else math.exp(la)
     s = field.sigma if 'sigma' not in index else math.exp(ls)
-    return FieldEstimate(a, s, b, a * la_sd, s * ls_sd, b_sd, la_sd, ls_sd)
+    if ANISOTROPY_STATES[0] not in index:
+        return FieldEstimate(a, s, b, a * la_sd, s * ls_sd, b_sd, la_sd, ls_sd)
+    e1, e1_sd = part(ANISOTROPY_STATES[0], 0.0)
+    e2, e2_sd = part(ANISOTROPY_STATES[1], 0.0)
+    return FieldEstimate(a, s, b, a * la_sd, s * ls_sd, b_sd, la_sd, ls_sd, (e1, e2),
+                         (e1_sd, e2_sd))
 
 
 def measurement_range(field: GaussianField, n_sigma: float,

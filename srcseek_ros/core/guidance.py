@@ -228,6 +228,8 @@ class FieldParameters:
     amplitude_sd: float = 0.0
     sigma_sd: float = 0.0
     background_sd: float = 0.0
+    anisotropy: tuple = (0.0, 0.0)
+    anisotropy_sd: tuple = (0.0, 0.0)
 
 
 def lead_point(agent, estimate, velocity, speed: float, max_deg: float) -> tuple:
@@ -297,8 +299,11 @@ def field_model(field: GaussianField, estimate=None) -> FieldModel:
     f = believed_field(field, estimate)
     sd = (lambda name: float(getattr(estimate, name, 0.0) or 0.0)) if estimate else (
         lambda name: 0.0)
+    shape = tuple(getattr(estimate, 'anisotropy', (0.0, 0.0))) if estimate else (0.0, 0.0)
+    shape_sd = tuple(getattr(estimate, 'anisotropy_sd', (0.0, 0.0))) if estimate \
+        else (0.0, 0.0)
     return FieldModel(f.amplitude, f.sigma, f.noise_variance, f.noise_bias - field.noise_bias,
-                      sd('amplitude_sd'), sd('sigma_sd'), sd('background_sd'))
+                      sd('amplitude_sd'), sd('sigma_sd'), sd('background_sd'), shape, shape_sd)
 
 
 # The optional parts of an estimate, as set_estimate's keyword and the estimator's name.
@@ -722,8 +727,9 @@ class LoopSwitchingGuidance:
         cfg = self.config
         field = believed_field(self.field, self.field_estimate)
         radius = cfg.found_radius * cfg.speed / cfg.turn_rate
+        shape = tuple(getattr(self.field_estimate, 'anisotropy', (0.0, 0.0)))
         return refutes_peak(window, self.field.noise_variance, field.noise_bias, field.sigma,
-                            radius, cfg.found_slope_chi2)
+                            radius, cfg.found_slope_chi2, shape)
 
     def _uphill(self) -> Optional[np.ndarray]:
         """

@@ -94,7 +94,8 @@ def slope_statistic(fit: PlaneFit, noise_variance: float) -> Optional[Tuple[floa
     return math.hypot(gx, gy), m2
 
 
-def implied_distance(fit: PlaneFit, offset: float, sigma: float) -> Optional[float]:
+def implied_distance(fit: PlaneFit, offset: float, sigma: float,
+                     anisotropy: Tuple[float, float] = (0.0, 0.0)) -> Optional[float]:
     """
     Return the distance (m) from the peak of a Gaussian of spread ``sigma`` the fit implies.
 
@@ -102,7 +103,9 @@ def implied_distance(fit: PlaneFit, offset: float, sigma: float) -> Optional[flo
     amplitude, so ``d = sigma^2 |g| / (z_mean - offset)``, ``offset`` the background and
     the sensor bias: the readings' own level, not an estimated amplitude (which runs away
     when the estimate does).  ``inf`` when the readings do not rise above ``offset``;
-    ``None`` when the fit has no slope (too few readings).
+    ``None`` when the fit has no slope (too few readings).  An anisotropic field
+    (``anisotropy`` = ``(e1, e2)``, :mod:`~srcseek_ros.core.field_model`): the gradient is
+    ``-M (p - p_source)``, so the offset is ``sigma^2 exp(-D) g / (z_mean - offset)``.
     """
     s = fit.solve()
     if s is None:
@@ -111,11 +114,21 @@ def implied_distance(fit: PlaneFit, offset: float, sigma: float) -> Optional[flo
     slope = math.hypot(s[0], s[1])
     if level <= 0.0:
         return math.inf
-    return sigma * sigma * slope / level
+    e1, e2 = float(anisotropy[0]), float(anisotropy[1])
+    if e1 == 0.0 and e2 == 0.0:
+        return sigma * sigma * slope / level
+    # exp(-D) = cosh(rho) I - sinh(rho) / rho D
+    rho = math.hypot(e1, e2)
+    c, sh = math.cosh(rho), math.sinh(rho) / rho
+    gx, gy = s[0], s[1]
+    ux = (c - sh * e1) * gx - sh * e2 * gy
+    uy = -sh * e2 * gx + (c + sh * e1) * gy
+    return sigma * sigma * math.hypot(ux, uy) / level
 
 
 def refutes_peak(fit: PlaneFit, noise_variance: float, offset: float, sigma: float,
-                 radius: float, chi2: float) -> bool:
+                 radius: float, chi2: float,
+                 anisotropy: Tuple[float, float] = (0.0, 0.0)) -> bool:
     """
     Whether the readings show the agent is not within ``radius`` (m) of the field's peak.
 
@@ -126,4 +139,4 @@ def refutes_peak(fit: PlaneFit, noise_variance: float, offset: float, sigma: flo
     stat = slope_statistic(fit, noise_variance)
     if stat is None:
         return False
-    return stat[1] > chi2 and implied_distance(fit, offset, sigma) > radius
+    return stat[1] > chi2 and implied_distance(fit, offset, sigma, anisotropy) > radius

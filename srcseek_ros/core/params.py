@@ -268,6 +268,15 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('estimator.background.process_noise', 1e-5,
        'estimated: random-walk variance rate of b (field units^2/s).',
        minimum=0.0, maximum=1e6),
+    _p('estimator.anisotropy.mode', 'known',
+       'Spread shape: known (isotropic) or estimated ((e1, e2) in the state: inverse shape '
+       'M = exp([[e1, e2], [e2, -e1]]) / sigma^2, sigma the geometric-mean spread).',
+       choices=('known', 'estimated')),
+    _p('estimator.anisotropy.prior_sd', 0.5,
+       'estimated: prior sd of e1 and e2 (zero mean; axis ratio exp(|e|)).',
+       minimum=1e-9, maximum=100.0),
+    _p('estimator.anisotropy.process_noise', 1e-5,
+       'estimated: random-walk variance rate of e1 and e2 (1/s).', minimum=0.0, maximum=1e3),
     # guidance
     _p('guidance.method', 'switched_turn',
        "Seeker: switched_turn = the paper's loops (guidance.strategy); the peers mts = "

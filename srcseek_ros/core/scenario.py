@@ -5,7 +5,7 @@ from typing import Any, Dict
 
 from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.field import GaussianField
-from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
+from srcseek_ros.core.field_model import AnisotropyPrior, FieldModelConfig, ParameterPrior
 from srcseek_ros.core.guidance import GuidanceConfig
 from srcseek_ros.core.methods import PeerConfigs
 from srcseek_ros.core.methods.esc import EscConfig
@@ -65,7 +65,10 @@ def _prior(p: Dict[str, Any], name: str) -> ParameterPrior:
 def field_model_from(p: Dict[str, Any]) -> FieldModelConfig:
     """Build the estimator's field model (which parameters are known, which estimated)."""
     return FieldModelConfig(_prior(p, 'amplitude'), _prior(p, 'sigma'),
-                            _prior(p, 'background'))
+                            _prior(p, 'background'),
+                            AnisotropyPrior(p['estimator.anisotropy.mode'],
+                                            p['estimator.anisotropy.prior_sd'],
+                                            p['estimator.anisotropy.process_noise']))
 
 
 def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
