@@ -253,13 +253,16 @@ def test_estimator_message_variance_and_reset(driver, ros_env, tmp_path):  # noq
 
 def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  # noqa: F811
                                                              tmp_path):
-    """Estimated field: estimate/field, estimate/field_sd, estimate/velocity are the core's."""
+    """Estimated field: estimate/field, /field_sd, /field_shape(_sd), /velocity: the core's."""
     from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
-    from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
+    from srcseek_ros.core.field_model import AnisotropyPrior, FieldModelConfig, ParameterPrior
     node, ex = driver
     h = Harness(node, ex)
-    got = {'field': {}, 'field_sd': {}, 'velocity': {}, 'signal': {}}
+    got = {'field': {}, 'field_sd': {}, 'velocity': {}, 'signal': {}, 'shape': {},
+           'shape_sd': {}}
     for key, topic, kind in (('signal', topics.ESTIMATE_SIGNAL, Vector3Stamped),
+                             ('shape', topics.ESTIMATE_FIELD_SHAPE, Vector3Stamped),
+                             ('shape_sd', topics.ESTIMATE_FIELD_SHAPE_SD, Vector3Stamped),
                              ('field', topics.ESTIMATE_FIELD, Vector3Stamped),
                              ('field_sd', topics.ESTIMATE_FIELD_SD, Vector3Stamped),
                              ('velocity', topics.ESTIMATE_VELOCITY, TwistWithCovarianceStamped)):
@@ -267,11 +270,12 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
             ns_from_stamp(m.header.stamp), m), qos.STREAM)
     params = dict(PARAMS, **{'estimator.amplitude.mode': 'estimated',
                              'estimator.sigma.mode': 'estimated',
-                             'estimator.background.mode': 'estimated'})
+                             'estimator.background.mode': 'estimated',
+                             'estimator.anisotropy.mode': 'estimated'})
     truth = GaussianField(amplitude=20.0)  # stronger than the prior mean 12: never refused
     config = EstimatorConfig(field_model=FieldModelConfig(
         ParameterPrior('estimated', 12.0, 1.0), ParameterPrior('estimated', 14.0, 0.5),
-        ParameterPrior('estimated', 0.0, 1.0)))
+        ParameterPrior('estimated', 0.0, 1.0), AnisotropyPrior('estimated', 0.5, 1e-5)))
     with node_process('estimator', ros_env, params, tmp_path) as proc:
         assert h.ready(proc, 120.0)  # a loaded host imports scipy slowly
         assert spin_until(ex, lambda: all(node.count_publishers(t) > 0 for t in (
@@ -299,6 +303,12 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
                 (fe.amplitude, fe.sigma, fe.background), abs=1e-9)
             assert (sd.vector.x, sd.vector.y, sd.vector.z) == pytest.approx(
                 (fe.amplitude_sd, fe.sigma_sd, fe.background_sd), abs=1e-9)
+            shape, shape_sd = got['shape'][ns].vector, got['shape_sd'][ns].vector
+            assert (shape.x, shape.y, shape.z) == pytest.approx(
+                (*fe.anisotropy, fe.ellipse[2]), abs=1e-9)
+            assert (shape_sd.x, shape_sd.y, shape_sd.z) == pytest.approx(
+                (*fe.anisotropy_sd, 0.0), abs=1e-9)
+            assert 0.0 < fe.anisotropy_sd[0] <= 0.5 + 1e-6
             assert (v.twist.twist.linear.x, v.twist.twist.linear.y) == (0.0, 0.0)
             assert list(v.twist.covariance) == [0.0] * 36
             # estimate/signal: the core's monitor counts; no motion bank, so z is NaN

@@ -58,6 +58,8 @@ def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
                                (topics.ESTIMATE, PoseWithCovarianceStamped),
                                (topics.ESTIMATE_FIELD, Vector3Stamped),
                                (topics.ESTIMATE_FIELD_SD, Vector3Stamped),
+                               (topics.ESTIMATE_FIELD_SHAPE, Vector3Stamped),
+                               (topics.ESTIMATE_FIELD_SHAPE_SD, Vector3Stamped),
                                (topics.ESTIMATE_VELOCITY, TwistWithCovarianceStamped))}
     lams = []
     d.create_subscription(Float64, topics.LAMBDA, lambda m: lams.append(m.data), qos.STREAM)
@@ -95,6 +97,16 @@ def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
         assert _spin_until(ex, lambda: g.counters['field_estimates'] == 1
                            and g._field_sd == (2.0, 0.5, 0.1)
                            and g.counters['velocity_estimates'] == 1)
+        # the spread's shape: a non-finite one is counted and ignored, a good one taken
+        pubs[topics.ESTIMATE_FIELD_SHAPE].publish(_vector(t, math.nan, 0.0, 0.0))
+        assert _spin_until(ex, lambda: g.rejections.counts.get('field_shape_invalid'))
+        pubs[topics.ESTIMATE_FIELD_SHAPE_SD].publish(_vector(t, -0.1, 0.2, 0.0))
+        assert _spin_until(ex, lambda: g.rejections.counts.get('field_shape_sd_invalid'))
+        pubs[topics.ESTIMATE_FIELD_SHAPE].publish(_vector(t, 0.3, -0.2, 0.0))
+        pubs[topics.ESTIMATE_FIELD_SHAPE_SD].publish(_vector(t, 0.1, 0.2, 0.0))
+        assert _spin_until(ex, lambda: g._shape == (0.3, -0.2) and g._shape_sd == (0.1, 0.2))
+        assert g.field_estimate().anisotropy == (0.3, -0.2)
+        assert g.field_estimate().anisotropy_sd == (0.1, 0.2)
 
         # ... so 40 is now a plausible reading (A_hat 50)
         t += 0.1

@@ -46,6 +46,7 @@ ROBOT_NODES = ('estimator', 'guidance', 'recorder')
 SECTION = 'robot_bringup'
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD,
+            topics.ESTIMATE_FIELD_SHAPE, topics.ESTIMATE_FIELD_SHAPE_SD,
             topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS)
 _NAME = re.compile(r'^[~/A-Za-z_][A-Za-z0-9_/~{}]*$')

@@ -71,6 +71,7 @@ SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 100}
 SIM_TICK_SOURCE = 'odometry'
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD,
+            topics.ESTIMATE_FIELD_SHAPE, topics.ESTIMATE_FIELD_SHAPE_SD,
             topics.SWITCH_POINT, topics.DIRECTION, topics.LAMBDA,
             topics.STATE, topics.CONVERGED, topics.GUIDANCE_MARKERS, topics.CLOCK,
             topics.DIAGNOSTICS)

@@ -283,6 +283,27 @@ def field_msgs(stamp: Time, estimate, frame_id: str) -> Tuple[Vector3Stamped, Ve
             one(e.amplitude_sd, e.sigma_sd, e.background_sd))
 
 
+def field_shape_msgs(stamp: Time, estimate,
+                     frame_id: str) -> Tuple[Vector3Stamped, Vector3Stamped]:
+    """
+    Build ``estimate/field_shape`` and ``estimate/field_shape_sd`` from a core FieldEstimate.
+
+    x, y = the anisotropy ``(e1, e2)`` (``core/field_model.py``: inverse shape
+    ``exp([[e1, e2], [e2, -e1]]) / sigma^2``), z = the major axis' orientation (rad, from
+    +x); the spreads along the axes are ``sigma exp(+-|e| / 2)``.  The second message: the
+    sds of e1, e2 in x, y (0 = known, isotropic), z = 0.
+    """
+    e1, e2 = estimate.anisotropy
+    shape, sd = Vector3Stamped(), Vector3Stamped()
+    for msg in (shape, sd):
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+    shape.vector = Vector3(x=float(e1), y=float(e2), z=float(estimate.ellipse[2]))
+    sd.vector = Vector3(x=float(estimate.anisotropy_sd[0]), y=float(estimate.anisotropy_sd[1]),
+                        z=0.0)
+    return shape, sd
+
+
 def velocity_msg(stamp: Time, velocity: Sequence[float], cov: np.ndarray,
                  frame_id: str) -> TwistWithCovarianceStamped:
     """

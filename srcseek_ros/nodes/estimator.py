@@ -13,7 +13,10 @@ guidance after every measurement; out of signal range that is the prior, predict
 guidance explores from), all stamped with the measurement's stamp: ``estimate``
 (PoseWithCovarianceStamped), the field parameters ``estimate/field`` and their standard
 deviations ``estimate/field_sd`` (Vector3Stamped: x = amplitude, y = sigma, z =
-background; sd 0 for a known parameter), the source velocity ``estimate/velocity``
+background; sd 0 for a known parameter), the spread's shape
+``estimate/field_shape`` and its sds ``estimate/field_shape_sd`` (x, y = anisotropy e1,
+e2; z = the major axis' orientation; zeros while ``estimator.anisotropy`` is known), the
+source velocity ``estimate/velocity``
 (TwistWithCovarianceStamped; zero for a random-walk model), ``estimate/signal``
 (Vector3Stamped: x = readings above the noise in the monitor's window, y = readings in
 it, z = the motion bank's stationary probability or NaN;
@@ -79,7 +82,8 @@ from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import (run_node, StartupError, subscribe_sensor, take_delivered,
                                        ValidatedParams)
 from srcseek_ros.nodes._conversions import (color, covariance_ellipse, diagnostic_array,
-                                            estimate_msg, field_msgs, marker, ns_from_sec,
+                                            estimate_msg, field_msgs, field_shape_msgs,
+                                            marker, ns_from_sec,
                                             ns_from_stamp, pose2d_from_odometry, Rejections,
                                             scalar_value, sensor_class, sensor_from_key,
                                             stamp_from_ns, velocity_msg)
@@ -155,6 +159,10 @@ class EstimatorNode(Node):
                                                 qos.STREAM)
         self._field_sd_pub = self.create_publisher(Vector3Stamped, topics.ESTIMATE_FIELD_SD,
                                                    qos.STREAM)
+        self._shape_pub = self.create_publisher(Vector3Stamped, topics.ESTIMATE_FIELD_SHAPE,
+                                                qos.STREAM)
+        self._shape_sd_pub = self.create_publisher(
+            Vector3Stamped, topics.ESTIMATE_FIELD_SHAPE_SD, qos.STREAM)
         self._velocity_pub = self.create_publisher(TwistWithCovarianceStamped,
                                                    topics.ESTIMATE_VELOCITY, qos.STREAM)
         self._signal_pub = self.create_publisher(Vector3Stamped, topics.ESTIMATE_SIGNAL,
@@ -330,9 +338,13 @@ class EstimatorNode(Node):
         position = ekf.position
         cov = ekf.position_covariance
         self._est_pub.publish(estimate_msg(stamp, position, cov, self._frame))
-        field, field_sd = field_msgs(stamp, ekf.field_estimate(), self._frame)
+        fe = ekf.field_estimate()
+        field, field_sd = field_msgs(stamp, fe, self._frame)
         self._field_pub.publish(field)
         self._field_sd_pub.publish(field_sd)
+        shape, shape_sd = field_shape_msgs(stamp, fe, self._frame)
+        self._shape_pub.publish(shape)
+        self._shape_sd_pub.publish(shape_sd)
         self._velocity_pub.publish(velocity_msg(stamp, ekf.velocity(),
                                                 ekf.velocity_covariance(), self._frame))
         period = ns_from_sec(self._p['estimator.marker_period'])

@@ -263,6 +263,8 @@ class GuidanceNode(Node):
         self._estimate_inputs: dict = {}
         self._field_mean: Optional[Tuple[float, float, float]] = None
         self._field_sd = (0.0, 0.0, 0.0)
+        self._shape = (0.0, 0.0)      # estimate/field_shape's (e1, e2); isotropic until one
+        self._shape_sd = (0.0, 0.0)
         self._velocity = None
         # estimate/signal: (stamp ns, signal state, stationary probability), newest stamp
         self._signal: Optional[Tuple[int, str, Optional[float]]] = None
@@ -297,6 +299,10 @@ class GuidanceNode(Node):
                                  qos.LATEST)
         self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD_SD, self._on_field_sd,
                                  qos.LATEST)
+        self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD_SHAPE, self._on_shape,
+                                 qos.LATEST)
+        self.create_subscription(Vector3Stamped, topics.ESTIMATE_FIELD_SHAPE_SD,
+                                 self._on_shape_sd, qos.LATEST)
         self.create_subscription(TwistWithCovarianceStamped, topics.ESTIMATE_VELOCITY,
                                  self._on_velocity, qos.LATEST)
         self.create_subscription(Vector3Stamped, topics.ESTIMATE_SIGNAL, self._on_signal,
@@ -491,7 +497,7 @@ class GuidanceNode(Node):
         """Return the latest estimate/field with estimate/field_sd (sd 0 until one arrives)."""
         if self._field_mean is None:
             return None
-        return FieldParameters(*self._field_mean, *self._field_sd)
+        return FieldParameters(*self._field_mean, *self._field_sd, self._shape, self._shape_sd)
 
     def _on_field(self, msg: Vector3Stamped) -> None:
         a, sigma, b = msg.vector.x, msg.vector.y, msg.vector.z
@@ -504,6 +510,26 @@ class GuidanceNode(Node):
             return
         self._field_mean = (a, sigma, b)
         self.counters['field_estimates'] += 1
+
+    def _on_shape(self, msg: Vector3Stamped) -> None:
+        shape = (msg.vector.x, msg.vector.y)
+        if not all(math.isfinite(v) for v in shape):
+            self._reject('rejected_estimate', f'field shape {shape!r} not finite',
+                         'field_shape_invalid')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_shape'):
+            return
+        self._shape = shape
+
+    def _on_shape_sd(self, msg: Vector3Stamped) -> None:
+        sd = (msg.vector.x, msg.vector.y)
+        if not all(math.isfinite(v) and v >= 0.0 for v in sd):
+            self._reject('rejected_estimate', f'field shape sd {sd!r} not finite and >= 0',
+                         'field_shape_sd_invalid')
+            return
+        if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_shape_sd'):
+            return
+        self._shape_sd = sd
 
     def _on_field_sd(self, msg: Vector3Stamped) -> None:
         sd = (msg.vector.x, msg.vector.y, msg.vector.z)

@@ -69,6 +69,8 @@ CONTRACT: Dict[str, str] = {
     topics.ESTIMATE_MARKERS: 'visualization_msgs/msg/MarkerArray',
     topics.ESTIMATE_FIELD: 'geometry_msgs/msg/Vector3Stamped',
     topics.ESTIMATE_FIELD_SD: 'geometry_msgs/msg/Vector3Stamped',
+    topics.ESTIMATE_FIELD_SHAPE: 'geometry_msgs/msg/Vector3Stamped',
+    topics.ESTIMATE_FIELD_SHAPE_SD: 'geometry_msgs/msg/Vector3Stamped',
     topics.ESTIMATE_VELOCITY: 'geometry_msgs/msg/TwistWithCovarianceStamped',
     topics.SWITCH_POINT: 'geometry_msgs/msg/PoseStamped',
     topics.DIRECTION: 'geometry_msgs/msg/Vector3Stamped',
