@@ -72,6 +72,13 @@
         prior_mean: 0.0        # field units
         prior_sd: 1.0          # field units
         process_noise: 1.0e-5  # (field units^2/s)
+      anisotropy:              # the spread's shape (e1, e2): M = exp([[e1, e2], [e2, -e1]])
+        mode: estimated        # / sigma^2.  Estimated, 10 seeds, part 6 world: anisotropic
+                               # truth (sigma_x = 2 sigma_y) straight 70 -> 100 %, circular
+                               # 50 -> 90 %, stationary 100 % (terminal error 0.34 -> 0.13
+                               # m); matched cells unchanged (100 %; docs part 6, Session 8)
+        prior_sd: 0.5          # sd of e1, e2 (zero mean): axis ratio up to e^1 at 2 sd
+        process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I
       initial_velocity_variance: 0.01  # constant-velocity model: sd 0.1 m/s.  With 0.04 the

@@ -170,9 +170,15 @@ def _run(cell_key, motion, seed, **over):
 
 
 def test_far_start_seed_2_no_longer_stops_short():
-    """It stopped 3.4 m out, the estimate 2.6 m off and where the agent circled."""
+    """
+    It stopped 3.4 m out, the estimate 2.6 m off and where the agent circled.
+
+    Before = the file of Session 7 before the slope test, isotropic: with the anisotropy
+    estimated (Session 8) the same run without the slope test no longer stops early.
+    """
     before = _run('far_start', 'stationary', 2, **{'guidance.found_slope_chi2': 0.0,
-                                                   'guidance.slope_steering': 'none'})
+                                                   'guidance.slope_steering': 'none',
+                                                   'estimator.anisotropy.mode': 'known'})
     assert before['stopped_early'] and before['final_distance_m'] > 3.0
     after = _run('far_start', 'stationary', 2)
     assert after['final_distance_m'] <= 2.0

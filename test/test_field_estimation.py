@@ -69,9 +69,17 @@ def test_known_field_reproduces_the_numbers_from_before(kind):
 
 @pytest.mark.parametrize('kind', ['extended', 'unscented'])
 def test_each_estimated_parameter_converges_in_a_closed_loop(kind):
-    """Truth: amplitude x2, sigma x0.8 and a background of 1.5; the model starts at the prior."""
+    """
+    Truth: amplitude x2, sigma x0.8 and a background of 1.5; the model starts at the prior.
+
+    The isotropic model (the anisotropy known): with it estimated the same run (extended,
+    seed 1) ends as well placed (terminal error 0.10 m) with the minor spread at 11.3 m
+    but the major at 16.5 m (sd of e2 0.22): the loops near the source fix the spread
+    across the approach, not along it (test_core_anisotropy tests the shape's recovery).
+    """
     sc = _scenario(UNKNOWN, **FIRST_GUIDANCE, **{'estimator.filter': kind,
-                                                 'estimator.model': 'random_walk'})
+                                                 'estimator.model': 'random_walk',
+                                                 'estimator.anisotropy.mode': 'known'})
     truth = replace(sc.field, amplitude=24.0, sigma=11.2)
     out = field_loop.run(sc, truth, background=1.5, seed=1, duration=300.0)
     fe = out['field']
