@@ -73,11 +73,13 @@
         prior_sd: 1.0          # field units
         process_noise: 1.0e-5  # (field units^2/s)
       anisotropy:              # the spread's shape (e1, e2): M = exp([[e1, e2], [e2, -e1]])
-        mode: estimated        # / sigma^2.  Estimated, 10 seeds, part 6 world: anisotropic
-                               # truth (sigma_x = 2 sigma_y) straight 70 -> 100 %, circular
-                               # 50 -> 90 %, stationary 100 % (terminal error 0.34 -> 0.13
-                               # m); matched cells unchanged (100 %; docs part 6, Session 8)
-        prior_sd: 0.5          # sd of e1, e2 (zero mean): axis ratio up to e^1 at 2 sd
+        mode: known            # / sigma^2.  Off: estimated (10 seeds, part 6 world) it takes
+                               # the anisotropic truth (sigma_x = 2 sigma_y) from 70 / 50 %
+                               # to 100 / 90 % (straight / circular), matched cells unchanged,
+                               # but loses 7 runs of 70 in amplitude x 0.5 / x 4 and sigma x
+                               # 0.5 (straight x 0.5: median error 0.69 -> 13.65 m; docs part
+                               # 6, Session 8)
+        prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
         process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I
