@@ -76,7 +76,7 @@
         mode: known            # / sigma^2.  Off: estimated (10 seeds, part 6 world) it takes
                                # the anisotropic truth (sigma_x = 2 sigma_y) from 70 / 50 %
                                # to 100 / 90 % (straight / circular), matched cells unchanged,
-                               # but loses 7 runs of 70 in amplitude x 0.5 / x 4 and sigma x
+                               # but loses 7 runs of 60 in amplitude x 0.5 / x 4 and sigma x
                                # 0.5 (straight x 0.5: median error 0.69 -> 13.65 m; docs part
                                # 6, Session 8)
         prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
