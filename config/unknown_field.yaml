@@ -72,6 +72,15 @@
         prior_mean: 0.0        # field units
         prior_sd: 1.0          # field units
         process_noise: 1.0e-5  # (field units^2/s)
+      anisotropy:              # the spread's shape (e1, e2): M = exp([[e1, e2], [e2, -e1]])
+        mode: known            # / sigma^2.  Off: estimated (10 seeds, part 6 world) it takes
+                               # the anisotropic truth (sigma_x = 2 sigma_y) from 70 / 50 %
+                               # to 100 / 90 % (straight / circular), matched cells unchanged,
+                               # but loses 7 runs of 60 in amplitude x 0.5 / x 4 and sigma x
+                               # 0.5 (straight x 0.5: median error 0.69 -> 13.65 m; docs part
+                               # 6, Session 8)
+        prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
+        process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I
       initial_velocity_variance: 0.01  # constant-velocity model: sd 0.1 m/s.  With 0.04 the
