@@ -96,7 +96,8 @@ def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
         vel.twist.covariance[0] = vel.twist.covariance[7] = 1e-4
         pubs[topics.ESTIMATE_VELOCITY].publish(vel)
         assert _spin_until(ex, lambda: g.counters['field_estimates'] == 1
-                           and g._field_sd == (2.0, 0.5, 0.1)
+                           and (g.field_estimate().amplitude_sd, g.field_estimate().sigma_sd,
+                                g.field_estimate().background_sd) == (2.0, 0.5, 0.1)
                            and g.counters['velocity_estimates'] == 1)
         # the spread's shape: a non-finite one is counted and ignored, a good one taken
         pubs[topics.ESTIMATE_FIELD_SHAPE].publish(_vector(t, math.nan, 0.0, 0.0))
@@ -105,7 +106,8 @@ def test_guidance_uses_a_published_field_and_velocity_estimate(ros_context):
         assert _spin_until(ex, lambda: g.rejections.counts.get('field_shape_sd_invalid'))
         pubs[topics.ESTIMATE_FIELD_SHAPE].publish(_vector(t, 0.3, -0.2, 0.0))
         pubs[topics.ESTIMATE_FIELD_SHAPE_SD].publish(_vector(t, 0.1, 0.2, 0.0))
-        assert _spin_until(ex, lambda: g._shape == (0.3, -0.2) and g._shape_sd == (0.1, 0.2))
+        assert _spin_until(ex, lambda: g.field_estimate().anisotropy == (0.3, -0.2)
+                           and g.field_estimate().anisotropy_sd == (0.1, 0.2))
         assert g.field_estimate().anisotropy == (0.3, -0.2)
         assert g.field_estimate().anisotropy_sd == (0.1, 0.2)
 
@@ -241,6 +243,68 @@ def test_guidance_diagnostics_count_refused_stops_and_climbs(ros_context):
         assert _spin_until(ex, lambda: got)
         values = {kv.key: kv.value for kv in got[-1].status[0].values}
         assert (values['found_refusals'], values['climbs']) == ('4', '7')
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.destroy_node()
+
+
+def test_guidance_pairs_an_estimate_with_the_secondaries_of_its_stamp(ros_context):
+    """The field and velocity stamped t go with the estimate stamped t, in any order."""
+    ctx = ros_context
+    g = GuidanceNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in {
+        'use_sim_time': True, 'guidance.measurement_timeout': 0.0}.items()])
+    d = rclpy.create_node('guidance_pairing_driver', context=ctx)
+    pubs = {name: d.create_publisher(kind, name, qos.CLOCK if name == topics.CLOCK
+                                     else qos.STREAM)
+            for name, kind in ((topics.CLOCK, Clock),
+                               (topics.ESTIMATE, PoseWithCovarianceStamped),
+                               (topics.ESTIMATE_FIELD, Vector3Stamped),
+                               (topics.ESTIMATE_VELOCITY, TwistWithCovarianceStamped))}
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(g)
+    ex.add_node(d)
+
+    def estimate(t):
+        est = PoseWithCovarianceStamped()
+        est.header.stamp = stamp_from_sec(t)
+        est.pose.pose.position.x, est.pose.pose.position.y = 10.0 + t, 5.0
+        est.pose.covariance[0] = est.pose.covariance[7] = 1.0
+        n = g.counters['estimates']
+        pubs[topics.ESTIMATE].publish(est)
+        assert _spin_until(ex, lambda: g.counters['estimates'] == n + 1)
+
+    def field(t, sigma):
+        n = g.counters['field_estimates']
+        pubs[topics.ESTIMATE_FIELD].publish(_vector(t, 12.0, sigma, 0.0))
+        assert _spin_until(ex, lambda: g.counters['field_estimates'] == n + 1)
+
+    try:
+        assert _spin_until(ex, lambda: all(p.get_subscription_count() > 0
+                                           for p in pubs.values()))
+        pubs[topics.CLOCK].publish(Clock(clock=stamp_from_sec(5.0)))
+        assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds == 5_000_000_000)
+        estimate(2.0)
+        assert g.core.field_estimate is None
+        field(2.0, 6.0)     # after its estimate: handed over at once
+        assert g.core.field_estimate.sigma == 6.0
+        field(3.0, 7.0)     # before its estimate: kept for it, the core keeps t = 2's
+        vel = TwistWithCovarianceStamped()
+        vel.header.stamp = stamp_from_sec(3.0)
+        vel.twist.twist.linear.x = 0.1
+        vel.twist.covariance[0] = vel.twist.covariance[7] = 1e-4
+        pubs[topics.ESTIMATE_VELOCITY].publish(vel)
+        assert _spin_until(ex, lambda: g.counters['velocity_estimates'] == 1)
+        assert g.core.field_estimate.sigma == 6.0 and g.core.velocity is None
+        estimate(3.0)
+        assert g.core.estimate == (13.0, 5.0)
+        assert g.core.field_estimate.sigma == 7.0 and g.core.velocity == (0.1, 0.0)
+        field(2.5, 9.0)     # late, for an older estimate: kept, the core unchanged
+        assert g.core.field_estimate.sigma == 7.0
+        assert g.field_estimate(2_600_000_000).sigma == 9.0
+        pubs[topics.ESTIMATE_FIELD].publish(_vector(3.0, 12.0, 8.0, 0.0))   # stamp taken
+        assert _spin_until(ex, lambda: g.rejections.counts.get('field_out_of_order') == 1)
+        assert g.core.field_estimate.sigma == 7.0 and g.counters['field_estimates'] == 3
     finally:
         ex.shutdown()
         g.destroy_node()

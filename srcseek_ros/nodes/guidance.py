@@ -81,6 +81,7 @@ from srcseek_ros.core.interfaces import CMD_VEL_FRAME, CMD_VEL_TYPE, SENSOR_TYPE
 from srcseek_ros.core.methods import has_switching_points, make_method, uses_estimate
 from srcseek_ros.core.params import PARAMS, ParamSpec
 from srcseek_ros.core.scenario import field_from, guidance_from, peers_from
+from srcseek_ros.core.stamped import StampedHistory
 from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import (run_node, StartupError, subscribe_sensor,
@@ -173,6 +174,10 @@ LIVE_PARAMS = ('guidance.stop_on_converged', 'guidance.pose_timeout',
 
 _QUAT_TOLERANCE = 0.1   # |q| outside [0.9, 1.1] is not a rotation: reject
 _HISTORY_S = 5.0        # commands kept beyond pose_timeout, for pose extrapolation
+# The estimate's secondary topics, kept by stamp (estimate/field, its sd, the shape and its
+# sd, estimate/velocity); a few per topic, as one may arrive a few estimates late.
+SECONDARIES = ('field', 'field_sd', 'shape', 'shape_sd', 'velocity')
+SECONDARY_DEPTH = 8
 
 
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> Optional[float]:
@@ -261,11 +266,12 @@ class GuidanceNode(Node):
         self._needs_estimate = uses_estimate(self.method)
         self._estimate: Optional[Tuple[float, float, float]] = None
         self._estimate_inputs: dict = {}
-        self._field_mean: Optional[Tuple[float, float, float]] = None
-        self._field_sd = (0.0, 0.0, 0.0)
-        self._shape = (0.0, 0.0)      # estimate/field_shape's (e1, e2); isotropic until one
-        self._shape_sd = (0.0, 0.0)
-        self._velocity = None
+        self._estimate_ns: Optional[int] = None     # stamp of the estimate the core holds
+        # The estimate's secondary topics, by stamp: the estimate stamped t is handed to the
+        # core with the field, shape, velocity (and sds) stamped at or before t, whatever
+        # order DDS delivers the topics in (core/stamped.py).
+        self._secondary: Dict[str, StampedHistory] = {
+            name: StampedHistory(SECONDARY_DEPTH) for name in SECONDARIES}
         # estimate/signal: (stamp ns, signal state, stationary probability), newest stamp
         self._signal: Optional[Tuple[int, str, Optional[float]]] = None
         self._history = CommandHistory()
@@ -452,12 +458,37 @@ class GuidanceNode(Node):
         self._estimate = (pos.x, pos.y, trace_p)
         self._est_t = self._now()
         self.counters['estimates'] += 1
-        velocity, velocity_cov = self._velocity if self._velocity is not None else (None, None)
+        self._estimate_ns = ns_from_stamp(msg.header.stamp)
         self._estimate_inputs = {
             'position': (pos.x, pos.y), 'trace_p': trace_p,
-            'covariance': ((cov[0], cov[1]), (cov[6], cov[7])), 'field': self.field_estimate(),
-            'velocity': velocity, 'velocity_cov': velocity_cov, **self._signal_inputs()}
+            'covariance': ((cov[0], cov[1]), (cov[6], cov[7])), **self._signal_inputs()}
+        self._hand_estimate()
+
+    def _hand_estimate(self) -> None:
+        """Give the core the estimate with its secondaries stamped at or before it."""
+        ns = self._estimate_ns
+        velocity = self._secondary['velocity'].at(ns)
+        velocity, velocity_cov = velocity if velocity is not None else (None, None)
+        self._estimate_inputs.update(field=self.field_estimate(ns), velocity=velocity,
+                                     velocity_cov=velocity_cov)
         self.core.set_estimate(**self._estimate_inputs)
+
+    def _take_secondary(self, name: str, stamp, value) -> bool:
+        """
+        Keep a secondary estimate by its stamp; hand it on if it belongs to the estimate held.
+
+        One arriving after its estimate (another topic, so any order) updates the core at
+        once; a stamp already taken, or older than all ``SECONDARY_DEPTH`` kept, is counted
+        (``<name>_out_of_order``) and dropped.
+        """
+        ns = ns_from_stamp(stamp)
+        if not self._secondary[name].put(ns, value):
+            self._reject('rejected_estimate', f'{name} estimate stamped {ns * 1e-9:.3f} s '
+                         'already taken or older than those kept', f'{name}_out_of_order')
+            return False
+        if self._estimate_inputs and ns == self._estimate_ns:
+            self._hand_estimate()
+        return True
 
     def _signal_inputs(self) -> dict:
         """``signal`` and ``stationary_probability`` of the newest estimate/signal."""
@@ -493,11 +524,21 @@ class GuidanceNode(Node):
             self._estimate_inputs.update(self._signal_inputs())
             self.core.set_estimate(**self._estimate_inputs)
 
-    def field_estimate(self) -> Optional[FieldParameters]:
-        """Return the latest estimate/field with estimate/field_sd (sd 0 until one arrives)."""
-        if self._field_mean is None:
+    def field_estimate(self, ns: Optional[int] = None) -> Optional[FieldParameters]:
+        """
+        Return estimate/field with its sd and shape: the newest, or stamped at or before ``ns``.
+
+        sds 0 and an isotropic shape until those topics arrive; None before any field.
+        """
+        newest = ns is None
+        got = {name: (h.newest() if newest else h.at(ns)) for name, h in self._secondary.items()
+               if name != 'velocity'}
+        if newest:
+            got = {name: None if v is None else v[1] for name, v in got.items()}
+        if got['field'] is None:
             return None
-        return FieldParameters(*self._field_mean, *self._field_sd, self._shape, self._shape_sd)
+        return FieldParameters(*got['field'], *(got['field_sd'] or (0.0, 0.0, 0.0)),
+                               got['shape'] or (0.0, 0.0), got['shape_sd'] or (0.0, 0.0))
 
     def _on_field(self, msg: Vector3Stamped) -> None:
         a, sigma, b = msg.vector.x, msg.vector.y, msg.vector.z
@@ -508,8 +549,8 @@ class GuidanceNode(Node):
             return
         if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_estimate'):
             return
-        self._field_mean = (a, sigma, b)
-        self.counters['field_estimates'] += 1
+        if self._take_secondary('field', msg.header.stamp, (a, sigma, b)):
+            self.counters['field_estimates'] += 1
 
     def _on_shape(self, msg: Vector3Stamped) -> None:
         shape = (msg.vector.x, msg.vector.y)
@@ -519,7 +560,7 @@ class GuidanceNode(Node):
             return
         if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_shape'):
             return
-        self._shape = shape
+        self._take_secondary('shape', msg.header.stamp, shape)
 
     def _on_shape_sd(self, msg: Vector3Stamped) -> None:
         sd = (msg.vector.x, msg.vector.y)
@@ -529,7 +570,7 @@ class GuidanceNode(Node):
             return
         if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_shape_sd'):
             return
-        self._shape_sd = sd
+        self._take_secondary('shape_sd', msg.header.stamp, sd)
 
     def _on_field_sd(self, msg: Vector3Stamped) -> None:
         sd = (msg.vector.x, msg.vector.y, msg.vector.z)
@@ -539,7 +580,7 @@ class GuidanceNode(Node):
             return
         if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'field_sd'):
             return
-        self._field_sd = sd
+        self._take_secondary('field_sd', msg.header.stamp, sd)
 
     def _on_velocity(self, msg: TwistWithCovarianceStamped) -> None:
         v = (msg.twist.twist.linear.x, msg.twist.twist.linear.y)
@@ -552,8 +593,8 @@ class GuidanceNode(Node):
             return
         if not self._stamp_ok(msg.header.stamp, 'rejected_estimate', 'velocity_estimate'):
             return
-        self._velocity = (v, cov)
-        self.counters['velocity_estimates'] += 1
+        if self._take_secondary('velocity', msg.header.stamp, (v, cov)):
+            self.counters['velocity_estimates'] += 1
 
     # -- the tick ------------------------------------------------------------------------
     def _now(self) -> float:
@@ -621,6 +662,10 @@ class GuidanceNode(Node):
             self._meas_t = self._est_t = now
             self._meas_stamp = None
             self._last_tick = None
+            # the estimates' stamps restart too: take the new ones, not refuse them as old
+            for name in SECONDARIES:
+                self._secondary[name] = StampedHistory(SECONDARY_DEPTH)
+            self._signal = None
         self._count_timer_merges(now)
         self._last_tick = now
         t = now if t is None else t
