@@ -305,6 +305,15 @@ def test_guidance_pairs_an_estimate_with_the_secondaries_of_its_stamp(ros_contex
         pubs[topics.ESTIMATE_FIELD].publish(_vector(3.0, 12.0, 8.0, 0.0))   # stamp taken
         assert _spin_until(ex, lambda: g.rejections.counts.get('field_out_of_order') == 1)
         assert g.core.field_estimate.sigma == 7.0 and g.counters['field_estimates'] == 3
+        # time jumps back (a restarted simulation): the old stamps are forgotten, so the
+        # new, smaller ones are taken instead of refused as old
+        g._tick()
+        pubs[topics.CLOCK].publish(Clock(clock=stamp_from_sec(1.0)))
+        assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds == 1_000_000_000)
+        g._tick()
+        assert g.field_estimate() is None
+        field(0.5, 5.0)
+        assert g.field_estimate().sigma == 5.0
     finally:
         ex.shutdown()
         g.destroy_node()
