@@ -75,7 +75,9 @@ from srcseek_ros.core.information import FieldModel
 from srcseek_ros.core.loop_gradient import PlaneFit, refutes_peak
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
-from srcseek_ros.core.zigzag_width import bearing_sd, lost_share, overshoot, ZIGZAG_WIDTHS
+from srcseek_ros.core.zigzag_width import (bearing_sd, lost_share, overshoot,
+                                           slope_bearing_sd, slope_heading_error,
+                                           ZIGZAG_WIDTHS)
 
 SWITCHING_MODES = ('literal', 'zigzag')
 STOP_RULES = ('paper', 'robust', 'never', 'auto')
@@ -85,6 +87,7 @@ NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
 AIMS = ('estimate', 'lead')
 SLOPE_STEERINGS = ('none', 'climb')
 SLOPE_LOOPS = 2   # loops whose readings the slope tests fit: one zigzag period
+MAX_SLOPE_WINDOW = 12   # slope_window_loops: at most this many loops' readings
 SIGNAL_STATES = ('none', 'weak', 'ok')
 TWO_PI = 2.0 * math.pi
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))   # 137.5 deg: search legs never repeat
@@ -130,6 +133,7 @@ class GuidanceConfig:
     found_slope_chi2: float = 0.0
     found_radius: float = 1.0
     slope_steering: str = 'none'
+    slope_window_loops: int = SLOPE_LOOPS
 
     def __post_init__(self):
         checks = [
@@ -178,6 +182,10 @@ class GuidanceConfig:
              f'slope_steering must be one of {SLOPE_STEERINGS}'),
             (self.slope_steering == 'none' or self.found_slope_chi2 > 0.0,
              'slope_steering climb needs found_slope_chi2 > 0 (the slope test it uses)'),
+            (SLOPE_LOOPS <= self.slope_window_loops <= MAX_SLOPE_WINDOW,
+             f'slope_window_loops must be in [{SLOPE_LOOPS}, {MAX_SLOPE_WINDOW}]'),
+            (self.zigzag_width != 'slope' or self.found_slope_chi2 > 0.0,
+             'zigzag_width slope needs found_slope_chi2 > 0 (the slope test it uses)'),
         ]
         for ok, message in checks:
             if not ok:
@@ -485,7 +493,9 @@ class LoopSwitchingGuidance:
         self._explore_out: Optional[np.ndarray] = None
         self._explore_leg = 0
         self._loop_fit: Optional[PlaneFit] = None   # readings of the loop in progress
-        self._recent_fits: deque = deque(maxlen=SLOPE_LOOPS)   # of the last loops
+        # of the last loops: the found test fits SLOPE_LOOPS, climbing and the slope width
+        # slope_window_loops
+        self._recent_fits: deque = deque(maxlen=self.config.slope_window_loops)
 
     # -- inputs --------------------------------------------------------------------------
     def set_estimate(self, position: tuple, trace_p: float, covariance=None, field=None,
@@ -523,12 +533,14 @@ class LoopSwitchingGuidance:
             return self.config.speed / self.config.turn_rate
         return believed_field(self.field, self.field_estimate).sigma
 
-    def zigzag_angle(self, trace_p: float, agent=None, estimate=None) -> float:
+    def zigzag_angle(self, trace_p: float, agent=None, estimate=None,
+                     direction=None) -> float:
         """
         Overshoot past ``d`` (rad) by ``zigzag_width`` (:mod:`~srcseek_ros.core.zigzag_width`).
 
         ``bearing`` needs the ``agent`` position and the ``estimate`` (with the latest
-        covariance); without them the zigzag is at its widest.
+        covariance), ``slope`` the steering ``direction`` (and the readings of the loop
+        just driven, :meth:`slope_bearing`); without them the zigzag is at its widest.
         """
         cfg = self.config
         if cfg.zigzag_width == 'fixed':
@@ -537,6 +549,8 @@ class LoopSwitchingGuidance:
         if cfg.zigzag_width == 'bearing' and agent is not None and estimate is not None:
             bearing = bearing_sd(agent, estimate, self.covariance, trace_p,
                                  cfg.zigzag_floor * self.scale)
+        elif cfg.zigzag_width == 'slope' and direction is not None:
+            bearing = self.slope_bearing(direction)
         lost = lost_share(cfg.zigzag_width, trace_p, self.scale, cfg.zigzag_c, bearing,
                           math.radians(cfg.zigzag_bearing_deg))
         return overshoot(cfg.zigzag_min_deg, cfg.zigzag_angle_deg, lost)
@@ -584,6 +598,8 @@ class LoopSwitchingGuidance:
                 self.config.speed, self.config.turn_rate, self.config.initial_turn):
             raise ValueError('guidance speed, turn_rate and initial_turn cannot change '
                              'while running')
+        if config.slope_window_loops != self._recent_fits.maxlen:
+            self._recent_fits = deque(self._recent_fits, maxlen=config.slope_window_loops)
         self.config = config
 
     @property
@@ -713,7 +729,7 @@ class LoopSwitchingGuidance:
         if cfg.found_slope_chi2 <= 0.0 or not self._recent_fits:
             return False
         window = PlaneFit(self._fit_origin)
-        for fit in self._recent_fits:
+        for fit in list(self._recent_fits)[-SLOPE_LOOPS:]:
             window.merge(fit)
         return self._window_refutes(window)
 
@@ -734,17 +750,45 @@ class LoopSwitchingGuidance:
         not near the peak and the readings alone say which way it lies; the loop heads up
         the slope instead of along the strategy's direction.  ``None``: no clear slope.
         """
-        if self._loop_fit is None:
-            return None
-        window = PlaneFit(self._fit_origin)
-        window.merge(self._loop_fit)
-        if self._recent_fits:
-            window.merge(self._recent_fits[-1])
-        if not self._window_refutes(window):
+        window = self._slope_window()
+        if window is None or not self._window_refutes(window):
             return None
         s = window.solve()
         norm = math.hypot(s[0], s[1])
         return np.array([s[0] / norm, s[1] / norm])
+
+    def _slope_window(self) -> Optional[PlaneFit]:
+        """
+        The plane fit of the loop just driven and the ones before (``None``: no readings).
+
+        ``slope_window_loops`` loops in all (2: the loop just driven and the one before,
+        one zigzag period); more average the slope's direction over a longer path.
+        """
+        if self._loop_fit is None:
+            return None
+        window = PlaneFit(self._fit_origin)
+        window.merge(self._loop_fit)
+        for fit in list(self._recent_fits)[1 - self.config.slope_window_loops:]:
+            window.merge(fit)
+        return window
+
+    def slope_bearing(self, direction) -> Optional[float]:
+        """
+        ``zigzag_width: slope``: the heading error (rad) of ``direction`` against the slope.
+
+        The readings' slope over the loop just driven and the one before (:meth:`_uphill`'s
+        window) counts where it passes the found test (:meth:`slope_refutes`' chi-square
+        and radius): then its bearing sd (noise variance R of the model) and the angle
+        from it to ``direction`` in quadrature
+        (:func:`~srcseek_ros.core.zigzag_width.slope_heading_error`); else ``None`` (the
+        widest zigzag).
+        """
+        window = self._slope_window()
+        if window is None or not self._window_refutes(window):
+            return None
+        gx, gy, cxx, cxy, cyy = window.solve()
+        b = slope_bearing_sd(gx, gy, cxx, cxy, cyy, self.field.noise_variance)
+        return slope_heading_error(direction, (gx, gy), b)
 
     def _position_at(self, t: Optional[float]) -> Optional[tuple]:
         """Where the agent was at ``t`` (linear between ticks; ``None``: the latest pose)."""
@@ -840,7 +884,7 @@ class LoopSwitchingGuidance:
             if up is not None:
                 d = up
                 self.climbs += 1
-        past = self.zigzag_angle(trace_p, at.xy, self.estimate)
+        past = self.zigzag_angle(trace_p, at.xy, self.estimate, d)
         if self.signal == 'none' and cfg.on_no_signal == 'explore':
             explore = self._explore_direction(at.xy)
             d = explore if explore is not None else np.array([math.cos(at.yaw),

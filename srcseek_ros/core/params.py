@@ -301,16 +301,20 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'zigzag: fixed = overshoot zigzag_angle_deg; adaptive = from zigzag_min_deg '
        '(confident) to zigzag_angle_deg (lost) by tr(P)/(tr(P)+zigzag_c s^2); bearing = '
        'by min(1, (b/zigzag_bearing_deg)^2), b the bearing sd of the estimate seen from '
-       'the agent (core.zigzag_width).',
-       choices=('fixed', 'adaptive', 'bearing')),
-    _p('guidance.zigzag_min_deg', 20.0, 'zigzag adaptive: overshoot when confident (deg).',
+       'the agent; slope = the same with b the heading error against the readings\' plane '
+       'slope over the last two loops (its bearing sd and the angle to the steering '
+       'direction in quadrature) where it passes the found_slope_chi2 test, else the '
+       'widest (core.zigzag_width).',
+       choices=('fixed', 'adaptive', 'bearing', 'slope')),
+    _p('guidance.zigzag_min_deg', 20.0,
+       'zigzag adaptive / bearing / slope: overshoot when confident (deg).',
        minimum=1.0, maximum=179.0),
     _p('guidance.zigzag_c', 1.0,
        'zigzag adaptive: tr(P) = zigzag_c s^2 is half way from min to max (dimensionless).',
        minimum=1e-12, maximum=1e12),
     _p('guidance.zigzag_bearing_deg', 11.5,
-       'zigzag bearing: the bearing sd (deg) from which the overshoot is zigzag_angle_deg '
-       '(widest); below it (b/this)^2 of the way from zigzag_min_deg.',
+       'zigzag bearing / slope: the bearing sd (deg) from which the overshoot is '
+       'zigzag_angle_deg (widest); below it (b/this)^2 of the way from zigzag_min_deg.',
        minimum=0.01, maximum=90.0),
     _p('guidance.zigzag_floor', 0.2,
        'zigzag bearing: least position sd across the line of sight, in s (the scale): the '
@@ -358,6 +362,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'readings of the last two loops wherever that slope passes the found_slope_chi2 '
        'test (the agent is not at the peak, whatever the estimate says).',
        choices=('none', 'climb')),
+    _p('guidance.slope_window_loops', 2,
+       'slope_steering climb and zigzag_width slope: the loops whose readings the slope '
+       'is fitted to (2 = the loop just driven and the one before); the found test always '
+       'fits 2.', minimum=2, maximum=12),
     _p('guidance.aim', 'estimate',
        'Where the loops head: estimate = the source estimate; lead = on the collision course '
        'with the estimated velocity across the line of sight (core.guidance.lead_point).',

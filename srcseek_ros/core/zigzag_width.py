@@ -23,6 +23,16 @@ confident one pays for.  Width rules (``guidance.zigzag_width``), each from
   within ``s`` of the estimate, whatever ``P`` says.  The readings' gradient, and with it
   what a loop can learn of the bearing, is strongest near ``r = s``; far out a heading
   error of a few degrees costs little (its cosine), so that is where narrowing pays.
+- ``slope``: by ``min(1, (b / b_wide)^2)`` as ``bearing``, but ``b`` is the heading error
+  against the readings' own plane slope over the last two loops
+  (:mod:`~srcseek_ros.core.loop_gradient`): the slope's bearing sd
+  (:func:`slope_bearing_sd`) and the angle from it to the steering direction in
+  quadrature (:func:`slope_heading_error`), where that slope passes the found test
+  (significant, a peak farther than ``found_radius``); elsewhere the widest.  No model enters: an estimate whose bearing is biased (the EKF bank's on a
+  moving source, docs/BENCHMARKS.md part 6, Session 6) cannot narrow it, and it regulates
+  itself: a narrower loop spreads its readings less across the slope, so its sd grows
+  and the next loop widens.  Near the peak the slope test fails and the zigzag is at its
+  widest, the excitation the terminal estimate needs.
 """
 
 import math
@@ -30,7 +40,7 @@ from typing import Optional
 
 import numpy as np
 
-ZIGZAG_WIDTHS = ('fixed', 'adaptive', 'bearing')
+ZIGZAG_WIDTHS = ('fixed', 'adaptive', 'bearing', 'slope')
 
 
 def bearing_sd(agent, estimate, covariance=None, trace_p: float = 0.0,
@@ -64,21 +74,59 @@ def bearing_sd(agent, estimate, covariance=None, trace_p: float = 0.0,
     return math.sqrt(var_n) / dist
 
 
+def slope_bearing_sd(gx: float, gy: float, cxx: float, cxy: float, cyy: float,
+                     noise_variance: float) -> float:
+    """
+    Return the standard deviation (rad) of the bearing of a fitted plane slope ``(gx, gy)``.
+
+    The slope's covariance is ``R (X^T X)^-1`` (``cxx, cxy, cyy``, as
+    :meth:`~srcseek_ros.core.loop_gradient.PlaneFit.solve` returns them; ``R`` =
+    ``noise_variance``); its bearing moves with the part across the slope, so the sd is
+    ``sqrt(R n^T (X^T X)^-1 n) / |g|``, ``n`` the unit normal to ``g``.  ``inf`` for a
+    zero slope or inputs that are not finite.
+    """
+    values = (gx, gy, cxx, cxy, cyy, noise_variance)
+    if not all(math.isfinite(v) for v in values) or noise_variance <= 0.0:
+        return math.inf
+    norm = math.hypot(gx, gy)
+    if norm <= 0.0:
+        return math.inf
+    nx, ny = -gy / norm, gx / norm
+    var_n = noise_variance * (nx * nx * cxx + 2.0 * nx * ny * cxy + ny * ny * cyy)
+    return math.sqrt(max(var_n, 0.0)) / norm
+
+
+def slope_heading_error(direction, slope, bearing: float) -> float:
+    """
+    Return the heading error (rad) of ``direction`` against the fitted ``slope``.
+
+    The angle between them and the slope's own bearing sd ``bearing`` in quadrature:
+    steering along a well-known slope is confident, along a poorly known one or away
+    from it is not.  ``inf`` when ``bearing`` is not finite.
+    """
+    if not math.isfinite(bearing):
+        return math.inf
+    a = math.atan2(float(direction[1]), float(direction[0]))
+    b = math.atan2(float(slope[1]), float(slope[0]))
+    diff = abs((a - b + math.pi) % (2.0 * math.pi) - math.pi)
+    return math.hypot(bearing, diff)
+
+
 def lost_share(width: str, trace_p: float = 0.0, scale: float = 1.0, c: float = 1.0,
                bearing: Optional[float] = None, bearing_wide: float = 1.0) -> float:
     """
     Return how lost the agent is, in ``[0, 1]``: 0 = confident (narrowest), 1 = lost.
 
     ``fixed`` 1; ``adaptive`` ``tr(P) / (tr(P) + c s^2)``; ``bearing``
-    ``min(1, (b / bearing_wide)^2)`` with ``b`` = ``bearing`` (rad; ``None`` or infinite:
-    lost).
+    and ``slope`` ``min(1, (b / bearing_wide)^2)`` with ``b`` = ``bearing`` (rad; ``None``
+    or infinite: lost).
     """
     if width == 'fixed':
         return 1.0
     if width == 'adaptive':
         cs2 = c * scale * scale
         return trace_p / (trace_p + cs2) if math.isfinite(trace_p) else 1.0
-    if width == 'bearing':
+    if width in ('bearing', 'slope'):
         if bearing is None or not math.isfinite(bearing):
             return 1.0
         return min((bearing / bearing_wide) ** 2, 1.0)
