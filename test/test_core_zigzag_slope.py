@@ -155,3 +155,14 @@ def test_a_slope_window_out_of_range_is_refused_with_one_line(value):
         load_scenario_params(str(CONFIG / 'unknown_field.yaml'),
                              {'guidance.slope_window_loops': value})
     assert '\n' not in str(info.value)
+
+
+def test_reconfiguring_the_slope_window_keeps_the_loops_already_fitted():
+    g = _guidance(zigzag_width='fixed', slope_window_loops=2)
+    _drive(g, 40.0, (200.0, 0.0), lambda p: 6.0 + 1.0 * p.x, noise=0.1)
+    before = g.slope_bearing(g.direction)
+    g.reconfigure(GuidanceConfig(**{**g.config.__dict__, 'slope_window_loops': 4}))
+    # the fit now spans both loops kept (the deque held 2) and the one just driven
+    after = g.slope_bearing(g.direction)
+    assert before is not None and after is not None and after < before
+    assert g._recent_fits.maxlen == 4   # the next loops closed are kept up to 4

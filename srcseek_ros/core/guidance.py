@@ -495,7 +495,7 @@ class LoopSwitchingGuidance:
         self._loop_fit: Optional[PlaneFit] = None   # readings of the loop in progress
         # of the last loops: the found test fits SLOPE_LOOPS, climbing and the slope width
         # slope_window_loops
-        self._recent_fits: deque = deque(maxlen=self.config.slope_window_loops)
+        self._recent_fits: deque = deque(maxlen=int(self.config.slope_window_loops))
 
     # -- inputs --------------------------------------------------------------------------
     def set_estimate(self, position: tuple, trace_p: float, covariance=None, field=None,
@@ -599,7 +599,7 @@ class LoopSwitchingGuidance:
             raise ValueError('guidance speed, turn_rate and initial_turn cannot change '
                              'while running')
         if config.slope_window_loops != self._recent_fits.maxlen:
-            self._recent_fits = deque(self._recent_fits, maxlen=config.slope_window_loops)
+            self._recent_fits = deque(self._recent_fits, maxlen=int(config.slope_window_loops))
         self.config = config
 
     @property
@@ -759,7 +759,7 @@ class LoopSwitchingGuidance:
 
     def _slope_window(self) -> Optional[PlaneFit]:
         """
-        The plane fit of the loop just driven and the ones before (``None``: no readings).
+        Return the plane fit of the loop just driven and the ones before (``None``: none).
 
         ``slope_window_loops`` loops in all (2: the loop just driven and the one before,
         one zigzag period); more average the slope's direction over a longer path.
@@ -768,7 +768,7 @@ class LoopSwitchingGuidance:
             return None
         window = PlaneFit(self._fit_origin)
         window.merge(self._loop_fit)
-        for fit in list(self._recent_fits)[1 - self.config.slope_window_loops:]:
+        for fit in list(self._recent_fits)[1 - int(self.config.slope_window_loops):]:
             window.merge(fit)
         return window
 

@@ -301,10 +301,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'zigzag: fixed = overshoot zigzag_angle_deg; adaptive = from zigzag_min_deg '
        '(confident) to zigzag_angle_deg (lost) by tr(P)/(tr(P)+zigzag_c s^2); bearing = '
        'by min(1, (b/zigzag_bearing_deg)^2), b the bearing sd of the estimate seen from '
-       'the agent; slope = the same with b the heading error against the readings\' plane '
-       'slope over the last two loops (its bearing sd and the angle to the steering '
-       'direction in quadrature) where it passes the found_slope_chi2 test, else the '
-       'widest (core.zigzag_width).',
+       'the agent; slope = the same with b the heading error against the readings plane '
+       'slope over the last slope_window_loops loops (its bearing sd and the angle to the '
+       'steering direction in quadrature) where it passes the found_slope_chi2 test, else '
+       'the widest (core.zigzag_width).',
        choices=('fixed', 'adaptive', 'bearing', 'slope')),
     _p('guidance.zigzag_min_deg', 20.0,
        'zigzag adaptive / bearing / slope: overshoot when confident (deg).',

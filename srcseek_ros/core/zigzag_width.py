@@ -24,15 +24,18 @@ confident one pays for.  Width rules (``guidance.zigzag_width``), each from
   what a loop can learn of the bearing, is strongest near ``r = s``; far out a heading
   error of a few degrees costs little (its cosine), so that is where narrowing pays.
 - ``slope``: by ``min(1, (b / b_wide)^2)`` as ``bearing``, but ``b`` is the heading error
-  against the readings' own plane slope over the last two loops
+  against the readings' own plane slope over the last ``slope_window_loops`` loops
   (:mod:`~srcseek_ros.core.loop_gradient`): the slope's bearing sd
   (:func:`slope_bearing_sd`) and the angle from it to the steering direction in
   quadrature (:func:`slope_heading_error`), where that slope passes the found test
-  (significant, a peak farther than ``found_radius``); elsewhere the widest.  No model enters: an estimate whose bearing is biased (the EKF bank's on a
-  moving source, docs/BENCHMARKS.md part 6, Session 6) cannot narrow it, and it regulates
-  itself: a narrower loop spreads its readings less across the slope, so its sd grows
-  and the next loop widens.  Near the peak the slope test fails and the zigzag is at its
-  widest, the excitation the terminal estimate needs.
+  (significant, a peak farther than ``found_radius``); elsewhere the widest.  No model
+  enters but the noise variance: an estimate whose bearing is biased (the EKF bank's on
+  a moving source, docs/BENCHMARKS.md part 6, Session 6) cannot narrow it, and it
+  regulates itself: a narrower loop spreads its readings less across the slope, so its
+  sd grows and the next loop widens.  Near the peak the slope test fails and the zigzag
+  is at its widest, the excitation the terminal estimate needs.  Over two loops the
+  slope's direction is too uncertain at a narrow width to pay (docs/BENCHMARKS.md part 6,
+  "Session 8"); over four it does, far out where it changes slowly along the path.
 """
 
 import math
