@@ -107,6 +107,12 @@
       zigzag_c: 0.05           # dimensionless
                                # zigzag_width bearing (by the estimate's bearing sd): 1.10 /
                                # 1.47 / 1.34x, worse terminal error (docs part 6, Session 6)
+                               # zigzag_width slope (by the heading error against the
+                               # readings' slope) with min 40, zigzag_bearing_deg 30 and
+                               # slope_window_loops 4: 1.07 / 1.27 / 1.29x, 100 % and 0.18 /
+                               # 0.20 / 0.60 m on the paper cases (10 seeds), but amplitude
+                               # x4 drops to 60 / 80 % (stationary / straight; fixed 80 /
+                               # 90 %), so not used (docs part 6, Session 8)
       min_turn_deg: 0.0        # literal rule only
       initial_loop: arc        # no full initial loop: switch at the first switching point
       initial_arc_deg: 0.0     # arc only: turn before the first switching point (deg)
@@ -122,7 +128,10 @@
                                # out (docs part 6, Session 7)
       found_radius: 2.0        # loop radii (m here); d = sigma^2 |slope| / (z - b)
       slope_steering: climb    # a loop heads up the readings' slope wherever it passes the
-                               # test above, whatever the estimate says (Session 7)
+                               # test above, whatever the estimate says (Session 7); the
+                               # moving sources' median terminal error rose with it (0.25 ->
+                               # 0.34 m straight) in the 600 s snapshot only: the median over
+                               # the tracking is 0.29 against 0.31 m without (Session 8)
       on_no_signal: explore    # no signal above noise: loops along the prior, star search
       control_period: 0.1      # ours: guidance tick (s)
     sim:
