@@ -9,8 +9,8 @@ first switching point) and widens the measurement range check to the estimated a
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, \
-    Vector3Stamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped, \
+    TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
@@ -314,6 +314,36 @@ def test_guidance_pairs_an_estimate_with_the_secondaries_of_its_stamp(ros_contex
         assert g.field_estimate() is None
         field(0.5, 5.0)
         assert g.field_estimate().sigma == 5.0
+    finally:
+        ex.shutdown()
+        g.destroy_node()
+        d.destroy_node()
+
+
+def test_the_shutdown_zero_is_stamped_no_earlier_than_the_last_command(ros_context):
+    """Ticks on odometry stamp commands ahead of /clock; the final zero must not go back."""
+    ctx = ros_context
+    g = GuidanceNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in {
+        'use_sim_time': True, 'cmd_vel.type': 'twist_stamped',
+        'guidance.measurement_timeout': 0.0}.items()])
+    d = rclpy.create_node('guidance_shutdown_driver', context=ctx)
+    clock = d.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+    got = []
+    d.create_subscription(TwistStamped, topics.CMD_VEL, got.append, qos.STREAM)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(g)
+    ex.add_node(d)
+    try:
+        assert _spin_until(ex, lambda: clock.get_subscription_count() > 0
+                           and g.cmd_pub.get_subscription_count() > 0)
+        clock.publish(Clock(clock=stamp_from_sec(5.0)))
+        assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds == 5_000_000_000)
+        g._command(5.5, 0.6, 0.6)   # a tick on odometry stamped ahead of /clock
+        g.on_shutdown()
+        assert _spin_until(ex, lambda: len(got) == 2)
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in got]
+        assert stamps[1] >= stamps[0] == pytest.approx(5.5)
+        assert (got[1].twist.linear.x, got[1].twist.angular.z) == (0.0, 0.0)
     finally:
         ex.shutdown()
         g.destroy_node()

@@ -275,6 +275,7 @@ class GuidanceNode(Node):
         # estimate/signal: (stamp ns, signal state, stationary probability), newest stamp
         self._signal: Optional[Tuple[int, str, Optional[float]]] = None
         self._history = CommandHistory()
+        self._last_command_t = -math.inf   # stamp (s) of the last command sent
         self._last_tick: Optional[float] = None       # node-clock time of the last tick
         self._on_odometry = p['guidance.tick_source'] == 'odometry'
         self._period_ns = max(1, round(self.dt * 1e9))
@@ -657,6 +658,7 @@ class GuidanceNode(Node):
             self.get_logger().warning(f'time jumped back ({self._last_tick:.3f} -> {now:.3f} '
                                       's): dropping odometry and command history')
             self._history.clear()
+            self._last_command_t = -math.inf
             self._pose, self._pose_t = None, -math.inf
             self._period = None
             self._meas_t = self._est_t = now
@@ -793,6 +795,7 @@ class GuidanceNode(Node):
             self.get_logger().warning(f'command ({v}, {omega}) clamped to ({cv}, {cw})',
                                       throttle_duration_sec=5.0)
         self.cmd_pub.publish(self._command_msg(cv, cw, now))
+        self._last_command_t = now
         self.counters['commands'] += 1
         self._history.add(now, cv, cw, p['guidance.pose_timeout'] + _HISTORY_S)
 
@@ -925,7 +928,10 @@ class GuidanceNode(Node):
         """Send a zero command (the context is still valid here) and wait for it to arrive."""
         self.timer.cancel()
         self._on_odometry = False   # no more ticks: the zero below is the last command
-        self.cmd_pub.publish(self._command_msg(0.0, 0.0))
+        # Stamped no earlier than the last command: ticks on odometry stamp their commands
+        # with the odometry's time, which a catching-up plant puts ahead of /clock.
+        self.cmd_pub.publish(self._command_msg(0.0, 0.0, max(self._now(),
+                                                             self._last_command_t)))
         self.cmd_pub.wait_for_all_acked(Duration(seconds=1.0))
         self.get_logger().info(f'shutdown: zero {self._cmd_type} command sent')
 
