@@ -92,15 +92,9 @@ class AnisotropyPrior:
 
     def check(self) -> None:
         """Raise ValueError naming ``estimator.anisotropy.<field>`` for a nonsense prior."""
-        if self.mode not in MODES:
-            raise ValueError(f'estimator.anisotropy.mode must be one of {MODES}, '
-                             f'got {self.mode!r}')
-        if not (math.isfinite(self.prior_sd) and self.prior_sd > 0.0):
-            raise ValueError(f'estimator.anisotropy.prior_sd must be finite and > 0, '
-                             f'got {self.prior_sd}')
-        if not (math.isfinite(self.process_noise) and self.process_noise >= 0.0):
-            raise ValueError(f'estimator.anisotropy.process_noise must be finite and >= 0, '
-                             f'got {self.process_noise}')
+        # the same checks as a field parameter's; its prior mean is 0 (isotropic)
+        ParameterPrior(self.mode, 0.0, self.prior_sd, self.process_noise).check(
+            'anisotropy', positive=False)
 
     @property
     def estimated(self) -> bool:
