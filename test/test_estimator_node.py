@@ -7,6 +7,10 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_harness import driver, node_process, spin_for, spin_until  # noqa: F401
 from sensor_msgs.msg import Temperature
 from std_srvs.srv import Trigger
@@ -20,6 +24,7 @@ from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import sensor_reliable_overrides
 from srcseek_ros.nodes._conversions import (estimate_from_msg, ns_from_sec, ns_from_stamp,
                                             odometry_msg, stamp_from_ns, temperature_msg)
+from srcseek_ros.nodes.estimator import EstimatorNode
 
 pytestmark = pytest.mark.ros
 SOURCE = (23.0, 23.0)
@@ -363,3 +368,56 @@ def test_estimator_publishes_its_state_for_readings_without_signal(driver, ros_e
         assert h.wait_diag({'weak_signal': n, 'estimates': n}, proc), h.diag
         assert h.diag.get('gated') is None, h.diag
     assert proc.returncode == 0
+
+
+def test_a_backlog_of_odometry_is_taken_only_up_to_each_measurement(ros_context):
+    """
+    Queues backlogged far beyond the pose buffer: every measurement is still paired.
+
+    A starved estimator (the graph at 20x real time) finds seconds of odometry and of
+    measurements waiting.  Each measurement takes the odometry up to its own stamp; taking
+    the whole backlog at the first one pushed the poses of the measurements behind it out
+    of the 400-sample buffer, and they were dropped as unpaired.
+    """
+    ctx = ros_context
+    n_odom = 1200  # 60 s of odometry at 20 Hz: three buffers' worth
+    depth = n_odom + 100
+    overrides = {'estimator.max_stamp_skew': 0.0,
+                 **sensor_reliable_overrides('', {topics.ODOM: depth,
+                                                  topics.MEASUREMENT: depth})}
+    est = EstimatorNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in overrides.items()])
+    d = rclpy.create_node('estimator_backlog_driver', context=ctx)
+    deep = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+    odom_pub = d.create_publisher(Odometry, topics.ODOM, deep)
+    meas_pub = d.create_publisher(Temperature, topics.MEASUREMENT, deep)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(d)
+    try:
+        assert spin_until(ex, lambda: odom_pub.get_subscription_count() > 0
+                          and meas_pub.get_subscription_count() > 0, 20.0)
+        field, rng = GaussianField(12.0, 14.0, 0.01), np.random.default_rng(7)
+        sent = []
+        for k in range(n_odom):  # all of it before the estimator handles any
+            t = 0.05 * k
+            odom_pub.publish(odometry_msg(stamp_from_ns(ns_from_sec(t)), _circle(t), 2.0,
+                                          0.25, 'odom', 'base_link'))
+            if k % 2 == 1:  # a measurement every 0.1 s, midway between two samples
+                tm = t + 0.025
+                mid = interpolate(_circle(t), _circle(t + 0.05), 0.5)
+                meas_pub.publish(temperature_msg(stamp_from_ns(ns_from_sec(tm)),
+                                                 field.sample(mid.xy, SOURCE, rng), 0.01,
+                                                 'base_link'))
+                sent.append(tm)
+        assert odom_pub.wait_for_all_acked() and meas_pub.wait_for_all_acked()
+        ex.add_node(est)
+        handled = lambda: est._counts['estimates'] + sum(est._reject.counts.values())  # noqa
+        # the last measurement waits for odometry past its stamp (pair_timeout): not fused
+        assert spin_until(ex, lambda: handled() >= len(sent) - 1, 60.0)
+        assert dict(est._reject.counts) == {}
+        assert est._counts['estimates'] == len(sent) - 1
+        assert est._counts['interpolated'] == len(sent) - 1
+    finally:
+        ex.shutdown()
+        est.destroy_node()
+        d.destroy_node()

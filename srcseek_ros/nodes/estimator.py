@@ -239,23 +239,31 @@ class EstimatorNode(Node):
         if drain:
             self._drain()
 
-    def _take_delivered_odometry(self, limit: int = 10000) -> None:
+    def _take_delivered_odometry(self, until_ns: int, limit: int = 10000) -> None:
         """
-        Handle the odometry already delivered but not yet taken, before a measurement.
+        Handle the odometry already delivered but not yet taken, up to a measurement's stamp.
 
         The executor takes one message per ready subscription per round, and a
         measurement covers two odometry periods: with both queues backlogged (a starved
         process) the measurements would run ahead of odometry in handling order, and the
         stamp-time pair_timeout would drop them as unpaired although their odometry is
-        waiting in the queue.  Taking that odometry first pairs them exactly.
+        waiting in the queue.  Taking that odometry first pairs them exactly.  It stops at
+        the first sample at or after ``until_ns`` (the one the measurement interpolates
+        to): taking the whole backlog would push the poses of the measurements still queued
+        behind this one out of the pose buffer, and they would be dropped as unpaired.
         """
+        newest = self._poses.newest_time  # seconds, as the buffer stores ns / NS_PER_S
+        if newest is not None and newest >= until_ns / pairing.NS_PER_S:
+            return
         for msg, _ in take_delivered(self._odom_sub, limit):
             self._on_odom(msg, drain=False)
+            if ns_from_stamp(msg.header.stamp) >= until_ns:
+                return
 
     def _on_measurement(self, msg) -> None:
-        self._take_delivered_odometry()
-        z, var = scalar_value(self._sensor, msg)
         ns = ns_from_stamp(msg.header.stamp)
+        self._take_delivered_odometry(ns)
+        z, var = scalar_value(self._sensor, msg)
         t = ns * 1e-9
         if not math.isfinite(z):
             self._reject('non_finite', f'measurement at {t:.3f} s rejected: value {z}')
