@@ -106,19 +106,34 @@ def test_bad_cluster_address_one_line_exit_2(address, tmp_path):
         assert 'Traceback' not in done.stderr
 
 
-def test_bench_part_on_a_local_cluster_equals_the_pool(tmp_path):
-    """``bench --dask`` gives part 1 run for run as the default pool (wall time aside)."""
+def test_bench_on_a_local_cluster_gives_the_numbers_of_the_pool(tmp_path):
+    """``bench --dask`` gives every part but 3 (cost) run for run as in process."""
     import json
 
-    from srcseek_ros.bench import cli
-    common = ['--parts', '1', '--seeds', '2', '--duration', '20', '--no-ros']
-    assert cli.main(common + ['--workers', '1', '--out', str(tmp_path / 'pool')]) == 0
-    assert cli.main(common + ['--dask', '--workers', '2', '--out', str(tmp_path / 'dask')]) == 0
-    pool, dask = ([json.loads((tmp_path / d / name).read_text()) for name in
-                   ('runs.json', 'bench.json')] for d in ('pool', 'dask'))
-    assert len(pool[0]) > 0 and run_differences(pool[0], dask[0]) == []
-    assert run_differences([pool[1]['part1']], [dask[1]['part1']]) == []
-    assert dask[1]['engine'].startswith('local Dask cluster of 2')
+    from srcseek_ros.bench import cli, compare
+    common = ['--parts', '1,2,4,5,6,7', '--seeds', '1', '--sens-seeds', '1', '--pose-seeds',
+              '1', '--duration', '20', '--no-ros', '--mismatch-cells', 'amplitude_x0.5',
+              '--mismatch-motions', 'stationary', '--mismatch-filters', 'extended,particle']
+    pool, dask = tmp_path / 'pool', tmp_path / 'dask'
+    assert cli.main(common + ['--workers', '1', '--out', str(pool)]) == 0
+    assert cli.main(common + ['--dask', '--workers', '2', '--out', str(dask)]) == 0
+    runs = [json.loads((d / 'runs.json').read_text()) for d in (pool, dask)]
+    assert len(runs[0]) > 0 and run_differences(*runs) == []
+    res = json.loads((dask / 'bench.json').read_text())
+    assert res['engine'].startswith('local Dask cluster of 2')
+    assert {'part1', 'part4', 'part5', 'part6', 'part7'} <= set(res)
+    assert compare.differences(pool, dask) == []
+    assert compare.main([str(pool), str(dask)]) == 0
+    # the figure paths differ by the output directory; a wall time does not count, a
+    # missing row does
+    res['wall_time_s'] += 1.0
+    (dask / 'bench.json').write_text(json.dumps(res))
+    assert compare.differences(pool, dask) == []
+    res['part6']['rows'].pop(0)
+    (dask / 'bench.json').write_text(json.dumps(res))
+    assert compare.differences(pool, dask) != []
+    assert compare.main([str(pool), str(dask)]) == 1
+    assert compare.main([str(pool), str(tmp_path / 'missing')]) == 2
 
 
 def test_a_scheduler_without_workers_is_one_clear_error(monkeypatch):

@@ -279,7 +279,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         engine = (Engine('address', address=args.cluster) if args.cluster else
                   Engine('local', workers=args.workers) if args.dask else
                   Engine('pool', workers=min(args.workers, MAX_WORKERS)))
-        if engine.mode != 'pool' and set(args.parts) & {1, 2, 4, 5}:
+        if engine.mode != 'pool' and set(args.parts) - {3}:
             engine.client()  # fail fast on a bad address; start-up outside the parts
     except ClusterError as e:
         print(f'error: {e}', file=sys.stderr)
