@@ -107,6 +107,8 @@ def test_graph_converges_on_the_stationary_source(graph_run):
     assert summary['states'][:3] == ['waiting', 'initial_loop', 'seeking']
     assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
     assert all(sig == ['SIGINT'] for sig in summary['signals'].values()), summary['signals']
+    # the field and estimator worked off their queues before they were stopped
+    assert summary['settle_cut'] is False and summary['settle_s'] >= 0.3, summary
 
 
 @pytest.mark.ros

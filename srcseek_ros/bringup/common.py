@@ -14,7 +14,8 @@ import os
 from pathlib import Path
 import signal
 import sys
-from typing import Dict, List, Optional
+import time
+from typing import Callable, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
@@ -50,6 +51,8 @@ class Monitor(Node):
         self.truth = None
         self.switches = 0
         self.first_time: Optional[float] = None
+        self.estimates = 0
+        self.last_estimate_wall = time.monotonic()  # when the newest estimate arrived
         self.create_subscription(String, topics.STATE, self._on_state, qos.STATE)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self._on_estimate,
                                  qos.STREAM)
@@ -69,6 +72,8 @@ class Monitor(Node):
         self.states.append(msg.data)
 
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        self.estimates += 1
+        self.last_estimate_wall = time.monotonic()
         c = msg.pose.covariance
         self.estimate = (msg.pose.pose.position.x, msg.pose.pose.position.y, c[0] + c[7])
 
@@ -140,6 +145,35 @@ def start_monitor(domain_id: int, namespace: str, use_sim_time: bool,
     return context, monitor, executor
 
 
+# After a run's end, how long the estimate stream must be quiet before the field and the
+# estimator are stopped, and the longest wait for that (wall s): see settle_estimates.
+SETTLE_QUIET_S = 0.3
+SETTLE_LIMIT_S = 15.0
+
+
+def settle_estimates(monitor: Monitor, executor, summary: Dict[str, object],
+                     quiet_s: float = SETTLE_QUIET_S, limit_s: float = SETTLE_LIMIT_S) -> None:
+    """
+    Spin the monitor until no estimate has arrived for ``quiet_s`` (at most ``limit_s``).
+
+    Called once guidance and the plant have stopped: a node process that fell behind the
+    clock (the graph at a high real-time factor on a loaded host) still holds delivered
+    measurements, and stopping it at once would lose them from the estimates and the bag.
+    ``summary`` gets the wait (``settle_s``), the estimates that arrived in it
+    (``estimates_after_stop``) and whether the limit cut it short (``settle_cut``).
+    """
+    t0 = time.monotonic()
+    seen = monitor.estimates
+    while True:
+        now = time.monotonic()
+        if now - max(monitor.last_estimate_wall, t0) >= quiet_s or now - t0 >= limit_s:
+            break
+        executor.spin_once(timeout_sec=0.02)
+    summary['settle_s'] = round(time.monotonic() - t0, 3)
+    summary['estimates_after_stop'] = monitor.estimates - seen
+    summary['settle_cut'] = time.monotonic() - t0 >= limit_s
+
+
 EXIT_CODES = {'converged': 0, 'duration': 0, 'node_died': 1, 'timeout': 3,
               'startup_timeout': 3, 'interrupted': 130}
 
@@ -172,8 +206,14 @@ def _metrics_from_bag(summary: Dict[str, object]) -> None:
     summary['metrics_source'] = 'bag'
 
 
-def finish(group: ProcessGroup, ended: str, summary: Dict[str, object], out: Path) -> int:
-    """Stop the children in order, add their fate to the summary, write and print it."""
+def finish(group: ProcessGroup, ended: str, summary: Dict[str, object], out: Path,
+           settle: Optional[Callable[[], None]] = None) -> int:
+    """
+    Stop the children in order, add their fate to the summary, write and print it.
+
+    ``settle`` (e.g. :func:`settle_estimates`) runs once the producers have stopped, on a
+    run that ended as planned (converged or its duration), not on a fault or an interrupt.
+    """
     if ended == 'node_died':
         summary['died'] = [c.name for c in group.dead()]
         print(f'error: {group.describe_dead()}', file=sys.stderr)
@@ -181,7 +221,7 @@ def finish(group: ProcessGroup, ended: str, summary: Dict[str, object], out: Pat
             tail = group.log_tail(name)
             if tail:
                 print(f'--- last lines of {name} ---\n{tail}', file=sys.stderr)
-    codes = group.stop_all()
+    codes = group.stop_all(settle if ended in ('converged', 'duration') else None)
     summary['exit_codes'] = codes
     summary['signals'] = group.escalations()
     unclean = [n for n, c in codes.items() if not clean_exit(c)]
@@ -215,5 +255,9 @@ def print_summary(s: Dict[str, object]) -> None:
                              ('wall_time_s', 'wall time', ' s')):
         if key in s:
             print(f'  {label:28s} {_fmt(s[key], unit)}')
+    if 'settle_s' in s:
+        cut = ', cut at its limit' if s.get('settle_cut') else ''
+        print(f'  {"settled after the stop":28s} {_fmt(s["settle_s"], " s")} '
+              f'({s.get("estimates_after_stop")} estimates{cut})')
     print(f'  {"bag":28s} {s.get("bag")}')
     print(f'  {"summary":28s} {s.get("summary")}')

@@ -24,7 +24,7 @@ from pathlib import Path
 import sys
 import time
 import traceback
-from typing import Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
 
 import rclpy
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
@@ -213,8 +213,12 @@ class ComposedGraph:
             if self.codes[name] is None:
                 self.codes[name] = 1 if name == self.failed_node else 0
 
-    def stop_all(self) -> Dict[str, Optional[int]]:
-        """Stop every node in :data:`STOP_ORDER` (unknown names last); return exit codes."""
+    def stop_all(self, settle: Optional[Callable[[], None]] = None) -> Dict[str, Optional[int]]:
+        """
+        Stop every node in :data:`STOP_ORDER` (unknown names last); return exit codes.
+
+        ``settle`` is not called: on one executor no node runs behind the others.
+        """
         ordered = [n for g in STOP_ORDER for n in g]
         for group in STOP_ORDER:
             self.stop_group(group)

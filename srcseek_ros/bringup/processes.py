@@ -15,12 +15,16 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, IO, List, Optional, Sequence
+from typing import Callable, Dict, IO, List, Optional, Sequence
 
 # Shutdown order: earlier groups are stopped (and waited for) before later ones.  Guidance
 # first (it sends a zero Twist), then the plant, so simulated time stops before the sensor
 # does and the bag holds truth and measurements for every pose; the recorder last.
 STOP_ORDER = (('guidance',), ('plant',), ('field', 'estimator'), ('recorder',))
+# The group before which ``stop_all``'s ``settle`` runs: nothing new is produced any more
+# (guidance and the plant have stopped), and what the field and estimator still hold can
+# be worked off and recorded.
+SETTLE_BEFORE = ('field', 'estimator')
 
 
 def node_command(executable: str, params_file: Optional[str] = None,
@@ -150,10 +154,16 @@ class ProcessGroup:
             if self._wait(running, timeout):
                 return
 
-    def stop_all(self) -> Dict[str, int]:
-        """Stop every child in :data:`STOP_ORDER` (unknown names last); return exit codes."""
+    def stop_all(self, settle: Optional[Callable[[], None]] = None) -> Dict[str, int]:
+        """
+        Stop every child in :data:`STOP_ORDER` (unknown names last); return exit codes.
+
+        ``settle`` runs before the :data:`SETTLE_BEFORE` group is stopped.
+        """
         ordered = [n for group in STOP_ORDER for n in group]
         for group in STOP_ORDER:
+            if settle is not None and group == SETTLE_BEFORE:
+                settle()
             self.stop_group(group)
         self.stop_group([n for n in self.children if n not in ordered])
         for f in self._logs:

@@ -41,7 +41,8 @@ import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
 from srcseek_ros.bringup import composed, dds_profile
-from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, start_monitor, Stop
+from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, settle_estimates, \
+    start_monitor, Stop
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.params import flatten, ParamError, PARAMS as CORE_PARAMS
@@ -442,7 +443,8 @@ def main(argv=None) -> int:
         summary.update(monitor.summary())
         summary['sim_time_s'] = monitor.sim_time()
         summary['wall_time_s'] = time.monotonic() - wall0
-        code = finish(group, ended, summary, out)
+        code = finish(group, ended, summary, out,
+                      lambda: settle_estimates(monitor, executor, summary))
         summary['wall_time_s'] = time.monotonic() - wall0
         return code
     finally:
