@@ -231,3 +231,54 @@ def test_late_timer_callbacks_catch_up_with_rtf_times_wall(ros_context):
     assert all(ns_from_stamp(c.clock) % 100_000_000 == 0 for c in clocks)
     ticks = [ns_from_stamp(c.clock) for c in clocks]
     assert all(b >= a for a, b in zip(ticks, ticks[1:]))
+
+
+def test_time_holds_while_the_estimate_lags_and_a_hold_ends_at_max_hold(ros_context):
+    """
+    ``plant.max_estimate_lag``: simulated time stops where the newest estimate lags it so.
+
+    No estimate yet: time runs.  An estimate far behind: time holds (not a step), until
+    ``plant.max_hold`` wall s have passed; then it runs again (a timeout counted).  A fresh
+    estimate restores the bound: time runs to that estimate's stamp plus the lag and holds.
+    """
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from srcseek_ros.nodes._conversions import stamp_from_ns
+    from srcseek_ros.nodes.plant import PlantNode
+
+    lag_ns, dt_ns = 1_000_000_000, 50_000_000
+    plant = PlantNode(context=ros_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in dict(DELAYED, **{
+            'plant.max_estimate_lag': 1.0, 'plant.max_hold': 1.0}).items()])
+    other = Node('estimator_stand_in', context=ros_context)
+    pub = other.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE, qos.STREAM)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(plant)
+    ex.add_node(other)
+
+    def estimate(ns):
+        msg = PoseWithCovarianceStamped()
+        msg.header.stamp = stamp_from_ns(ns)
+        pub.publish(msg)
+        assert spin_until(ex, lambda: plant._newest_estimate_ns == ns, 5.0)
+
+    try:
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 10.0)
+        assert spin_until(ex, lambda: plant._now_ns >= 3 * lag_ns, 10.0)  # no bound yet
+        estimate(lag_ns)  # 2 s and more behind: held at once
+        held_at = plant._now_ns
+        spin_for(ex, 0.3)
+        assert plant._now_ns == held_at and plant._counts['held_callbacks'] > 0
+        assert spin_until(ex, lambda: plant._now_ns > held_at + lag_ns, 5.0)  # max_hold
+        assert plant._counts['hold_timeouts'] == 1
+        fresh = plant._now_ns
+        estimate(fresh)
+        spin_for(ex, 0.5)  # 5 s owed at 10x: runs to fresh + lag, then holds
+        assert fresh + lag_ns - dt_ns <= plant._now_ns <= fresh + lag_ns
+        assert plant._counts['hold_timeouts'] == 1
+    finally:
+        ex.shutdown()
+        plant.destroy_node()
+        other.destroy_node()

@@ -70,6 +70,9 @@ SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 100}
 # guidance.tick_source sim gives guidance unless the params file sets it (README, "Guidance
 # ticks"; the node's own default, for robots, stays the timer).
 SIM_TICK_SOURCE = 'odometry'
+# plant.max_estimate_lag sim gives the plant (s, simulated): ten measurement periods, a
+# tenth of the estimator's queue (DEEP).
+SIM_MAX_ESTIMATE_LAG = 2.0
 RECORDED = (topics.ODOM, topics.CMD_VEL, topics.MEASUREMENT, topics.TRUTH, topics.ESTIMATE,
             topics.ESTIMATE_MARKERS, topics.ESTIMATE_FIELD, topics.ESTIMATE_FIELD_SD,
             topics.ESTIMATE_FIELD_SHAPE, topics.ESTIMATE_FIELD_SHAPE_SD,
@@ -273,6 +276,9 @@ def sim_node_params(params_file: str, rtf: float, strategy: Optional[str], bag: 
     # deliveries per simulated second (five subscribers at 20 Hz).
     if 'plant.odom_period' not in given:
         plant['plant.odom_period'] = odometry_period(given)
+    # A graph behind the clock slows the clock instead of losing measurements.
+    if 'plant.max_estimate_lag' not in given:
+        plant['plant.max_estimate_lag'] = SIM_MAX_ESTIMATE_LAG
     if 'plant.cmd_timeout' not in given:
         plant['plant.cmd_timeout'] = max(0.5, 0.15 * rtf)
     if 'guidance.pose_timeout' not in given:

@@ -20,7 +20,11 @@ Two ways to run:
   ``rtf x wall``.  A callback advances at most ``plant.max_catch_up_steps`` steps: a longer
   stall is forgotten (simulated time then runs behind, ``skipped_steps`` on /diagnostics)
   rather than replayed as a burst; ``catch_up_steps`` counts the steps beyond one per
-  callback.  The integration is the same step by step whatever the grouping.  Odometry is
+  callback.  The integration is the same step by step whatever the grouping.  With
+  ``plant.max_estimate_lag`` the plant also holds time while the newest ``estimate`` is
+  stamped more than that behind it (a hold lasts at most ``plant.max_hold`` wall s): an
+  estimator behind the clock then slows the clock instead of losing measurements from its
+  queue.  Odometry is
   stamped with the simulated
   time the plant itself publishes, so the plant keeps ``use_sim_time`` false (it is
   switched off if given: following its own ``/clock`` would only add a DDS round trip and
@@ -39,6 +43,7 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -52,8 +57,8 @@ from srcseek_ros.core.unicycle import Pose2D, propagate
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import run_node, StartupError, ValidatedParams
 from srcseek_ros.nodes._conversions import (clock_msg, cmd_vel_class, diagnostic_array,
-                                            ns_from_sec, odometry_msg, Rejections, stamp_from_ns,
-                                            twist_is_planar, unicycle_command)
+                                            ns_from_sec, ns_from_stamp, odometry_msg, Rejections,
+                                            stamp_from_ns, twist_is_planar, unicycle_command)
 from srcseek_ros.nodes.readiness import (matched_counts, MatchTable, parse_pairs,
                                          ReadinessError)
 
@@ -80,6 +85,17 @@ PARAMS = (
               'real_time_factor x wall time; a longer stall is not replayed (simulated time '
               'falls behind).  1 = one step per callback, never catching up.',
               minimum=1, maximum=1000),
+    ParamSpec('plant.max_estimate_lag', 0.0,
+              'Hold simulated time while the newest estimate (estimate topic) is stamped more '
+              'than this behind it (s, simulated; 0 = never hold): an estimator that falls '
+              'behind the clock then slows the clock instead of losing measurements from '
+              'its queue.  A hold ends after plant.max_hold wall s whatever the estimate '
+              '(an estimator refusing readings publishes none), and time then runs until '
+              'an estimate is within the bound again.  Publishing /clock only.',
+              minimum=0.0, maximum=3600.0),
+    ParamSpec('plant.max_hold', 1.0,
+              'Longest one hold of plant.max_estimate_lag lasts (wall s).',
+              minimum=0.0, maximum=60.0),
     ParamSpec('plant.odom_period', 0.05,
               'Odometry period (s, simulated time); rounded up to whole clock ticks.',
               minimum=1e-4, maximum=10.0),
@@ -162,6 +178,12 @@ class PlantNode(Node):
         self._start_wall = time.monotonic()
         self._run_wall0 = 0.0
         self._tick_timer = None
+        self._lag_ns = ns_from_sec(p['plant.max_estimate_lag']) if self._clock_mode else 0
+        self._hold_limit_ns = ns_from_sec(p['plant.max_hold'])
+        self._newest_estimate_ns: Optional[int] = None
+        self._hold_since: Optional[int] = None  # monotonic ns the current hold began
+        self._hold_released = False  # the current lag outlasted plant.max_hold
+        self._counts.update(held_callbacks=0, hold_timeouts=0)
 
         self._odom_pub = self.create_publisher(Odometry, topics.ODOM, qos.STREAM)
         self._clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK)
@@ -177,6 +199,11 @@ class PlantNode(Node):
         if self._pairs:
             self.create_subscription(DiagnosticStatus, topics.MATCHED, self._matches.on_status,
                                      qos.MATCHED)
+        if self._lag_ns > 0:
+            # best effort: the header is all the plant reads, and a reliable reader would
+            # cost the estimator's publisher acknowledgements
+            self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
+                                     self._on_estimate, qos.SENSOR_IN)
         self._waiting_logged = 0.0
         self._wait_timer = self.create_timer(WAIT_PERIOD, self._check_start, clock=self._wall)
         self._diag_timer = None
@@ -332,6 +359,35 @@ class PlantNode(Node):
         due = int((now_ns - self._pace_wall0) * rtf / self._dt_ns)
         return due - (self._counts['ticks'] - self._pace_steps0)
 
+    def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        ns = ns_from_stamp(msg.header.stamp)
+        if self._newest_estimate_ns is None or ns > self._newest_estimate_ns:
+            self._newest_estimate_ns = ns
+
+    def _steps_before_lag(self, now_ns: int) -> Optional[int]:
+        """
+        Clock steps simulated time may still advance within plant.max_estimate_lag.
+
+        None when there is no bound now: none set, no estimate yet, or the current hold
+        outlasted plant.max_hold (released until an estimate is within the bound again).
+        """
+        if self._lag_ns <= 0 or self._newest_estimate_ns is None:
+            return None
+        room = (self._newest_estimate_ns + self._lag_ns - self._now_ns) // self._dt_ns
+        if room > 0:
+            self._hold_since = None
+            self._hold_released = False
+            return room
+        if self._hold_released:
+            return None
+        if self._hold_since is None:
+            self._hold_since = now_ns
+        elif now_ns - self._hold_since >= self._hold_limit_ns:
+            self._hold_released = True
+            self._counts['hold_timeouts'] += 1
+            return None
+        return 0
+
     def _clock_tick(self) -> None:
         """Advance the steps the wall time owes (at most max_catch_up_steps), then /clock."""
         now = time.monotonic_ns()
@@ -339,6 +395,14 @@ class PlantNode(Node):
         self._counts['callbacks'] += 1
         if owed <= 0:
             return
+        room = self._steps_before_lag(now)
+        if room is not None and room < owed:
+            # Held: what the wall time owes beyond the room is not owed later (no burst).
+            self._pace_steps0 -= owed - room
+            owed = room
+            if owed == 0:
+                self._counts['held_callbacks'] += 1
+                return
         period_ns = self._dt_ns / self._p['plant.real_time_factor']
         self._late_max_ns = max(self._late_max_ns, int((owed - 1) * period_ns))
         if owed > self._max_burst:
