@@ -56,10 +56,13 @@ BEFORE = {'extended': [23.033374673746856, 22.760807858466897],
 
 @pytest.mark.parametrize('kind', sorted(BEFORE))
 def test_known_field_reproduces_the_numbers_from_before(kind):
-    # filterpy's EKF bit for bit; the default float EKF (backend fast) to rounding
+    # filterpy's EKF as before to 1e-9 relative (bit for bit on the machine that computed
+    # the numbers; another CPU's BLAS and libm round some last digits differently, and a
+    # closed loop carries that to about 1e-14); the default float EKF (backend fast) too
     sc = _scenario(STATIONARY, **{'estimator.filter': kind, 'estimator.backend': 'filterpy'})
     assert not sc.estimator.field_model.any_estimated
-    assert closed_loop.run(sc, seed=0)['final_estimate'] == BEFORE[kind]
+    assert closed_loop.run(sc, seed=0)['final_estimate'] == pytest.approx(BEFORE[kind],
+                                                                          rel=1e-9)
     if kind == 'extended':
         fast = _scenario(STATIONARY)
         assert fast.estimator.backend == 'fast'
