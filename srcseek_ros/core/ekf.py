@@ -61,6 +61,7 @@ MODELS = ('random_walk', 'constant_velocity', 'bank')
 BANK_MIXINGS = ('none', 'imm')
 FILTERS = ('extended', 'unscented', 'particle')
 BACKENDS = ('fast', 'filterpy')
+PF_KERNELS = ('reference', 'fused')
 # Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
 # prior), kappa = 3 - n (fourth moments of a Gaussian matched along each axis).
 UKF_BETA = 2.0
@@ -96,6 +97,8 @@ class EstimatorConfig:
     bank_max_speed: float = 0.0
     iterations: int = 1
     consistency_sigma: float = 0.0
+    pf_noise_every: int = 1
+    pf_kernel: str = 'reference'
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -115,6 +118,13 @@ class EstimatorConfig:
         if isinstance(self.pf_seed, bool) or not isinstance(self.pf_seed, int) \
                 or self.pf_seed < 0:
             raise ValueError(f'estimator pf_seed must be an integer >= 0, got {self.pf_seed!r}')
+        if isinstance(self.pf_noise_every, bool) or not isinstance(self.pf_noise_every, int) \
+                or self.pf_noise_every < 1:
+            raise ValueError(f'estimator pf_noise_every must be an integer >= 1, '
+                             f'got {self.pf_noise_every!r}')
+        if self.pf_kernel not in PF_KERNELS:
+            raise ValueError(f'estimator pf_kernel must be one of {PF_KERNELS}, '
+                             f'got {self.pf_kernel!r}')
         if not (len(self.initial_estimate) == 2
                 and all(math.isfinite(v) for v in self.initial_estimate)):
             raise ValueError(f'estimator initial_estimate must be two finite numbers, '

@@ -34,6 +34,9 @@ _min = np.minimum.reduce
 _max = np.maximum.reduce
 _sum = np.add.reduce
 RESAMPLE_BELOW = 0.5  # of the particle count, effective sample size
+# Fused kernel: below this sum of the weights times the unshifted likelihood, the
+# likelihood is shifted to a maximum of 1 and the products taken again.
+TINY_TOTAL = 1e-200
 
 
 def systematic_indexes(weights: np.ndarray, offset: float) -> np.ndarray:
@@ -61,6 +64,10 @@ class ParticleSourceEstimator(SourceFilterBase):
         self._q_dt = None
         self._q_chol = None
         self.resamples = 0
+        # The fused arithmetic where the state is the position alone (else the reference).
+        self._fused = (config.pf_kernel == 'fused' and self._motion_n == 2
+                       and not self._augmented)
+        self._noise_every = config.pf_noise_every
         self.reset()
 
     def reset(self) -> None:
@@ -83,17 +90,61 @@ class ParticleSourceEstimator(SourceFilterBase):
         self._noise = np.empty((self._count, 2))
         self._dev = np.empty((self._n, self._count))
         self._wdev = np.empty((self._n, self._count))
+        # Process noise owed since the last draw (pf_noise_every): its seconds and predicts.
+        self._owed_dt = 0.0
+        self._owed = 0
+        if self._fused:
+            self._buf3 = np.empty(self._count)
+            # Rows x, y, x^2, x y, y^2, 1 of the cloud centred at ``_centre`` (the mean when
+            # built): the exponent of the field and the position moments are each one
+            # product of it with a vector.
+            self._powers = np.empty((6, self._count))
+            self._powers[5] = 1.0
+            self._centre = (0.0, 0.0)
         self._changed()
         self._reset_counters()
 
-    def _changed(self) -> None:
-        """Mark the mean and covariance stale: the cloud or its weights changed."""
+    def _changed(self, cloud: bool = True) -> None:
+        """Mark the mean and covariance stale: the cloud (or, ``cloud`` False, the weights)."""
         self._stale = True
         self._mean_stale = True
+        if cloud:
+            self._powers_stale = True
+
+    def _build_powers(self) -> None:
+        """Fill the fused kernel's rows of powers of the cloud, centred at its mean."""
+        x = self._x
+        c0, c1 = self._centre = (float(x[0] @ self._w), float(x[1] @ self._w))
+        s = self._powers
+        np.subtract(x[0], c0, out=s[0])
+        np.subtract(x[1], c1, out=s[1])
+        np.multiply(s[0], s[0], out=s[2])
+        np.multiply(s[0], s[1], out=s[3])
+        np.multiply(s[1], s[1], out=s[4])
+        self._powers_stale = False
+
+    def _fused_moments(self) -> None:
+        """Weighted mean and covariance of the position from one product (fused kernel)."""
+        if self._powers_stale:
+            self._build_powers()
+        m0, m1, s00, s01, s11, total = (self._powers @ self._w).tolist()
+        m0 /= total
+        m1 /= total
+        c0, c1 = self._centre
+        self._mean = np.array([c0 + m0, c1 + m1])
+        # (uncentred moments about the centre: rounding of eps |x - c|^2, so a cloud
+        # collapsed to nanometres may come out a hair below 0 on the diagonal)
+        c01 = s01 / total - m0 * m1
+        self._cov = np.array([[max(s00 / total - m0 * m0, 0.0), c01],
+                              [c01, max(s11 / total - m1 * m1, 0.0)]])
+        self._mean_stale = self._stale = False
 
     def _moments(self) -> None:
         """Weighted mean and covariance of the cloud, computed once per change of it."""
         if not self._stale:
+            return
+        if self._fused:
+            self._fused_moments()
             return
         mean = self._m
         x = self._x
@@ -120,7 +171,9 @@ class ParticleSourceEstimator(SourceFilterBase):
         Apart from the covariance: the step clip and the position need only the mean, so a
         step that asks for nothing else does not pay for the covariance.
         """
-        if self._mean_stale:
+        if self._mean_stale and self._fused:
+            self._fused_moments()
+        elif self._mean_stale:
             self._mean = self._x @ self._w
             self._mean_stale = False
         return self._mean
@@ -171,13 +224,34 @@ class ParticleSourceEstimator(SourceFilterBase):
         """Move the particles ``dt`` seconds and draw the process noise."""
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f'predict dt must be finite and >= 0, got {dt}')
+        if dt == 0.0:
+            return
+        if self._noise_every > 1:
+            # The motion every predict; the noise of the owed seconds every pf_noise_every
+            # predicts, in one draw: each noise model is the integral of white noise over
+            # the interval (random walks: q T; constant velocity: Q(T) after the moves of
+            # its parts), so the cloud after a draw is distributed as with one per predict.
+            if self._motion_n == 4:
+                self._x[:2] += dt * self._x[2:4]
+                self._changed()
+            self._owed_dt += dt
+            self._owed += 1
+            if self._owed < self._noise_every:
+                return
+            dt, self._owed_dt, self._owed = self._owed_dt, 0.0, 0
+        elif self._motion_n == 4:
+            self._x[:2] += dt * self._x[2:4]
+        self._draw_noise(dt)
+
+    def _draw_noise(self, dt: float) -> None:
+        """Add the process noise of ``dt`` seconds (> 0) to every particle."""
         q = self.config.process_noise
-        if self._augmented and dt > 0.0:
+        if self._augmented:
             m = self._motion_n
             self._x[m:] += (self._rng.standard_normal((self._count, self._n - m))
                             * np.sqrt(self._p_q * dt)).T
-        if dt == 0.0 or (q == 0.0 and self._motion_n == 2):
-            if self._augmented and dt > 0.0:
+        if q == 0.0:
+            if self._augmented or self._motion_n == 4:
                 self._changed()
             return
         if self._motion_n == 2:
@@ -186,18 +260,16 @@ class ParticleSourceEstimator(SourceFilterBase):
             noise *= math.sqrt(q * dt)
             self._x[:2] += noise.T
         else:
-            self._x[:2] += dt * self._x[2:4]
-            if q > 0.0:
-                if self._q_dt != dt:
-                    q11, q12, q22 = q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt
-                    block = np.array([[q11, q12], [q12, q22]])
-                    self._q_chol = np.linalg.cholesky(block)
-                    self._q_dt = dt
-                # x and vx (and y and vy) share one 2x2 noise block each.
-                for axis in (0, 1):
-                    draw = self._rng.standard_normal((self._count, 2)) @ self._q_chol.T
-                    self._x[axis] += draw[:, 0]
-                    self._x[axis + 2] += draw[:, 1]
+            if self._q_dt != dt:
+                q11, q12, q22 = q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt
+                block = np.array([[q11, q12], [q12, q22]])
+                self._q_chol = np.linalg.cholesky(block)
+                self._q_dt = dt
+            # x and vx (and y and vy) share one 2x2 noise block each.
+            for axis in (0, 1):
+                draw = self._rng.standard_normal((self._count, 2)) @ self._q_chol.T
+                self._x[axis] += draw[:, 0]
+                self._x[axis + 2] += draw[:, 1]
         self._changed()
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
@@ -205,6 +277,8 @@ class ParticleSourceEstimator(SourceFilterBase):
         ax, ay = self._inputs(z, agent_xy, variance)
         r = self._r if variance is None else float(variance)
         background = 0.0
+        if self._fused:
+            return self._fused_update(z, ax, ay, r)
         if self._augmented:
             g, b = self._field_rows(ax, ay, self._x.T)
             h = g + b
@@ -231,8 +305,7 @@ class ParticleSourceEstimator(SourceFilterBase):
         innovation, nis, refused = self._screen(z, value, spread + r, background)
         if refused is not None:
             return refused
-        step = self.config.max_step_m
-        prior_mean = self._m[:2].copy() if step > 0.0 else None
+        prior_mean = self._m[:2].copy() if self.config.max_step_m > 0.0 else None
         # log w - (z - mu_v - h)^2 / (2 R), shifted to a maximum of 0, exponentiated, summed
         # to 1 (in place: the same operations as the expression, without its temporaries;
         # (q / 2) / R is q / (2 R) exactly, halving is exact)
@@ -251,10 +324,16 @@ class ParticleSourceEstimator(SourceFilterBase):
         log_w /= _sum(log_w)
         self._w = log_w
         self._changed()
+        return self._after_weights(prior_mean, innovation, nis, spread + r)
+
+    def _after_weights(self, prior_mean: Optional[np.ndarray], innovation: float,
+                       nis: float, variance: float) -> UpdateResult:
+        """Resample if the weights are degenerate, clip the step, count the update."""
         if self.effective_sample_size < RESAMPLE_BELOW * self._count:
             self._resample()
         clipped = False
-        if step > 0.0:
+        if prior_mean is not None:
+            step = self.config.max_step_m
             delta = self._m[:2] - prior_mean
             norm = math.hypot(delta[0], delta[1])
             if norm > step:
@@ -264,7 +343,61 @@ class ParticleSourceEstimator(SourceFilterBase):
         if self._augmented:
             self._reset_implausible()
         self.updates += 1
-        return accepted(innovation, nis, clipped, spread + r)
+        return accepted(innovation, nis, clipped, variance)
+
+    def _fused_update(self, z: float, ax: float, ay: float, r: float) -> UpdateResult:
+        """
+        :meth:`update` for the position-only state in the fused kernel's arithmetic.
+
+        The field's exponent ``-|a - x|^2 / (2 sigma^2)`` is one product of the powers of
+        the cloud (centred at ``c``: ``|a - x|^2 = |a'|^2 - 2 a'.x' + |x'|^2``) with a
+        vector; the weights are multiplied by the likelihood shifted to a maximum of 1 (no
+        log and exp of the whole weight vector; the log-domain expression only if every
+        product underflows).
+        """
+        if self._powers_stale:
+            self._build_powers()
+        c0, c1 = self._centre
+        a0 = ax - c0
+        a1 = ay - c1
+        inv = 1.0 / self._sigma2
+        g = np.dot(np.array([a0 * inv, a1 * inv, -0.5 * inv, 0.0, -0.5 * inv,
+                             -0.5 * inv * (a0 * a0 + a1 * a1)]), self._powers, out=self._buf)
+        np.exp(g, out=g)
+        amp = self.field.amplitude
+        w = self._w
+        mean_g = float(w @ g)
+        dev = np.subtract(g, mean_g, out=self._buf2)
+        np.square(dev, out=dev)
+        value = amp * mean_g
+        spread = amp * amp * float(w @ dev)
+        innovation, nis, refused = self._screen(z, value, spread + r, 0.0)
+        if refused is not None:
+            return refused
+        prior_mean = self._m[:2].copy() if self.config.max_step_m > 0.0 else None
+        # The likelihood exp(-(z - mu_v - A g)^2 / (2 R)) = exp(-(A^2 / (2 R)) (g - z' / A)^2)
+        # times the weights; shifted to a maximum of 1 only when their sum is below
+        # TINY_TOTAL (a measurement far from every particle), and then, if every product
+        # still underflows, the reference's log-domain weights.
+        e = np.subtract(g, (z - self._bias) / amp, out=self._buf2)
+        np.square(e, out=e)
+        e *= -0.5 * amp * amp / r
+        new = np.multiply(w, np.exp(e, out=self._buf3), out=self._buf)
+        total = _sum(new)
+        if not total > TINY_TOTAL:
+            e -= _max(e)
+            new = np.multiply(w, np.exp(e, out=self._buf3), out=self._buf)
+            total = _sum(new)
+            if not total > 0.0:
+                np.log(np.maximum(w, 1e-300, out=new), out=new)
+                new += e
+                new -= _max(new)
+                np.exp(new, out=new)
+                total = _sum(new)
+        new *= 1.0 / total
+        self._buf, self._w = w, new
+        self._changed(cloud=False)
+        return self._after_weights(prior_mean, innovation, nis, spread + r)
 
     def _reset_implausible(self) -> None:
         """Redraw a field parameter whose cloud mean left its plausible range from its prior."""
@@ -279,8 +412,18 @@ class ParticleSourceEstimator(SourceFilterBase):
         self._changed()
 
     def _resample(self) -> None:
-        sd = np.sqrt(np.maximum(np.diag(self._c), 1e-18))
-        self._x = self._x[:, systematic_indexes(self._w, float(self._rng.random()))]
+        if self._fused:
+            # the roughening's spread centred (the fused moments round by eps |x - c|^2,
+            # which a cloud collapsed by a sharp measurement would carry into the jitter)
+            d = np.subtract(self._x, self._m[:, None], out=self._dev)
+            np.square(d, out=d)
+            sd = np.sqrt(np.maximum(d @ self._w, 1e-18))
+        else:
+            sd = np.sqrt(np.maximum(np.diag(self._c), 1e-18))
+        idx = systematic_indexes(self._w, float(self._rng.random()))
+        # (take: the same particles as the fancy index, faster, in C order, which only
+        # the reference kernel's moments would notice)
+        self._x = np.take(self._x, idx, axis=1) if self._fused else self._x[:, idx]
         self._w = np.full(self._count, 1.0 / self._count)
         jitter = ROUGHENING * self._count ** (-1.0 / 6.0)
         self._x += (self._rng.standard_normal((self._count, self._n)) * (sd * jitter)).T

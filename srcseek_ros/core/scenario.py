@@ -83,7 +83,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         p['estimator.bank_switch_rate'], p['estimator.bank_floor'],
         backend=p['estimator.backend'], bank_mixing=p['estimator.bank_mixing'],
         bank_max_speed=p['estimator.bank_max_speed'], iterations=p['estimator.iterations'],
-        consistency_sigma=p['estimator.consistency_sigma'])
+        consistency_sigma=p['estimator.consistency_sigma'],
+        pf_noise_every=p['estimator.pf_noise_every'], pf_kernel=p['estimator.pf_kernel'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
