@@ -83,13 +83,26 @@ def bank_step_us(sc, n: int = 3000) -> Dict[str, float]:
             'cpu_us': (time.process_time() - c0) / n * 1e6, 'steps': n}
 
 
-ESTIMATORS = ('ekf_fast', 'ekf_filterpy', 'pf')
+ESTIMATORS = ('ekf_fast', 'ekf_filterpy', 'pf', 'pf_reference', 'pf_fast')
+# The particle filter's steps (``pf`` is the one the config sets): kernel and process-noise
+# interval (estimator.pf_kernel, estimator.pf_noise_every); part 3a runs those in ESTIMATORS,
+# docs/bench/pf_step_ab.py all three.
+PF_STEPS = {'pf_reference': ('reference', 1), 'pf_fused': ('fused', 1), 'pf_fast': ('fused', 10)}
 
 
 def with_estimator(sc, kind: str):
-    """``sc`` with estimator ``kind``: ``ekf_fast``, ``ekf_filterpy`` or ``pf`` (its config)."""
+    """
+    Return ``sc`` with estimator ``kind`` (one of :data:`ESTIMATORS`).
+
+    ``pf`` is the particle filter as the config sets it; the keys of :data:`PF_STEPS` the
+    particle filter with that step.
+    """
     if kind == 'pf':
         return replace(sc, estimator=replace(sc.estimator, filter_type='particle'))
+    if kind in PF_STEPS:
+        kernel, every = PF_STEPS[kind]
+        return replace(sc, estimator=replace(sc.estimator, filter_type='particle',
+                                             pf_kernel=kernel, pf_noise_every=every))
     backend = kind.split('_', 1)[-1]
     if not kind.startswith('ekf_') or backend not in BACKENDS:
         raise ValueError(f'unknown estimator {kind!r}; one of {ESTIMATORS}')
@@ -201,7 +214,8 @@ def run_part(config_dir: Path, duration: Optional[float], quick: bool) -> dict:
     sc = scenario_from(preset_params(config_dir, 'stationary', 'recommended', duration=duration))
     n = 1000 if quick else 5000
     seeds = (0,) if quick else (0, 1, 2)
-    updates = {kind: ekf_update_us(with_estimator(sc, kind), n // 5 if kind == 'pf' else n)
+    updates = {kind: ekf_update_us(with_estimator(sc, kind),
+                                   n // 5 if kind.startswith('pf') else n)
                for kind in ESTIMATORS}
     guid = guidance_step_us(sc, n)
     floor = plant_sensor_floor_us(sc, n)

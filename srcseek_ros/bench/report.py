@@ -152,7 +152,9 @@ def _part2(res: dict, report: Path) -> List[str]:
 
 ESTIMATOR_NAMES = {'ekf_fast': 'EKF, backend fast (default)',
                    'ekf_filterpy': 'EKF, backend filterpy',
-                   'pf': 'particle filter'}
+                   'pf': 'particle filter',
+                   'pf_reference': 'particle filter, kernel reference, noise every predict',
+                   'pf_fast': 'particle filter, kernel fused, noise every 10 predicts'}
 
 
 def _part3(res: dict) -> List[str]:
@@ -182,7 +184,7 @@ def _part3(res: dict) -> List[str]:
         for kind, u in updates.items():
             b = speeds.get(kind, {})
             name = ESTIMATOR_NAMES.get(kind, kind)
-            if kind == 'pf' and n_pf:
+            if kind.startswith('pf') and n_pf:
                 name += f' ({n_pf} particles)'
             cells = ' | '.join(f(b.get(m, {}).get('sim_s_per_wall_s'), 0)
                                for m in ('stationary', 'straight', 'circular'))

@@ -366,11 +366,12 @@ class ParticleSourceEstimator(SourceFilterBase):
         np.exp(g, out=g)
         amp = self.field.amplitude
         w = self._w
-        mean_g = float(w @ g)
-        dev = np.subtract(g, mean_g, out=self._buf2)
-        np.square(dev, out=dev)
+        # the predicted measurement's mean and spread, E[g^2] - E[g]^2 (g in (0, 1]: its
+        # rounding, 1e-16 A^2, is nothing beside R)
+        wg = np.multiply(w, g, out=self._buf2)
+        mean_g = float(_sum(wg))
         value = amp * mean_g
-        spread = amp * amp * float(w @ dev)
+        spread = amp * amp * max(float(wg @ g) - mean_g * mean_g, 0.0)
         innovation, nis, refused = self._screen(z, value, spread + r, 0.0)
         if refused is not None:
             return refused
