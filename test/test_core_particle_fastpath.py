@@ -106,12 +106,25 @@ class ReferenceParticleFilter(ParticleSourceEstimator):
         return UpdateResult(True, innovation, nis, clipped, variance=spread + r)
 
 
-def _close(a, b, what):
+def _close(a, b, what, rel: float = REL, floor: float = 0.0):
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     scale = max(float(np.max(np.abs(b))), 1e-300)
     err = float(np.max(np.abs(a - b)))
-    assert err <= REL * scale, f'{what}: differs by {err:.3g} (scale {scale:.3g})'
+    assert err <= rel * scale + floor, f'{what}: differs by {err:.3g} (scale {scale:.3g})'
+
+
+def assert_same_step(fast, ref, a: UpdateResult, b: UpdateResult, k: int, rel: float = REL,
+                     moment_floor: float = 0.0) -> None:
+    """Assert two filters' update results, clouds, weights and moments agree after step k."""
+    assert (a.accepted, a.clipped, a.uninformative) == (b.accepted, b.clipped, b.uninformative)
+    _close([a.innovation, a.nis, a.variance], [b.innovation, b.nis, b.variance], 'result', rel)
+    _close(fast._x, ref._x, f'particles at step {k}', rel)
+    _close(fast._w, ref._w, f'weights at step {k}', rel)
+    _close(fast.state_mean(), ref.state_mean(), 'mean', rel)
+    _close(fast.covariance, ref.covariance, 'covariance', rel, moment_floor)
+    _close(fast.trace_position_covariance(), ref.trace_position_covariance(), 'tr P', rel,
+           moment_floor)
 
 
 ESTIMATED = FieldModelConfig(ParameterPrior('estimated', 12.0, 0.5, 1e-4),
@@ -129,11 +142,14 @@ CONFIGS = {
 }
 
 
-@pytest.mark.parametrize('name', sorted(CONFIGS))
-def test_buffered_filter_equals_the_plain_expressions(name):
-    cfg = CONFIGS[name]
-    fast = ParticleSourceEstimator(FIELD, cfg, seed=7)
-    ref = ReferenceParticleFilter(FIELD, cfg, seed=7)
+def run_side_by_side(fast, ref, far: bool = False, rel: float = REL,
+                     moment_floor: float = 0.0) -> set:
+    """
+    Feed both filters 300 seeded steps on a loop, comparing them after each; return the paths.
+
+    Outliers now and then, a zero dt, a one-off measurement variance; ``far`` adds a
+    measurement far from every particle every 61 steps.
+    """
     rng = np.random.default_rng(11)
     paths = set()
     for k in range(300):
@@ -141,6 +157,8 @@ def test_buffered_filter_equals_the_plain_expressions(name):
         z = FIELD.measure(xy, (23.0, 23.0), float(rng.standard_normal()))
         if k % 37 == 5:
             z += 3.0   # an outlier now and then: the gate and a sharp reweighting
+        if far and k % 61 == 30:
+            z += 40.0  # far from every particle: every likelihood below 1e-300 of the best
         dt = 0.0 if k % 50 == 3 else 0.1
         if k:
             fast.predict(dt)
@@ -148,15 +166,18 @@ def test_buffered_filter_equals_the_plain_expressions(name):
         variance = 0.05 if k % 23 == 0 else None
         a = fast.update(z, xy, variance)
         b = ref.update(z, xy, variance)
-        assert (a.accepted, a.clipped, a.uninformative) == \
-            (b.accepted, b.clipped, b.uninformative)
-        _close([a.innovation, a.nis, a.variance], [b.innovation, b.nis, b.variance], 'result')
-        _close(fast._x, ref._x, f'particles at step {k}')
-        _close(fast._w, ref._w, f'weights at step {k}')
-        _close(fast.state_mean(), ref.state_mean(), 'mean')
-        _close(fast.covariance, ref.covariance, 'covariance')
-        _close(fast.trace_position_covariance(), ref.trace_position_covariance(), 'tr P')
+        assert_same_step(fast, ref, a, b, k, rel, moment_floor)
+        _close(fast.position_xy(), ref.position_xy(), 'position', rel)
         paths.add('clipped' if a.clipped else 'refused' if not a.accepted else 'accepted')
+    return paths
+
+
+@pytest.mark.parametrize('name', sorted(CONFIGS))
+def test_buffered_filter_equals_the_plain_expressions(name):
+    cfg = CONFIGS[name]
+    fast = ParticleSourceEstimator(FIELD, cfg, seed=7)
+    ref = ReferenceParticleFilter(FIELD, cfg, seed=7)
+    paths = run_side_by_side(fast, ref)
     assert fast.resamples == ref.resamples > 0
     assert fast.updates == ref.updates
     assert fast.parameter_resets == ref.parameter_resets

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from test_core_particle_fastpath import _close as _close_to, run_side_by_side
 
 from srcseek_ros.core import closed_loop, params as core_params
 from srcseek_ros.core.ekf import EstimatorConfig
@@ -38,16 +39,8 @@ CONFIGS = {
 }
 
 
-def _close(a, b, what, floor: float = 0.0):
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    scale = max(float(np.max(np.abs(b))), 1e-300)
-    err = float(np.max(np.abs(a - b)))
-    assert err <= REL * scale + floor, f'{what}: differs by {err:.3g} (scale {scale:.3g})'
-
-
-def _loop_xy(k: int) -> tuple:
-    return (10.0 + 9.0 * math.cos(0.04 * k), 12.0 + 9.0 * math.sin(0.04 * k))
+def _close(a, b, what):
+    _close_to(a, b, what, REL)
 
 
 @pytest.mark.parametrize('name', sorted(CONFIGS))
@@ -56,33 +49,7 @@ def test_fused_kernel_equals_the_reference_on_the_same_draws(name):
     fused = ParticleSourceEstimator(FIELD, replace(cfg, pf_kernel='fused'), seed=7)
     ref = ParticleSourceEstimator(FIELD, cfg, seed=7)
     assert fused._fused and not ref._fused
-    rng = np.random.default_rng(11)
-    paths = set()
-    for k in range(300):
-        xy = _loop_xy(k)
-        z = FIELD.measure(xy, (23.0, 23.0), float(rng.standard_normal()))
-        if k % 37 == 5:
-            z += 3.0   # an outlier now and then: the gate and a sharp reweighting
-        if k % 61 == 30:
-            z += 40.0  # far from every particle: every unshifted likelihood underflows
-        dt = 0.0 if k % 50 == 3 else 0.1
-        if k:
-            fused.predict(dt)
-            ref.predict(dt)
-        variance = 0.05 if k % 23 == 0 else None
-        a = fused.update(z, xy, variance)
-        b = ref.update(z, xy, variance)
-        assert (a.accepted, a.clipped, a.uninformative) == \
-            (b.accepted, b.clipped, b.uninformative)
-        _close([a.innovation, a.nis, a.variance], [b.innovation, b.nis, b.variance], 'result')
-        _close(fused._x, ref._x, f'particles at step {k}')
-        _close(fused._w, ref._w, f'weights at step {k}')
-        _close(fused.state_mean(), ref.state_mean(), 'mean')
-        _close(fused.position_xy(), ref.position_xy(), 'position')
-        _close(fused.covariance, ref.covariance, 'covariance', MOMENT_FLOOR)
-        _close(fused.trace_position_covariance(), ref.trace_position_covariance(), 'tr P',
-               MOMENT_FLOOR)
-        paths.add('clipped' if a.clipped else 'refused' if not a.accepted else 'accepted')
+    paths = run_side_by_side(fused, ref, far=True, rel=REL, moment_floor=MOMENT_FLOOR)
     assert fused.resamples == ref.resamples > 0
     assert fused.updates == ref.updates
     if name == 'random_walk_clip_gate':
