@@ -34,8 +34,8 @@
       ukf_alpha: 1.0           # ours: UKF sigma-point spread (unscented only)
       pf_particles: 2000       # ours: particle count (particle only)
       pf_seed: 0               # ours: seed of the particle draws (particle only)
-      pf_kernel: reference     # ours: particle arithmetic: reference, or fused (the same
-                               # filter to rounding, faster; position-only state, field known)
+      pf_kernel: fused         # ours: particle arithmetic, the reference filter to rounding
+                               # (position-only state, field known); reference = as before
       pf_noise_every: 1        # ours: process noise every k predicts, one draw of their
                                # variance; 1 = every predict (particle only; BENCHMARKS 3a)
       model: random_walk       # paper: 2-D source-position state

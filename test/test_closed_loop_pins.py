@@ -25,10 +25,19 @@ CASES = {
     'ekf_stationary_fields': ('stationary', {'estimator.amplitude.mode': 'estimated',
                                              'estimator.background.mode': 'estimated'}, 2,
                               120.0),
-    'pf_circular': ('circular', {'estimator.filter': 'particle'}, 3, 60.0),
+    # the particle filter as before: estimator.pf_kernel reference, noise every predict
+    'pf_circular': ('circular', {'estimator.filter': 'particle',
+                                 'estimator.pf_kernel': 'reference'}, 3, 60.0),
     'pf_straight_cv_clip': ('straight', {'estimator.filter': 'particle',
+                                         'estimator.pf_kernel': 'reference',
                                          'estimator.model': 'constant_velocity',
                                          'estimator.max_step_m': 0.2}, 1, 40.0),
+    # session 9: the fused kernel (the default), and with the noise every 10 predicts
+    'pf_circular_fused': ('circular', {'estimator.filter': 'particle',
+                                       'estimator.pf_kernel': 'fused'}, 3, 60.0),
+    'pf_circular_every_10': ('circular', {'estimator.filter': 'particle',
+                                          'estimator.pf_kernel': 'fused',
+                                          'estimator.pf_noise_every': 10}, 3, 60.0),
 }
 
 # Computed on main before the change (/tmp script: the same runs, keep_trace=True; trace_sum
@@ -69,6 +78,22 @@ PINNED = {
         'final_estimate': [22.341645988203492, 33.81739971515966],
         'final_agent': [9.326452461863134, 11.345312135487518],
         'trace_sum': 43333.98555427155},
+    # Computed on branch pf (session 9) by the same runs.  The fused kernel ends where the
+    # reference did (pf_circular) to 1e-13: the same filter in other arithmetic.
+    'pf_circular_fused': {
+        'terminal_error_m': 0.37707106266955853, 'final_distance_m': 14.053205905417288,
+        'final_trace_p': 5.075387359525341, 'path_length_m': 35.99467712480412,
+        'loops': 15, 'min_distance_m': 13.900121923778856,
+        'final_estimate': [28.287549602175897, 24.630923385571382],
+        'final_agent': [19.68534398780817, 13.921135637374615],
+        'trace_sum': 87740.43206775775},
+    'pf_circular_every_10': {
+        'terminal_error_m': 0.6420013247962113, 'final_distance_m': 14.101385450152769,
+        'final_trace_p': 3.6983791670103012, 'path_length_m': 35.99467167543293,
+        'loops': 15, 'min_distance_m': 13.875955854672425,
+        'final_estimate': [28.039186669690345, 24.95503683148041],
+        'final_agent': [19.40167939821337, 14.098463006686233],
+        'trace_sum': 85373.41531459402},
 }
 
 

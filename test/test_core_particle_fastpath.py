@@ -130,7 +130,9 @@ def assert_same_step(fast, ref, a: UpdateResult, b: UpdateResult, k: int, rel: f
 ESTIMATED = FieldModelConfig(ParameterPrior('estimated', 12.0, 0.5, 1e-4),
                              ParameterPrior('estimated', 14.0, 0.3, 1e-4),
                              ParameterPrior('estimated', 0.0, 0.5, 1e-4))
-CONFIGS = {
+# The reference kernel (estimator.pf_kernel: reference, the filter as it was; the default,
+# fused, is compared with it in test_core_particle_fused.py).
+CONFIGS = {name: replace(cfg, pf_kernel='reference') for name, cfg in {
     'random_walk': EstimatorConfig(filter_type='particle'),
     'random_walk_clip_gate': EstimatorConfig(filter_type='particle', max_step_m=0.05,
                                              gate_sigma=3.0, weak_signal_sigma=2.0),
@@ -139,7 +141,7 @@ CONFIGS = {
     'estimated_field': EstimatorConfig(filter_type='particle', field_model=ESTIMATED),
     'no_process_noise': EstimatorConfig(filter_type='particle', process_noise=0.0,
                                         pf_particles=500),
-}
+}.items()}
 
 
 def run_side_by_side(fast, ref, far: bool = False, rel: float = REL,

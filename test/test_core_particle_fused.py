@@ -29,14 +29,15 @@ REL = 1e-9
 # a measurement far from every particle has collapsed the cloud to nanometres.
 MOMENT_FLOOR = 1e-12
 
-CONFIGS = {
+# The reference kernel; the fused one is the same with pf_kernel='fused' (the default).
+CONFIGS = {name: replace(cfg, pf_kernel='reference') for name, cfg in {
     'random_walk': EstimatorConfig(filter_type='particle'),
     'random_walk_clip_gate': EstimatorConfig(filter_type='particle', max_step_m=0.05,
                                              gate_sigma=3.0, weak_signal_sigma=2.0),
     'no_process_noise': EstimatorConfig(filter_type='particle', process_noise=0.0,
                                         pf_particles=500),
     'noise_every_4': EstimatorConfig(filter_type='particle', pf_noise_every=4),
-}
+}.items()}
 
 
 def _close(a, b, what):

@@ -98,7 +98,7 @@ class EstimatorConfig:
     iterations: int = 1
     consistency_sigma: float = 0.0
     pf_noise_every: int = 1
-    pf_kernel: str = 'reference'
+    pf_kernel: str = 'fused'
 
     def __post_init__(self):
         if self.model not in MODELS:

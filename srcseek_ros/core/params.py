@@ -192,11 +192,12 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'Process noise drawn every this many predicts, with the variance of all of them '
        '(the cloud after each such predict is distributed as with a draw every predict); '
        '1 = every predict; particle filter only.', minimum=1, maximum=1000),
-    _p('estimator.pf_kernel', 'reference',
-       'Particle filter arithmetic: reference (log-weights, centred moments) or fused '
-       '(linear weights, the likelihood and the position moments from one matrix of the '
-       "cloud's powers: the same filter to rounding; position-only state with the field "
-       'known, else reference); particle filter only.', choices=('reference', 'fused')),
+    _p('estimator.pf_kernel', 'fused',
+       'Particle filter arithmetic: fused (linear weights, the likelihood and the position '
+       "moments from one matrix of the cloud's powers: the reference filter to rounding; "
+       'position-only state with the field known, else reference) or reference '
+       '(log-weights, centred moments: the filter as before); particle filter only.',
+       choices=('reference', 'fused')),
     _p('estimator.model', 'random_walk',
        'Process model of the source: random_walk, constant_velocity, or bank (stationary, '
        'random walk and constant velocity weighted by their likelihoods).',
