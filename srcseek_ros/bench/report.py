@@ -152,7 +152,7 @@ def _part2(res: dict, report: Path) -> List[str]:
 
 ESTIMATOR_NAMES = {'ekf_fast': 'EKF, backend fast (default)',
                    'ekf_filterpy': 'EKF, backend filterpy',
-                   'pf': 'particle filter',
+                   'pf': "particle filter (the config's step)",
                    'pf_reference': 'particle filter, kernel reference, noise every predict',
                    'pf_fast': 'particle filter, kernel fused, noise every 10 predicts'}
 
