@@ -17,6 +17,12 @@ covariance are the weighted mean and covariance of the cloud, so guidance and th
 ``estimate`` topic are unchanged.
 
 Seeded: ``EstimatorConfig.pf_seed`` (with the run's seed, if given) fixes every draw.
+
+Two settings of the step (docs/BENCHMARKS.md part 3a, session 9): ``pf_kernel`` ``fused``
+(the default) computes the position-only filter (field known) in fewer numpy passes - the
+same draws, the reference arithmetic's results to rounding - and ``reference`` is the
+arithmetic of before; ``pf_noise_every`` k > 1 draws the process noise of k predicts at the
+k-th, in one draw of their summed variance (fewer draws; the cloud does not spread between).
 """
 
 import math
