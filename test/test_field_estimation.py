@@ -227,6 +227,7 @@ def test_nonsense_prior_is_refused_naming_the_parameter(prior, match):
     ('estimator.background.prior_sd=.nan', 'estimator.background.prior_sd'),
     ('estimator.iterations=0', 'estimator.iterations'),
     ('estimator.consistency_sigma=-2', 'estimator.consistency_sigma'),
+    ('estimator.linearisation_noise=-1', 'estimator.linearisation_noise'),
 ])
 def test_batch_refuses_a_nonsense_estimator_setting_with_one_line(setting, name):
     done = subprocess.run([sys.executable, '-m', 'srcseek_ros', 'batch', '--params', UNKNOWN,

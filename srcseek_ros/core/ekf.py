@@ -96,6 +96,7 @@ class EstimatorConfig:
     bank_max_speed: float = 0.0
     iterations: int = 1
     consistency_sigma: float = 0.0
+    linearisation_noise: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -124,7 +125,7 @@ class EstimatorConfig:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'estimator {name} must be finite and > 0, got {value}')
         for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma',
-                     'consistency_sigma',
+                     'consistency_sigma', 'linearisation_noise',
                      'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate',
                      'bank_max_speed'):
             value = getattr(self, name)
@@ -141,6 +142,9 @@ class EstimatorConfig:
             raise ValueError(f'estimator bank_floor must be in [0, 1/3), got {self.bank_floor}')
         if not isinstance(self.field_model, FieldModelConfig):
             raise ValueError('estimator field_model must be a FieldModelConfig')
+        if self.linearisation_noise > 0.0 and self.field_model.anisotropy.estimated:
+            raise ValueError('estimator linearisation_noise needs estimator.anisotropy.mode '
+                             'known (its second derivatives are those of the round field)')
 
 
 @dataclass(frozen=True)
@@ -619,10 +623,57 @@ class SourceEstimator(SourceFilterBase):
             background = x[self._ib]
         return g, background, h
 
+    def _linearisation_variance(self, ax: float, ay: float) -> float:
+        """
+        EKF: ``0.5 tr(G P G P)``, the variance of the second-order term the EKF drops.
+
+        ``G`` is the Hessian of the reading at the mean over the source position, log A and
+        log sigma (where estimated; the background and the velocity enter linearly), with
+        ``r = agent - source``, ``g = A exp(-q / 2)``, ``q = |r|^2 / sigma^2``:
+        ``d2g/ds ds^T = g (r r^T / sigma^2 - I) / sigma^2``, ``d2g/ds dlogA = g r / sigma^2``,
+        ``d2g/ds dlog sigma = g (q - 2) r / sigma^2``, ``d2g/dlogA^2 = g``,
+        ``d2g/dlogA dlog sigma = g q``, ``d2g/dlog sigma^2 = g q (q - 2)``.  For a reading
+        ``h(x + e) = h + H e + e^T G e / 2`` with ``e ~ N(0, P)`` that term has variance
+        ``0.5 tr(G P G P)``: large while ``P`` is broad against the field's curvature (a far
+        start with a broad prior), negligible once it is small.
+        """
+        x = self._mean_list()
+        a = self.field.amplitude if self._ia is None else math.exp(x[self._ia])
+        s2 = self._sigma2 if self._is is None else math.exp(2.0 * x[self._is])
+        rx, ry = ax - x[0], ay - x[1]
+        q = (rx * rx + ry * ry) / s2
+        g = a * math.exp(-0.5 * q)
+        k = g / s2
+        idx = [0, 1]
+        hess = [[k * (rx * rx / s2 - 1.0), k * rx * ry / s2],
+                [k * rx * ry / s2, k * (ry * ry / s2 - 1.0)]]
+
+        def grow(index: int, row: list) -> None:
+            # row: the second derivatives against the states in idx, then against itself
+            for i, v in enumerate(row[:-1]):
+                hess[i].append(v)
+            hess.append(list(row))
+            idx.append(index)
+
+        if self._ia is not None:
+            grow(self._ia, [k * rx, k * ry, g])
+        if self._is is not None:
+            grow(self._is, [k * (q - 2.0) * rx, k * (q - 2.0) * ry]
+                 + ([g * q] if self._ia is not None else []) + [g * q * (q - 2.0)])
+        n = len(idx)
+        p = self._f.p if self._fast else self._kf.P
+        block = [[float(p[i][j]) for j in idx] for i in idx]
+        gp = [[sum(hess[i][m] * block[m][j] for m in range(n)) for j in range(n)]
+              for i in range(n)]
+        return 0.5 * sum(gp[i][j] * gp[j][i] for i in range(n) for j in range(n))
+
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
         ax, ay = self._inputs(z, agent_xy, variance)
         r = self._r if variance is None else float(variance)
+        inflated = not self._unscented and self.config.linearisation_noise > 0.0
+        if inflated:   # estimator.linearisation_noise: R + w 0.5 tr(G P G P)
+            r += self.config.linearisation_noise * self._linearisation_variance(ax, ay)
         background = 0.0
         h = None
         projected = None   # fast EKF: (P H^T, S), handed on to the update
@@ -665,7 +716,8 @@ class SourceEstimator(SourceFilterBase):
         if self._fast:
             clipped = self._fuse_fast(z, hx, h, r, projected)
         else:
-            clipped = self._fuse_filterpy(z, hx, h, None if variance is None else r, (ax, ay))
+            clipped = self._fuse_filterpy(z, hx, h, None if variance is None and not inflated
+                                          else r, (ax, ay))
         if self._augmented:
             self._reset_implausible()
         if self._consistency is not None and self._consistency.observe(innovation, s):

@@ -240,6 +240,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'standard errors from 0, the position and field parameters get their prior '
        'variances back (a filter locked onto a wrong field); 0 = off.',
        minimum=0.0, maximum=1e6),
+    _p('estimator.linearisation_noise', 0.0,
+       'EKF: weight w of the second-order term added to R, R + w 0.5 tr(G P G P) with G '
+       'the Hessian of the reading (position, log A, log sigma): a gentle update while P is '
+       'broad against the curvature of the field (far start, broad prior); 0 = off; extended '
+       'only, anisotropy known.', minimum=0.0, maximum=1e6),
     # estimator: field model (known = fixed at field.amplitude / field.sigma / 0)
     _p('estimator.amplitude.mode', 'known',
        'Amplitude A: known (field.amplitude) or estimated (log A in the state).',

@@ -83,7 +83,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         p['estimator.bank_switch_rate'], p['estimator.bank_floor'],
         backend=p['estimator.backend'], bank_mixing=p['estimator.bank_mixing'],
         bank_max_speed=p['estimator.bank_max_speed'], iterations=p['estimator.iterations'],
-        consistency_sigma=p['estimator.consistency_sigma'])
+        consistency_sigma=p['estimator.consistency_sigma'],
+        linearisation_noise=p['estimator.linearisation_noise'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
