@@ -75,6 +75,7 @@
                                # does not run away while there is no signal
       iterations: 1            # the EKF (unknown_field.yaml says why not iterated)
       consistency_sigma: 0.0   # off (unknown_field.yaml)
+      linearisation_noise: 0.0  # off (unknown_field.yaml)
     guidance:
       strategy: joint          # issue 10: d_joint with the scale-free blend below
       lambda_mode: scaled      # ours: lambda = tr(P)-free of units: c s^2 / (tr(P) + c s^2)
