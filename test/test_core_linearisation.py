@@ -3,7 +3,7 @@
 
 Closed forms: the Hessian behind ``0.5 tr(G P G P)`` is the reading's (central finite
 differences, every layout and backend); the update's innovation variance is
-``H P H^T + R + w 0.5 tr(G P G P)``; 0 (the default) is the EKF bit for bit.  A seeded feed
+``H P H^T + R + w 0.5 tr(G P G P)`` (0 is the EKF to the bit: test_core_weak_field).  A seeded feed
 from part 6's far start (42 m out, P0 = 400 m^2, loops drifting in): the plain EKF's
 amplitude or spread leaves the prior by a factor 2 or more within 30 s in every seed, with
 the term neither does by more than 30 %.
@@ -82,20 +82,6 @@ def test_the_update_fuses_with_r_plus_the_weighted_term(backend):
     assert s.variance == pytest.approx(r.variance, rel=1e-12)
     np.testing.assert_allclose(est.state_mean(), plain.state_mean(), rtol=1e-12)
     np.testing.assert_allclose(est.covariance, plain.covariance, rtol=1e-10, atol=1e-12)
-
-
-def test_off_is_the_ekf_to_the_bit():
-    rng = np.random.default_rng(3)
-    a = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED))
-    b = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED, linearisation_noise=0.0))
-    for k in range(40):
-        xy = (10.0 + math.cos(0.3 * k), 10.0 + math.sin(0.3 * k))
-        z = FIELD.sample(xy, SOURCE, rng)
-        for est in (a, b):
-            est.predict(0.1)
-            est.update(z, xy)
-    assert a.state_mean().tolist() == b.state_mean().tolist()
-    assert a.covariance.tolist() == b.covariance.tolist()
 
 
 def _far_start_feed(weight: float, seed: int, seconds: float = 30.0) -> tuple:

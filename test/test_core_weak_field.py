@@ -56,11 +56,12 @@ def test_iterated_update_is_the_map_point_of_one_measurement(backend):
     assert abs(z - _h(x, agent)) < 0.5 * abs(z - _h(ekf.state_mean(), agent))
 
 
-def test_one_iteration_is_the_ekf_to_the_bit():
-    """One linearisation (``iterations`` 1, set or by default) is the EKF, bit for bit."""
+@pytest.mark.parametrize('setting', [{'iterations': 1}, {'linearisation_noise': 0.0}])
+def test_the_defaults_set_are_the_ekf_to_the_bit(setting):
+    """One linearisation, no second-order noise (set or by default): the EKF, bit for bit."""
     rng = np.random.default_rng(3)
     a = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED))
-    b = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED, iterations=1))
+    b = SourceEstimator(FIELD, EstimatorConfig(field_model=ESTIMATED, **setting))
     for k in range(40):
         xy = (10.0 + math.cos(0.3 * k), 10.0 + math.sin(0.3 * k))
         z = FIELD.sample(xy, (23.0, 23.0), rng)

@@ -22,7 +22,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import weak_field  # noqa: E402  (this folder's script: part 6's world and its overrides)
 
-from srcseek_ros.core import closed_loop  # noqa: E402
 from srcseek_ros.core.scenario import scenario_from  # noqa: E402
 
 START_S = 200.0
@@ -36,27 +35,13 @@ def one(cell: str, motion: str, seed: int, overrides: list) -> str:
     """Return one seed's summary line."""
     sc = scenario_from(weak_field._params(cell, motion, overrides))
     rows = []
-    make = closed_loop.make_estimator
 
-    def traced(*a, **kw):
-        est = make(*a, **kw)
-        update = est.update
+    def record(est, z, xy, r):
+        members = [tuple(m.position) for m in getattr(est, 'members', [])]
+        rows.append((xy, members, tuple(est.position), tuple(est.velocity()),
+                     list(getattr(est, 'probabilities', []))))
 
-        def update_and_record(z, xy, variance=None):
-            r = update(z, xy, variance)
-            members = [tuple(m.position) for m in getattr(est, 'members', [])]
-            rows.append((xy, members, tuple(est.position), tuple(est.velocity()),
-                         list(getattr(est, 'probabilities', []))))
-            return r
-
-        est.update = update_and_record
-        return est
-
-    closed_loop.make_estimator = traced
-    try:
-        out = closed_loop.run(sc, seed=seed)
-    finally:
-        closed_loop.make_estimator = make
+    out = weak_field.run_recorded(sc, seed, record)
     period = sc.measurement_period
     acc = {k: [] for k in ('est', 'est_left', 'agent', 'agent_est', 'far', 'speed', 'vdir')}
     members, probs = [], []

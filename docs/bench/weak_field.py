@@ -61,10 +61,8 @@ def _shape(fe, sc) -> str:
     return f' {major:.1f} {minor:.1f} {math.degrees(theta):.0f}'
 
 
-def trace(args) -> None:
-    """Print the estimate after every ``--every``-th reading of one run."""
-    sc = scenario_from(_params(args.cells, args.motions, args.set))
-    rows = []
+def run_recorded(sc, seed: int, record) -> dict:
+    """Run ``sc`` once; ``record(est, z, xy, result)`` after every reading is fused."""
     make = closed_loop.make_estimator
 
     def traced(*a, **kw):
@@ -73,9 +71,7 @@ def trace(args) -> None:
 
         def update_and_record(z, xy, variance=None):
             r = update(z, xy, variance)
-            fe = est.field_estimate()
-            rows.append((xy, z, est.position_xy(), est.trace_position_covariance(), fe, r,
-                         list(getattr(est, 'probabilities', []))))
+            record(est, z, xy, r)
             return r
 
         est.update = update_and_record
@@ -83,9 +79,21 @@ def trace(args) -> None:
 
     closed_loop.make_estimator = traced
     try:
-        out = closed_loop.run(sc, seed=args.seeds)
+        return closed_loop.run(sc, seed=seed)
     finally:
         closed_loop.make_estimator = make
+
+
+def trace(args) -> None:
+    """Print the estimate after every ``--every``-th reading of one run."""
+    sc = scenario_from(_params(args.cells, args.motions, args.set))
+    rows = []
+
+    def record(est, z, xy, r):
+        rows.append((xy, z, est.position_xy(), est.trace_position_covariance(),
+                     est.field_estimate(), r, list(getattr(est, 'probabilities', []))))
+
+    out = run_recorded(sc, args.seeds, record)
     print(f'final distance {out["final_distance_m"]:.2f} m, estimate error '
           f'{out["terminal_error_m"]:.2f} m, {out["sim_time_s"]:.0f} s')
     print('t  agent  z  estimate  err  closest  trP  A  sigma  b  sd(logA)  sd(logs)  innov  p'
