@@ -6,7 +6,7 @@ differences, every layout and backend); the update's innovation variance is
 ``H P H^T + R + w 0.5 tr(G P G P)`` (0 is the EKF to the bit: test_core_weak_field).  A seeded feed
 from part 6's far start (42 m out, P0 = 400 m^2, loops drifting in): the plain EKF's
 amplitude or spread leaves the prior by a factor 2 or more within 30 s in every seed, with
-the term neither does by more than 30 %.
+the term neither does by more than 30 % (whole Hessian or its log A, log sigma block).
 """
 
 from dataclasses import replace
@@ -69,6 +69,27 @@ def test_variance_is_half_tr_gpgp_of_the_readings_hessian(backend, model, field_
 
 
 @pytest.mark.parametrize('backend', ['fast', 'filterpy'])
+def test_the_field_block_leaves_the_position_out(backend):
+    """``linearisation_block: field``: 0.5 tr(G P G P) over the log A, log sigma block."""
+    cfg = EstimatorConfig(initial_estimate=(17.0, 15.0), initial_variance=400.0,
+                          field_model=ESTIMATED, backend=backend, linearisation_noise=1.0,
+                          linearisation_block='field')
+    est = SourceEstimator(FIELD, cfg)
+    _spread_state(est, 1)
+    block = [2, 3]   # [sx, sy, log A, log sigma, b]
+    for agent in ((-6.0, -5.0), (16.0, 14.0)):
+        g = _hessian(est, est.state_mean(), agent)[np.ix_(block, block)]
+        p = est.covariance[np.ix_(block, block)]
+        want = 0.5 * np.trace(g @ p @ g @ p)
+        assert est._linearisation_variance(*agent) == pytest.approx(want, rel=1e-5)
+        full = SourceEstimator(FIELD, replace(cfg, linearisation_block='all'))
+        full.set_state(est.state_mean(), est.covariance)
+        assert full._linearisation_variance(*agent) > want
+    known = SourceEstimator(FIELD, replace(cfg, field_model=FieldModelConfig()))
+    assert known._linearisation_variance(-6.0, -5.0) == 0.0   # nothing but the position
+
+
+@pytest.mark.parametrize('backend', ['fast', 'filterpy'])
 def test_the_update_fuses_with_r_plus_the_weighted_term(backend):
     cfg = EstimatorConfig(initial_variance=400.0, field_model=ESTIMATED, backend=backend,
                           linearisation_noise=0.5)
@@ -84,10 +105,11 @@ def test_the_update_fuses_with_r_plus_the_weighted_term(backend):
     np.testing.assert_allclose(est.covariance, plain.covariance, rtol=1e-10, atol=1e-12)
 
 
-def _far_start_feed(weight: float, seed: int, seconds: float = 30.0) -> tuple:
+def _far_start_feed(weight: float, seed: int, block: str = 'all',
+                    seconds: float = 30.0) -> tuple:
     """Worst |log(A / 12)|, |log(sigma / 14)| over a far-start feed; the final distance."""
     cfg = EstimatorConfig(field_model=ESTIMATED, initial_variance=400.0, weak_signal_sigma=2.0,
-                          linearisation_noise=weight)
+                          linearisation_noise=weight, linearisation_block=block)
     est = SourceEstimator(FIELD, cfg)
     rng = np.random.default_rng(seed)
     worst = 0.0
@@ -102,10 +124,11 @@ def _far_start_feed(weight: float, seed: int, seconds: float = 30.0) -> tuple:
     return worst, math.dist(est.position_xy(), SOURCE)
 
 
+@pytest.mark.parametrize('block', ['all', 'field'])
 @pytest.mark.parametrize('seed', range(8))
-def test_a_far_start_keeps_the_field_parameters_near_the_prior(seed):
+def test_a_far_start_keeps_the_field_parameters_near_the_prior(seed, block):
     """The plain EKF's A or sigma leaves the prior by > e^0.7 = 2x; the term keeps 30 %."""
-    worst, distance = _far_start_feed(1.0, seed)
+    worst, distance = _far_start_feed(1.0, seed, block)
     assert worst < math.log(1.3)
     assert distance < 8.0
     plain_worst, _ = _far_start_feed(0.0, seed)
@@ -119,6 +142,7 @@ def test_a_far_start_keeps_the_field_parameters_near_the_prior(seed):
     ({'linearisation_noise': 1.0,
       'field_model': FieldModelConfig(anisotropy=AnisotropyPrior('estimated'))},
      'linearisation_noise needs estimator.anisotropy.mode known'),
+    ({'linearisation_block': 'position'}, 'linearisation_block'),
 ])
 def test_bad_settings_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):

@@ -61,6 +61,9 @@ MODELS = ('random_walk', 'constant_velocity', 'bank')
 BANK_MIXINGS = ('none', 'imm')
 FILTERS = ('extended', 'unscented', 'particle')
 BACKENDS = ('fast', 'filterpy')
+# estimator.linearisation_block: the Hessian's states (all: position, log A, log sigma;
+# field: log A and log sigma, the position's rows and columns left out)
+LINEARISATION_BLOCKS = ('all', 'field')
 # Van der Merwe's scaled sigma points: spread alpha, beta = 2 (optimal for a Gaussian
 # prior), kappa = 3 - n (fourth moments of a Gaussian matched along each axis).
 UKF_BETA = 2.0
@@ -97,6 +100,7 @@ class EstimatorConfig:
     iterations: int = 1
     consistency_sigma: float = 0.0
     linearisation_noise: float = 0.0
+    linearisation_block: str = 'all'
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -142,6 +146,9 @@ class EstimatorConfig:
             raise ValueError(f'estimator bank_floor must be in [0, 1/3), got {self.bank_floor}')
         if not isinstance(self.field_model, FieldModelConfig):
             raise ValueError('estimator field_model must be a FieldModelConfig')
+        if self.linearisation_block not in LINEARISATION_BLOCKS:
+            raise ValueError(f'estimator linearisation_block must be one of '
+                             f'{LINEARISATION_BLOCKS}, got {self.linearisation_block!r}')
         if self.linearisation_noise > 0.0 and self.field_model.anisotropy.estimated:
             raise ValueError('estimator linearisation_noise needs estimator.anisotropy.mode '
                              'known (its second derivatives are those of the round field)')
@@ -635,7 +642,8 @@ class SourceEstimator(SourceFilterBase):
         ``d2g/dlogA dlog sigma = g q``, ``d2g/dlog sigma^2 = g q (q - 2)``.  For a reading
         ``h(x + e) = h + H e + e^T G e / 2`` with ``e ~ N(0, P)`` that term has variance
         ``0.5 tr(G P G P)``: large while ``P`` is broad against the field's curvature (a far
-        start with a broad prior), negligible once it is small.
+        start with a broad prior), negligible once it is small.  ``linearisation_block``
+        ``field`` keeps the log A, log sigma block of ``G`` and ``P`` only.
         """
         x = self._mean_list()
         a = self.field.amplitude if self._ia is None else math.exp(x[self._ia])
@@ -660,6 +668,9 @@ class SourceEstimator(SourceFilterBase):
         if self._is is not None:
             grow(self._is, [k * (q - 2.0) * rx, k * (q - 2.0) * ry]
                  + ([g * q] if self._ia is not None else []) + [g * q * (q - 2.0)])
+        if self.config.linearisation_block == 'field':   # log A, log sigma only
+            idx = idx[2:]
+            hess = [row[2:] for row in hess[2:]]
         n = len(idx)
         p = self._f.p if self._fast else self._kf.P
         block = [[float(p[i][j]) for j in idx] for i in idx]

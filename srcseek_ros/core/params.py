@@ -245,6 +245,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'the Hessian of the reading (position, log A, log sigma): a gentle update while P is '
        'broad against the curvature of the field (far start, broad prior); 0 = off; extended '
        'only, anisotropy known.', minimum=0.0, maximum=1e6),
+    _p('estimator.linearisation_block', 'all',
+       'linearisation_noise: the states of the Hessian, all (position, log A, log sigma) or field '
+       '(log A and log sigma only: the second derivatives in the position left out).',
+       choices=('all', 'field')),
     # estimator: field model (known = fixed at field.amplitude / field.sigma / 0)
     _p('estimator.amplitude.mode', 'known',
        'Amplitude A: known (field.amplitude) or estimated (log A in the state).',

@@ -84,7 +84,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         backend=p['estimator.backend'], bank_mixing=p['estimator.bank_mixing'],
         bank_max_speed=p['estimator.bank_max_speed'], iterations=p['estimator.iterations'],
         consistency_sigma=p['estimator.consistency_sigma'],
-        linearisation_noise=p['estimator.linearisation_noise'])
+        linearisation_noise=p['estimator.linearisation_noise'],
+        linearisation_block=p['estimator.linearisation_block'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
