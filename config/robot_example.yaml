@@ -76,6 +76,7 @@
       iterations: 1            # the EKF (unknown_field.yaml says why not iterated)
       consistency_sigma: 0.0   # off (unknown_field.yaml)
       linearisation_noise: 0.0  # off (unknown_field.yaml)
+      linearisation_block: all  # (unknown_field.yaml)
     guidance:
       strategy: joint          # issue 10: d_joint with the scale-free blend below
       lambda_mode: scaled      # ours: lambda = tr(P)-free of units: c s^2 / (tr(P) + c s^2)

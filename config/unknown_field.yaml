@@ -98,9 +98,12 @@
       consistency_sigma: 0.0   # off: the bias reset changed which x0.5 seeds fail, not
                                # how many (Session 6)
       linearisation_noise: 0.0  # off: R + w 0.5 tr(G P G P) (the EKF's dropped second-order
-                               # term) takes the far start to 100 % on the stationary and
-                               # circular sources but loses 6 of 13 sigma x 0.5 runs (docs
-                               # part 6, Session 9: spread and far start)
+                               # term).  w 1 takes the far start to 100 % on the stationary
+                               # and circular sources (10 seeds), but block all loses 13 of
+                               # 30 sigma x 0.5 runs; block field lifts circular sigma x 2
+                               # from 50 to 90 % but drops straight sigma x 0.5 from 90 to
+                               # 50 % (docs part 6, Session 9: spread and far start)
+      linearisation_block: all  # all: position, log A, log sigma; field: log A, log sigma
     guidance:
       strategy: joint          # issue 10: d_joint with the scale-free blend below
       lambda_mode: scaled      # ours: lambda = tr(P)-free of units: c s^2 / (tr(P) + c s^2)
