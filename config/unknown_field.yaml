@@ -101,8 +101,8 @@
                                # term).  w 1 takes the far start to 100 % on the stationary
                                # and circular sources (10 seeds), but block all loses 13 of
                                # 30 sigma x 0.5 runs; block field lifts circular sigma x 2
-                               # from 50 to 90 % but drops straight sigma x 0.5 from 90 to
-                               # 50 % (docs part 6, Session 9: spread and far start)
+                               # from 50 to 90 % (20 seeds: 55 to 80 %) but drops straight
+                               # sigma x 0.5 from 90 to 50 % (docs part 6, Session 9)
       linearisation_block: all  # all: position, log A, log sigma; field: log A, log sigma
     guidance:
       strategy: joint          # issue 10: d_joint with the scale-free blend below
