@@ -32,7 +32,12 @@ must not slope towards a peak farther than ``found_radius`` loop radii
 (:meth:`~LoopSwitchingGuidance.slope_refutes`), since an estimate that is wrong is still
 where the agent circles; ``slope_steering: climb`` heads a loop up that slope wherever it
 passes the test (:mod:`~srcseek_ros.core.loop_gradient`; docs/BENCHMARKS.md part 6,
-"Session 7").
+"Session 7").  Where it does not pass, ``refuted_estimate: readings`` checks the estimate
+against the same readings: their level and their (small) slope bound how far the peak can
+be; an estimate beyond that bound by more than ``found_radius`` is refuted, and the loop
+heads for the peak the readings imply (within ``found_radius`` of their centroid), not for
+the estimate (:meth:`~LoopSwitchingGuidance.readings_target`; docs/BENCHMARKS.md part 6,
+"Session 9").
 
 Scale-free settings (issue 10): ``scale`` names the problem's own length ``s`` (``sigma``:
 the estimated spread, else the configured one; ``loop_radius``: ``u / omega``), against
@@ -72,7 +77,8 @@ from srcseek_ros.core.directions import (choose_direction, d_est, INFO_DIRECTION
                                          LAMBDA_MODES, STRATEGIES)
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.information import FieldModel
-from srcseek_ros.core.loop_gradient import PlaneFit, refutes_peak
+from srcseek_ros.core.loop_gradient import (implied_offset, peak_distance_bound, PlaneFit,
+                                            refutes_peak)
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
 from srcseek_ros.core.zigzag_width import (bearing_sd, lost_share, overshoot,
@@ -86,6 +92,7 @@ INITIAL_LOOPS = ('full', 'arc')
 NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
 AIMS = ('estimate', 'lead')
 SLOPE_STEERINGS = ('none', 'climb')
+REFUTED_ESTIMATES = ('follow', 'readings')
 SLOPE_LOOPS = 2   # loops whose readings the slope tests fit: one zigzag period
 MAX_SLOPE_WINDOW = 12   # slope_window_loops: at most this many loops' readings
 SIGNAL_STATES = ('none', 'weak', 'ok')
@@ -134,6 +141,7 @@ class GuidanceConfig:
     found_radius: float = 1.0
     slope_steering: str = 'none'
     slope_window_loops: int = SLOPE_LOOPS
+    refuted_estimate: str = 'follow'
 
     def __post_init__(self):
         checks = [
@@ -186,6 +194,10 @@ class GuidanceConfig:
              f'slope_window_loops must be in [{SLOPE_LOOPS}, {MAX_SLOPE_WINDOW}]'),
             (self.zigzag_width != 'slope' or self.found_slope_chi2 > 0.0,
              'zigzag_width slope needs found_slope_chi2 > 0 (the slope test it uses)'),
+            (self.refuted_estimate in REFUTED_ESTIMATES,
+             f'refuted_estimate must be one of {REFUTED_ESTIMATES}'),
+            (self.refuted_estimate == 'follow' or self.slope_steering == 'climb',
+             'refuted_estimate readings needs slope_steering climb (the window it uses)'),
         ]
         for ok, message in checks:
             if not ok:
@@ -463,6 +475,10 @@ class LoopSwitchingGuidance:
         self._fit_origin: Optional[tuple] = None
         self.found_refusals = 0   # stops the readings' slope refused (kept across reset)
         self.climbs = 0           # loops steered up the readings' slope (kept across reset)
+        self.refutations = 0      # loops steered to the readings' peak (refuted_estimate)
+        # the lowest mean reading of a completed loop: the background is no higher (kept
+        # across reset; refuted_estimate)
+        self.lowest_loop_mean = math.inf
         self.reset()
 
     def reset(self) -> None:
@@ -678,6 +694,9 @@ class LoopSwitchingGuidance:
     def _close_loop(self, event: SwitchEvent) -> None:
         """Decide the stop rule of the loop ending at switching point ``event`` (complete)."""
         if self._loop_fit is not None:
+            if self._loop_fit.n:
+                self.lowest_loop_mean = min(self.lowest_loop_mean,
+                                            self._loop_fit.sz / self._loop_fit.n)
             self._recent_fits.append(self._loop_fit)
             self._loop_fit = None
         stop = self._stop_check(event)
@@ -762,6 +781,43 @@ class LoopSwitchingGuidance:
         s = window.solve()
         norm = math.hypot(s[0], s[1])
         return np.array([s[0] / norm, s[1] / norm])
+
+    def readings_target(self) -> Optional[tuple]:
+        """
+        ``refuted_estimate: readings``: the readings' peak, where they refute the estimate.
+
+        The window of :meth:`_uphill` (the loop just driven and the ones before) bounds
+        how far the peak can be (:func:`~srcseek_ros.core.loop_gradient.peak_distance_bound`
+        at the found test's chi-square), with the believed spread, at most the configured
+        one (an estimated spread that runs away to a flat field would bound nothing), and
+        the level above the lowest loop mean read so far, not above the estimated
+        background: the field is positive, so that is at most the level above the true
+        background, and near a weak peak the estimate rose to the readings and hid them,
+        far out it fell below them and passed noise for a level (sigma x 0.5, seed 8).
+        An estimate farther than that bound plus ``found_radius`` loop radii from the
+        readings' centroid is refuted: then the peak the readings imply
+        (:func:`~srcseek_ros.core.loop_gradient.implied_offset` from the centroid, at most
+        the bound away), else ``None`` (the estimate steers).
+        """
+        cfg = self.config
+        window = self._slope_window()
+        if window is None or self.estimate is None:
+            return None
+        field = believed_field(self.field, self.field_estimate)
+        sigma = min(field.sigma, self.field.sigma)
+        offset = self.lowest_loop_mean
+        shape = tuple(getattr(self.field_estimate, 'anisotropy', (0.0, 0.0)))
+        bound = peak_distance_bound(window, self.field.noise_variance, offset, sigma,
+                                    cfg.found_slope_chi2, shape)
+        radius = cfg.found_radius * cfg.speed / cfg.turn_rate
+        centroid = window.centroid()
+        if bound is None or math.dist(centroid, self.estimate) <= bound + radius:
+            return None
+        ox, oy = implied_offset(window, offset, sigma, shape)
+        length = math.hypot(ox, oy)
+        if length > bound:
+            ox, oy = ox * bound / length, oy * bound / length
+        return centroid[0] + ox, centroid[1] + oy
 
     def _slope_window(self) -> Optional[PlaneFit]:
         """
@@ -885,13 +941,23 @@ class LoopSwitchingGuidance:
                                   cfg.lambda_c, cfg.lambda_mode, at.yaw, cfg.info_direction,
                                   self.covariance, model, self.scale)
         d = chosen.vector
+        readings_steer = False   # refuted_estimate readings: the readings steer this loop
         if cfg.slope_steering == 'climb':
             up = self._uphill()
             if up is not None:
                 d = up
                 self.climbs += 1
+                readings_steer = cfg.refuted_estimate == 'readings'
+            elif cfg.refuted_estimate == 'readings':
+                target = self.readings_target()
+                to = None if target is None else d_est(at.xy, target)
+                if to is not None:
+                    d = to
+                    self.refutations += 1
+                    readings_steer = True
         past = self.zigzag_angle(trace_p, at.xy, self.estimate, d)
-        if self.signal == 'none' and cfg.on_no_signal == 'explore':
+        # a slope or level the readings show is signal, whatever the estimator's state says
+        if self.signal == 'none' and cfg.on_no_signal == 'explore' and not readings_steer:
             explore = self._explore_direction(at.xy)
             d = explore if explore is not None else np.array([math.cos(at.yaw),
                                                               math.sin(at.yaw)])

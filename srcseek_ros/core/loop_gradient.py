@@ -94,6 +94,32 @@ def slope_statistic(fit: PlaneFit, noise_variance: float) -> Optional[Tuple[floa
     return math.hypot(gx, gy), m2
 
 
+def peak_distance_bound(fit: PlaneFit, noise_variance: float, offset: float, sigma: float,
+                        chi2: float,
+                        anisotropy: Tuple[float, float] = (0.0, 0.0)) -> Optional[float]:
+    """
+    Return the farthest distance (m) from the fit's centroid a peak can lie, by its readings.
+
+    A Gaussian peak ``d`` away has log-slope ``d / sigma^2`` (:func:`implied_distance`), so
+    a peak farther than ``sigma^2 e^rho g_max / (z_mean - offset)`` would show a slope
+    steeper than ``g_max = |g| + sqrt(chi2 R lambda_max((X^T X)^-1))``, the largest the
+    fit allows at chi-square ``chi2`` (``e^rho`` the longest axis of ``exp(-D)``, 1 for an
+    isotropic field).  ``None`` with no slope to fit, or readings whose level is not above
+    ``offset`` by more than ``chi2`` (1 dof: ``level^2 n / R``): then nothing is bounded.
+    """
+    s = fit.solve()
+    if s is None:
+        return None
+    level = fit.sz / fit.n - offset
+    if level <= 0.0 or level * level * fit.n / noise_variance <= chi2:
+        return None
+    gx, gy, cxx, cxy, cyy = s
+    lam = 0.5 * (cxx + cyy) + math.hypot(0.5 * (cxx - cyy), cxy)
+    g_max = math.hypot(gx, gy) + math.sqrt(chi2 * noise_variance * lam)
+    stretch = math.exp(math.hypot(float(anisotropy[0]), float(anisotropy[1])))
+    return sigma * sigma * stretch * g_max / level
+
+
 def implied_distance(fit: PlaneFit, offset: float, sigma: float,
                      anisotropy: Tuple[float, float] = (0.0, 0.0)) -> Optional[float]:
     """
@@ -111,19 +137,39 @@ def implied_distance(fit: PlaneFit, offset: float, sigma: float,
     if s is None:
         return None
     level = fit.sz / fit.n - offset
-    slope = math.hypot(s[0], s[1])
     if level <= 0.0:
         return math.inf
+    return sigma * sigma * math.hypot(*_unshaped(s[0], s[1], anisotropy)) / level
+
+
+def _unshaped(gx: float, gy: float, anisotropy: Tuple[float, float]) -> Tuple[float, float]:
+    """Return ``exp(-D) g`` (``g`` itself for an isotropic field, ``D`` = 0)."""
     e1, e2 = float(anisotropy[0]), float(anisotropy[1])
     if e1 == 0.0 and e2 == 0.0:
-        return sigma * sigma * slope / level
+        return gx, gy
     # exp(-D) = cosh(rho) I - sinh(rho) / rho D
     rho = math.hypot(e1, e2)
     c, sh = math.cosh(rho), math.sinh(rho) / rho
-    gx, gy = s[0], s[1]
-    ux = (c - sh * e1) * gx - sh * e2 * gy
-    uy = -sh * e2 * gx + (c + sh * e1) * gy
-    return sigma * sigma * math.hypot(ux, uy) / level
+    return (c - sh * e1) * gx - sh * e2 * gy, -sh * e2 * gx + (c + sh * e1) * gy
+
+
+def implied_offset(fit: PlaneFit, offset: float, sigma: float,
+                   anisotropy: Tuple[float, float] = (0.0, 0.0)) -> Optional[Tuple[float, float]]:
+    """
+    Return the vector (m) from the fit's centroid to the peak its readings imply.
+
+    ``sigma^2 exp(-D) g / (z_mean - offset)`` (:func:`implied_distance` is its length):
+    the peak of a Gaussian of spread ``sigma`` (and shape ``anisotropy``) whose log has
+    the fitted slope at the centroid.  ``None`` with no slope to fit or readings not above
+    ``offset``.
+    """
+    s = fit.solve()
+    level = fit.sz / fit.n - offset if fit.n else 0.0
+    if s is None or level <= 0.0:
+        return None
+    gx, gy = _unshaped(s[0], s[1], anisotropy)
+    k = sigma * sigma / level
+    return k * gx, k * gy
 
 
 def refutes_peak(fit: PlaneFit, noise_variance: float, offset: float, sigma: float,

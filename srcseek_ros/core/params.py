@@ -375,6 +375,14 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'slope_steering climb and zigzag_width slope: the loops whose readings the slope '
        'is fitted to (2 = the loop just driven and the one before); the found test always '
        'fits 2.', minimum=2, maximum=12),
+    _p('guidance.refuted_estimate', 'follow',
+       'slope_steering climb, where the slope does not steer: follow = the strategy steers; '
+       'readings = a loop heads for the peak the readings imply (at most found_radius from '
+       'their centroid) when the estimate lies farther from them than their level (above '
+       'the lowest loop mean read) and slope allow a peak to be (at found_slope_chi2, the '
+       'spread at most field.sigma) plus found_radius; such readings also outrank '
+       'on_no_signal.',
+       choices=('follow', 'readings')),
     _p('guidance.aim', 'estimate',
        'Where the loops head: estimate = the source estimate; lead = on the collision course '
        'with the estimated velocity across the line of sight (core.guidance.lead_point).',

@@ -108,7 +108,8 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         found_slope_chi2=p['guidance.found_slope_chi2'],
         found_radius=p['guidance.found_radius'],
         slope_steering=p['guidance.slope_steering'],
-        slope_window_loops=p['guidance.slope_window_loops'])
+        slope_window_loops=p['guidance.slope_window_loops'],
+        refuted_estimate=p['guidance.refuted_estimate'])
 
 
 def peers_from(p: Dict[str, Any]) -> PeerConfigs:
