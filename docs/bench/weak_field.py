@@ -12,11 +12,18 @@ also the estimated ellipse: major and minor spread, orientation in degrees).
     python docs/bench/weak_field.py cells amplitude_x0.5 stationary,straight,circular 5 \
         estimator.consistency_sigma=4
     python docs/bench/weak_field.py trace amplitude_x0.5 stationary 0 estimator.iterations=10
+
+``shares`` (Session 9): per seed the final distance and the share of the time after first
+reaching 2 m spent within 3 m, and the median terminal error (seeds ``--first``..N-1):
+
+    python docs/bench/weak_field.py shares amplitude_x0.25 straight 10 \
+        guidance.refuted_estimate=readings
 """
 
 import argparse
 import math
 from pathlib import Path
+import statistics
 
 from srcseek_ros.bench import mismatch
 from srcseek_ros.core import closed_loop
@@ -51,6 +58,21 @@ def cells(args) -> None:
                   f'{_fmt(sm["terminal_error_m"]["median"])} m / '
                   f'{_fmt(sm["time_to_2m_ratio"]["median"])}x; final distances {final} m',
                   flush=True)
+
+
+def shares(args) -> None:
+    """Print one line per cell and motion: successes, final distances, time shares."""
+    for key in args.cells.split(','):
+        for motion in args.motions.split(','):
+            sc = scenario_from(_params(key, motion, args.set))
+            runs = [closed_loop.run(sc, seed=s) for s in range(args.first, args.seeds)]
+            ok = sum(r['final_distance_m'] <= mismatch.SUCCESS_DISTANCE_M for r in runs)
+            share = ' '.join('-' if r['stay_within_3m_share'] is None
+                             else f'{r["stay_within_3m_share"]:.2f}' for r in runs)
+            print(f'{key} {motion}: {ok}/{len(runs)}; final '
+                  + ' '.join(f'{r["final_distance_m"]:.1f}' for r in runs)
+                  + f' | within 3 m {share} | median terminal error '
+                  f'{statistics.median(r["terminal_error_m"] for r in runs):.2f} m', flush=True)
 
 
 def _shape(fe, sc) -> str:
@@ -106,14 +128,15 @@ def trace(args) -> None:
 def main() -> None:
     """Parse the command line and run ``cells`` or ``trace``."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    ap.add_argument('what', choices=('cells', 'trace'))
+    ap.add_argument('what', choices=('cells', 'trace', 'shares'))
     ap.add_argument('cells', help='cell key(s), comma-separated (trace: one)')
     ap.add_argument('motions', help='motion(s), comma-separated (trace: one)')
     ap.add_argument('seeds', type=int, help='cells: seeds 0..N-1; trace: the seed')
     ap.add_argument('set', nargs='*', help='NAME=VALUE parameter overrides')
     ap.add_argument('--every', type=int, default=50, help='trace: print every N-th reading')
+    ap.add_argument('--first', type=int, default=0, help='shares: the first seed')
     args = ap.parse_args()
-    (cells if args.what == 'cells' else trace)(args)
+    {'cells': cells, 'trace': trace, 'shares': shares}[args.what](args)
 
 
 if __name__ == '__main__':
