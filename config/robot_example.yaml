@@ -110,8 +110,8 @@
                                # significant slope towards a peak beyond found_radius
       found_radius: 2.0        # loop radii (unknown_field.yaml; docs part 6, Session 7)
       slope_steering: climb    # loops head up a clear slope of the readings
-      refuted_estimate: follow # readings = head for the readings' peak where they refute
-                               # the estimate (off: unknown_field.yaml; docs part 6, S9)
+      refuted_estimate: readings  # head for the readings' peak where they refute the
+                               # estimate (unknown_field.yaml; docs part 6, Session 9)
       on_no_signal: explore    # no signal above noise: loops along the prior, star search
       control_period: 0.1      # ours: guidance tick (s)
     sensor:

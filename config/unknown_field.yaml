@@ -152,12 +152,14 @@
                                # moving sources' median terminal error rose with it (0.25 ->
                                # 0.34 m straight) in the 600 s snapshot only: the median over
                                # the tracking is 0.29 against 0.31 m without (Session 8)
-      refuted_estimate: follow # readings: where the slope does not steer and the estimate
-                               # lies farther from the readings than their level and slope
-                               # allow a peak to be, head for the readings' peak.  Off: it
-                               # takes amplitude x0.25 from 60 / 40 / 60 % to 100 / 80 / 95 %
-                               # (20 seeds) and wins 5 runs elsewhere, but loses 2 (x0.5
-                               # stationary, x4 circular: 3.4 / 3.2 m; docs part 6, Session 9)
+      refuted_estimate: readings  # where the slope does not steer and the estimate lies
+                               # farther from the readings than their level and slope allow
+                               # a peak to be, head for the readings' peak (follow = the
+                               # estimate regardless).  Amplitude x0.25 60 / 40 / 60 % -> 100
+                               # / 80 / 95 % (20 seeds); elsewhere 5 runs won, 3 lost in 24
+                               # cells x 10 seeds (x0.5 stationary, x4 circular 3.4 / 3.2 m,
+                               # anisotropic circular); paper cases 100 / 99 / 100 % (100
+                               # seeds; docs part 6, Session 9)
       on_no_signal: explore    # no signal above noise: loops along the prior, star search
       control_period: 0.1      # ours: guidance tick (s)
     sim:
