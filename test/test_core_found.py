@@ -178,6 +178,7 @@ def test_far_start_seed_2_no_longer_stops_short():
     """
     before = _run('far_start', 'stationary', 2, **{'guidance.found_slope_chi2': 0.0,
                                                    'guidance.slope_steering': 'none',
+                                                   'guidance.refuted_estimate': 'follow',
                                                    'estimator.anisotropy.mode': 'known'})
     assert before['stopped_early'] and before['final_distance_m'] > 3.0
     after = _run('far_start', 'stationary', 2)

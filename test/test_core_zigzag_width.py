@@ -134,10 +134,11 @@ def straight_case(width: str) -> dict:
     paper = load_scenario_params(str(CONFIG / 'paper_straight.yaml'), {})
     over = {n: v for n, v in paper.items() if n.startswith('source.')}
     # the width's own effect, measured in session 6 before the readings' slope steered
-    # loops (session 7's climb replaces d where the slope is clear, so the width matters less)
-    # and before the estimated anisotropy (session 8)
+    # loops (session 7's climb replaces d where the slope is clear, so the width matters less),
+    # before the estimated anisotropy (session 8) and the refuted estimate (session 9)
     over.update({'agent.start': paper['agent.start'], 'sim.duration': 100.0,
                  'guidance.zigzag_width': width, 'guidance.slope_steering': 'none',
+                 'guidance.refuted_estimate': 'follow',  # needs the climb; session 9
                  'guidance.found_slope_chi2': 0.0, 'estimator.anisotropy.mode': 'known'})
     return closed_loop.run(scenario_from(load_scenario_params(
         str(CONFIG / 'unknown_field.yaml'), over)), seed=5)
