@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from srcseek_ros.bench.latency import analyse, CLOCK, CMD, EST, MEAS, tick_phase
+from srcseek_ros.bench.latency import analyse, CLOCK, CMD, EST, MEAS, ODOM, tick_phase
 
 MS = 1_000_000
 W0 = 10_000 * MS  # wall (publish) time of sim 0
@@ -60,7 +60,8 @@ def _check(hops, m2e, e2c, wait, beyond, n_est):
 def test_hops_on_every_time_base():
     res = analyse(_log(), 0.1)
     assert res['tick_phase_ms'] == 0.0 and res['tick_phase_seen_ms'] == 0.0
-    assert res['counts'] == {MEAS: 40, EST: 39, CMD: 40, CLOCK: 82}
+    assert res['counts'] == {MEAS: 40, EST: 39, CMD: 40, CLOCK: 82, ODOM: 0}
+    assert res['tick_source'] == 'timer'
     # the last estimate (stamp 3950 ms) has no later command: 38 matched
     _check(res['publish'], 2.5, 47.7, 47.0, 0.7, 38)
     _check(res['callback'], 2.7, 48.0, 46.6, 1.4, 38)
@@ -79,6 +80,35 @@ def test_a_command_sent_before_the_estimate_arrived_is_not_the_one_using_it():
     assert res['estimate_to_tick_ms']['p50'] == pytest.approx(47.0)
     assert res['estimate_to_next_tick_cmd_vel_ms']['p50'] == pytest.approx(107.7)
     assert res['estimate_to_cmd_vel_beyond_tick_ms']['p50'] == pytest.approx(60.7)
+
+
+def _odometry_log():
+    """Ticks on odometry: the plant's /clock of a step goes out 2 ms after its odometry."""
+    log = _log()
+    log[ODOM] = []
+    for row in log[CLOCK]:
+        if row[1] % (100 * MS) == 0:  # odometry every control period, on the tick
+            log[ODOM].append([row[0] - 2 * MS, row[1], row[2] - 2 * MS, row[3] - 2 * MS])
+    # guidance answers the odometry 0.7 ms after it was published: before the /clock
+    log[CMD] = [[c - 2 * MS, s - 2 * MS, r - 2 * MS] for c, s, r in log[CMD]]
+    return log
+
+
+def test_odometry_ticks_are_timed_by_the_odometry_not_the_clock():
+    """Timed by /clock, a command sent before the step's /clock would count a period late."""
+    log = _odometry_log()
+    res = analyse(log, 0.1, tick_source='odometry')
+    assert res['tick_source'] == 'odometry' and res['counts'][ODOM] == 41
+    _check(res['publish'], 2.5, 45.7, 45.0, 0.7, 38)
+    late = analyse(log, 0.1)['publish']  # the same log timed by /clock
+    assert late['estimate_to_cmd_vel_beyond_tick_ms']['p50'] == pytest.approx(98.7)
+
+
+def test_a_tick_source_needs_its_trigger_in_the_log():
+    with pytest.raises(ValueError, match='odometry in the probe log'):
+        analyse(_log(), 0.1, tick_source='odometry')
+    with pytest.raises(ValueError, match="tick_source 'wall'"):
+        analyse(_log(), 0.1, tick_source='wall')
 
 
 def test_no_reception_stamps_and_a_window():
@@ -109,6 +139,7 @@ def test_probe_logs_a_real_graph_over_dds(ros_env, in_process_ros, tmp_path):
     """The probe process receives what an rclpy node publishes, with stamps and DDS times."""
     import rclpy
     from geometry_msgs.msg import PoseWithCovarianceStamped, Twist
+    from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Temperature
 
@@ -124,6 +155,7 @@ def test_probe_logs_a_real_graph_over_dds(ros_env, in_process_ros, tmp_path):
     pubs = {'m': node.create_publisher(Temperature, 'measurement', PROBE),
             'e': node.create_publisher(PoseWithCovarianceStamped, 'estimate', PROBE),
             'c': node.create_publisher(Twist, 'cmd_vel', PROBE),
+            'o': node.create_publisher(Odometry, 'odom', PROBE),
             'k': node.create_publisher(Clock, '/clock', PROBE)}
     try:
         deadline = time.monotonic() + 60
@@ -142,6 +174,9 @@ def test_probe_logs_a_real_graph_over_dds(ros_env, in_process_ros, tmp_path):
             e.header.stamp = clock.clock
             pubs['e'].publish(e)
             pubs['c'].publish(Twist())
+            o = Odometry()
+            o.header.stamp = clock.clock
+            pubs['o'].publish(o)
             time.sleep(0.01)
         time.sleep(1.0)  # reliable delivery to the probe (order is checked by stamp)
     finally:
@@ -154,8 +189,9 @@ def test_probe_logs_a_real_graph_over_dds(ros_env, in_process_ros, tmp_path):
     stamps = sorted(row[1] for row in log[EST])
     assert stamps == [k * 100_000_000 for k in range(1, 21)]
     assert sorted(row[1] for row in log[MEAS]) == stamps
+    assert sorted(row[1] for row in log[ODOM]) == stamps
     assert len(log[CMD]) == 20 and len(log[CLOCK]) == 20
     assert all(row[2] > 0 for row in log[EST])  # DDS source timestamps present
-    res = analyse(log, 0.1)
+    res = analyse(log, 0.1, tick_source='odometry')
     assert res['publish']['measurement_to_estimate_ms']['n'] == 20
     assert res['callback']['measurement_to_estimate_ms']['n'] == 20

@@ -89,6 +89,15 @@ def _filters(text: str) -> List[str]:
     return vals
 
 
+def _bringups(text: str) -> List[str]:
+    names = [t.strip() for t in text.split(',') if t.strip()]
+    bad = [n for n in names if n not in ros_cost.BRINGUPS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f'bring-ups {",".join(bad) or "(none)"}: each one of {", ".join(ros_cost.BRINGUPS)}')
+    return names
+
+
 def _floats(text: str) -> List[float]:
     try:
         vals = [float(v) for v in text.split(',') if v.strip()]
@@ -154,6 +163,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help='real-time factors of part 3c, the latency probe (default 1,10,20)')
     ap.add_argument('--latency-duration', type=float,
                     help='sim seconds per latency run (default 20; --quick 10)')
+    ap.add_argument('--latency-bringup', type=_bringups,
+                    default=list(ros_cost.LATENCY_BRINGUPS),
+                    help='bring-ups of part 3c, comma-separated, each at every RTF (default '
+                    f'{",".join(ros_cost.LATENCY_BRINGUPS)}; of {",".join(ros_cost.BRINGUPS)})')
     ap.add_argument('--ros-dir', type=Path,
                     help='where the ROS runs (bags, logs) go (default: a new temp directory)')
     return ap
@@ -374,7 +387,8 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
             res['part3c'] = ros_cost.run_latency_part(
                 scenario_file(args.config_dir, 'stationary'),
                 args.latency_rtf or [1.0, 10.0, 20.0],
-                args.latency_duration or (10.0 if args.quick else 20.0), ros_dir)
+                args.latency_duration or (10.0 if args.quick else 20.0), ros_dir,
+                bringups=tuple(args.latency_bringup))
             res['part3c']['runs_dir'] = str(ros_dir)
     # An update of parts 3/4 keeps parts 1-2's figures (their runs are not rerun).
     _figures(res, runs, out, loops=not args.update or 1 in args.parts or 2 in args.parts)

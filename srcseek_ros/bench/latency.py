@@ -10,13 +10,18 @@ a time:
 - measurement -> estimate: the estimate whose header stamp equals the measurement's
   (the estimator stamps an estimate with its measurement's stamp);
 - estimate -> cmd_vel: the first ``cmd_vel`` received after the estimate;
-- the control tick: guidance's timer runs on sim time at ``phase + k * period``.  The
-  first tick after an estimate is the first on that schedule past the sim time of the
-  newest ``/clock`` before the estimate; its wall time is that of the first ``/clock``
-  that reached it, and the first ``cmd_vel`` at or after that is the first command that
-  can use the estimate.  ``estimate -> tick`` is the wait for the tick, ``tick ->
-  cmd_vel`` the part beyond it (guidance's ``/clock`` hop, its tick's work and the
-  ``cmd_vel`` hop; a tick guidance merges into the next shows here as one period more).
+- the control tick, on sim time at ``phase + k * period``.  The first tick after an
+  estimate is the first on that schedule past the sim time of the newest tick trigger
+  before the estimate; its wall time is that of the first trigger that reached it, and
+  the first ``cmd_vel`` at or after that is the first command that can use the estimate.
+  The trigger is what runs guidance's tick: ``/clock`` for ``guidance.tick_source:
+  timer`` (its sim-time timer), the odometry for ``odometry`` (the first odometry stamped
+  in each period runs the tick; ``sim``'s default).  ``estimate -> tick`` is the wait for
+  the tick, ``tick -> cmd_vel`` the part beyond it (the trigger's hop to guidance, its
+  tick's work and the ``cmd_vel`` hop; a tick guidance merges into the next shows here as
+  one period more).  Timed by ``/clock`` under odometry ticks, the plant's ``/clock``
+  (published after the odometry of the same step) could come after the command it
+  triggered, and the command would count a period late.
 
 The same matching on source timestamps gives the hops between the publishers' own publish
 times (field, estimator, plant's ``/clock``, guidance), free of the probe's own delay;
@@ -29,7 +34,8 @@ import numpy as np
 
 # Log row layouts (integer ns): callback (monotonic), header stamp or sim time, source,
 # reception (system clock; 0 = not given).
-MEAS, EST, CLOCK = 'measurement', 'estimate', 'clock'
+MEAS, EST, CLOCK, ODOM = 'measurement', 'estimate', 'clock', 'odom'
+TICK_SOURCES = ('timer', 'odometry')
 CMD = 'cmd_vel'  # rows: callback, source, reception (no stamp: Twist)
 
 
@@ -118,7 +124,8 @@ def _array(rows: List[List[int]], width: int) -> np.ndarray:
 
 
 def analyse(log: Dict[str, List[List[int]]], period_s: float, start_s: float = 0.0,
-            end_s: float = float('inf'), phase_s: float = 0.0) -> dict:
+            end_s: float = float('inf'), phase_s: float = 0.0,
+            tick_source: str = 'timer') -> dict:
     """
     Latency figures of one probe log on each time base the log has.
 
@@ -127,27 +134,36 @@ def analyse(log: Dict[str, List[List[int]]], period_s: float, start_s: float = 0
     publishers' source timestamps); the last two are left out when the middleware gave
     none (zeros).  Estimates count if stamped in ``(start_s, end_s]`` sim seconds.  The
     tick schedule is ``phase_s + k * period_s`` of sim time (guidance's timer starts with
-    sim time 0, before the first ``/clock``).
+    sim time 0, before the first ``/clock``); ``tick_source`` (:data:`TICK_SOURCES`, as
+    ``guidance.tick_source``) says what triggers a tick: ``/clock`` or the odometry.
     """
+    if tick_source not in TICK_SOURCES:
+        raise ValueError(f'tick_source {tick_source!r}: one of {", ".join(TICK_SOURCES)}')
     period_ns = int(round(period_s * 1e9))
     phase_ns = int(round(phase_s * 1e9))
     meas, est = _array(log.get(MEAS, []), 4), _array(log.get(EST, []), 4)
     cmd, clock = _array(log.get(CMD, []), 3), _array(log.get(CLOCK, []), 4)
+    odom = _array(log.get(ODOM, []), 4)
+    if tick_source == 'odometry' and ODOM not in log:
+        raise ValueError('odometry ticks need the odometry in the probe log (a probe from '
+                         'before it logged odom?)')
     est = est[(est[:, 1] > int(start_s * 1e9)) & (est[:, 1] <= min(end_s * 1e9, 2 ** 62))]
-    out: dict = {'counts': {MEAS: len(meas), EST: len(est), CMD: len(cmd), CLOCK: len(clock)},
-                 'tick_phase_ms': phase_ns * 1e-6}
+    out: dict = {'counts': {MEAS: len(meas), EST: len(est), CMD: len(cmd), CLOCK: len(clock),
+                            ODOM: len(odom)},
+                 'tick_phase_ms': phase_ns * 1e-6, 'tick_source': tick_source}
+    trigger = odom if tick_source == 'odometry' else clock
     # columns of each time base: (stamped rows, command rows)
     bases = {'callback': (0, 0), 'publish': (2, 1), 'dds_receipt': (3, 2)}
 
     def has(base: str) -> bool:
         c, k = bases[base]
         return all(a.size and np.all(a[:, col] > 0)
-                   for a, col in ((meas, c), (est, c), (cmd, k), (clock, c)))
+                   for a, col in ((meas, c), (est, c), (cmd, k), (trigger, c)))
     for base in ('callback', 'dds_receipt', 'publish'):
         if base == 'callback' or has(base):
             c, k = bases[base]
-            out[base] = _hops(meas[:, [c, 1]], est[:, [c, 1]], cmd[:, k], clock[:, [c, 1]],
+            out[base] = _hops(meas[:, [c, 1]], est[:, [c, 1]], cmd[:, k], trigger[:, [c, 1]],
                               period_ns, phase_ns)
     c, k = bases['publish' if 'publish' in out else 'callback']
-    out['tick_phase_seen_ms'] = seen_phase(cmd[:, k], clock[:, [c, 1]], period_ns) * 1e-6
+    out['tick_phase_seen_ms'] = seen_phase(cmd[:, k], trigger[:, [c, 1]], period_ns) * 1e-6
     return out

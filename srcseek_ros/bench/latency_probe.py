@@ -1,5 +1,5 @@
 """
-A probe subscriber for part 3c: receipt times of measurement, estimate, cmd_vel, /clock.
+A probe subscriber for part 3c: receipt times of measurement, estimate, cmd_vel, odom, /clock.
 
     python -m srcseek_ros.bench.latency_probe --out probe.json [--namespace NS]
 
@@ -7,8 +7,9 @@ Every callback logs ``time.monotonic_ns()`` at entry, the header stamp (or the s
 ``/clock``), the DDS source timestamp of the sample (the publisher's publish time) and its
 reception timestamp at the probe (both system clock; 0 where the middleware gives none).
 On SIGINT or SIGTERM it writes the log as JSON (:mod:`srcseek_ros.bench.latency` reads it)
-and exits 0.  Reliable, deep readers: they match every publisher of the graph (all
-reliable) and lose nothing while the probe lags; no node changes.
+and exits 0.  The odometry is logged because it runs guidance's tick under
+``guidance.tick_source: odometry``.  Reliable, deep readers: they match every publisher
+of the graph (all reliable) and lose nothing while the probe lags; no node changes.
 """
 
 import argparse
@@ -19,6 +20,7 @@ import time
 from typing import Dict, List, Optional, Sequence
 
 from geometry_msgs.msg import PoseWithCovarianceStamped, Twist
+from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -27,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Temperature
 
-from srcseek_ros.bench.latency import CLOCK, CMD, EST, MEAS
+from srcseek_ros.bench.latency import CLOCK, CMD, EST, MEAS, ODOM
 from srcseek_ros.nodes import topics
 
 
@@ -48,17 +50,19 @@ def _dds_times(info) -> List[int]:
 
 
 class LatencyProbe(Node):
-    """Log the receipt of every sample on the four topics; no publishers, no timers."""
+    """Log the receipt of every sample on the five topics; no publishers, no timers."""
 
     def __init__(self, namespace: str = ''):
-        """Subscribe to measurement, estimate, cmd_vel (in ``namespace``) and /clock."""
+        """Subscribe to measurement, estimate, cmd_vel, odom (in ``namespace``) and /clock."""
         super().__init__('latency_probe', namespace=namespace)
-        self.log: Dict[str, List[List[int]]] = {MEAS: [], EST: [], CMD: [], CLOCK: []}
+        self.log: Dict[str, List[List[int]]] = {MEAS: [], EST: [], CMD: [], ODOM: [],
+                                                CLOCK: []}
         self.create_subscription(Temperature, topics.MEASUREMENT, self._on_stamped(MEAS),
                                  PROBE)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
                                  self._on_stamped(EST), PROBE)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd, PROBE)
+        self.create_subscription(Odometry, topics.ODOM, self._on_stamped(ODOM), PROBE)
         self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, PROBE)
 
     def _on_stamped(self, key: str):

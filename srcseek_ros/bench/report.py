@@ -301,12 +301,14 @@ def _part3c(res: dict) -> List[str]:
         pr = r.get('probe') or {}
         bases = [(b, label) for b, label in BASES if b in pr]
         c, b = pr.get('counts') or {}, r.get('bag_counts') or {}
-        out.append(f'RTF {f(r["rtf"], 0)}: ended {r.get("ended")} (attempt '
+        out.append(f'RTF {f(r["rtf"], 0)} ({r.get("bringup", "processes")}, ticks on '
+                   f'{pr.get("tick_source", "timer")}): ended {r.get("ended")} (attempt '
                    f'{r.get("attempts", 1)}), sim '
                    f'{f(r.get("sim_time_s"), 1)} s, dropped {r.get("dropped")}; the probe '
                    f'received {c.get("measurement")} measurements, {c.get("estimate")} '
                    f'estimates stamped in (0, {lat["duration_s"]}] s, {c.get("cmd_vel")} '
-                   f'cmd_vel, {c.get("clock")} /clock (the bag: {b.get("measurement")} / '
+                   f'cmd_vel, {c.get("odom", 0)} odom, {c.get("clock")} /clock (the bag: '
+                   f'{b.get("measurement")} / '
                    f'{b.get("estimate")} / {b.get("cmd_vel")} of the first three, whole run); '
                    f'tick phase {f(pr.get("tick_phase_ms"), 1)} ms (the commands suggest '
                    f'{f(pr.get("tick_phase_seen_ms"), 1)}).'
@@ -324,7 +326,8 @@ def _part3c(res: dict) -> List[str]:
         w = wait['estimate_to_tick_ms'].get('p50')
         t = wait['estimate_to_next_tick_cmd_vel_ms'].get('p50')
         if w is not None and t:
-            out += ['', f'At RTF {f(r["rtf"], 0)} the wait for the tick is {100 * w / t:.0f}% '
+            out += ['', f'At RTF {f(r["rtf"], 0)} ({r.get("bringup", "processes")}) the wait '
+                        f'for the tick is {100 * w / t:.0f}% '
                         f'of the median estimate -> cmd_vel of a later tick ({f(w, 1)} of '
                         f'{f(t, 1)} ms, publish times): what acting on an estimate at once '
                         f'would save.']

@@ -6,8 +6,10 @@ subscriber (:mod:`srcseek_ros.bench.latency_probe`) beside the graph, analysed b
 :mod:`srcseek_ros.bench.latency`.
 
 Each run is ``python -m srcseek_ros sim`` in a child process, in a domain id claimed for
-it (``claim_domain``) with localhost-only discovery (``graph_env``), once with one process
-per node and once ``--composed`` (every node in the ``sim`` process, one executor).  CPU
+it (``claim_domain``) with localhost-only discovery (``graph_env``), once per bring-up
+(:data:`BRINGUP_ARGS`): one process per node (``processes``), the same with rclpy's
+EventsExecutor in every node but the recorder (``events``, ``sim --executor events``) and
+``--composed`` (every node in the ``sim`` process, one executor).  CPU
 is read from ``/proc/<pid>/stat``: per node of the bring-up's children, ``bringup`` = the
 ``sim`` process itself (its monitor; with ``--composed`` the whole graph); message counts,
 stamps and the plant's achieved real-time factor from the bag it records.
@@ -27,7 +29,10 @@ from typing import Dict, List, Optional
 import numpy as np
 
 NODE_NAMES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
-BRINGUPS = ('processes', 'composed')
+# Bring-up name -> the ``sim`` arguments that select it.
+BRINGUP_ARGS = {'processes': [], 'events': ['--executor', 'events'], 'composed': ['--composed']}
+BRINGUPS = tuple(BRINGUP_ARGS)
+LATENCY_BRINGUPS = ('processes', 'events')
 
 
 def available() -> Optional[str]:
@@ -185,17 +190,21 @@ def run_one(params: Path, rtf: float, duration: float, out: Path,
     """
     One ``sim`` run at ``rtf``: counts, drops, latency, CPU per node (and probe log).
 
-    ``bringup``: ``processes`` (one process per node) or ``composed`` (``sim --composed``).
+    ``bringup``: a key of :data:`BRINGUP_ARGS`.
     """
+    from srcseek_ros.bringup.sim import read_all_params, SIM_TICK_SOURCE
     from srcseek_ros.core.params import load
     from srcseek_ros.ros_env import claim_domain, graph_env
+    if bringup not in BRINGUP_ARGS:
+        raise ValueError(f'bring-up {bringup!r}: one of {", ".join(BRINGUPS)}')
     loaded = load(str(params))
+    tick_source = read_all_params(str(params)).get('guidance.tick_source', SIM_TICK_SOURCE)
     period = loaded['sim.measurement_period']
     claim = claim_domain()
     env = graph_env(claim.domain_id)
     cmd = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(params), '--rtf',
            str(rtf), '--duration', str(duration), '--out', str(out), '--domain-id',
-           str(claim.domain_id)] + (['--composed'] if bringup == 'composed' else [])
+           str(claim.domain_id)] + BRINGUP_ARGS[bringup]
     ticks: Dict[int, int] = {}
     names: Dict[int, str] = {}
     probe_proc = None
@@ -256,7 +265,8 @@ def run_one(params: Path, rtf: float, duration: float, out: Path,
     if probe:
         from srcseek_ros.bench.latency import analyse
         end = min(result.get('sim_time_s') or duration, duration)
-        result['probe'] = (analyse(probe_log, loaded['guidance.control_period'], 0.0, end)
+        result['probe'] = (analyse(probe_log, loaded['guidance.control_period'], 0.0, end,
+                                   tick_source=tick_source)
                            if probe_log else {'error': 'the probe wrote no log'})
     return result
 
@@ -310,10 +320,35 @@ def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
                     f'sim time divided by the RTF; it includes the guidance tick (0.1 s sim).'}
 
 
+def _latency_run(params: Path, rtf: float, duration: float, out: Path, bringup: str,
+                 retries: int) -> dict:
+    """One probed run of part 3c (tried again on ``startup_timeout``)."""
+    print(f'[part 3c] sim ({bringup}) with latency probe at rtf {rtf:g} for {duration:g} '
+          'sim s ...', file=sys.stderr, flush=True)
+    for attempt in range(1 + retries):
+        stamp = time.strftime('%H%M%S')
+        try:
+            r = run_one(params, rtf, duration, out / f'probe_{bringup}_rtf_{rtf:g}_{stamp}',
+                        probe=True, bringup=bringup)
+        except Exception as e:  # noqa: BLE001 - one failed run must not end the bench
+            r = {'rtf': rtf, 'bringup': bringup, 'ended': 'bench_error',
+                 'error': f'{type(e).__name__}: {e}'}
+        r['attempts'] = attempt + 1
+        if r.get('ended') != 'startup_timeout':
+            break
+        print(f'[part 3c] rtf {rtf:g}: the graph did not start (startup_timeout)'
+              + ('; once more' if attempt < retries else ''), file=sys.stderr, flush=True)
+    keys = ('rtf', 'bringup', 'ended', 'attempts', 'exit_code', 'sim_time_s',
+            'wall_time_total_s', 'dropped', 'bag_counts', 'cpu_pct', 'probe', 'error')
+    return {k: r[k] for k in keys if k in r}
+
+
 def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path,
-                     retries: int = 1) -> dict:
+                     retries: int = 1, bringups=LATENCY_BRINGUPS) -> dict:
     """
-    Part 3c: runs with the latency probe at each RTF; per-hop p50 / p99 / max (wall ms).
+    Part 3c: runs with the latency probe at each RTF and bring-up; per-hop p50 / p99 / max.
+
+    Wall ms; the bring-ups side by side at each RTF (processes first).
 
     A run whose graph did not start (``startup_timeout``: a loaded host) is tried again up
     to ``retries`` times; ``attempts`` says how often.
@@ -325,23 +360,8 @@ def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path
     out.mkdir(parents=True, exist_ok=True)
     runs = []
     for rtf in rtfs:
-        print(f'[part 3c] sim with latency probe at rtf {rtf:g} for {duration:g} sim s ...',
-              file=sys.stderr, flush=True)
-        for attempt in range(1 + retries):
-            stamp = time.strftime('%H%M%S')
-            try:
-                r = run_one(params, rtf, duration, out / f'probe_rtf_{rtf:g}_{stamp}',
-                            probe=True)
-            except Exception as e:  # noqa: BLE001 - one failed run must not end the bench
-                r = {'rtf': rtf, 'ended': 'bench_error', 'error': f'{type(e).__name__}: {e}'}
-            r['attempts'] = attempt + 1
-            if r.get('ended') != 'startup_timeout':
-                break
-            print(f'[part 3c] rtf {rtf:g}: the graph did not start (startup_timeout)'
-                  + ('; once more' if attempt < retries else ''), file=sys.stderr, flush=True)
-        keys = ('rtf', 'ended', 'attempts', 'exit_code', 'sim_time_s', 'wall_time_total_s',
-                'dropped', 'bag_counts', 'cpu_pct', 'probe', 'error')
-        runs.append({k: r[k] for k in keys if k in r})
+        for bringup in bringups:
+            runs.append(_latency_run(params, rtf, duration, out, bringup, retries))
     p = load(str(params))
     return {'available': True, 'params': str(params), 'duration_s': duration,
             'control_period_s': p['guidance.control_period'],
@@ -351,14 +371,19 @@ def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path
                     "load reorders topics); DDS reception = the middleware's reception "
                     "time at the probe; publish = each sample's DDS source timestamp, its "
                     "publisher's publish time (free of the probe). Guidance ticks at sim "
-                    'times k * control_period (its timer starts with sim time 0); the tick '
-                    'after an estimate is the first past the newest /clock before it, its '
-                    'time that of the first /clock at or past it, and the first cmd_vel at or '
-                    'after that is the first command that can use the estimate (exact while '
+                    'times k * control_period (its timer starts with sim time 0), each tick '
+                    'triggered by the /clock (guidance.tick_source timer) or by the first '
+                    "odometry stamped in the period (odometry, sim's default; the run's "
+                    "source is in each run's probe.tick_source); the tick after an "
+                    'estimate is the first past the newest trigger before it, its time that '
+                    'of the first trigger at or past it, and the first cmd_vel at or after '
+                    'that is the first command that can use the estimate (exact while '
                     'guidance answers a tick within one control period of wall time). '
                     'estimate -> cmd_vel of a later tick = the wait for the tick + beyond '
-                    "it (guidance's /clock hop, its tick, the cmd_vel hop; a merged tick "
-                    'adds a period).'}
+                    "it (the trigger's hop to guidance, its tick, the cmd_vel hop; a merged "
+                    'tick adds a period). Bring-ups: processes = one process per node on '
+                    "rclpy's SingleThreadedExecutor; events = the same with its "
+                    'EventsExecutor in every node but the recorder (sim --executor events).'}
 
 
 def main(argv=None) -> int:

@@ -21,7 +21,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -30,6 +29,7 @@ from std_msgs.msg import String
 from srcseek_ros.bringup.processes import clean_exit, ProcessGroup
 from srcseek_ros.core.params import ParamError
 from srcseek_ros.nodes import qos, topics
+from srcseek_ros.nodes._common import make_executor
 from srcseek_ros.nodes.readiness import MatchReport, MatchTable
 
 MONITOR = 'bringup_monitor'
@@ -129,8 +129,13 @@ def prepare_out(out: Path) -> Path:
 
 
 def start_monitor(domain_id: int, namespace: str, use_sim_time: bool,
-                  remaps: List[str], watch_truth: bool = True, confine: bool = True):
-    """Create an rclpy context in ``domain_id`` (on localhost if ``confine``), and the monitor."""
+                  remaps: List[str], watch_truth: bool = True, confine: bool = True,
+                  executor: str = 'single'):
+    """
+    Create an rclpy context in ``domain_id`` (on localhost if ``confine``), and the monitor.
+
+    ``executor``: the monitor's, as the nodes' ``--executor`` (single or events).
+    """
     if confine:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         os.environ.pop('ROS_LOCALHOST_ONLY', None)
@@ -140,9 +145,18 @@ def start_monitor(domain_id: int, namespace: str, use_sim_time: bool,
                signal_handler_options=SignalHandlerOptions.NO)
     cli = ['--ros-args'] + [a for r in remaps for a in ('-r', r)] if remaps else None
     monitor = Monitor(context, namespace, use_sim_time, cli, watch_truth)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(monitor)
-    return context, monitor, executor
+    spinner = make_executor(executor, context)
+    spinner.add_node(monitor)
+    return context, monitor, spinner
+
+
+def stop_monitor(context, monitor: Optional['Monitor'], executor) -> None:
+    """Detach and destroy the monitor, then shut its context down (each step if started)."""
+    if monitor is not None and executor is not None:
+        executor.remove_node(monitor)  # before destroy: see run_node (ros2/rclpy#1644)
+        monitor.destroy_node()
+    if context is not None:
+        rclpy.try_shutdown(context=context)
 
 
 # After a run's end, how long the estimate stream must be quiet before the field and the

@@ -27,11 +27,25 @@ STOP_ORDER = (('guidance',), ('plant',), ('field', 'estimator'), ('recorder',))
 SETTLE_BEFORE = ('field', 'estimator')
 
 
+# Nodes that take serialized messages, which rclpy Jazzy's EventsExecutor cannot: they
+# spin on the SingleThreadedExecutor whatever the bring-up's ``--executor``.
+SINGLE_ONLY = ('recorder',)
+
+
 def node_command(executable: str, params_file: Optional[str] = None,
                  params: Optional[Dict[str, object]] = None,
-                 remaps: Sequence[str] = (), namespace: str = '') -> List[str]:
-    """``python -m srcseek_ros NAME --ros-args ...`` for one node (a list, no shell)."""
-    cmd = [sys.executable, '-m', 'srcseek_ros', executable, '--ros-args']
+                 remaps: Sequence[str] = (), namespace: str = '',
+                 executor: str = 'single') -> List[str]:
+    """
+    ``python -m srcseek_ros NAME [--executor events] --ros-args ...`` for one node.
+
+    A list, no shell.  ``executor`` ``events`` is passed on to every node but those in
+    :data:`SINGLE_ONLY`.
+    """
+    cmd = [sys.executable, '-m', 'srcseek_ros', executable]
+    if executor != 'single' and executable not in SINGLE_ONLY:
+        cmd += ['--executor', executor]
+    cmd.append('--ros-args')
     if params_file:
         cmd += ['--params-file', str(params_file)]
     for name, value in (params or {}).items():

@@ -34,9 +34,9 @@ import sys
 import time
 from typing import Dict, List, Optional
 
-import rclpy
 
-from srcseek_ros.bringup.common import finish, prepare_out, start_monitor, Stop
+from srcseek_ros.bringup.common import finish, prepare_out, start_monitor, Stop, \
+    stop_monitor
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.params import load, ParamError, read_params_file
 from srcseek_ros.nodes import topics
@@ -119,6 +119,9 @@ def parse_args(argv) -> argparse.Namespace:
                     help='stop after this many node-clock seconds from the first guidance '
                     'state, i.e. once the nodes are up (default 0: no limit)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    ap.add_argument('--executor', choices=('single', 'events'), default='single',
+                    help="rclpy's SingleThreadedExecutor (default) or its EventsExecutor in "
+                    'every node but the recorder, and the monitor (as sim --executor)')
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')
     args = ap.parse_args(argv)
@@ -151,14 +154,16 @@ def main(argv=None) -> int:
         'logs': str(out / 'logs')}
     stop = Stop()
     group = ProcessGroup(robot_env(), out / 'logs')
-    context = None
+    context = monitor = executor = None
+    summary['executor'] = args.executor
     try:
         context, monitor, executor = start_monitor(domain_id, cfg.namespace,
                                                    bool(args.use_sim_time), cfg.remaps,
-                                                   watch_truth=False, confine=False)
+                                                   watch_truth=False, confine=False,
+                                                   executor=args.executor)
         for name in names:
             group.start(name, node_command(name, params_file, node_params[name], cfg.remaps,
-                                           cfg.namespace))
+                                           cfg.namespace, executor=args.executor))
         t0 = None
         ended = ''
         while not ended:
@@ -182,5 +187,4 @@ def main(argv=None) -> int:
         return code
     finally:
         group.stop_all()
-        if context is not None:
-            rclpy.try_shutdown(context=context)
+        stop_monitor(context, monitor, executor)

@@ -36,13 +36,12 @@ import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
-import rclpy
 import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
 from srcseek_ros.bringup import composed, dds_profile
 from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, settle_estimates, \
-    start_monitor, Stop
+    start_monitor, Stop, stop_monitor
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.params import flatten, ParamError, PARAMS as CORE_PARAMS
@@ -356,9 +355,11 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--composed', action='store_true',
                     help='run every node in this process on one executor (the rclpy '
                     'counterpart of a component container) instead of one process each')
-    ap.add_argument('--executor', choices=('single', 'multi'), default='single',
-                    help='with --composed: rclpy SingleThreadedExecutor (default) or '
-                    'MultiThreadedExecutor')
+    ap.add_argument('--executor', choices=('single', 'multi', 'events'), default='single',
+                    help="rclpy's SingleThreadedExecutor (default); multi: its "
+                    'MultiThreadedExecutor (with --composed); events: its EventsExecutor in '
+                    'every node process but the recorder, and the monitor (without '
+                    '--composed; a quarter of the CPU per message, docs/BENCHMARKS.md 3b)')
     ap.add_argument('--wall-timeout', type=float,
                     help='give up after this many wall seconds (default the start-up '
                     'timeout + 3 x sim/rtf)')
@@ -373,8 +374,11 @@ def parse_args(argv) -> argparse.Namespace:
         ap.error('--domain-id must be in [0, 232]')
     if args.isolated_clock and not normalize_namespace(args.namespace):
         ap.error('--isolated-clock needs --namespace')
-    if args.executor != 'single' and not args.composed:
-        ap.error('--executor needs --composed')
+    if args.executor == 'multi' and not args.composed:
+        ap.error('--executor multi needs --composed')
+    if args.executor == 'events' and args.composed:
+        ap.error('--executor events does not go with --composed: the recorder takes '
+                 "serialized messages, which rclpy Jazzy's EventsExecutor cannot")
     return args
 
 
@@ -437,12 +441,15 @@ def main(argv=None) -> int:
         finally:
             if claim is not None:
                 claim.release()
-    context = None
+    summary['executor'] = args.executor
+    context = monitor = executor = None
     group = ProcessGroup(env, out / 'logs')
     try:
-        context, monitor, executor = start_monitor(domain_id, ns, True, remaps)
+        context, monitor, executor = start_monitor(domain_id, ns, True, remaps,
+                                                   executor=args.executor)
         for name in SIM_NODES:
-            group.start(name, node_command(name, params_file, node_params[name], remaps, ns))
+            group.start(name, node_command(name, params_file, node_params[name], remaps, ns,
+                                           executor=args.executor))
         ended = run_graph(group, monitor, executor, stop, duration, wall_timeout,
                           list(SIM_NODES), args.startup_timeout)
         summary['ended'] = ended
@@ -455,7 +462,6 @@ def main(argv=None) -> int:
         return code
     finally:
         group.stop_all()
-        if context is not None:
-            rclpy.try_shutdown(context=context)
+        stop_monitor(context, monitor, executor)
         if claim is not None:
             claim.release()

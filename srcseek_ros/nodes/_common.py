@@ -4,7 +4,7 @@ import copy
 import faulthandler
 import signal
 import sys
-from typing import Dict, Iterable, Iterator, List, Optional, Sequence
+from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -202,7 +202,57 @@ def _arm_teardown_watchdog() -> None:
         pass
 
 
-def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
+# Executors a node process can spin on: ``--executor NAME`` before ``--ros-args``.
+# ``single``: rclpy's SingleThreadedExecutor (the default).  ``events``: rclpy's
+# EventsExecutor (``rclpy.experimental``; C++ event queue, no wait set rebuilt per spin):
+# about a quarter of the CPU per message and half the measurement -> estimate latency at
+# RTF 1 (docs/BENCHMARKS.md 3c), but experimental in Jazzy and unable to take serialized
+# (raw) messages, so not for the recorder.
+EXECUTORS = ('single', 'events')
+EXECUTOR_FLAG = '--executor'
+
+
+def split_executor(argv: Sequence[str]) -> Tuple[str, List[str]]:
+    """
+    Split ``--executor NAME`` (or ``--executor=NAME``) off a node's command line.
+
+    Only the part before ``--ros-args`` is searched: what follows is rclpy's.  Returns the
+    executor's name (``single`` when not given) and the rest of the command line; an
+    unknown or missing name raises :class:`StartupError`.
+    """
+    argv = list(argv)
+    end = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    kind, rest, i = 'single', [], 0
+    while i < end:
+        a = argv[i]
+        if a == EXECUTOR_FLAG or a.startswith(EXECUTOR_FLAG + '='):
+            if a == EXECUTOR_FLAG:
+                if i + 1 >= end:
+                    raise StartupError(f'{EXECUTOR_FLAG} needs a value: one of '
+                                       f'{", ".join(EXECUTORS)}')
+                value, i = argv[i + 1], i + 2
+            else:
+                value, i = a.split('=', 1)[1], i + 1
+            if value not in EXECUTORS:
+                raise StartupError(f'{EXECUTOR_FLAG} {value!r}: must be one of '
+                                   f'{", ".join(EXECUTORS)}')
+            kind = value
+            continue
+        rest.append(a)
+        i += 1
+    return kind, rest + argv[end:]
+
+
+def make_executor(kind: str, context=None):
+    """Create an executor of ``kind`` (:data:`EXECUTORS`) on ``context`` (default: rclpy's)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def run_node(factory, argv: Optional[Sequence[str]] = None,
+             events: bool = True) -> int:
     """
     Jazzy-style main: init, spin, handle interrupts, destroy, try_shutdown.
 
@@ -213,18 +263,32 @@ def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
     thread go to stderr (the node's log) after :data:`TEARDOWN_TIMEOUT_S` and the process
     exits 1 instead of waiting for a SIGKILL; ``on_shutdown`` (the recorder closes its bag
     there) has finished by then.
+
+    ``--executor events`` (before ``--ros-args``) spins on rclpy's EventsExecutor instead
+    of the SingleThreadedExecutor; a node that cannot run on it says so with ``events``
+    False (one line, exit 2).
     """
-    args = None if argv is None else ['srcseek_ros'] + list(argv)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        kind, rest = split_executor(sys.argv[1:] if argv is None else argv)
+        if kind == 'events' and not events:
+            raise StartupError(f'{EXECUTOR_FLAG} events: this node takes serialized messages, '
+                               "which rclpy Jazzy's EventsExecutor cannot; use single")
+    except StartupError as e:
+        print(f'error: {e}', file=sys.stderr)
+        return 2
+    rclpy.init(args=['srcseek_ros'] + rest, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     node = None
+    executor = None
     code = 0
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = make_executor(kind)
         executor.add_node(node)
+        if kind == 'events':
+            node.get_logger().info("spinning on rclpy's EventsExecutor (--executor events)")
         while not stop.signum and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -242,6 +306,10 @@ def run_node(factory, argv: Optional[Sequence[str]] = None) -> int:
                     pass
         _arm_teardown_watchdog()
         try:
+            if node is not None and executor is not None and kind == 'events':
+                # Detach first: destroying entities that still carry the EventsExecutor's
+                # event callbacks can crash it (ros2/rclpy#1644).
+                executor.remove_node(node)
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()

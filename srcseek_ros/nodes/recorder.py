@@ -513,4 +513,5 @@ class Recorder(Node):
 
 def main(argv=None) -> int:
     """Run the recorder until SIGINT/SIGTERM; exit 2 on a bad parameter or output path."""
-    return run_node(Recorder, argv)
+    # Raw (serialized) subscriptions: not on rclpy Jazzy's EventsExecutor (SystemError).
+    return run_node(Recorder, argv, events=False)

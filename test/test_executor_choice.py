@@ -1,0 +1,91 @@
+"""
+``--executor``: a node's choice of rclpy executor, and ``sim``/``robot`` passing it on.
+
+Unit tests of the command-line split; a node refusing what it cannot run on (one line,
+exit 2); the bring-ups' argument checks.  The graph on the EventsExecutor over DDS is
+test_sim_events.py.
+"""
+
+import subprocess
+import sys
+
+import pytest
+from ros_harness import ROOT
+
+from srcseek_ros.bringup import robot
+from srcseek_ros.bringup.processes import node_command, SINGLE_ONLY
+from srcseek_ros.bringup.sim import parse_args
+from srcseek_ros.nodes._common import EXECUTORS, split_executor, StartupError
+
+
+def test_the_flag_is_taken_off_before_ros_args_only():
+    ros = ['--ros-args', '-p', 'a:=1']
+    assert split_executor(ros) == ('single', ros)
+    assert split_executor(['--executor', 'events', '--ros-args', '-r', '__ns:=/a']) == (
+        'events', ['--ros-args', '-r', '__ns:=/a'])
+    assert split_executor(['--executor=single', 'x']) == ('single', ['x'])
+    # after --ros-args it is rclpy's (and would be refused there), not ours
+    kind, rest = split_executor(['--ros-args', '--executor', 'events'])
+    assert kind == 'single' and rest == ['--ros-args', '--executor', 'events']
+    assert split_executor([]) == ('single', [])
+    assert set(EXECUTORS) == {'single', 'events'}
+
+
+@pytest.mark.parametrize('argv, says', [
+    (['--executor', 'multi'], "'multi': must be one of single, events"),
+    (['--executor'], 'needs a value'),
+    (['--executor', '--ros-args'], 'needs a value'),
+    (['--executor='], "'': must be one of"),
+])
+def test_a_bad_executor_is_refused_in_one_line(argv, says):
+    with pytest.raises(StartupError, match='--executor') as e:
+        split_executor(argv)
+    assert says in str(e.value) and '\n' not in str(e.value)
+
+
+def test_node_commands_carry_the_executor_except_to_the_recorder():
+    assert SINGLE_ONLY == ('recorder',)
+    cmd = node_command('estimator', 'p.yaml', {'a': 1}, executor='events')
+    i = cmd.index('--ros-args')
+    assert cmd[i - 2:i] == ['--executor', 'events'] and cmd[i - 3] == 'estimator'
+    assert '--executor' not in node_command('recorder', 'p.yaml', executor='events')
+    assert '--executor' not in node_command('estimator', 'p.yaml')
+
+
+@pytest.mark.parametrize('argv, says', [
+    (['--executor', 'events', '--composed'], '--executor events does not go with --composed'),
+    (['--executor', 'multi'], '--executor multi needs --composed'),
+])
+def test_sim_refuses_executor_and_bringup_that_do_not_go_together(argv, says, capsys):
+    with pytest.raises(SystemExit) as e:
+        parse_args(['--params', 'x.yaml'] + argv)
+    assert e.value.code == 2 and says in capsys.readouterr().err
+
+
+def test_sim_takes_events_for_the_processes():
+    args = parse_args(['--params', 'x.yaml', '--executor', 'events'])
+    assert args.executor == 'events' and not args.composed
+    assert parse_args(['--params', 'x.yaml']).executor == 'single'
+
+
+def test_robot_takes_the_executor_of_its_nodes(capsys):
+    assert robot.parse_args(['--params', 'x.yaml', '--executor', 'events']).executor == 'events'
+    assert robot.parse_args(['--params', 'x.yaml']).executor == 'single'
+    with pytest.raises(SystemExit):
+        robot.parse_args(['--params', 'x.yaml', '--executor', 'multi'])
+    assert "invalid choice: 'multi'" in capsys.readouterr().err
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('node, argv, says', [
+    ('recorder', ['--executor', 'events'], "rclpy Jazzy's EventsExecutor cannot; use single"),
+    ('field', ['--executor', 'bogus'], "--executor 'bogus': must be one of single, events"),
+])
+def test_a_node_refuses_an_executor_it_cannot_run_on(node, argv, says, ros_env):
+    """One line on stderr, exit 2, before rclpy starts."""
+    proc = subprocess.run([sys.executable, '-m', 'srcseek_ros', node, *argv, '--ros-args'],
+                          env=ros_env, cwd=str(ROOT), capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error: ') and says in lines[0], lines

@@ -1,0 +1,104 @@
+"""
+``sim --executor events``: the nodes but the recorder on rclpy's EventsExecutor, over DDS.
+
+One run to convergence on the stationary paper scenario (RTF 5, ticks on odometry) is
+shared by the tests; the bag is checked by header stamps, never by delivery order.  No
+timing asserts: the CPU and latency it saves are the benchmark's (docs/BENCHMARKS.md 3b,
+3c).
+"""
+
+import json
+import signal
+import subprocess
+import sys
+
+import pytest
+from ros_harness import kill_group, ROOT, stop_process
+from rosbags.highlevel import AnyReader
+
+from srcseek_ros.core.params import load
+from srcseek_ros.ros_env import claim_domain, graph_env
+
+PRESET = ROOT / 'config' / 'paper_stationary.yaml'
+RTF = 5.0
+DURATION = 250.0
+EVENTS_LINE = "spinning on rclpy's EventsExecutor (--executor events)"
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 10 ** 9 + stamp.nanosec
+
+
+@pytest.fixture(scope='module')
+def events_run(tmp_path_factory):
+    """One ``sim --executor events`` run; yields (process, summary, bag messages, run dir)."""
+    out = tmp_path_factory.mktemp('events') / 'run'
+    with claim_domain() as claim:
+        argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
+                '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
+                '--domain-id', str(claim.domain_id), '--executor', 'events']
+        proc = subprocess.Popen(argv, env=graph_env(claim.domain_id), cwd=str(ROOT),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                process_group=0)
+        try:
+            stdout, stderr = proc.communicate(timeout=400)
+        except subprocess.TimeoutExpired:
+            stop_process(proc, signal.SIGINT, 60.0)
+            stdout, stderr = proc.communicate()
+            pytest.fail(f'sim --executor events did not finish in 400 s: {stderr[-2000:]}')
+        finally:
+            kill_group(proc)
+    summary = json.loads((out / 'summary.json').read_text())
+    bag = {}
+    with AnyReader([out / 'bag']) as reader:
+        for con, _, raw in reader.messages():
+            bag.setdefault(con.topic, []).append(reader.deserialize(raw, con.msgtype))
+    yield subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr), summary, bag, out
+
+
+@pytest.mark.ros
+@pytest.mark.shared_run
+def test_events_run_converges_and_every_node_exits_cleanly(events_run):
+    """Converged on the source; every node exit 0 on SIGINT; the executor in the summary."""
+    proc, summary, _, _ = events_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert summary['bringup'] == 'processes' and summary['executor'] == 'events'
+    assert summary['ended'] == 'converged', summary['ended']
+    assert summary['terminal_error_m'] < 1.0 and summary['final_distance_m'] < 3.0
+    assert summary['exit_code'] == 0 and summary['unclean_exit'] == []
+    assert summary['exit_codes'] == dict.fromkeys(('plant', 'field', 'estimator',
+                                                   'guidance', 'recorder'), 0)
+
+
+@pytest.mark.ros
+@pytest.mark.shared_run
+def test_every_node_but_the_recorder_spins_on_the_events_executor(events_run):
+    _, _, _, out = events_run
+    for name in ('plant', 'field', 'estimator', 'guidance'):
+        assert EVENTS_LINE in (out / 'logs' / f'{name}.log').read_text(), name
+    assert EVENTS_LINE not in (out / 'logs' / 'recorder.log').read_text()
+
+
+@pytest.mark.ros
+@pytest.mark.shared_run
+def test_events_bag_holds_every_measurement_once_with_its_estimate(events_run):
+    """Every measurement stamp up to the end once, an estimate of each, no tick merged."""
+    _, summary, bag, _ = events_run
+    p = load(str(PRESET))
+    period_ns = int(round(p['sim.measurement_period'] * 1e9))
+    meas = sorted(_ns(m.header.stamp) for m in bag['/measurement'])
+    end_ns = meas[-1]
+    assert meas == list(range(period_ns, end_ns + 1, period_ns))
+    estimates = {_ns(m.header.stamp) for m in bag['/estimate']}
+    assert not set(meas) - estimates, sorted(set(meas) - estimates)[:20]
+    assert summary['estimates_after_stop'] is not None
+    # ticks on odometry: none merged, and every command guidance counted is in the bag
+    # (its last /diagnostics; the plant runs on a little after guidance stops)
+    diag = [{kv.key: kv.value for kv in st.values} for m in bag['/diagnostics']
+            for st in m.status if st.name.endswith('guidance')]
+    assert diag, 'no guidance diagnostics recorded'
+    last = diag[-1]
+    assert int(last['merged_ticks']) == 0 and int(last['ticks']) > 100
+    cmds = bag['/cmd_vel']
+    assert len(cmds) >= int(last['commands'])
+    assert cmds[-1].linear.x == 0.0 and cmds[-1].angular.z == 0.0
