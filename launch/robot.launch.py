@@ -22,6 +22,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from srcseek_ros.bringup.processes import executor_args
 from srcseek_ros.bringup.robot import robot_node_params, ROBOT_NODES, RobotConfig, SECTION
 from srcseek_ros.core.params import read_params_file
 
@@ -42,9 +43,10 @@ def _nodes(context):
     params = robot_node_params(cfg.remaps, Path(out).resolve() / 'bag', use_sim_time,
                                strategy)
     remappings = [tuple(rule.split(':=', 1)) for rule in cfg.remaps]
+    executor = LaunchConfiguration('executor').perform(context)
     return [Node(package=PACKAGE, executable=name, name=name, namespace=namespace or None,
                  parameters=[params_file, params[name]], remappings=remappings,
-                 output='screen')
+                 output='screen', arguments=executor_args(name, executor))
             for name in ROBOT_NODES]
 
 
@@ -59,6 +61,9 @@ def generate_launch_description():
                               description='est, info or joint; empty = the params file'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='run on /clock (a simulator or bag replay)'),
+        DeclareLaunchArgument('executor', default_value='single',
+                              description='rclpy executor of every node but the recorder: '
+                              'single (SingleThreadedExecutor) or events (EventsExecutor)'),
         DeclareLaunchArgument('out', default_value='',
                               description='run directory; the bag goes to OUT/bag'),
         OpaqueFunction(function=_nodes),

@@ -32,6 +32,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from srcseek_ros.bringup import dds_profile
+from srcseek_ros.bringup.processes import executor_args
 from srcseek_ros.bringup.sim import sim_node_params, SIM_NODES
 
 PACKAGE = 'srcseek_ros'
@@ -53,9 +54,10 @@ def _nodes(context):
     Path(out).mkdir(parents=True, exist_ok=True)
     dds_profile.apply(env, Path(out))
     profile_env = {k: env[k] for k in dds_profile.PROFILE_VARS if k in env}
+    executor = LaunchConfiguration('executor').perform(context)
     return [Node(package=PACKAGE, executable=name, name=name, namespace=namespace or None,
                  parameters=[params_file, params[name]], output='screen',
-                 additional_env=profile_env)
+                 additional_env=profile_env, arguments=executor_args(name, executor))
             for name in SIM_NODES]
 
 
@@ -70,6 +72,9 @@ def generate_launch_description():
                               description='est, info or joint; empty = the params file'),
         DeclareLaunchArgument('rtf', default_value='10.0',
                               description='real-time factor of the simulated clock'),
+        DeclareLaunchArgument('executor', default_value='single',
+                              description='rclpy executor of every node but the recorder: '
+                              'single (SingleThreadedExecutor) or events (EventsExecutor)'),
         DeclareLaunchArgument('out', default_value='',
                               description='run directory; the bag goes to OUT/bag'),
         OpaqueFunction(function=_nodes),

@@ -13,7 +13,7 @@ import pytest
 from ros_harness import ROOT
 
 from srcseek_ros.bringup import robot
-from srcseek_ros.bringup.processes import node_command, SINGLE_ONLY
+from srcseek_ros.bringup.processes import executor_args, node_command, SINGLE_ONLY
 from srcseek_ros.bringup.sim import parse_args
 from srcseek_ros.nodes._common import EXECUTORS, split_executor, StartupError
 
@@ -50,6 +50,10 @@ def test_node_commands_carry_the_executor_except_to_the_recorder():
     assert cmd[i - 2:i] == ['--executor', 'events'] and cmd[i - 3] == 'estimator'
     assert '--executor' not in node_command('recorder', 'p.yaml', executor='events')
     assert '--executor' not in node_command('estimator', 'p.yaml')
+    assert executor_args('guidance', 'events') == ['--executor', 'events']
+    assert executor_args('recorder', 'events') == [] == executor_args('guidance', 'single')
+    with pytest.raises(ValueError, match="executor 'multi'"):
+        executor_args('guidance', 'multi')
 
 
 @pytest.mark.parametrize('argv, says', [

@@ -32,6 +32,15 @@ SETTLE_BEFORE = ('field', 'estimator')
 SINGLE_ONLY = ('recorder',)
 
 
+def executor_args(executable: str, executor: str = 'single') -> List[str]:
+    """Return the node's arguments before ``--ros-args`` for ``executor`` (none: single)."""
+    if executor not in ('single', 'events'):
+        raise ValueError(f'executor {executor!r}: single or events')
+    if executor == 'single' or executable in SINGLE_ONLY:
+        return []
+    return ['--executor', executor]
+
+
 def node_command(executable: str, params_file: Optional[str] = None,
                  params: Optional[Dict[str, object]] = None,
                  remaps: Sequence[str] = (), namespace: str = '',
@@ -42,10 +51,8 @@ def node_command(executable: str, params_file: Optional[str] = None,
     A list, no shell.  ``executor`` ``events`` is passed on to every node but those in
     :data:`SINGLE_ONLY`.
     """
-    cmd = [sys.executable, '-m', 'srcseek_ros', executable]
-    if executor != 'single' and executable not in SINGLE_ONLY:
-        cmd += ['--executor', executor]
-    cmd.append('--ros-args')
+    cmd = [sys.executable, '-m', 'srcseek_ros', executable, *executor_args(executable, executor),
+           '--ros-args']
     if params_file:
         cmd += ['--params-file', str(params_file)]
     for name, value in (params or {}).items():
