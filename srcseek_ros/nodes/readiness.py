@@ -11,8 +11,19 @@ publishers it is matched with), whenever one of those counts changes
 until every required pair ``topic>node`` has a count of at least one
 (:class:`MatchTable`), and names the pairs it is still waiting for; so does the ``sim``
 bring-up when time never starts.
+
+Matching is two-sided: the reader's participant matches a writer when it learns of it, the
+writer's when it learns of the reader, and the two can be tens of milliseconds apart on a
+loaded host.  A writer sends a volatile sample only to the readers it has matched, so a
+reader that reports its writer can still miss the writer's first samples (one loaded 20x
+run lost the first 4 estimates from its bag that way).  So each report also gives, per
+publisher, ``key`` = ``publisher:`` + its topic and ``value`` = how many subscriptions it is
+matched with, and a topic whose publisher reports counts as matched only once that count
+reaches the number of required readers of the topic (any reader counts: the writer side
+tells how many, not which).
 """
 
+from collections import Counter
 from typing import Dict, Iterable, List, Sequence, Tuple
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -24,6 +35,10 @@ from srcseek_ros.nodes import qos, topics
 POLL_PERIOD = 0.1  # wall s between checks of a node's matched counts
 
 Pair = Tuple[str, str]  # (topic relative to the namespace, subscribing node's name)
+
+PUBLISHER_KEY = 'publisher:'  # report key prefix of a publisher's matched-reader count
+# Every node's own ROS-internal publishers: not part of the graph's readiness.
+INTERNAL_TOPICS = ('/rosout', '/parameter_events')
 
 
 class ReadinessError(ValueError):
@@ -56,12 +71,22 @@ def relative_topic(name: str, namespace: str) -> str:
 
 
 def matched_counts(node: Node) -> Dict[str, int]:
-    """Count matched publishers per subscription (key: topic relative to the namespace)."""
+    """
+    Count matched endpoints of the node's subscriptions and publishers.
+
+    Keys: a subscription's topic relative to the namespace (value: matched publishers);
+    ``publisher:`` + a publisher's topic (value: matched subscriptions).
+    """
     ns = node.get_namespace()
     out: Dict[str, int] = {}
     for sub in node.subscriptions:
         key = relative_topic(sub.topic_name, ns)
         out[key] = max(out.get(key, 0), sub.get_publisher_count())
+    for pub in node.publishers:
+        if pub.topic_name in INTERNAL_TOPICS:
+            continue
+        key = PUBLISHER_KEY + relative_topic(pub.topic_name, ns)
+        out[key] = max(out.get(key, 0), pub.get_subscription_count())
     return out
 
 
@@ -87,7 +112,13 @@ class MatchTable:
         self.update(msg.name, counts)
 
     def unmatched(self, pairs: Sequence[Pair]) -> List[str]:
-        """Describe every required pair without a matched publisher, e.g. ``odom -> field``."""
+        """
+        Describe what the required pairs still miss, e.g. ``odom -> field``.
+
+        Reader side: each pair's subscriber has a matched publisher.  Writer side: every
+        reported publisher of a required topic is matched with at least as many
+        subscriptions as the topic has required readers.
+        """
         out = []
         for topic, node in pairs:
             reported = self.counts.get(node)
@@ -95,6 +126,12 @@ class MatchTable:
                 out.append(f'{topic} -> {node} (no report from {node})')
             elif reported.get(topic, 0) < 1:
                 out.append(f'{topic} -> {node}')
+        for topic, readers in Counter(topic for topic, _ in pairs).items():
+            key = PUBLISHER_KEY + topic
+            for node, reported in sorted(self.counts.items()):
+                if key in reported and reported[key] < readers:
+                    out.append(f'{topic} from {node} (its publisher matched {reported[key]} '
+                               f'of {readers} readers)')
         return out
 
 
