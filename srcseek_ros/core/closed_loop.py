@@ -55,7 +55,14 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     source_xy = sc.source.position_xy
     on_pose = rec.on_pose
     on_command = rec.on_command
-    read_estimate = None if ekf is None else estimator_reader(ekf)
+    estimating = ekf is not None
+    read_estimate = estimator_reader(ekf) if estimating else None
+    predict = ekf.predict if estimating else None
+    update = ekf.update if estimating else None
+    measure = sensor.measure
+    step = guidance.step
+    observe = guidance.observe
+    set_estimate = guidance.set_estimate
     truth = source_xy(0.0)
     t = 0.0
     wall0 = time.perf_counter()
@@ -64,25 +71,26 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         truth = source_xy(t)
         xy = pose.xy
         on_pose(t, xy, truth)
-        command = guidance.step(t, pose, dt)
+        command = step(t, pose, dt)
         on_command(command.v, command.omega)
-        for ev in command.events:
-            rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
-                          source_xy(ev.time), ev.trace_p, ev.lam)
+        if command.events:
+            for ev in command.events:
+                rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
+                              source_xy(ev.time), ev.trace_p, ev.lam)
         if guidance.converged:
             break
         measured = t + 1e-9 >= next_meas
         if measured:
-            z = sensor.measure(xy, truth, t)
-            if ekf is not None:
+            z = measure(xy, truth, t)
+            if estimating:
                 if last_meas_t is not None:
-                    ekf.predict(t - last_meas_t)
-                ekf.update(z, xy)
+                    predict(t - last_meas_t)
+                update(z, xy)
             last_meas_t = t
             next_meas += meas_dt
-            guidance.observe(z, t)
-            if ekf is not None:
-                guidance.set_estimate(**read_estimate())
+            observe(z, t)
+            if estimating:
+                set_estimate(**read_estimate())
         if keep_trace:
             if ekf is not None:
                 p = ekf.position_covariance

@@ -261,6 +261,10 @@ class SourceFilterBase:
         self._bands = [(name, i) + config.field_model.plausible_band(name)
                        for name, i in self._pidx.items()]
         self._monitor = SignalMonitor(self._noise_std)
+        # _screen's thresholds, once: the weak-signal floor and the squared gate (None: off)
+        weak, gate = config.weak_signal_sigma, config.gate_sigma
+        self._weak_floor = weak * self._noise_std if weak > 0.0 else None
+        self._gate2 = gate * gate if gate > 0.0 else None
         self.parameter_resets = dict.fromkeys(
             PARAMETERS + (('anisotropy',) if self._ie is not None else ()), 0)
         # Frozen, so one object serves every call (and guidance checks it only once).
@@ -297,9 +301,8 @@ class SourceFilterBase:
         self._monitor.observe(z - self._bias - background)
         innovation = z - (value + background + self._bias)
         nis = innovation * innovation / s
-        weak = self.config.weak_signal_sigma
-        if weak > 0.0:
-            floor = weak * self._noise_std
+        floor = self._weak_floor
+        if floor is not None:
             if value < floor and z - self._bias - background < floor:
                 # Neither the measurement nor the prediction rises above the noise: the
                 # sample carries no usable information, and fusing it only lets the
@@ -307,8 +310,8 @@ class SourceFilterBase:
                 self.skipped_weak += 1
                 return innovation, nis, UpdateResult(False, innovation, nis, uninformative=True,
                                                      variance=s)
-        gate = self.config.gate_sigma
-        if gate > 0.0 and nis > gate * gate:
+        gate2 = self._gate2
+        if gate2 is not None and nis > gate2:
             self.rejected += 1
             return innovation, nis, UpdateResult(False, innovation, nis, variance=s)
         return innovation, nis, None
@@ -385,6 +388,9 @@ class SourceEstimator(SourceFilterBase):
         self._unscented = config.filter_type == 'unscented'
         # The float EKF (scalar_ekf) holds the state; otherwise filterpy's filter does.
         self._fast = not self._unscented and config.backend == 'fast'
+        # estimator.linearisation_noise (EKF) and estimator.iterations > 1, once
+        self._inflated = not self._unscented and config.linearisation_noise > 0.0
+        self._iterated = not self._unscented and config.iterations > 1
         self._f: Optional[ScalarEKF] = None
         self._kf = None
         self._agent = (0.0, 0.0)  # where the measurement being fused was taken (UKF's h)
@@ -481,6 +487,8 @@ class SourceEstimator(SourceFilterBase):
         """2x2 covariance of the position estimate (m^2)."""
         if self._fast:
             p = self._f.p
+            if self._n == 2:
+                return np.array(p)
             return np.array((p[0][0], p[0][1], p[1][0], p[1][1])).reshape(2, 2)
         return self._kf.P[:2, :2].copy()
 
@@ -692,13 +700,13 @@ class SourceEstimator(SourceFilterBase):
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
         ax, ay = self._inputs(z, agent_xy, variance)
         r = self._r if variance is None else float(variance)
-        inflated = not self._unscented and self.config.linearisation_noise > 0.0
+        inflated = self._inflated
         if inflated:   # estimator.linearisation_noise: R + w 0.5 tr(G P G P)
             r += self.config.linearisation_noise * self._linearisation_variance(ax, ay)
         background = 0.0
         h = None
         projected = None   # fast EKF: (P H^T, S), handed on to the update
-        iterated = not self._unscented and self.config.iterations > 1
+        iterated = self._iterated
         if self._unscented:
             value, background, s = self._predicted_unscented(ax, ay, r)
         elif self._augmented or iterated:
@@ -823,10 +831,11 @@ class SourceEstimator(SourceFilterBase):
         f.update(h, z - hx, r, projected)
         step = self.config.max_step_m
         if step > 0.0:
-            delta = [a - b for a, b in zip(f.x, prior)]
-            norm = math.hypot(delta[0], delta[1])
+            x = f.x
+            norm = math.hypot(x[0] - prior[0], x[1] - prior[1])
             if norm > step:
                 # only the source state is clipped; field parameters keep their step
+                delta = [a - b for a, b in zip(x, prior)]
                 c = step / norm
                 m = self._clip_scale()
                 f.x = [v + d * (c if i < m else 1.0)

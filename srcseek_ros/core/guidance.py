@@ -333,6 +333,9 @@ _OPTIONAL_INPUTS = (('field', 'field_estimate'), ('velocity', 'velocity'),
                     ('signal', 'signal_state'))
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def _getter(estimator, name: str) -> Callable[[], object]:
     """Return what reads ``name``: its bound method, else a reader of the attribute (or None)."""
     value = getattr(estimator, name, None)
@@ -350,18 +353,24 @@ def estimator_reader(estimator) -> Callable[[], dict]:
     """
     position_xy = estimator.position_xy
     trace = estimator.trace_position_covariance
-    optional = tuple((key, _getter(estimator, name)) for key, name in _OPTIONAL_INPUTS)
+    field, velocity, velocity_cov, stationary, signal = (
+        _getter(estimator, name) for _, name in _OPTIONAL_INPUTS)
+    ndarray = np.ndarray
+    f64 = _FLOAT64
 
     def read() -> dict:
+        # Unrolled (the same calls in the same order as the keys of _OPTIONAL_INPUTS): it
+        # runs after every measurement.
         position = position_xy()
         trace_p = trace()
         cov = estimator.position_covariance
-        if type(cov) is not np.ndarray or cov.shape != (2, 2) or cov.dtype != np.float64:
-            cov = np.asarray(cov, dtype=float)[:2, :2]   # (a 2x2 float array is taken as is)
-        out = {'position': position, 'trace_p': trace_p, 'covariance': cov}
-        for key, get in optional:
-            out[key] = get()
-        return out
+        if type(cov) is not ndarray or cov.shape != (2, 2) or cov.dtype is not f64:
+            # (a 2x2 float array is taken as is; a float64 dtype object other than numpy's
+            # own is converted to the same values)
+            cov = np.asarray(cov, dtype=float)[:2, :2]
+        return {'position': position, 'trace_p': trace_p, 'covariance': cov,
+                'field': field(), 'velocity': velocity(), 'velocity_cov': velocity_cov(),
+                'stationary_probability': stationary(), 'signal': signal()}
 
     return read
 

@@ -108,6 +108,9 @@ class TrueField:
 
     def value(self, x, s) -> float:
         """Return the true noise-free field at ``x`` for the main source at ``s``."""
+        if self.second_amplitude == 0.0:
+            # (+ second_value's 0.0 changes no sum here: the main value is never -0.0)
+            return self.main_value(x, s) + self.background
         return self.main_value(x, s) + self.background + self.second_value(x, s)
 
 
