@@ -4,7 +4,8 @@ The closed loop's per-step shortcuts (BENCHMARKS part 3a, "Session 10"): the sam
 Each shortcut replaces work done at every step by work done once (thresholds, flags, bound
 methods, an unrolled reader); these tests hold them to the expressions they replace,
 including the edge values where a naive shortcut would differ (thresholds whose square
-underflows, covariances the reader must convert, a truth without a second source).
+underflows, covariances the reader must convert, a truth without a second source, the
+sensor's block of normals running out).
 """
 
 import math
@@ -12,10 +13,13 @@ import math
 import numpy as np
 import pytest
 
+from srcseek_ros.core import params as core_params
 from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.estimators import make_estimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.guidance import _OPTIONAL_INPUTS, estimator_reader
+from srcseek_ros.core.scenario import scenario_from
+from srcseek_ros.core.source_motion import SourceMotion
 from srcseek_ros.core.world import TrueField
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
@@ -91,3 +95,40 @@ def test_the_true_field_is_the_sum_of_its_parts(second):
         s = tuple(rng.uniform(-10.0, 10.0, 2))
         want = truth.main_value(x, s) + truth.background + truth.second_value(x, s)
         assert truth.value(x, s) == want
+
+
+@pytest.mark.parametrize('motion', ['stationary', 'straight', 'circular'])
+def test_the_source_position_is_its_closed_form(motion):
+    """The factors derived once give the expressions computed at every call, bit for bit."""
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        speed, heading = float(rng.uniform(0.0, 0.5)), float(rng.uniform(-4.0, 4.0))
+        w = float(rng.uniform(0.005, 0.1)) * (1 if rng.random() < 0.5 else -1)
+        src = SourceMotion(motion, (float(rng.uniform(-30, 30)), 23.0), speed, heading,
+                           w if motion == 'circular' else 0.0)
+        for t in rng.uniform(0.0, 900.0, 5):
+            t = float(t)
+            x0, y0 = src.start
+            if motion == 'stationary':
+                want = (x0, y0)
+            elif motion == 'straight':
+                want = (x0 + speed * math.cos(heading) * t, y0 + speed * math.sin(heading) * t)
+            else:
+                r, th = speed / w, heading + w * t
+                want = (x0 + r * (math.sin(th) - math.sin(heading)),
+                        y0 - r * (math.cos(th) - math.cos(heading)))
+            assert src.position_xy(t) == want
+    assert SourceMotion('straight', (1.0, 2.0), 0.0, 0.3).position_xy(50.0) == (1.0, 2.0)
+
+
+def test_the_sensor_reads_its_block_of_normals_in_order():
+    """The plain sensor's inlined draw: field + bias + sd u, u the block's next normal."""
+    world = scenario_from(core_params.resolve(
+        core_params.read_params_file('config/paper_circular.yaml'), strict=False)).truth
+    a, b = world.sensor(7), world.sensor(7)
+    assert a._plain
+    for k in range(5000):   # past the first block of normals (NORMAL_BLOCK)
+        x, s = (10.0 + 0.01 * k, 12.0), (23.0, 23.0)
+        want = b._f.value(x, s) + b._e.bias + b._sd * b._unit_normal()
+        assert a.measure(x, s, 0.1 * k) == want
+    assert a.readings == 5000

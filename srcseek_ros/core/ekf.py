@@ -549,7 +549,9 @@ class SourceEstimator(SourceFilterBase):
             raise ValueError(f'predict dt must be finite and >= 0, got {dt}')
         if dt == 0.0:
             return
-        self._set_dt(dt)
+        cached = self._cache_dt
+        if cached is None or not abs(dt - cached) < 1e-12:   # (_set_dt's own test)
+            self._set_dt(dt)
         if self._fast:
             if self._motion_n == 2:
                 self._f.add_diagonal(self._q_fast)
@@ -734,7 +736,7 @@ class SourceEstimator(SourceFilterBase):
             h1 = k * (ay - sy)
             # H is zero outside the position block, so S needs only P[:2, :2].
             s = h0 * h0 * p00 + 2.0 * h0 * h1 * p01 + h1 * h1 * p11 + r
-            h = [h0, h1] + [0.0] * (self._n - 2)
+            h = [h0, h1] if self._n == 2 else [h0, h1] + [0.0] * (self._n - 2)
         innovation, nis, refused = self._screen(z, value, s, background)
         if refused is not None:
             return refused

@@ -33,6 +33,16 @@ class SourceMotion:
             raise ValueError(f'source speed must be finite and >= 0, got {self.speed}')
         if self.motion == 'circular' and self.turn_rate == 0.0:
             raise ValueError('circular source motion needs a non-zero turn_rate')
+        # Derived once for position_xy (not fields: equality, repr and replace see only the
+        # parameters): the same factors its expressions compute at every call.
+        sin_h, cos_h = math.sin(self.heading), math.cos(self.heading)
+        object.__setattr__(self, '_still', self.motion == 'stationary' or self.speed == 0.0)
+        object.__setattr__(self, '_sin_h', sin_h)
+        object.__setattr__(self, '_cos_h', cos_h)
+        object.__setattr__(self, '_vx', self.speed * cos_h)
+        object.__setattr__(self, '_vy', self.speed * sin_h)
+        object.__setattr__(self, '_r', self.speed / self.turn_rate
+                           if self.motion == 'circular' else 0.0)
 
     def position(self, t: float) -> np.ndarray:
         """Source position at time ``t`` (s)."""
@@ -41,16 +51,15 @@ class SourceMotion:
     def position_xy(self, t: float) -> tuple:
         """Source position at time ``t`` (s) as plain floats (the loop's cheap form)."""
         x0, y0 = self.start
-        if self.motion == 'stationary' or self.speed == 0.0:
+        if self._still:
             return (float(x0), float(y0))
         if self.motion == 'straight':
-            return (x0 + self.speed * math.cos(self.heading) * t,
-                    y0 + self.speed * math.sin(self.heading) * t)
-        w = self.turn_rate
-        r = self.speed / w
-        th = self.heading + w * t
-        return (x0 + r * (math.sin(th) - math.sin(self.heading)),
-                y0 - r * (math.cos(th) - math.cos(self.heading)))
+            # speed cos(heading) t, as (speed cos(heading)) t
+            return (x0 + self._vx * t, y0 + self._vy * t)
+        r = self._r
+        th = self.heading + self.turn_rate * t
+        return (x0 + r * (math.sin(th) - self._sin_h),
+                y0 - r * (math.cos(th) - self._cos_h))
 
     def velocity(self, t: float) -> np.ndarray:
         """Source velocity at time ``t`` (m/s)."""

@@ -262,6 +262,10 @@ class SimulatedSensor:
         self.readings += 1
         z = self._f.value(x, s) + self._e.bias
         if self._plain:
+            i = self._next
+            if i < len(self._block):   # _unit_normal without the call
+                self._next = i + 1
+                return z + self._sd * self._block[i]
             return z + self._sd * self._unit_normal()
         if self._e.drift_rate != 0.0 or self._e.drift_walk > 0.0:
             z += self.drift(t)
