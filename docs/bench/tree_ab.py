@@ -66,7 +66,8 @@ def main() -> None:
             loop = cost.batch_speed(config, None, (0, 1, 2), kind)
             cpu = time.process_time() - c0
             steps = sum(b['sim_s'] for b in loop.values()) / 0.1
-            row = {'round': k, 'tree': label, 'kind': kind, 'load': os.getloadavg()[0],
+            row = {'round': k, 'tree': label, 'path': tree, 'kind': kind,
+                   'load': os.getloadavg()[0],
                    'us_per_step': {m: b['us_per_step'] for m, b in loop.items()},
                    'x_real_time': {m: b['sim_s_per_wall_s'] for m, b in loop.items()},
                    'cpu_us_per_step': cpu / steps * 1e6,
