@@ -49,6 +49,15 @@ def _outcomes(cost, config: Path, kind: str) -> list:
     return out
 
 
+def _emit(row: dict, out: str) -> None:
+    """Print ``row`` as one JSON line, and append it to ``out`` if given."""
+    line = json.dumps(row)
+    print(line, flush=True)
+    if out:
+        with open(out, 'a') as f:
+            print(line, file=f)
+
+
 def main() -> None:
     """Alternate the trees; print lines and medians."""
     base, new = sys.argv[1], sys.argv[2]
@@ -73,11 +82,7 @@ def main() -> None:
                    'cpu_us_per_step': cpu / steps * 1e6,
                    'outcomes': _outcomes(cost, config, kind) if k < 2 else None}
             rows.append(row)
-            line = json.dumps(row)
-            print(line, flush=True)
-            if out:
-                with open(out, 'a') as f:
-                    f.write(line + '\n')
+            _emit(row, out)
     print('load average', os.getloadavg())
     same = all(a['outcomes'] == b['outcomes'] for a in rows for b in rows
                if a['outcomes'] is not None and b['outcomes'] is not None)
