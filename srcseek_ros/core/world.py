@@ -108,6 +108,9 @@ class TrueField:
 
     def value(self, x, s) -> float:
         """Return the true noise-free field at ``x`` for the main source at ``s``."""
+        if self.second_amplitude == 0.0:
+            # (+ second_value's 0.0 changes no sum here: the main value is never -0.0)
+            return self.main_value(x, s) + self.background
         return self.main_value(x, s) + self.background + self.second_value(x, s)
 
 
@@ -259,6 +262,10 @@ class SimulatedSensor:
         self.readings += 1
         z = self._f.value(x, s) + self._e.bias
         if self._plain:
+            i = self._next
+            if i < len(self._block):   # _unit_normal without the call
+                self._next = i + 1
+                return z + self._sd * self._block[i]
             return z + self._sd * self._unit_normal()
         if self._e.drift_rate != 0.0 or self._e.drift_walk > 0.0:
             z += self.drift(t)
