@@ -72,9 +72,10 @@ def generate_launch_description():
                               description='est, info or joint; empty = the params file'),
         DeclareLaunchArgument('rtf', default_value='10.0',
                               description='real-time factor of the simulated clock'),
-        DeclareLaunchArgument('executor', default_value='single',
+        DeclareLaunchArgument('executor', default_value='events',
                               description='rclpy executor of every node but the recorder: '
-                              'single (SingleThreadedExecutor) or events (EventsExecutor)'),
+                              'events (EventsExecutor, as sim) or single '
+                              '(SingleThreadedExecutor)'),
         DeclareLaunchArgument('out', default_value='',
                               description='run directory; the bag goes to OUT/bag'),
         OpaqueFunction(function=_nodes),

@@ -14,7 +14,7 @@ from ros_harness import ROOT
 
 from srcseek_ros.bringup import robot
 from srcseek_ros.bringup.processes import executor_args, node_command, SINGLE_ONLY
-from srcseek_ros.bringup.sim import parse_args
+from srcseek_ros.bringup.sim import parse_args, SIM_EXECUTOR
 from srcseek_ros.nodes._common import EXECUTORS, split_executor, StartupError
 
 
@@ -66,10 +66,11 @@ def test_sim_refuses_executor_and_bringup_that_do_not_go_together(argv, says, ca
     assert e.value.code == 2 and says in capsys.readouterr().err
 
 
-def test_sim_takes_events_for_the_processes():
-    args = parse_args(['--params', 'x.yaml', '--executor', 'events'])
-    assert args.executor == 'events' and not args.composed
-    assert parse_args(['--params', 'x.yaml']).executor == 'single'
+def test_sim_runs_the_processes_on_events_and_composed_on_single_by_default():
+    args = parse_args(['--params', 'x.yaml'])
+    assert args.executor == SIM_EXECUTOR == 'events' and not args.composed
+    assert parse_args(['--params', 'x.yaml', '--composed']).executor == 'single'
+    assert parse_args(['--params', 'x.yaml', '--executor', 'single']).executor == 'single'
 
 
 def test_robot_takes_the_executor_of_its_nodes(capsys):

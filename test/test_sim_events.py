@@ -1,10 +1,13 @@
 """
-``sim --executor events``: the nodes but the recorder on rclpy's EventsExecutor, over DDS.
+``sim``'s executors over DDS: EventsExecutor (the default) or ``--executor single``.
 
-One run to convergence on the stationary paper scenario (RTF 5, ticks on odometry) is
-shared by the tests; the bag is checked by header stamps, never by delivery order.  No
-timing asserts: the CPU and latency it saves are the benchmark's (docs/BENCHMARKS.md 3b,
-3c).
+By default every node but the recorder spins on rclpy's EventsExecutor; with ``--executor
+single`` every node on its SingleThreadedExecutor.
+
+One run to convergence on the stationary paper scenario (RTF 5, ticks on odometry) with
+the default is shared by the tests, and a shorter one with ``--executor single``; bags are
+checked by header stamps, never by delivery order.  No timing asserts: the CPU and latency
+the events executor saves are the benchmark's (docs/BENCHMARKS.md 3b, 3c).
 """
 
 import json
@@ -29,14 +32,12 @@ def _ns(stamp) -> int:
     return stamp.sec * 10 ** 9 + stamp.nanosec
 
 
-@pytest.fixture(scope='module')
-def events_run(tmp_path_factory):
-    """One ``sim --executor events`` run; yields (process, summary, bag messages, run dir)."""
-    out = tmp_path_factory.mktemp('events') / 'run'
+def _run(out, duration, extra=()):
+    """One ``sim`` run; (process, summary, bag messages, run dir)."""
     with claim_domain() as claim:
         argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
-                '--rtf', str(RTF), '--duration', str(DURATION), '--out', str(out),
-                '--domain-id', str(claim.domain_id), '--executor', 'events']
+                '--rtf', str(RTF), '--duration', str(duration), '--out', str(out),
+                '--domain-id', str(claim.domain_id), *extra]
         proc = subprocess.Popen(argv, env=graph_env(claim.domain_id), cwd=str(ROOT),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 process_group=0)
@@ -45,7 +46,7 @@ def events_run(tmp_path_factory):
         except subprocess.TimeoutExpired:
             stop_process(proc, signal.SIGINT, 60.0)
             stdout, stderr = proc.communicate()
-            pytest.fail(f'sim --executor events did not finish in 400 s: {stderr[-2000:]}')
+            pytest.fail(f'sim {extra} did not finish in 400 s: {stderr[-2000:]}')
         finally:
             kill_group(proc)
     summary = json.loads((out / 'summary.json').read_text())
@@ -53,7 +54,19 @@ def events_run(tmp_path_factory):
     with AnyReader([out / 'bag']) as reader:
         for con, _, raw in reader.messages():
             bag.setdefault(con.topic, []).append(reader.deserialize(raw, con.msgtype))
-    yield subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr), summary, bag, out
+    return subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr), summary, bag, out
+
+
+@pytest.fixture(scope='module')
+def events_run(tmp_path_factory):
+    """One ``sim`` run with the default executor, to convergence."""
+    yield _run(tmp_path_factory.mktemp('events') / 'run', DURATION)
+
+
+@pytest.fixture(scope='module')
+def single_run(tmp_path_factory):
+    """One 25 s ``sim --executor single`` run."""
+    yield _run(tmp_path_factory.mktemp('single') / 'run', 25.0, ['--executor', 'single'])
 
 
 @pytest.mark.ros
@@ -102,3 +115,19 @@ def test_events_bag_holds_every_measurement_once_with_its_estimate(events_run):
     cmds = bag['/cmd_vel']
     assert len(cmds) >= int(last['commands'])
     assert cmds[-1].linear.x == 0.0 and cmds[-1].angular.z == 0.0
+
+
+@pytest.mark.ros
+@pytest.mark.shared_run
+def test_executor_single_runs_every_node_on_the_single_threaded_executor(single_run):
+    """Exit 0 at the duration, no node on the events executor, every measurement fused."""
+    proc, summary, bag, out = single_run
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert summary['executor'] == 'single' and summary['ended'] == 'duration'
+    assert summary['exit_code'] == 0 and summary['unclean_exit'] == []
+    for name in ('plant', 'field', 'estimator', 'guidance', 'recorder'):
+        assert EVENTS_LINE not in (out / 'logs' / f'{name}.log').read_text(), name
+    period_ns = int(round(load(str(PRESET))['sim.measurement_period'] * 1e9))
+    meas = sorted(_ns(m.header.stamp) for m in bag['/measurement'])
+    assert meas == list(range(period_ns, meas[-1] + 1, period_ns))
+    assert not set(meas) - {_ns(m.header.stamp) for m in bag['/estimate']}

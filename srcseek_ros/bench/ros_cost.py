@@ -7,8 +7,9 @@ subscriber (:mod:`srcseek_ros.bench.latency_probe`) beside the graph, analysed b
 
 Each run is ``python -m srcseek_ros sim`` in a child process, in a domain id claimed for
 it (``claim_domain``) with localhost-only discovery (``graph_env``), once per bring-up
-(:data:`BRINGUP_ARGS`): one process per node (``processes``), the same with rclpy's
-EventsExecutor in every node but the recorder (``events``, ``sim --executor events``) and
+(:data:`BRINGUP_ARGS`): one process per node on rclpy's SingleThreadedExecutor
+(``processes``, ``sim --executor single``), the same with its EventsExecutor in every node
+but the recorder (``events``, ``sim``'s default) and
 ``--composed`` (every node in the ``sim`` process, one executor).  CPU
 is read from ``/proc/<pid>/stat``: per node of the bring-up's children, ``bringup`` = the
 ``sim`` process itself (its monitor; with ``--composed`` the whole graph); message counts,
@@ -30,7 +31,8 @@ import numpy as np
 
 NODE_NAMES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 # Bring-up name -> the ``sim`` arguments that select it.
-BRINGUP_ARGS = {'processes': [], 'events': ['--executor', 'events'], 'composed': ['--composed']}
+BRINGUP_ARGS = {'processes': ['--executor', 'single'], 'events': ['--executor', 'events'],
+                'composed': ['--composed']}
 BRINGUPS = tuple(BRINGUP_ARGS)
 LATENCY_BRINGUPS = ('processes', 'events')
 

@@ -3,7 +3,7 @@
 
 ``python -m srcseek_ros sim --params FILE [--set NAME=VALUE ...] [--strategy S]
 [--method M] [--tick-source odometry|timer] [--duration S] [--rtf X] [--out DIR]
-[--namespace NS] [--domain-id N] [--isolated-clock] [--composed [--executor single|multi]]``
+[--namespace NS] [--domain-id N] [--isolated-clock] [--composed] [--executor E]``
 
 Starts plant, field, estimator, guidance and recorder, each its own process (what a launch
 file would do), on localhost discovery in a domain of their own (claimed unless
@@ -69,6 +69,12 @@ SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 100}
 # guidance.tick_source sim gives guidance unless the params file sets it (README, "Guidance
 # ticks"; the node's own default, for robots, stays the timer).
 SIM_TICK_SOURCE = 'odometry'
+# The separate processes' executor unless --executor says otherwise: rclpy's EventsExecutor
+# (experimental in Jazzy; not in the recorder, which takes serialized messages).  Measured
+# on the 2-core host it cut each node's CPU to a third or a quarter and the measurement ->
+# estimate latency by half at RTF 1, and kept the estimator in step at RTF 10 and 20 where
+# the SingleThreadedExecutor fell 0.2-0.3 s behind under load (docs/BENCHMARKS.md 3b, 3c).
+SIM_EXECUTOR = 'events'
 # plant.max_estimate_lag sim gives the plant (s, simulated): ten measurement periods, a
 # tenth of the estimator's queue (DEEP).
 SIM_MAX_ESTIMATE_LAG = 2.0
@@ -355,11 +361,12 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--composed', action='store_true',
                     help='run every node in this process on one executor (the rclpy '
                     'counterpart of a component container) instead of one process each')
-    ap.add_argument('--executor', choices=('single', 'multi', 'events'), default='single',
-                    help="rclpy's SingleThreadedExecutor (default); multi: its "
-                    'MultiThreadedExecutor (with --composed); events: its EventsExecutor in '
-                    'every node process but the recorder, and the monitor (without '
-                    '--composed; a quarter of the CPU per message, docs/BENCHMARKS.md 3b)')
+    ap.add_argument('--executor', choices=('single', 'multi', 'events'),
+                    help="events (the default of the separate processes): rclpy's "
+                    'EventsExecutor in every node process but the recorder, and in the '
+                    'monitor (about a quarter of the CPU per message, docs/BENCHMARKS.md '
+                    "3b/3c); single: its SingleThreadedExecutor (--composed's default); "
+                    'multi: its MultiThreadedExecutor (with --composed)')
     ap.add_argument('--wall-timeout', type=float,
                     help='give up after this many wall seconds (default the start-up '
                     'timeout + 3 x sim/rtf)')
@@ -374,6 +381,8 @@ def parse_args(argv) -> argparse.Namespace:
         ap.error('--domain-id must be in [0, 232]')
     if args.isolated_clock and not normalize_namespace(args.namespace):
         ap.error('--isolated-clock needs --namespace')
+    if args.executor is None:
+        args.executor = 'single' if args.composed else SIM_EXECUTOR
     if args.executor == 'multi' and not args.composed:
         ap.error('--executor multi needs --composed')
     if args.executor == 'events' and args.composed:
