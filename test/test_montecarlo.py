@@ -136,6 +136,27 @@ def test_bench_on_a_local_cluster_gives_the_numbers_of_the_pool(tmp_path):
     assert compare.main([str(pool), str(tmp_path / 'missing')]) == 2
 
 
+def test_compare_sets_aside_the_checkout_a_params_file_came_from(tmp_path):
+    """Two clones of one commit: the same config/NAME.yaml counts as the same file."""
+    import json
+
+    from srcseek_ros.bench import compare
+
+    def write(name, config, value):
+        out = tmp_path / name
+        out.mkdir()
+        (out / 'bench.json').write_text(json.dumps({'part6': {
+            'config_files': {'uf': config}, 'rows': [{'success': value}]}}))
+        return out
+    a = write('a', '/work/main/config/unknown_field.yaml', 1.0)
+    b = write('b', '/tmp/clone/config/unknown_field.yaml', 1.0)
+    assert compare.differences(a, b) == []
+    c = write('c', '/tmp/clone/config/paper_stationary.yaml', 1.0)
+    d = write('d', '/tmp/clone/config/unknown_field.yaml', 0.5)
+    assert any('config_files' in x for x in compare.differences(a, c))
+    assert any('rows' in x for x in compare.differences(a, d))
+
+
 def test_a_scheduler_without_workers_is_one_clear_error(monkeypatch):
     from distributed import LocalCluster
 

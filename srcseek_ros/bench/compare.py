@@ -6,7 +6,10 @@ Whether two benchmark outputs hold the same numbers, wherever their seeds ran.
 Issue 12: the benchmark on a Dask cluster must give the numbers of the in-process run.
 Every run is seeded, so two outputs of the same command differ only where they describe the
 machine or the invocation: wall times, the engine, the load, dates, the command line, the
-output directory in figure paths, and part 3, which measures cost.  This walks both
+output directory in figure paths, the checkout a params file was read from (an absolute
+``.../config/NAME.yaml`` counts as ``CONFIG/NAME.yaml``: two clones of one commit differ
+only there; a different file's content shows in the results), and part 3, which measures
+cost.  This walks both
 ``bench.json`` files (and ``runs.json``, the runs of parts 1-2, where both have it) with
 :func:`srcseek_ros.montecarlo.run_differences` and lists every other difference.  Exit code
 0 when there is none, 1 when there is, 2 when an output cannot be read.
@@ -42,13 +45,17 @@ def _load(path: Path) -> object:
 
 
 def _relative(value: object, out: str) -> object:
-    """Replace the output directory in every string path of ``value`` by ``OUT``."""
+    """Put ``OUT`` for ``out`` in the paths of ``value``, ``CONFIG/X.yaml`` for a checkout's."""
     if isinstance(value, dict):
         return {k: _relative(v, out) for k, v in value.items()}
     if isinstance(value, list):
         return [_relative(v, out) for v in value]
     if isinstance(value, str) and value.startswith(out):
         return 'OUT' + value[len(out):]
+    if isinstance(value, str) and value.startswith('/') and value.endswith('.yaml'):
+        path = Path(value)
+        if path.parent.name == 'config':
+            return f'CONFIG/{path.name}'
     return value
 
 
