@@ -37,7 +37,10 @@ against the same readings: their level and their (small) slope bound how far the
 be; an estimate beyond that bound by more than ``found_radius`` is refuted, and the loop
 heads for the peak the readings imply (within ``found_radius`` of their centroid), not for
 the estimate (:meth:`~LoopSwitchingGuidance.readings_target`; docs/BENCHMARKS.md part 6,
-"Session 9").
+"Session 9").  ``slope_near`` (0 = off): where those readings, by their own level above the
+lowest loop mean read, imply a peak within that many scales ``s``, the slope is fitted to
+two loops whatever ``slope_window_loops`` says and ``zigzag_width: slope`` is at its widest
+(:meth:`~LoopSwitchingGuidance.readings_near_peak`; "Session 10: arrival").
 
 Scale-free settings (issue 10): ``scale`` names the problem's own length ``s`` (``sigma``:
 the estimated spread, else the configured one; ``loop_radius``: ``u / omega``), against
@@ -77,8 +80,8 @@ from srcseek_ros.core.directions import (choose_direction, d_est, INFO_DIRECTION
                                          LAMBDA_MODES, STRATEGIES)
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.information import FieldModel
-from srcseek_ros.core.loop_gradient import (implied_offset, peak_distance_bound, PlaneFit,
-                                            refutes_peak)
+from srcseek_ros.core.loop_gradient import (implied_distance, implied_offset,
+                                            peak_distance_bound, PlaneFit, refutes_peak)
 from srcseek_ros.core.pairing import plausible_range
 from srcseek_ros.core.unicycle import Pose2D, propagate, wrap_angle
 from srcseek_ros.core.zigzag_width import (bearing_sd, lost_share, overshoot,
@@ -142,6 +145,7 @@ class GuidanceConfig:
     slope_steering: str = 'none'
     slope_window_loops: int = SLOPE_LOOPS
     refuted_estimate: str = 'follow'
+    slope_near: float = 0.0
 
     def __post_init__(self):
         checks = [
@@ -198,6 +202,8 @@ class GuidanceConfig:
              f'refuted_estimate must be one of {REFUTED_ESTIMATES}'),
             (self.refuted_estimate == 'follow' or self.slope_steering == 'climb',
              'refuted_estimate readings needs slope_steering climb (the window it uses)'),
+            (math.isfinite(self.slope_near) and 0.0 <= self.slope_near <= 10.0,
+             'slope_near must be in [0, 10] (0 = off)'),
         ]
         for ok, message in checks:
             if not ok:
@@ -824,13 +830,23 @@ class LoopSwitchingGuidance:
         Return the plane fit of the loop just driven and the ones before (``None``: none).
 
         ``slope_window_loops`` loops in all (2: the loop just driven and the one before,
-        one zigzag period); more average the slope's direction over a longer path.
+        one zigzag period); more average the slope's direction over a longer path, but
+        not with ``slope_near`` where they imply a peak within ``slope_near`` s
+        (:meth:`readings_near_peak`): there the slope turns along the path, and the
+        window is two loops.
         """
         if self._loop_fit is None:
             return None
+        window = self._window(int(self.config.slope_window_loops))
+        if self.readings_near_peak(window):
+            return self._window(SLOPE_LOOPS)
+        return window
+
+    def _window(self, loops: int) -> PlaneFit:
+        """Return the plane fit of the loop just driven and the ``loops - 1`` before it."""
         window = PlaneFit(self._fit_origin)
         window.merge(self._loop_fit)
-        for fit in list(self._recent_fits)[1 - int(self.config.slope_window_loops):]:
+        for fit in list(self._recent_fits)[1 - loops:]:
             window.merge(fit)
         return window
 
@@ -843,14 +859,38 @@ class LoopSwitchingGuidance:
         and radius): then its bearing sd (noise variance R of the model) and the angle
         from it to ``direction`` in quadrature
         (:func:`~srcseek_ros.core.zigzag_width.slope_heading_error`); else ``None`` (the
-        widest zigzag).
+        widest zigzag).  ``slope_near`` > 0: also ``None`` where the readings imply a
+        peak within that many scales ``s`` (:meth:`readings_near_peak`).
         """
         window = self._slope_window()
         if window is None or not self._window_refutes(window):
             return None
+        if self.readings_near_peak(self._window(int(self.config.slope_window_loops))):
+            return None
         gx, gy, cxx, cxy, cyy = window.solve()
         b = slope_bearing_sd(gx, gy, cxx, cxy, cyy, self.field.noise_variance)
         return slope_heading_error(direction, (gx, gy), b)
+
+    def readings_near_peak(self, window: PlaneFit) -> bool:
+        """
+        ``slope_near``: the readings of ``window`` imply a peak within ``slope_near`` s.
+
+        The distance :func:`~srcseek_ros.core.loop_gradient.implied_distance` gives with
+        the level above the lowest loop mean read so far and the believed spread, at most
+        the configured one (:meth:`readings_target`'s offset and spread), not the estimated
+        background: where the estimate degenerates near a peak its background rises to the
+        readings (docs/BENCHMARKS.md part 6, "Session 9: amplitude x 0.25"), every slope
+        then implies a far peak and passes the found test, and a width narrowed on it
+        circles the peak too tightly to stay on it (amplitude x 4, "Session 10: arrival").
+        Off (``slope_near`` 0): False.
+        """
+        if self.config.slope_near <= 0.0:
+            return False
+        field = believed_field(self.field, self.field_estimate)
+        sigma = min(field.sigma, self.field.sigma)
+        shape = tuple(getattr(self.field_estimate, 'anisotropy', (0.0, 0.0)))
+        d = implied_distance(window, self.lowest_loop_mean, sigma, shape)
+        return d is not None and d < self.config.slope_near * self.scale
 
     def _position_at(self, t: Optional[float]) -> Optional[tuple]:
         """Where the agent was at ``t`` (linear between ticks; ``None``: the latest pose)."""

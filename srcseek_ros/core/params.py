@@ -402,6 +402,12 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'spread at most field.sigma) plus found_radius; such readings also outrank '
        'on_no_signal.',
        choices=('follow', 'readings')),
+    _p('guidance.slope_near', 0.0,
+       'slope_window_loops > 2: where the readings imply a peak within this many scales s '
+       '(their level above the lowest loop mean read, the spread at most field.sigma; not '
+       'the estimated background), the slope is fitted to 2 loops and zigzag_width slope '
+       'is at its widest; 0 = off (the found test alone).',
+       minimum=0.0, maximum=10.0),
     _p('guidance.aim', 'estimate',
        'Where the loops head: estimate = the source estimate; lead = on the collision course '
        'with the estimated velocity across the line of sight (core.guidance.lead_point).',

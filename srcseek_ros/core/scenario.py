@@ -112,7 +112,8 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         found_radius=p['guidance.found_radius'],
         slope_steering=p['guidance.slope_steering'],
         slope_window_loops=p['guidance.slope_window_loops'],
-        refuted_estimate=p['guidance.refuted_estimate'])
+        refuted_estimate=p['guidance.refuted_estimate'],
+        slope_near=p['guidance.slope_near'])
 
 
 def peers_from(p: Dict[str, Any]) -> PeerConfigs:
