@@ -129,10 +129,13 @@
                                # 1.47 / 1.34x, worse terminal error (docs part 6, Session 6)
                                # zigzag_width slope (by the heading error against the
                                # readings' slope) with min 40, zigzag_bearing_deg 30 and
-                               # slope_window_loops 4: 1.07 / 1.27 / 1.29x, 100 % and 0.18 /
-                               # 0.20 / 0.60 m on the paper cases (10 seeds), but amplitude
-                               # x4 drops to 60 / 80 % (stationary / straight; fixed 80 /
-                               # 90 %), so not used (docs part 6, Session 8)
+                               # slope_window_loops 4: 1.07 / 1.27 / 1.29x, 100 % and 0.19 /
+                               # 0.25 / 0.57 m on the paper cases (10 seeds), but with
+                               # readings on it still loses 21 runs for 16 won in 24 cells x
+                               # motions (anisotropic straight 70 -> 40 %), so not used;
+                               # adding slope_near 0.15 keeps 1.27 / 1.29x (20 seeds) and
+                               # cures the amplitude x4 loss, not checked on every cell
+                               # (docs part 6, Sessions 8 and 10)
       min_turn_deg: 0.0        # literal rule only
       initial_loop: arc        # no full initial loop: switch at the first switching point
       initial_arc_deg: 0.0     # arc only: turn before the first switching point (deg)
