@@ -105,11 +105,14 @@ def _config(rng, mixing):
         max_step_m=float(rng.choice([0.0, 0.5])))
 
 
+@pytest.mark.parametrize('manoeuvre', [0.0, 1e-3])
 @pytest.mark.parametrize('mixing', ['imm', 'none'])
 @pytest.mark.parametrize('seed', range(6))
-def test_float_bank_equals_the_numpy_bank_on_random_inputs(seed, mixing):
+def test_float_bank_equals_the_numpy_bank_on_random_inputs(seed, mixing, manoeuvre):
     rng = np.random.default_rng(100 * seed + (mixing == 'imm'))
-    cfg = _config(rng, mixing)
+    # manoeuvre > 0: the four-member bank (a second, noisier constant-velocity member)
+    cfg = replace(_config(rng, mixing), bank_manoeuvre_noise=manoeuvre)
+    assert len(MotionModelBank(FIELD, cfg).members) == (4 if manoeuvre else 3)
     fast, slow = _pair(cfg)
     _same(fast, slow)
     source = rng.uniform(0.0, 40.0, 2)
@@ -192,6 +195,7 @@ def _cell(motion: str, over: dict) -> dict:
     ('stationary', {'truth.amplitude': 6.0}, 3),
     ('straight', {}, 1),
     ('circular', {'truth.background': 1.2}, 2),
+    ('circular', {'estimator.bank_manoeuvre_noise': 1e-3}, 0),
 ])
 def test_closed_loops_of_unknown_field_agree(monkeypatch, motion, over, seed):
     sc = scenario_from(load_scenario_params(str(CONFIG / 'unknown_field.yaml'),

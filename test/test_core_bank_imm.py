@@ -12,6 +12,8 @@ from srcseek_ros.core.estimators import make_estimator, reset_counts
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
 from srcseek_ros.core.guidance import GuidanceConfig, lead_point, LoopSwitchingGuidance
+from srcseek_ros.core.params import ParamError, resolve
+from srcseek_ros.core.scenario import estimator_config_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
@@ -229,3 +231,58 @@ def test_reset_counts_sum_the_members_and_name_the_same_keys_for_every_filter():
     pf = make_estimator(FIELD, EstimatorConfig(filter_type='particle', pf_particles=50))
     assert reset_counts(pf) == {'parameter_resets': 0, 'consistency_resets': 0,
                                 'speed_resets': 0}
+
+
+def test_the_manoeuvre_member_is_off_by_default():
+    b = bank()
+    assert len(b.members) == 3
+    assert list(b.model_probabilities()) == ['stationary', 'random_walk', 'constant_velocity']
+
+
+def test_bank_manoeuvre_noise_adds_a_fourth_constant_velocity_member():
+    b = bank(bank_manoeuvre_noise=1e-3, bank_cv_noise=1e-5)
+    assert len(b.members) == 4 and b._plain
+    quiet, manoeuvre = b.members[2], b.members[3]
+    assert quiet._motion_n == manoeuvre._motion_n == 4
+    assert (quiet.config.process_noise, manoeuvre.config.process_noise) == (1e-5, 1e-3)
+    assert list(b.model_probabilities()) == ['stationary', 'random_walk',
+                                             'constant_velocity', 'manoeuvre']
+    assert b.probabilities.tolist() == [0.25] * 4
+    truth = feed(b, 200.0)
+    # the stop rule reads the stationary member, the velocity is the mixture's
+    assert b.stationary_probability() == b.probabilities[0] < 0.1
+    assert b.velocity() == pytest.approx(sum(
+        p * (m.velocity() if m._motion_n == 4 else 0.0)
+        for p, m in zip(b.probabilities, b.members)), abs=1e-12)
+    assert b.velocity() == pytest.approx(SOURCE_V, abs=0.03)
+    assert math.dist(b.position_xy(), truth) < 0.6
+
+
+def test_a_manoeuvre_bank_still_judges_a_stationary_source_stationary():
+    b = bank('imm', bank_manoeuvre_noise=1e-3)
+    truth = feed(b, 200.0, velocity=np.zeros(2))
+    assert b.stationary_probability() > 0.5, b.model_probabilities()
+    assert np.hypot(*b.velocity()) < 0.02
+    assert math.dist(b.position_xy(), truth) < 0.5
+
+
+@pytest.mark.parametrize('kw, match', [
+    ({'bank_manoeuvre_noise': -1.0}, 'bank_manoeuvre_noise must be finite and >= 0'),
+    ({'bank_manoeuvre_noise': math.nan}, 'bank_manoeuvre_noise must be finite'),
+    ({'bank_manoeuvre_noise': math.inf}, 'bank_manoeuvre_noise must be finite'),
+    ({'bank_manoeuvre_noise': 1e-3, 'bank_floor': 0.3}, r'bank_floor must be in \[0, 1/4\)'),
+])
+def test_bad_manoeuvre_settings_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        EstimatorConfig(model='bank', **kw)
+    assert EstimatorConfig(model='bank', bank_floor=0.3).bank_manoeuvre_noise == 0.0
+
+
+def test_the_manoeuvre_parameter_is_declared_and_range_checked():
+    assert resolve({})['estimator.bank_manoeuvre_noise'] == 0.0
+    assert resolve({'estimator.bank_manoeuvre_noise': 1e-3})[
+        'estimator.bank_manoeuvre_noise'] == 1e-3
+    with pytest.raises(ParamError, match='estimator.bank_manoeuvre_noise'):
+        resolve({'estimator.bank_manoeuvre_noise': -1.0})
+    p = resolve({'estimator.model': 'bank', 'estimator.bank_manoeuvre_noise': 2e-4})
+    assert estimator_config_from(p).bank_manoeuvre_noise == 2e-4

@@ -7,7 +7,12 @@ the same measurements, each with the same field-parameter state:
 - ``stationary``: random walk with the tiny ``bank_stationary_noise`` (m^2/s), a source
   that stands still (a little noise keeps the filter from freezing on an early fix);
 - ``random_walk``: random walk with ``process_noise`` (m^2/s), the paper's model;
-- ``constant_velocity``: white acceleration ``bank_cv_noise`` (m^2/s^3).
+- ``constant_velocity``: white acceleration ``bank_cv_noise`` (m^2/s^3);
+- ``manoeuvre`` (only with ``bank_manoeuvre_noise`` > 0): a second constant-velocity
+  filter with that larger white acceleration (m^2/s^3), the classic IMM "CV-quiet /
+  CV-manoeuvre" pair: a source that turns (the circle) is followed by the member whose
+  velocity may change quickly, while a straight or still one keeps the quiet ones.  It
+  shares the constant-velocity layout, so mixing is unchanged.
 
 Each measurement reweights the models by their predictive likelihood
 ``N(z; z_hat_i, S_i)`` (NIS capped at ``NIS_CAP`` so one outlier cannot decide), after a
@@ -55,7 +60,7 @@ from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate
 from srcseek_ros.core.particle import ParticleSourceEstimator
 from srcseek_ros.core.signal_monitor import Observability
 
-MEMBERS = ('stationary', 'random_walk', 'constant_velocity')
+MEMBERS = ('stationary', 'random_walk', 'constant_velocity', 'manoeuvre')
 NIS_CAP = 25.0
 
 
@@ -70,14 +75,14 @@ def _mixture(weights: np.ndarray, means: List[np.ndarray], covs: List[np.ndarray
 
 
 class MotionModelBank:
-    """Stationary / random-walk / constant-velocity filters weighted by their likelihoods."""
+    """Stationary / random-walk / constant-velocity (/ manoeuvre) filters, likelihood-weighted."""
 
     # False: the numpy arithmetic for every member type (the reference the tests compare to)
     _float_arithmetic = True
 
     def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
                  seed: Optional[int] = None):
-        """Build the three member filters of ``config.filter_type``."""
+        """Build the three (four with a manoeuvre member) filters of ``config.filter_type``."""
         if config.model != 'bank':
             raise ValueError(f'MotionModelBank needs model bank, got {config.model!r}')
         self.field = field
@@ -88,6 +93,9 @@ class MotionModelBank:
             replace(c, model='random_walk'),
             replace(c, model='constant_velocity', process_noise=c.bank_cv_noise),
         )
+        if c.bank_manoeuvre_noise > 0.0:
+            member_configs += (replace(c, model='constant_velocity',
+                                       process_noise=c.bank_manoeuvre_noise),)
         # IMM mixing needs a Gaussian per member: Kalman filters only.
         self._particle = c.filter_type == 'particle'
         self._mixing = c.bank_mixing == 'imm' and not self._particle
@@ -102,7 +110,7 @@ class MotionModelBank:
         self._keep = [self._layout(m) for m in self.members]
         self._keep_ix = [np.ix_(k, k) for k in self._keep]
         # Plain floats when every member is a float EKF (ScalarEKF holds its state).
-        self._plain = self._float_arithmetic and len(self.members) == 3 \
+        self._plain = self._float_arithmetic \
             and all(getattr(m, '_fast', False) for m in self.members)
         self._t_cache = (None, None)   # (dt, T) of the last IMM mixing
         self._field_index = {name: 2 + k for k, name in enumerate(self.members[0]._pidx)}
@@ -210,12 +218,26 @@ class MotionModelBank:
                           in zip(r0[i:], r1[i:], r2[i:], d0[i:], d1[i:], d2[i:])])
         return mean, cov
 
+    @staticmethod
+    def _mixture_plain_n(xs: list, ps: list, w: list) -> tuple:
+        """:meth:`_mixture_plain` for any number of members (the four of a manoeuvre bank)."""
+        mean = [sum(wi * xi[k] for wi, xi in zip(w, xs)) for k in range(len(xs[0]))]
+        ds = [[a - m for a, m in zip(x, mean)] for x in xs]
+        es = [[wi * v for v in d] for wi, d in zip(w, ds)]
+        cov = []
+        for i in range(len(mean)):
+            cov.append([row[i] for row in cov]
+                       + [sum(wi * p[i][j] for wi, p in zip(w, ps))
+                          + sum(e[i] * d[j] for e, d in zip(es, ds))
+                          for j in range(i, len(mean))])
+        return mean, cov
+
     def _mix_plain(self, dt: float) -> None:
         """:meth:`_mix_arrays` in plain floats on the members' ScalarEKF lists."""
         self._pending_dt = 0.0
         leave = self._leave(dt)
-        stay, move = 1.0 - leave, leave / 2.0
-        mu0, mu1, mu2 = self.probabilities.tolist()
+        stay, move = 1.0 - leave, leave / (len(self.members) - 1.0)
+        mu = self.probabilities.tolist()
         # c = T^T mu by the same numpy product as _mix_arrays: the model probabilities
         # take the same bits, so models tied at the start stay tied alike (the top one's
         # update result is the bank's)
@@ -223,12 +245,12 @@ class MotionModelBank:
             self._t_cache = (dt, self._transition(dt))
         c = (self._t_cache[1].T @ self.probabilities).tolist()
         layouts = {False: self._layout_lists(False), True: self._layout_lists(True)}
+        mixture = self._mixture_plain if len(mu) == 3 else self._mixture_plain_n
         mixed = []
         for j, m in enumerate(self.members):
             cj = c[j]
-            w = [(stay if j == 0 else move) * mu0 / cj, (stay if j == 1 else move) * mu1 / cj,
-                 (stay if j == 2 else move) * mu2 / cj]
-            mixed.append(self._mixture_plain(*layouts[m._motion_n == 4], w))
+            w = [(stay if j == i else move) * mu_i / cj for i, mu_i in enumerate(mu)]
+            mixed.append(mixture(*layouts[m._motion_n == 4], w))
         for m, (mean, cov) in zip(self.members, mixed):
             if not math.isfinite(sum(mean) + sum(map(sum, cov))):
                 n = len(mean)
@@ -403,7 +425,8 @@ class MotionModelBank:
     def _moments_plain(self) -> None:
         """Compute the moments of :meth:`_moments` in floats on the members' lists."""
         w = self.probabilities.tolist()
-        self._mean, self._cov = self._mixture_plain(*self._layout_lists(False), w)
+        mixture = self._mixture_plain if len(w) == 3 else self._mixture_plain_n
+        self._mean, self._cov = mixture(*self._layout_lists(False), w)
         zero = [0.0, 0.0]
         vels, vcovs = [], []
         for m in self.members:   # a member without a velocity: zero, certain
@@ -411,7 +434,7 @@ class MotionModelBank:
             moving = m._motion_n == 4
             vels.append(x[2:4] if moving else zero)
             vcovs.append([p[2][2:4], p[3][2:4]] if moving else [zero, zero])
-        self._vel, self._vel_cov = self._mixture_plain(vels, vcovs, w)
+        self._vel, self._vel_cov = mixture(vels, vcovs, w)
 
     @staticmethod
     def _reduced(member) -> tuple:

@@ -104,6 +104,7 @@ class EstimatorConfig:
     pf_kernel: str = 'fused'
     linearisation_noise: float = 0.0
     linearisation_block: str = 'all'
+    bank_manoeuvre_noise: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -141,7 +142,7 @@ class EstimatorConfig:
         for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma',
                      'consistency_sigma', 'linearisation_noise',
                      'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate',
-                     'bank_max_speed'):
+                     'bank_max_speed', 'bank_manoeuvre_noise'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')
@@ -154,6 +155,9 @@ class EstimatorConfig:
                              f'got {self.iterations!r}')
         if not (math.isfinite(self.bank_floor) and 0.0 <= self.bank_floor < 1.0 / 3.0):
             raise ValueError(f'estimator bank_floor must be in [0, 1/3), got {self.bank_floor}')
+        if self.bank_manoeuvre_noise > 0.0 and not self.bank_floor < 0.25:
+            raise ValueError('estimator bank_floor must be in [0, 1/4) with a manoeuvre '
+                             f'member (bank_manoeuvre_noise > 0), got {self.bank_floor}')
         if not isinstance(self.field_model, FieldModelConfig):
             raise ValueError('estimator field_model must be a FieldModelConfig')
         if self.linearisation_block not in LINEARISATION_BLOCKS:

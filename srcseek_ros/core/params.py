@@ -228,6 +228,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('estimator.bank_cv_noise', 1e-4,
        'bank: white-acceleration density of the constant-velocity model (m^2/s^3).',
        minimum=0.0, maximum=1e6),
+    _p('estimator.bank_manoeuvre_noise', 0.0,
+       'bank: > 0 adds a fourth member, a constant-velocity model with this larger white '
+       'acceleration (m^2/s^3) for a source that turns; 0 = off (three members).',
+       minimum=0.0, maximum=1e6),
     _p('estimator.bank_switch_rate', 0.01,
        'bank: rate (1/s) at which the model probabilities leak to the other models.',
        minimum=0.0, maximum=1e3),

@@ -86,7 +86,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         consistency_sigma=p['estimator.consistency_sigma'],
         pf_noise_every=p['estimator.pf_noise_every'], pf_kernel=p['estimator.pf_kernel'],
         linearisation_noise=p['estimator.linearisation_noise'],
-        linearisation_block=p['estimator.linearisation_block'])
+        linearisation_block=p['estimator.linearisation_block'],
+        bank_manoeuvre_noise=p['estimator.bank_manoeuvre_noise'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
