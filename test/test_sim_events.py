@@ -11,12 +11,10 @@ the events executor saves are the benchmark's (docs/BENCHMARKS.md 3b, 3c).
 """
 
 import json
-import signal
-import subprocess
 import sys
 
 import pytest
-from ros_harness import kill_group, ROOT, stop_process
+from ros_harness import ROOT, run_bringup
 from rosbags.highlevel import AnyReader
 
 from srcseek_ros.core.params import load
@@ -26,6 +24,7 @@ PRESET = ROOT / 'config' / 'paper_stationary.yaml'
 RTF = 5.0
 DURATION = 250.0
 EVENTS_LINE = "spinning on rclpy's EventsExecutor (--executor events)"
+NODES = ('plant', 'field', 'estimator', 'guidance', 'recorder')
 
 
 def _ns(stamp) -> int:
@@ -35,26 +34,32 @@ def _ns(stamp) -> int:
 def _run(out, duration, extra=()):
     """One ``sim`` run; (process, summary, bag messages, run dir)."""
     with claim_domain() as claim:
-        argv = [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET),
-                '--rtf', str(RTF), '--duration', str(duration), '--out', str(out),
-                '--domain-id', str(claim.domain_id), *extra]
-        proc = subprocess.Popen(argv, env=graph_env(claim.domain_id), cwd=str(ROOT),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                process_group=0)
-        try:
-            stdout, stderr = proc.communicate(timeout=400)
-        except subprocess.TimeoutExpired:
-            stop_process(proc, signal.SIGINT, 60.0)
-            stdout, stderr = proc.communicate()
-            pytest.fail(f'sim {extra} did not finish in 400 s: {stderr[-2000:]}')
-        finally:
-            kill_group(proc)
+        proc = run_bringup(
+            [sys.executable, '-m', 'srcseek_ros', 'sim', '--params', str(PRESET), '--rtf',
+             str(RTF), '--duration', str(duration), '--out', str(out), '--domain-id',
+             str(claim.domain_id), *extra], graph_env(claim.domain_id), 400, cwd=ROOT)
     summary = json.loads((out / 'summary.json').read_text())
     bag = {}
     with AnyReader([out / 'bag']) as reader:
         for con, _, raw in reader.messages():
             bag.setdefault(con.topic, []).append(reader.deserialize(raw, con.msgtype))
-    return subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr), summary, bag, out
+    return proc, summary, bag, out
+
+
+def _ended_cleanly(proc, summary, executor: str, ended: str) -> None:
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert summary['bringup'] == 'processes' and summary['executor'] == executor
+    assert summary['ended'] == ended, summary['ended']
+    assert summary['exit_code'] == 0 and summary['unclean_exit'] == []
+    assert summary['exit_codes'] == dict.fromkeys(NODES, 0)
+
+
+def _every_measurement_once_with_its_estimate(bag) -> None:
+    period_ns = int(round(load(str(PRESET))['sim.measurement_period'] * 1e9))
+    meas = sorted(_ns(m.header.stamp) for m in bag['/measurement'])
+    assert meas == list(range(period_ns, meas[-1] + 1, period_ns))
+    estimates = {_ns(m.header.stamp) for m in bag['/estimate']}
+    assert not set(meas) - estimates, sorted(set(meas) - estimates)[:20]
 
 
 @pytest.fixture(scope='module')
@@ -74,13 +79,8 @@ def single_run(tmp_path_factory):
 def test_events_run_converges_and_every_node_exits_cleanly(events_run):
     """Converged on the source; every node exit 0 on SIGINT; the executor in the summary."""
     proc, summary, _, _ = events_run
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert summary['bringup'] == 'processes' and summary['executor'] == 'events'
-    assert summary['ended'] == 'converged', summary['ended']
+    _ended_cleanly(proc, summary, 'events', 'converged')
     assert summary['terminal_error_m'] < 1.0 and summary['final_distance_m'] < 3.0
-    assert summary['exit_code'] == 0 and summary['unclean_exit'] == []
-    assert summary['exit_codes'] == dict.fromkeys(('plant', 'field', 'estimator',
-                                                   'guidance', 'recorder'), 0)
 
 
 @pytest.mark.ros
@@ -97,13 +97,7 @@ def test_every_node_but_the_recorder_spins_on_the_events_executor(events_run):
 def test_events_bag_holds_every_measurement_once_with_its_estimate(events_run):
     """Every measurement stamp up to the end once, an estimate of each, no tick merged."""
     _, summary, bag, _ = events_run
-    p = load(str(PRESET))
-    period_ns = int(round(p['sim.measurement_period'] * 1e9))
-    meas = sorted(_ns(m.header.stamp) for m in bag['/measurement'])
-    end_ns = meas[-1]
-    assert meas == list(range(period_ns, end_ns + 1, period_ns))
-    estimates = {_ns(m.header.stamp) for m in bag['/estimate']}
-    assert not set(meas) - estimates, sorted(set(meas) - estimates)[:20]
+    _every_measurement_once_with_its_estimate(bag)
     assert summary['estimates_after_stop'] is not None
     # ticks on odometry: none merged, and every command guidance counted is in the bag
     # (its last /diagnostics; the plant runs on a little after guidance stops)
@@ -122,12 +116,7 @@ def test_events_bag_holds_every_measurement_once_with_its_estimate(events_run):
 def test_executor_single_runs_every_node_on_the_single_threaded_executor(single_run):
     """Exit 0 at the duration, no node on the events executor, every measurement fused."""
     proc, summary, bag, out = single_run
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert summary['executor'] == 'single' and summary['ended'] == 'duration'
-    assert summary['exit_code'] == 0 and summary['unclean_exit'] == []
-    for name in ('plant', 'field', 'estimator', 'guidance', 'recorder'):
+    _ended_cleanly(proc, summary, 'single', 'duration')
+    for name in NODES:
         assert EVENTS_LINE not in (out / 'logs' / f'{name}.log').read_text(), name
-    period_ns = int(round(load(str(PRESET))['sim.measurement_period'] * 1e9))
-    meas = sorted(_ns(m.header.stamp) for m in bag['/measurement'])
-    assert meas == list(range(period_ns, meas[-1] + 1, period_ns))
-    assert not set(meas) - {_ns(m.header.stamp) for m in bag['/estimate']}
+    _every_measurement_once_with_its_estimate(bag)
