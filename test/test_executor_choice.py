@@ -94,3 +94,27 @@ def test_a_node_refuses_an_executor_it_cannot_run_on(node, argv, says, ros_env):
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('error: ') and says in lines[0], lines
+
+
+def test_without_the_events_executor_sim_runs_single_and_refuses_events(monkeypatch, capsys):
+    """An rclpy without rclpy.experimental.EventsExecutor: the old default, clear refusals."""
+    from srcseek_ros.bringup import sim
+    from srcseek_ros.nodes import _common
+    monkeypatch.setattr(sim, 'events_available', lambda: False)
+    monkeypatch.setattr(robot, 'events_available', lambda: False)
+    assert parse_args(['--params', 'x.yaml']).executor == 'single'
+    for parse in (parse_args, robot.parse_args):
+        with pytest.raises(SystemExit) as e:
+            parse(['--params', 'x.yaml', '--executor', 'events'])
+        assert e.value.code == 2
+        assert 'no rclpy.experimental.EventsExecutor' in capsys.readouterr().err
+    monkeypatch.setattr(_common, 'events_available', lambda: False)
+    assert _common.run_node(lambda: None, ['--executor', 'events', '--ros-args']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ['error: --executor events: this rclpy has no '
+                   'rclpy.experimental.EventsExecutor; use single']
+
+
+def test_this_rclpy_has_the_events_executor():
+    from srcseek_ros.nodes._common import events_available
+    assert events_available()

@@ -40,6 +40,7 @@ from srcseek_ros.bringup.common import finish, prepare_out, start_monitor, Stop,
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.params import load, ParamError, read_params_file
 from srcseek_ros.nodes import topics
+from srcseek_ros.nodes._common import events_available
 from srcseek_ros.ros_env import graph_env
 
 ROBOT_NODES = ('estimator', 'guidance', 'recorder')
@@ -125,6 +126,8 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')
     args = ap.parse_args(argv)
+    if args.executor == 'events' and not events_available():
+        ap.error('--executor events: this rclpy has no rclpy.experimental.EventsExecutor')
     if not (math.isfinite(args.duration) and args.duration >= 0.0):
         ap.error('--duration must be >= 0')
     return args

@@ -48,7 +48,7 @@ from srcseek_ros.core.params import flatten, ParamError, PARAMS as CORE_PARAMS
 from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.nodes import estimator as estimator_node, field as field_node
 from srcseek_ros.nodes import guidance as guidance_node, topics
-from srcseek_ros.nodes._common import sensor_reliable_overrides
+from srcseek_ros.nodes._common import events_available, sensor_reliable_overrides
 from srcseek_ros.nodes.readiness import format_pairs, matched_counts, Pair
 from srcseek_ros.ros_env import claim_domain, graph_env
 
@@ -382,9 +382,12 @@ def parse_args(argv) -> argparse.Namespace:
     if args.isolated_clock and not normalize_namespace(args.namespace):
         ap.error('--isolated-clock needs --namespace')
     if args.executor is None:
-        args.executor = 'single' if args.composed else SIM_EXECUTOR
+        # an rclpy without the EventsExecutor runs the processes as before
+        args.executor = 'single' if args.composed or not events_available() else SIM_EXECUTOR
     if args.executor == 'multi' and not args.composed:
         ap.error('--executor multi needs --composed')
+    if args.executor == 'events' and not events_available():
+        ap.error('--executor events: this rclpy has no rclpy.experimental.EventsExecutor')
     if args.executor == 'events' and args.composed:
         ap.error('--executor events does not go with --composed: the recorder takes '
                  "serialized messages, which rclpy Jazzy's EventsExecutor cannot")

@@ -243,6 +243,15 @@ def split_executor(argv: Sequence[str]) -> Tuple[str, List[str]]:
     return kind, rest + argv[end:]
 
 
+def events_available() -> bool:
+    """Whether this rclpy has the EventsExecutor (``rclpy.experimental``, rclpy >= 7.1)."""
+    try:
+        from rclpy.experimental import EventsExecutor  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def make_executor(kind: str, context=None):
     """Create an executor of ``kind`` (:data:`EXECUTORS`) on ``context`` (default: rclpy's)."""
     if kind == 'events':
@@ -273,6 +282,9 @@ def run_node(factory, argv: Optional[Sequence[str]] = None,
         if kind == 'events' and not events:
             raise StartupError(f'{EXECUTOR_FLAG} events: this node takes serialized messages, '
                                "which rclpy Jazzy's EventsExecutor cannot; use single")
+        if kind == 'events' and not events_available():
+            raise StartupError(f'{EXECUTOR_FLAG} events: this rclpy has no '
+                               'rclpy.experimental.EventsExecutor; use single')
     except StartupError as e:
         print(f'error: {e}', file=sys.stderr)
         return 2
