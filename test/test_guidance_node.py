@@ -430,6 +430,30 @@ def test_odometry_ticks_one_command_per_period_and_a_watchdog_without_odometry(r
         d.node.destroy_node()
 
 
+@pytest.mark.ros
+def test_timer_ticks_count_only_the_periods_rcl_skipped(ros_context):
+    """
+    Ticks on the timer: ``merged_ticks`` counts the periods the timer skipped, no more.
+
+    Sim time jumps the clock past due times.  The timer starts at time 0, its first call
+    due at 0.1 s; the first tick comes at 0.25 s, the 0.2 s period merged into it.  A tick
+    0.6 periods late followed by one on time merges nothing (counted from the time between
+    ticks it was one merge each time: 4 too many of 13 in a CI run); a tick 2.5 periods
+    late skips the two periods that passed meanwhile.  So ``ticks + merged_ticks`` is the
+    periods elapsed, exactly.
+    """
+    with _running(ros_context, **{'cmd_vel.type': 'twist_stamped',
+                                  'guidance.tick_source': 'timer'}) as (g, d, ex):
+        assert _connected(ex, g, d)
+        for ticks, (t, merged) in enumerate([(0.25, 1), (0.3, 1), (0.46, 1), (0.5, 1),
+                                             (0.85, 3), (0.9, 3)], start=1):
+            d.t = t
+            d.clock()
+            assert _spin_until(ex, lambda: g.counters['ticks'] == ticks), (t, g.counters)
+            assert g.counters['merged_ticks'] == merged, t
+        assert g.counters['ticks'] + g.counters['merged_ticks'] == 9  # 0.1, 0.2, ..., 0.9 s
+
+
 def _stamp_s(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 

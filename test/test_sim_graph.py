@@ -243,21 +243,24 @@ def test_timer_ticks_count_the_periods_they_merge(timer_run):
     Ticks on the timer (``--tick-source timer``): merged periods are counted.
 
     By guidance's last diagnostics, the ticks and the periods it counted as merged add up
-    to the control periods up to its last tick (+-2), merged at most 40 %; cmd_vel in the
-    bag (a Twist, timed by log time after the first 5 s) -40 % / +2 % of one per control
-    period.  Measured on an idle host at 10x (paper_stationary, 150 s): 25 % of the
-    periods merged, 0.75 of them in the bag; with other jobs at load average 4-8, 34 %
-    (10x) and 36 % (20x): the timer merges whenever guidance lags /clock.  ``sim`` gives
-    the plant one step per callback under a timer guidance (a catching-up clock jumps and
-    merged 594 of 991 periods at load 7).
+    to the timer's periods up to its last tick (its first call is due one period after time
+    0; one fewer when that tick ran late to the next period's very start, which then ticks
+    on its own), merged at most 40 %.  Counted from the time between ticks instead, a CI
+    run at load counted 992 + 13 for 1,001 periods; now exact in 4 runs at load 5 (e.g.
+    913 + 86 of 999).  cmd_vel in the bag (a Twist, timed by log time after the first 5 s)
+    -40 % / +2 % of one per control period.  Measured on an idle host at 10x
+    (paper_stationary, 150 s): 25 % of the periods merged, 0.75 of them in the bag; with
+    other jobs at load average 4-8, 34 % (10x) and 36 % (20x): the timer merges whenever
+    guidance lags /clock.  ``sim`` gives the plant one step per callback under a timer
+    guidance (a catching-up clock jumps and merged 594 of 991 periods at load 7).
     """
     p = load(str(PRESET))
     proc, summary, bag, _ = timer_run
     assert proc.returncode == 0, proc.stderr[-3000:]
     dt = p['guidance.control_period']
     g = _last_diagnostics(bag, 'guidance')
-    periods = round(float(g['tick_time']) / dt) + 1
-    assert abs(int(g['ticks']) + int(g['merged_ticks']) - periods) <= 2
+    periods = round(float(g['tick_time']) * 1e9) // round(dt * 1e9)
+    assert periods - 1 <= int(g['ticks']) + int(g['merged_ticks']) <= periods
     assert int(g['merged_ticks']) <= 0.40 * periods
     cmd_rate = _log_rate(bag['/cmd_vel']) * dt
     assert 0.6 <= cmd_rate <= 1.02

@@ -277,6 +277,7 @@ class GuidanceNode(Node):
         self._history = CommandHistory()
         self._last_command_t = -math.inf   # stamp (s) of the last command sent
         self._last_tick: Optional[float] = None       # node-clock time of the last tick
+        self._timer_next_ns: Optional[int] = None     # timer's next call (ns), last tick's
         self._on_odometry = p['guidance.tick_source'] == 'odometry'
         self._period_ns = max(1, round(self.dt * 1e9))
         self._period: Optional[int] = None            # control period of the last tick
@@ -320,6 +321,7 @@ class GuidanceNode(Node):
         # odometry is stale (or time jumped back), so the safety stops need no odometry.
         self.timer = self.create_timer(self.dt, self._watchdog if self._on_odometry
                                        else self._tick)
+        self._count_timer_merges()    # the first call's time: its lateness merges too
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         cfg = self.core.config
         how = (f'strategy={cfg.strategy} switching={cfg.switching} stop_rule={cfg.stop_rule}'
@@ -636,21 +638,35 @@ class GuidanceNode(Node):
             self._step_core(t, pose)
             self._report_convergence()
 
-    def _count_timer_merges(self, now: float) -> None:
-        """With ticks on the timer: count the periods a late timer callback merged."""
-        if self._on_odometry or self._last_tick is None:
+    def _count_timer_merges(self) -> None:
+        """
+        With ticks on the timer: count the control periods a late callback merged.
+
+        rcl moves a timer's next call on by whole periods and skips those already past when
+        a callback runs late: the skipped periods are the merged ones.  They are read from
+        the timer's next call time (now plus the time until it) after each callback, not
+        from the time between callbacks, which counted one merge too many whenever a
+        callback ran more than half a period late and the next one on time.  Called once
+        as the timer starts, so the periods a late first call skips count too.
+        """
+        until = None if self._on_odometry else self.timer.time_until_next_call()
+        if until is None:
             return
-        missed = round((now - self._last_tick) / self.dt) - 1
-        if missed > 0:
-            self.counters['merged_ticks'] += missed
+        next_ns = self.get_clock().now().nanoseconds + until
+        previous, self._timer_next_ns = self._timer_next_ns, next_ns
+        if previous is not None:
+            missed = round((next_ns - previous) / self._period_ns) - 1
+            if missed > 0:
+                self.counters['merged_ticks'] += missed
 
     def _tick(self, t: Optional[float] = None, watchdog: bool = False) -> None:
         """
         Run one control tick at ``t`` (an odometry stamp; default the node clock).
 
         ``ticks`` counts the control ticks (odometry's or the timer's), not the watchdog's:
-        with ticks on odometry, ``ticks + merged_ticks`` is the number of control periods
-        from the first tick to ``tick_time``, exactly.
+        on either source, ``ticks + merged_ticks`` is the number of control periods up to
+        ``tick_time``, exactly: from the first tick on odometry, from the timer's start on
+        the timer.
         """
         now = self._now()
         self._stepped = False
@@ -664,11 +680,13 @@ class GuidanceNode(Node):
             self._meas_t = self._est_t = now
             self._meas_stamp = None
             self._last_tick = None
+            self._timer_next_ns = None
             # the estimates' stamps restart too: take the new ones, not refuse them as old
             for name in SECONDARIES:
                 self._secondary[name] = StampedHistory(SECONDARY_DEPTH)
             self._signal = None
-        self._count_timer_merges(now)
+        if not watchdog:
+            self._count_timer_merges()
         self._last_tick = now
         t = now if t is None else t
         if not watchdog:
