@@ -513,8 +513,7 @@ class SourceEstimator(SourceFilterBase):
 
     # -- steps ---------------------------------------------------------------------------
     def _set_dt(self, dt: float) -> None:
-        if self._cache_dt is not None and abs(dt - self._cache_dt) < 1e-12:
-            return
+        """Rebuild F and Q for ``dt`` (``predict`` calls it only when ``dt`` changes)."""
         q = self.config.process_noise
         if self._fast:
             rest = [float(v) for v in self._p_q * dt]
@@ -554,7 +553,7 @@ class SourceEstimator(SourceFilterBase):
         if dt == 0.0:
             return
         cached = self._cache_dt
-        if cached is None or not abs(dt - cached) < 1e-12:   # (_set_dt's own test)
+        if cached is None or not abs(dt - cached) < 1e-12:
             self._set_dt(dt)
         if self._fast:
             if self._motion_n == 2:

@@ -72,7 +72,7 @@ to :meth:`~LoopSwitchingGuidance.step`, and the rule is decided at the switch.
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Callable, List, Optional, Protocol, Sequence
+from typing import Callable, List, Optional, Protocol, Sequence, Tuple
 
 import numpy as np
 
@@ -818,10 +818,8 @@ class LoopSwitchingGuidance:
         window = self._slope_window()
         if window is None or self.estimate is None:
             return None
-        field = believed_field(self.field, self.field_estimate)
-        sigma = min(field.sigma, self.field.sigma)
+        sigma, shape = self._readings_spread()
         offset = self.lowest_loop_mean
-        shape = tuple(getattr(self.field_estimate, 'anisotropy', (0.0, 0.0)))
         bound = peak_distance_bound(window, self.field.noise_variance, offset, sigma,
                                     cfg.found_slope_chi2, shape)
         radius = cfg.found_radius * cfg.speed / cfg.turn_rate
@@ -844,12 +842,27 @@ class LoopSwitchingGuidance:
         (:meth:`readings_near_peak`): there the slope turns along the path, and the
         window is two loops.
         """
+        return self._slope_window_near()[0]
+
+    def _slope_window_near(self) -> Tuple[Optional[PlaneFit], bool]:
+        """Return :meth:`_slope_window` and whether the readings imply a peak within reach."""
         if self._loop_fit is None:
-            return None
+            return None, False
         window = self._window(int(self.config.slope_window_loops))
         if self.readings_near_peak(window):
-            return self._window(SLOPE_LOOPS)
-        return window
+            return self._window(SLOPE_LOOPS), True
+        return window, False
+
+    def _readings_spread(self) -> Tuple[float, tuple]:
+        """
+        Return the spread the readings are read with, and the field's estimated shape.
+
+        The believed spread, at most the configured one: an estimated spread that runs away
+        to a flat field would bound nothing.
+        """
+        field = believed_field(self.field, self.field_estimate)
+        shape = tuple(getattr(self.field_estimate, 'anisotropy', (0.0, 0.0)))
+        return min(field.sigma, self.field.sigma), shape
 
     def _window(self, loops: int) -> PlaneFit:
         """Return the plane fit of the loop just driven and the ``loops - 1`` before it."""
@@ -871,10 +884,8 @@ class LoopSwitchingGuidance:
         widest zigzag).  ``slope_near`` > 0: also ``None`` where the readings imply a
         peak within that many scales ``s`` (:meth:`readings_near_peak`).
         """
-        window = self._slope_window()
-        if window is None or not self._window_refutes(window):
-            return None
-        if self.readings_near_peak(self._window(int(self.config.slope_window_loops))):
+        window, near = self._slope_window_near()
+        if window is None or near or not self._window_refutes(window):
             return None
         gx, gy, cxx, cxy, cyy = window.solve()
         b = slope_bearing_sd(gx, gy, cxx, cxy, cyy, self.field.noise_variance)
@@ -895,9 +906,7 @@ class LoopSwitchingGuidance:
         """
         if self.config.slope_near <= 0.0:
             return False
-        field = believed_field(self.field, self.field_estimate)
-        sigma = min(field.sigma, self.field.sigma)
-        shape = tuple(getattr(self.field_estimate, 'anisotropy', (0.0, 0.0)))
+        sigma, shape = self._readings_spread()
         d = implied_distance(window, self.lowest_loop_mean, sigma, shape)
         return d is not None and d < self.config.slope_near * self.scale
 
