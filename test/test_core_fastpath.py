@@ -5,7 +5,7 @@ from dataclasses import replace
 import math
 import pickle
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -81,10 +81,40 @@ step = st.tuples(st.one_of(st.just(0.0), st.floats(0.01, 2.0)),
                  st.one_of(st.none(), st.floats(1e-3, 1.0)))
 
 
+# the case of the docstring below: ungated outliers, the two drift apart by step 15
+DRIFT = (EstimatorConfig(
+    model='random_walk', initial_estimate=(36.4921875, 4.1875), initial_variance=29.5234375,
+    process_noise=0.0, max_step_m=0.0, gate_sigma=0.0, weak_signal_sigma=0.0,
+    field_model=FieldModelConfig(_prior('estimated', 35.29723064233684, 0.8, 1e-5),
+                                 _prior('estimated', 29.0, 0.4, 1e-5),
+                                 _prior('known', 0.0, 1.0, 1e-5))), (10.0, 0.0), [
+    (1.0625, 39.482487657591804, 6.327881427924403, -20.109375, 0.10851038614158005),
+    (0.6875, 0.0, 0.0, 0.0, 0.193359375),
+    (0.0, 47.276625205696874, 4.083233304906614, 2.0, 0.596420150424486),
+    (0.0, 0.0, 20.0, -0.34375, 0.21875), (1.5, -39.4453125, 20.0, -1.65625, None),
+    (0.0625, 0.0, -14.0, -0.5, None), (0.9375, 0.0, -34.75, 0.0, None),
+    (0.265625, 0.0, -32.984375, -44.0, None), (0.0, -31.0, 0.0, 39.0, None),
+    (0.0, -25.0, 0.0, 0.0, None), (0.0, 40.0, 37.0, -36.0, None), (0.0, 0.0, 0.0, 0.0, None),
+    (0.0, 3.0, 0.0, 0.0, None), (0.0, 0.0, 1.0, 0.0, None), (0.0, 4.0, 0.0, 9.0, None),
+    (0.0, -11.0, 0.0, 0.0, None)])
+
+
 @settings(max_examples=300, deadline=None, derandomize=True)
+@example(*DRIFT)
 @given(config, st.tuples(st.floats(-10.0, 40.0), st.floats(-10.0, 40.0)),
        st.lists(step, min_size=1, max_size=40))
 def test_fast_backend_equals_filterpy_on_random_inputs(cfg, source, steps):
+    """
+    Each step of the fast backend equals filterpy's from the same state, to REL.
+
+    After each step the fast filter is put back on filterpy's state (``set_state``, as the
+    bank's mixing does), so every step is compared on the same inputs.  Run on without
+    that, two correct float orders drift apart wherever ungated outliers drive the filter
+    (gate off, NIS up to 1e4 accepted: 2e-16 relative at step 1, 5e-14 after a NIS of 167,
+    4.5e-7 by step 15 of a case hypothesis found in one test order and not in another);
+    the 400 steps of the next test (an outlier in nine, the gate on and off) run on without
+    it.
+    """
     fast = SourceEstimator(FIELD, replace(cfg, backend='fast'))
     slow = SourceEstimator(FIELD, replace(cfg, backend='filterpy'))
     _same_state(fast, slow)
@@ -95,6 +125,7 @@ def test_fast_backend_equals_filterpy_on_random_inputs(cfg, source, steps):
         z = FIELD.measure((ax, ay), source, noise)
         _same_result(fast.update(z, (ax, ay), variance), slow.update(z, (ax, ay), variance))
         _same_state(fast, slow)
+        fast.set_state(slow.state_mean(), slow.covariance)
 
 
 def test_random_inputs_reach_the_gate_the_weak_skip_the_clip_and_the_resets():
