@@ -452,6 +452,40 @@ def test_timer_ticks_count_only_the_periods_rcl_skipped(ros_context):
             assert _spin_until(ex, lambda: g.counters['ticks'] == ticks), (t, g.counters)
             assert g.counters['merged_ticks'] == merged, t
         assert g.counters['ticks'] + g.counters['merged_ticks'] == 9  # 0.1, 0.2, ..., 0.9 s
+        assert g.counters['early_timer_calls'] == 0
+
+
+@pytest.mark.ros
+def test_an_early_timer_call_runs_no_tick_and_its_period_counts_merged(ros_context):
+    """
+    A timer call before its period runs no tick, and that period counts merged.
+
+    rclpy Jazzy's EventsExecutor dispatches a ready timer twice when two updates of it
+    queue up: ``early_timer_calls`` counts the second, and the period it took from the
+    timer is merged at the next call.  Here the duplicate is made as the executor makes
+    it: rcl's timer call, then the callback.
+    """
+    with _running(ros_context, **{'cmd_vel.type': 'twist_stamped',
+                                  'guidance.tick_source': 'timer'}) as (g, d, ex):
+        assert _connected(ex, g, d)
+        d.t = 0.1
+        d.clock()
+        assert _spin_until(ex, lambda: g.counters['ticks'] == 1)
+        g.timer.handle.call_timer()     # the duplicate dispatch at 0.1 s: due 0.2 s, early
+        g.timer.callback()
+        assert g.counters['early_timer_calls'] == 1 and g.counters['ticks'] == 1
+        for t in (0.2, 0.25):           # its period (0.2 s) was taken: no call until 0.3 s
+            d.t = t
+            d.clock()
+            assert _spin_until(ex, lambda: g.get_clock().now().nanoseconds >= int(t * 1e9))
+        for _ in range(5):
+            ex.spin_once(timeout_sec=0.01)
+        assert g.counters['ticks'] == 1
+        d.t = 0.3
+        d.clock()
+        assert _spin_until(ex, lambda: g.counters['ticks'] == 2)
+        assert g.counters['merged_ticks'] == 1 and g.counters['early_timer_calls'] == 1
+        assert g.counters['ticks'] + g.counters['merged_ticks'] == 3  # 0.1, 0.2, 0.3 s
 
 
 def _stamp_s(msg):

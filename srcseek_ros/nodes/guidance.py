@@ -250,7 +250,7 @@ class GuidanceNode(Node):
              'clamped_commands', 'switches', 'restarts', 'commands', 'measurements',
              'estimates', 'holding_ticks', 'estimate_lost', 'measurements_lost',
              'field_estimates', 'velocity_estimates', 'signal_estimates', 'ticks',
-             'merged_ticks', 'watchdog_ticks', 'missed_steps'), 0)
+             'merged_ticks', 'watchdog_ticks', 'missed_steps', 'early_timer_calls'), 0)
         self._tick_time = math.nan   # time of the last control tick (odometry stamp)
         self.rejections = Rejections(self.get_logger())
         self._meas_t = self._now()
@@ -321,7 +321,7 @@ class GuidanceNode(Node):
         # odometry is stale (or time jumped back), so the safety stops need no odometry.
         self.timer = self.create_timer(self.dt, self._watchdog if self._on_odometry
                                        else self._tick)
-        self._count_timer_merges()    # the first call's time: its lateness merges too
+        self._timer_period_due()    # the first call's time: its lateness merges too
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         cfg = self.core.config
         how = (f'strategy={cfg.strategy} switching={cfg.switching} stop_rule={cfg.stop_rule}'
@@ -638,9 +638,9 @@ class GuidanceNode(Node):
             self._step_core(t, pose)
             self._report_convergence()
 
-    def _count_timer_merges(self) -> None:
+    def _timer_period_due(self) -> bool:
         """
-        With ticks on the timer: count the control periods a late callback merged.
+        With ticks on the timer: count the periods a late call merged; False for an early one.
 
         rcl moves a timer's next call on by whole periods and skips those already past when
         a callback runs late: the skipped periods are the merged ones.  They are read from
@@ -648,16 +648,27 @@ class GuidanceNode(Node):
         from the time between callbacks, which counted one merge too many whenever a
         callback ran more than half a period late and the next one on time.  Called once
         as the timer starts, so the periods a late first call skips count too.
+
+        A call before the time it was due is early: rclpy Jazzy's EventsExecutor can
+        dispatch a ready timer twice when a slow callback and a fast ``/clock`` queue two
+        updates of it (measured: 66 of 164 calls early at 10x, a timer 1.5 s ahead of the
+        clock).  It is counted in ``early_timer_calls`` and runs no tick; the period it
+        took from the timer is then counted merged at the next call.
         """
         until = None if self._on_odometry else self.timer.time_until_next_call()
         if until is None:
-            return
-        next_ns = self.get_clock().now().nanoseconds + until
-        previous, self._timer_next_ns = self._timer_next_ns, next_ns
+            return True
+        now_ns = self.get_clock().now().nanoseconds
+        previous = self._timer_next_ns
+        if previous is not None and now_ns < previous:
+            self.counters['early_timer_calls'] += 1
+            return False
+        self._timer_next_ns = now_ns + until
         if previous is not None:
-            missed = round((next_ns - previous) / self._period_ns) - 1
+            missed = round((self._timer_next_ns - previous) / self._period_ns) - 1
             if missed > 0:
                 self.counters['merged_ticks'] += missed
+        return True
 
     def _tick(self, t: Optional[float] = None, watchdog: bool = False) -> None:
         """
@@ -685,8 +696,8 @@ class GuidanceNode(Node):
             for name in SECONDARIES:
                 self._secondary[name] = StampedHistory(SECONDARY_DEPTH)
             self._signal = None
-        if not watchdog:
-            self._count_timer_merges()
+        if not watchdog and not self._timer_period_due():
+            return
         self._last_tick = now
         t = now if t is None else t
         if not watchdog:
