@@ -62,7 +62,7 @@ def generate_launch_description():
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='run on /clock (a simulator or bag replay)'),
         DeclareLaunchArgument('executor', default_value='single',
-                              description='rclpy executor of every node but the recorder: '
+                              description='rclpy executor of every node: '
                               'single (SingleThreadedExecutor) or events (EventsExecutor)'),
         DeclareLaunchArgument('out', default_value='',
                               description='run directory; the bag goes to OUT/bag'),

@@ -73,7 +73,7 @@ def generate_launch_description():
         DeclareLaunchArgument('rtf', default_value='10.0',
                               description='real-time factor of the simulated clock'),
         DeclareLaunchArgument('executor', default_value='events',
-                              description='rclpy executor of every node but the recorder: '
+                              description='rclpy executor of every node: '
                               'events (EventsExecutor, as sim) or single '
                               '(SingleThreadedExecutor)'),
         DeclareLaunchArgument('out', default_value='',

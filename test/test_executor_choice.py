@@ -13,7 +13,7 @@ import pytest
 from ros_harness import ROOT
 
 from srcseek_ros.bringup import robot
-from srcseek_ros.bringup.processes import executor_args, node_command, SINGLE_ONLY
+from srcseek_ros.bringup.processes import executor_args, node_command
 from srcseek_ros.bringup.sim import parse_args, SIM_EXECUTOR
 from srcseek_ros.nodes._common import EXECUTORS, split_executor, StartupError
 
@@ -43,15 +43,14 @@ def test_a_bad_executor_is_refused_in_one_line(argv, says):
     assert says in str(e.value) and '\n' not in str(e.value)
 
 
-def test_node_commands_carry_the_executor_except_to_the_recorder():
-    assert SINGLE_ONLY == ('recorder',)
-    cmd = node_command('estimator', 'p.yaml', {'a': 1}, executor='events')
-    i = cmd.index('--ros-args')
-    assert cmd[i - 2:i] == ['--executor', 'events'] and cmd[i - 3] == 'estimator'
-    assert '--executor' not in node_command('recorder', 'p.yaml', executor='events')
+def test_node_commands_carry_the_executor_to_every_node():
+    for name in ('estimator', 'recorder'):
+        cmd = node_command(name, 'p.yaml', {'a': 1}, executor='events')
+        i = cmd.index('--ros-args')
+        assert cmd[i - 2:i] == ['--executor', 'events'] and cmd[i - 3] == name
     assert '--executor' not in node_command('estimator', 'p.yaml')
-    assert executor_args('guidance', 'events') == ['--executor', 'events']
-    assert executor_args('recorder', 'events') == [] == executor_args('guidance', 'single')
+    assert executor_args('recorder', 'events') == ['--executor', 'events']
+    assert executor_args('guidance', 'single') == []
     with pytest.raises(ValueError, match="executor 'multi'"):
         executor_args('guidance', 'multi')
 
@@ -83,10 +82,10 @@ def test_robot_takes_the_executor_of_its_nodes(capsys):
 
 @pytest.mark.ros
 @pytest.mark.parametrize('node, argv, says', [
-    ('recorder', ['--executor', 'events'], "rclpy Jazzy's EventsExecutor cannot; use single"),
     ('field', ['--executor', 'bogus'], "--executor 'bogus': must be one of single, events"),
+    ('recorder', ['--executor'], '--executor needs a value'),
 ])
-def test_a_node_refuses_an_executor_it_cannot_run_on(node, argv, says, ros_env):
+def test_a_node_refuses_a_bad_executor_in_one_line(node, argv, says, ros_env):
     """One line on stderr, exit 2, before rclpy starts."""
     proc = subprocess.run([sys.executable, '-m', 'srcseek_ros', node, *argv, '--ros-args'],
                           env=ros_env, cwd=str(ROOT), capture_output=True, text=True,

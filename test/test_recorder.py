@@ -48,11 +48,13 @@ def _wait_for(predicate: Callable[[], bool], what: str, timeout: float = 20.0) -
 class _Recorder:
     """A recorder process with its output captured in files."""
 
-    def __init__(self, env: Dict[str, str], tmp: Path, *ros_args: str):
+    def __init__(self, env: Dict[str, str], tmp: Path, *ros_args: str,
+                 executor: str = 'single'):
         self.out_file = open(tmp / 'recorder.out', 'w+')
         self.err_file = open(tmp / 'recorder.err', 'w+')
         self.proc = subprocess.Popen(
-            [sys.executable, '-m', 'srcseek_ros', 'recorder', '--ros-args', *ros_args],
+            [sys.executable, '-m', 'srcseek_ros', 'recorder', '--executor', executor,
+             '--ros-args', *ros_args],
             env=env, cwd=str(REPO), stdout=self.out_file, stderr=self.err_file)
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 30.0) -> int:
@@ -118,8 +120,15 @@ def _publish_acked(pub, msgs, each: bool = False) -> None:
     assert pub.wait_for_all_acked(ACK)
 
 
-def test_records_listed_topics_exactly(ros_env, ros_node, recorders, tmp_path):
-    """Every message published after start (and a latched one before) is in the bag."""
+@pytest.mark.parametrize('executor', ['single', 'events'])
+def test_records_listed_topics_exactly(ros_env, ros_node, recorders, tmp_path, executor):
+    """
+    Every message published after start (and a latched one before) is in the bag.
+
+    On either executor; on the EventsExecutor (no MessageInfo with a serialized message)
+    the publish time is the receive time, on the SingleThreadedExecutor the writer's
+    source timestamp, at or before it.
+    """
     out = tmp_path / 'bags' / 'run1'
     state_pub = ros_node.create_publisher(String, topics.STATE, qos.LATCHED)
     state_pub.publish(String(data='LOOP'))  # latched before the recorder exists
@@ -128,7 +137,8 @@ def test_records_listed_topics_exactly(ros_env, ros_node, recorders, tmp_path):
     rec = _Recorder(ros_env, tmp_path, '-p', f'recorder.output:={out}',
                     '-p', f'recorder.topics:={listed!r}',
                     '-p', 'recorder.discovery_period:=0.2', '-p', 'recorder.chunk_size:=4096',
-                    '-p', 'recorder.diagnostics_period:=0.0')  # /diagnostics: ours only
+                    '-p', 'recorder.diagnostics_period:=0.0',  # /diagnostics: ours only
+                    executor=executor)
     recorders.append(rec)
     cmd_pub = ros_node.create_publisher(Twist, topics.CMD_VEL, qos.COMMAND)
     odom_pub = ros_node.create_publisher(Odometry, topics.ODOM, DEEP)
@@ -195,11 +205,14 @@ def test_records_listed_topics_exactly(ros_env, ros_node, recorders, tmp_path):
     by_topic: Dict[str, list] = {}
     for m in read_ros2_messages(str(out / 'run1_0.mcap')):
         by_topic.setdefault(m.channel.topic, []).append(m.ros_msg)
+        sent, got = m.publish_time_ns, m.log_time_ns
+        assert sent == got if executor == 'events' else 0 < sent <= got, m.channel.topic
     assert {t: len(v) for t, v in by_topic.items()} == counts
     assert [m.linear.x for m in by_topic['/cmd_vel']] == [0.6] * 20
     assert by_topic['/diagnostics'][1].status[0].name == 'rec'
 
     log = rec.log()
+    assert ("spinning on rclpy's EventsExecutor" in log) == (executor == 'events')
     assert 'recording 6 topics to' in log
     assert '/cmd_vel: 20 messages' in log and '/extra/chatter: 5 messages' in log
 

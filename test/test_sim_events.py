@@ -1,8 +1,9 @@
 """
 ``sim``'s executors over DDS: EventsExecutor (the default) or ``--executor single``.
 
-By default every node but the recorder spins on rclpy's EventsExecutor; with ``--executor
-single`` every node on its SingleThreadedExecutor.
+By default every node spins on rclpy's EventsExecutor (the recorder takes its serialized
+messages without MessageInfo there); with ``--executor single`` every node on its
+SingleThreadedExecutor.
 
 One run to convergence on the stationary paper scenario (RTF 5, ticks on odometry) with
 the default is shared by the tests, and a shorter one with ``--executor single``; bags are
@@ -85,11 +86,10 @@ def test_events_run_converges_and_every_node_exits_cleanly(events_run):
 
 @pytest.mark.ros
 @pytest.mark.shared_run
-def test_every_node_but_the_recorder_spins_on_the_events_executor(events_run):
+def test_every_node_spins_on_the_events_executor(events_run):
     _, _, _, out = events_run
-    for name in ('plant', 'field', 'estimator', 'guidance'):
+    for name in NODES:
         assert EVENTS_LINE in (out / 'logs' / f'{name}.log').read_text(), name
-    assert EVENTS_LINE not in (out / 'logs' / 'recorder.log').read_text()
 
 
 @pytest.mark.ros

@@ -9,7 +9,7 @@ Each run is ``python -m srcseek_ros sim`` in a child process, in a domain id cla
 it (``claim_domain``) with localhost-only discovery (``graph_env``), once per bring-up
 (:data:`BRINGUP_ARGS`): one process per node on rclpy's SingleThreadedExecutor
 (``processes``, ``sim --executor single``), the same with its EventsExecutor in every node
-but the recorder (``events``, ``sim``'s default) and
+(``events``, ``sim``'s default; before session 11 not in the recorder) and
 ``--composed`` (every node in the ``sim`` process, one executor).  CPU
 is read from ``/proc/<pid>/stat``: per node of the bring-up's children, ``bringup`` = the
 ``sim`` process itself (its monitor; with ``--composed`` the whole graph); message counts,
@@ -385,7 +385,7 @@ def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path
                     "it (the trigger's hop to guidance, its tick, the cmd_vel hop; a merged "
                     'tick adds a period). Bring-ups: processes = one process per node on '
                     "rclpy's SingleThreadedExecutor; events = the same with its "
-                    'EventsExecutor in every node but the recorder (sim --executor events).'}
+                    'EventsExecutor in every node (sim --executor events).'}
 
 
 def main(argv=None) -> int:

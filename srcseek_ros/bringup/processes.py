@@ -27,16 +27,11 @@ STOP_ORDER = (('guidance',), ('plant',), ('field', 'estimator'), ('recorder',))
 SETTLE_BEFORE = ('field', 'estimator')
 
 
-# Nodes that take serialized messages, which rclpy Jazzy's EventsExecutor cannot: they
-# spin on the SingleThreadedExecutor whatever the bring-up's ``--executor``.
-SINGLE_ONLY = ('recorder',)
-
-
 def executor_args(executable: str, executor: str = 'single') -> List[str]:
     """Return the node's arguments before ``--ros-args`` for ``executor`` (none: single)."""
     if executor not in ('single', 'events'):
         raise ValueError(f'executor {executor!r}: single or events')
-    if executor == 'single' or executable in SINGLE_ONLY:
+    if executor == 'single':
         return []
     return ['--executor', executor]
 
@@ -48,8 +43,7 @@ def node_command(executable: str, params_file: Optional[str] = None,
     """
     ``python -m srcseek_ros NAME [--executor events] --ros-args ...`` for one node.
 
-    A list, no shell.  ``executor`` ``events`` is passed on to every node but those in
-    :data:`SINGLE_ONLY`.
+    A list, no shell.  ``executor`` ``events`` is passed on to the node.
     """
     cmd = [sys.executable, '-m', 'srcseek_ros', executable, *executor_args(executable, executor),
            '--ros-args']

@@ -122,7 +122,7 @@ def parse_args(argv) -> argparse.Namespace:
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
     ap.add_argument('--executor', choices=('single', 'events'), default='single',
                     help="rclpy's SingleThreadedExecutor (default) or its EventsExecutor in "
-                    'every node but the recorder, and the monitor (as sim --executor)')
+                    'every node and the monitor (as sim --executor)')
     ap.add_argument('--strategy', choices=('est', 'info', 'joint'),
                     help='override guidance.strategy')
     args = ap.parse_args(argv)

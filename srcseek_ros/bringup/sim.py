@@ -70,7 +70,7 @@ SIM_SENSOR_DEPTH = {('guidance', topics.ODOM): 100}
 # ticks"; the node's own default, for robots, stays the timer).
 SIM_TICK_SOURCE = 'odometry'
 # The separate processes' executor unless --executor says otherwise: rclpy's EventsExecutor
-# (experimental in Jazzy; not in the recorder, which takes serialized messages).  Measured
+# (experimental in Jazzy; the recorder takes its messages without MessageInfo there).  Measured
 # on the 2-core host it cut each node's CPU to a third or a quarter and the measurement ->
 # estimate latency by half at RTF 1, and kept the estimator in step at RTF 10 and 20 where
 # the SingleThreadedExecutor fell 0.2-0.3 s behind under load (docs/BENCHMARKS.md 3b, 3c).
@@ -363,7 +363,7 @@ def parse_args(argv) -> argparse.Namespace:
                     'counterpart of a component container) instead of one process each')
     ap.add_argument('--executor', choices=('single', 'multi', 'events'),
                     help="events (the default of the separate processes): rclpy's "
-                    'EventsExecutor in every node process but the recorder, and in the '
+                    'EventsExecutor in every node process and in the '
                     'monitor (about a quarter of the CPU per message, docs/BENCHMARKS.md '
                     "3b/3c); single: its SingleThreadedExecutor (--composed's default); "
                     'multi: its MultiThreadedExecutor (with --composed)')
@@ -389,8 +389,8 @@ def parse_args(argv) -> argparse.Namespace:
     if args.executor == 'events' and not events_available():
         ap.error('--executor events: this rclpy has no rclpy.experimental.EventsExecutor')
     if args.executor == 'events' and args.composed:
-        ap.error('--executor events does not go with --composed: the recorder takes '
-                 "serialized messages, which rclpy Jazzy's EventsExecutor cannot")
+        ap.error('--executor events does not go with --composed: the one process spins a '
+                 'SingleThreadedExecutor (or with multi a MultiThreadedExecutor)')
     return args
 
 

@@ -4,7 +4,7 @@ import copy
 import faulthandler
 import signal
 import sys
-from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -260,8 +260,8 @@ def make_executor(kind: str, context=None):
     return SingleThreadedExecutor(context=context)
 
 
-def run_node(factory, argv: Optional[Sequence[str]] = None,
-             events: bool = True) -> int:
+def run_node(factory: Callable[[], Node], argv: Optional[Sequence[str]] = None,
+             events_factory: Optional[Callable[[], Node]] = None) -> int:
     """
     Jazzy-style main: init, spin, handle interrupts, destroy, try_shutdown.
 
@@ -274,14 +274,11 @@ def run_node(factory, argv: Optional[Sequence[str]] = None,
     there) has finished by then.
 
     ``--executor events`` (before ``--ros-args``) spins on rclpy's EventsExecutor instead
-    of the SingleThreadedExecutor; a node that cannot run on it says so with ``events``
-    False (one line, exit 2).
+    of the SingleThreadedExecutor, with the node from ``events_factory`` if given (one
+    that must be built for it, as the recorder).
     """
     try:
         kind, rest = split_executor(sys.argv[1:] if argv is None else argv)
-        if kind == 'events' and not events:
-            raise StartupError(f'{EXECUTOR_FLAG} events: this node takes serialized messages, '
-                               "which rclpy Jazzy's EventsExecutor cannot; use single")
         if kind == 'events' and not events_available():
             raise StartupError(f'{EXECUTOR_FLAG} events: this rclpy has no '
                                'rclpy.experimental.EventsExecutor; use single')
@@ -296,7 +293,7 @@ def run_node(factory, argv: Optional[Sequence[str]] = None,
     executor = None
     code = 0
     try:
-        node = factory()
+        node = (events_factory or factory)() if kind == 'events' else factory()
         executor = make_executor(kind)
         executor.add_node(node)
         if kind == 'events':

@@ -223,9 +223,17 @@ class _Topic:
 class Recorder(Node):
     """Subscribes to the listed topics and writes every message to a new bag."""
 
-    def __init__(self):
-        """Check parameters, create the bag, subscribe to the contract topics."""
+    def __init__(self, events: bool = False):
+        """
+        Check parameters, create the bag, subscribe to the contract topics.
+
+        ``events``: the node is to spin on rclpy's EventsExecutor, which cannot hand a
+        serialized message its MessageInfo (Jazzy: ``SystemError: null argument to internal
+        routine``); messages are then taken without it, and the bag's publish time is the
+        receive time, as it is on sim time anyway.
+        """
         super().__init__(NODE_NAME)
+        self._with_info = not events
         self.params = ValidatedParams(self, extra=NODE_PARAMS, on_change=self._refuse_change)
         p = self.params
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -313,9 +321,10 @@ class Recorder(Node):
         if topic.subscription is not None:
             self.destroy_subscription(topic.subscription)
         topic.qos = qos
+        # rclpy passes the MessageInfo to a callback of two arguments, not to one of one
+        take = self._on_message if self._with_info else self._on_message_alone
         topic.subscription = self.create_subscription(
-            topic.msg_class, topic.name, functools.partial(self._on_message, topic), qos,
-            raw=True)
+            topic.msg_class, topic.name, functools.partial(take, topic), qos, raw=True)
 
     # -- discovery -------------------------------------------------------------------------
 
@@ -417,6 +426,9 @@ class Recorder(Node):
 
     # -- messages --------------------------------------------------------------------------
 
+    def _on_message_alone(self, topic: _Topic, data: bytes) -> None:
+        self._on_message(topic, data, None)
+
     def _on_message(self, topic: _Topic, data: bytes, info) -> None:
         # Two arguments after the bound topic: rclpy then passes the MessageInfo too.
         if self._closed or topic.failed:
@@ -513,5 +525,4 @@ class Recorder(Node):
 
 def main(argv=None) -> int:
     """Run the recorder until SIGINT/SIGTERM; exit 2 on a bad parameter or output path."""
-    # Raw (serialized) subscriptions: not on rclpy Jazzy's EventsExecutor (SystemError).
-    return run_node(Recorder, argv, events=False)
+    return run_node(Recorder, argv, events_factory=functools.partial(Recorder, events=True))
