@@ -105,13 +105,19 @@ def _config(rng, mixing):
         max_step_m=float(rng.choice([0.0, 0.5])))
 
 
-@pytest.mark.parametrize('manoeuvre', [0.0, 1e-3])
+@pytest.mark.parametrize('manoeuvre', [
+    {},
+    {'bank_manoeuvre_noise': 1e-3},
+    {'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_switch_rate': 0.2},
+    {'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_cap': 0.5},
+])
 @pytest.mark.parametrize('mixing', ['imm', 'none'])
 @pytest.mark.parametrize('seed', range(6))
 def test_float_bank_equals_the_numpy_bank_on_random_inputs(seed, mixing, manoeuvre):
     rng = np.random.default_rng(100 * seed + (mixing == 'imm'))
-    # manoeuvre > 0: the four-member bank (a second, noisier constant-velocity member)
-    cfg = replace(_config(rng, mixing), bank_manoeuvre_noise=manoeuvre)
+    # a manoeuvre member: the four-member bank (a second, noisier constant-velocity
+    # member), also with its own switch rate out (an asymmetric Markov switch) or a cap
+    cfg = replace(_config(rng, mixing), **manoeuvre)
     assert len(MotionModelBank(FIELD, cfg).members) == (4 if manoeuvre else 3)
     fast, slow = _pair(cfg)
     _same(fast, slow)
@@ -161,6 +167,32 @@ def test_random_inputs_reach_the_speed_reset_the_floor_and_the_screens():
     assert all(v > 0 for v in seen.values()), seen
 
 
+def test_random_inputs_reach_the_manoeuvre_cap_and_its_own_switch_rate():
+    """The comparison's manoeuvre options act: the cap is hit, the switch rate is used."""
+    capped = 0
+    for seed in range(6):
+        for mixing in ('imm', 'none'):
+            rng = np.random.default_rng(100 * seed + (mixing == 'imm'))
+            cfg = replace(_config(rng, mixing), bank_manoeuvre_noise=1e-3,
+                          bank_manoeuvre_cap=0.5)
+            fast, _ = _pair(cfg)
+            source = rng.uniform(0.0, 40.0, 2)
+            velocity = rng.uniform(-0.15, 0.15, 2) * rng.integers(0, 2)
+            for k in range(400):
+                fast.predict(float(rng.choice([0.1, 0.1, 0.1, 0.0, 0.35])))
+                s = source + velocity * 0.1 * k
+                xy = tuple(s + rng.uniform(-15.0, 15.0, 2))
+                z = FIELD.measure(xy, tuple(s), float(rng.standard_normal())
+                                  * (20.0 if k % 37 == 0 else 1.0))
+                fast.update(z, xy, None if k % 5 else float(rng.uniform(1e-3, 0.1)))
+                capped += bool(fast.probabilities[3] == 0.5)
+    assert capped > 0
+    cfg = replace(EstimatorConfig(model='bank'), bank_manoeuvre_noise=1e-3,
+                  bank_manoeuvre_switch_rate=0.2)
+    assert MotionModelBank(FIELD, cfg)._asymmetric
+    assert not MotionModelBank(FIELD, replace(cfg, bank_manoeuvre_switch_rate=0.0))._asymmetric
+
+
 def test_a_non_finite_mixture_is_refused_as_before():
     cfg = EstimatorConfig(model='bank', bank_mixing='imm')
     for plain in (True, False):
@@ -196,6 +228,10 @@ def _cell(motion: str, over: dict) -> dict:
     ('straight', {}, 1),
     ('circular', {'truth.background': 1.2}, 2),
     ('circular', {'estimator.bank_manoeuvre_noise': 1e-3}, 0),
+    ('circular', {'estimator.bank_manoeuvre_noise': 1e-3,
+                  'estimator.bank_manoeuvre_switch_rate': 0.2}, 0),
+    ('stationary', {'estimator.bank_manoeuvre_noise': 1e-3,
+                    'estimator.bank_manoeuvre_cap': 0.5}, 1),
 ])
 def test_closed_loops_of_unknown_field_agree(monkeypatch, motion, over, seed):
     sc = scenario_from(load_scenario_params(str(CONFIG / 'unknown_field.yaml'),

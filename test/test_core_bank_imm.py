@@ -286,3 +286,104 @@ def test_the_manoeuvre_parameter_is_declared_and_range_checked():
         resolve({'estimator.bank_manoeuvre_noise': -1.0})
     p = resolve({'estimator.model': 'bank', 'estimator.bank_manoeuvre_noise': 2e-4})
     assert estimator_config_from(p).bank_manoeuvre_noise == 2e-4
+
+
+def _at_the_peak(b, seconds, seed=0, dt=0.1, radius=0.3):
+    """Feed readings of a still source from ``radius`` m round it (alike for every model)."""
+    rng = np.random.default_rng(seed)
+    weights = []
+    for k in range(int(round(seconds / dt))):
+        t = k * dt
+        xy = (SOURCE0[0] + radius * math.cos(0.6 * t), SOURCE0[1] + radius * math.sin(0.6 * t))
+        if k:
+            b.predict(dt)
+        b.update(FIELD.sample(xy, tuple(SOURCE0), rng), xy)
+        weights.append(float(b.probabilities[3]))
+    return weights
+
+
+def _won_the_approach(**kw):
+    """Return a manoeuvre bank at a still source's peak, its approach won by the member."""
+    b = bank(bank_manoeuvre_noise=1e-3, bank_cv_noise=1e-5, **kw)
+    for m in b.members:
+        m.set_state(np.r_[SOURCE0 + [0.5, -0.5], m.state_mean()[2:]], m.covariance)
+    b.probabilities = np.array([0.01, 0.01, 0.01, 0.97])
+    return b
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_a_manoeuvre_member_with_its_own_switch_rate_lets_go_at_the_peak(seed):
+    """bank_manoeuvre_switch_rate: its weight does not stay where the approach left it."""
+    held = _at_the_peak(_won_the_approach(), 20.0, seed)
+    let_go = _at_the_peak(_won_the_approach(bank_manoeuvre_switch_rate=0.2), 20.0, seed)
+    # 20 s of readings at the peak leave most of the weight with the member that won the
+    # approach
+    assert min(held) > 0.5
+    # with 0.2 /s out it decays (about as e^-0.2t) to its equilibrium within 15 s
+    assert max(let_go[150:]) < 0.1
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_a_manoeuvre_member_with_a_cap_never_holds_more(seed):
+    capped = _at_the_peak(_won_the_approach(bank_manoeuvre_cap=0.5), 20.0, seed)
+    assert max(capped) <= 0.5 + 1e-12
+    b = _won_the_approach(bank_manoeuvre_cap=0.5, bank_floor=0.0)
+    b._mix(0.1)   # the excess goes back to the others in proportion to their weights
+    assert b.probabilities == pytest.approx([0.5 / 3] * 3 + [0.5])
+
+
+def test_the_manoeuvre_switch_rate_is_its_row_of_the_markov_switch():
+    b = bank(bank_manoeuvre_noise=1e-3, bank_switch_rate=0.5, bank_manoeuvre_switch_rate=2.0,
+             bank_floor=0.0)
+    t = b._transition(0.1)
+    assert t.sum(axis=1) == pytest.approx(np.ones(4))
+    assert t[0].tolist() == pytest.approx([0.95, 0.05 / 3, 0.05 / 3, 0.05 / 3])
+    assert t[3].tolist() == pytest.approx([0.2 / 3, 0.2 / 3, 0.2 / 3, 0.8])
+    b.probabilities = np.array([0.1, 0.2, 0.3, 0.4])
+    b._mix(0.1)
+    assert b.probabilities == pytest.approx(t.T @ [0.1, 0.2, 0.3, 0.4])
+    b.probabilities = np.array([0.1, 0.2, 0.3, 0.4])
+    b._pending_dt = 0.1
+    b._switch()
+    assert b.probabilities == pytest.approx(t.T @ [0.1, 0.2, 0.3, 0.4])
+    # off (0): the manoeuvre member leaves at bank_switch_rate, as every member
+    assert bank(bank_manoeuvre_noise=1e-3, bank_switch_rate=0.5)._transition(0.1)[3, 0] \
+        == pytest.approx(0.05 / 3)
+
+
+@pytest.mark.parametrize('kw, match', [
+    ({'bank_manoeuvre_switch_rate': 0.2}, 'bank_manoeuvre_switch_rate needs a manoeuvre'),
+    ({'bank_manoeuvre_cap': 0.5}, 'bank_manoeuvre_cap needs a manoeuvre'),
+    ({'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_switch_rate': -0.1},
+     'bank_manoeuvre_switch_rate must be finite and >= 0'),
+    ({'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_switch_rate': math.nan},
+     'bank_manoeuvre_switch_rate must be finite'),
+    ({'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_cap': 1.5},
+     r'bank_manoeuvre_cap must be in \(bank_floor, 1\]'),
+    ({'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_cap': 0.01},
+     r'bank_manoeuvre_cap must be in \(bank_floor, 1\]'),
+    ({'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_cap': math.nan},
+     r'bank_manoeuvre_cap must be in \(bank_floor, 1\]'),
+])
+def test_bad_manoeuvre_release_settings_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        EstimatorConfig(model='bank', **kw)
+
+
+@pytest.mark.parametrize('name, value, bad', [
+    ('estimator.bank_manoeuvre_switch_rate', 0.2, -1.0),
+    ('estimator.bank_manoeuvre_cap', 0.5, 1.5),
+])
+def test_the_manoeuvre_release_parameters_are_declared_and_range_checked(name, value, bad):
+    off = resolve({})[name]
+    assert off == {'estimator.bank_manoeuvre_switch_rate': 0.0,
+                   'estimator.bank_manoeuvre_cap': 1.0}[name]
+    with pytest.raises(ParamError, match=name):
+        resolve({name: bad})
+    p = resolve({'estimator.model': 'bank', 'estimator.bank_manoeuvre_noise': 1e-3,
+                 name: value})
+    cfg = estimator_config_from(p)
+    assert getattr(cfg, name.split('.')[1]) == value
+    # off by default: the three-member bank and the paper's arithmetic untouched
+    cfg = estimator_config_from(resolve({'estimator.model': 'bank'}))
+    assert (cfg.bank_manoeuvre_switch_rate, cfg.bank_manoeuvre_cap) == (0.0, 1.0)

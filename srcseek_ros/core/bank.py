@@ -12,7 +12,14 @@ the same measurements, each with the same field-parameter state:
   filter with that larger white acceleration (m^2/s^3), the classic IMM "CV-quiet /
   CV-manoeuvre" pair: a source that turns (the circle) is followed by the member whose
   velocity may change quickly, while a straight or still one keeps the quiet ones.  It
-  shares the constant-velocity layout, so mixing is unchanged.
+  shares the constant-velocity layout, so mixing is unchanged.  Two options keep it from
+  holding the weight once the readings stop telling the models apart (near the peak the
+  likelihoods are alike and the weights stay wherever the approach left them):
+  ``bank_manoeuvre_switch_rate`` (1/s, 0 = off) is its own, larger rate of leaving (an
+  asymmetric Markov switch, the classic short-lived manoeuvre mode: with alike readings
+  its weight decays to about ``bank_switch_rate / 3 / bank_manoeuvre_switch_rate``), and
+  ``bank_manoeuvre_cap`` (1 = off) the most weight it may have, the excess returned to the
+  others in proportion.
 
 Each measurement reweights the models by their predictive likelihood
 ``N(z; z_hat_i, S_i)`` (NIS capped at ``NIS_CAP`` so one outlier cannot decide), after a
@@ -112,7 +119,7 @@ class MotionModelBank:
         # Plain floats when every member is a float EKF (ScalarEKF holds its state).
         self._plain = self._float_arithmetic \
             and all(getattr(m, '_fast', False) for m in self.members)
-        self._t_cache = (None, None)   # (dt, T) of the last IMM mixing
+        self._t_cache = (None, None, None)   # (dt, T, T as lists) of the last IMM mixing
         self._field_index = {name: 2 + k for k, name in enumerate(self.members[0]._pidx)}
         self.reset()
 
@@ -139,10 +146,16 @@ class MotionModelBank:
             m.predict(dt)
         self._refresh()
 
-    def _leave(self, dt: float) -> float:
+    def _leave(self, dt: float, rate: Optional[float] = None) -> float:
         """Probability of leaving a model over ``dt`` (spread evenly over the others)."""
         n = len(self.members)
-        return min(self.config.bank_switch_rate * dt, (n - 1.0) / n)
+        rate = self.config.bank_switch_rate if rate is None else rate
+        return min(rate * dt, (n - 1.0) / n)
+
+    @property
+    def _asymmetric(self) -> bool:
+        """Whether the manoeuvre member leaves at its own rate (bank_manoeuvre_switch_rate)."""
+        return len(self.members) == 4 and self.config.bank_manoeuvre_switch_rate > 0.0
 
     def _transition(self, dt: float) -> np.ndarray:
         """Markov switch matrix over ``dt``: ``T[i, j]`` = P(model i -> model j)."""
@@ -150,17 +163,26 @@ class MotionModelBank:
         leave = self._leave(dt)
         t = np.full((n, n), leave / (n - 1))
         np.fill_diagonal(t, 1.0 - leave)
+        if self._asymmetric:   # the manoeuvre member's row: its own rate out
+            out = self._leave(dt, self.config.bank_manoeuvre_switch_rate)
+            t[3, :] = out / (n - 1)
+            t[3, 3] = 1.0 - out
         return t
 
-    def _switch(self) -> None:
-        """Markov switch over the time since the last switch, then the floor."""
-        dt, self._pending_dt = self._pending_dt, 0.0
-        p = self.probabilities
+    def _switched(self, p: np.ndarray, dt: float) -> np.ndarray:
+        """Return the probabilities ``p`` after the Markov switch over ``dt`` (unfloored)."""
+        if self._asymmetric:
+            return self._transition(dt).T @ p
         n = len(p)
         leave = self._leave(dt)
         if leave > 0.0:   # = _transition(dt).T @ p, in the arithmetic of before
             p = p * (1.0 - leave) + (1.0 - p) * leave / (n - 1)
-        self.probabilities = self._floored(p)
+        return p
+
+    def _switch(self) -> None:
+        """Markov switch over the time since the last switch, then the floor."""
+        dt, self._pending_dt = self._pending_dt, 0.0
+        self.probabilities = self._floored(self._switched(self.probabilities, dt))
 
     def _mix(self, dt: float) -> None:
         """IMM mixing over ``dt``: each member restarts from its mixed prior; switch."""
@@ -235,21 +257,21 @@ class MotionModelBank:
     def _mix_plain(self, dt: float) -> None:
         """:meth:`_mix_arrays` in plain floats on the members' ScalarEKF lists."""
         self._pending_dt = 0.0
-        leave = self._leave(dt)
-        stay, move = 1.0 - leave, leave / (len(self.members) - 1.0)
         mu = self.probabilities.tolist()
         # c = T^T mu by the same numpy product as _mix_arrays: the model probabilities
         # take the same bits, so models tied at the start stay tied alike (the top one's
         # update result is the bank's)
         if self._t_cache[0] != dt:
-            self._t_cache = (dt, self._transition(dt))
+            t = self._transition(dt)
+            self._t_cache = (dt, t, t.tolist())
         c = (self._t_cache[1].T @ self.probabilities).tolist()
+        t = self._t_cache[2]   # (the floats of 1 - leave and leave / (n - 1))
         layouts = {False: self._layout_lists(False), True: self._layout_lists(True)}
         mixture = self._mixture_plain if len(mu) == 3 else self._mixture_plain_n
         mixed = []
         for j, m in enumerate(self.members):
             cj = c[j]
-            w = [(stay if j == i else move) * mu_i / cj for i, mu_i in enumerate(mu)]
+            w = [t[i][j] * mu_i / cj for i, mu_i in enumerate(mu)]
             mixed.append(mixture(*layouts[m._motion_n == 4], w))
         for m, (mean, cov) in zip(self.members, mixed):
             if not math.isfinite(sum(mean) + sum(map(sum, cov))):
@@ -303,6 +325,10 @@ class MotionModelBank:
                 if not is_low:
                     high += v
             p = [floor if is_low else v * rest / high for v, is_low in zip(p, low)]
+        cap = self.config.bank_manoeuvre_cap
+        if len(p) == 4 and p[3] > cap:   # the excess back to the others in proportion
+            scale = (1.0 - cap) / (1.0 - p[3])
+            p = [v * scale for v in p[:3]] + [cap]
         return p
 
     def _floored(self, p: np.ndarray) -> np.ndarray:
@@ -313,6 +339,9 @@ class MotionModelBank:
             low = p < floor
             rest = 1.0 - floor * low.sum()
             p = np.where(low, floor, p * rest / p[~low].sum())
+        cap = self.config.bank_manoeuvre_cap
+        if len(p) == 4 and p[3] > cap:   # the excess back to the others in proportion
+            p = np.append(p[:3] * ((1.0 - cap) / (1.0 - p[3])), cap)
         return p
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
@@ -346,9 +375,12 @@ class MotionModelBank:
         dt, self._pending_dt = self._pending_dt, 0.0
         p = self.probabilities.tolist()
         n = len(p)
-        leave = self._leave(dt)
-        if leave > 0.0:
-            p = [v * (1.0 - leave) + (1.0 - v) * leave / (n - 1) for v in p]
+        if self._asymmetric:   # (numpy's product, as :meth:`_switch`)
+            p = self._switched(self.probabilities, dt).tolist()
+        else:
+            leave = self._leave(dt)
+            if leave > 0.0:
+                p = [v * (1.0 - leave) + (1.0 - v) * leave / (n - 1) for v in p]
         p = self._floored_list(p)
         self.probabilities = np.array(p)   # (switched, as :meth:`_switch` leaves them)
         top = max(range(n), key=p.__getitem__)

@@ -105,6 +105,8 @@ class EstimatorConfig:
     linearisation_noise: float = 0.0
     linearisation_block: str = 'all'
     bank_manoeuvre_noise: float = 0.0
+    bank_manoeuvre_switch_rate: float = 0.0
+    bank_manoeuvre_cap: float = 1.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -142,7 +144,8 @@ class EstimatorConfig:
         for name in ('process_noise', 'max_step_m', 'gate_sigma', 'weak_signal_sigma',
                      'consistency_sigma', 'linearisation_noise',
                      'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate',
-                     'bank_max_speed', 'bank_manoeuvre_noise'):
+                     'bank_max_speed', 'bank_manoeuvre_noise',
+                     'bank_manoeuvre_switch_rate'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')
@@ -158,6 +161,14 @@ class EstimatorConfig:
         if self.bank_manoeuvre_noise > 0.0 and not self.bank_floor < 0.25:
             raise ValueError('estimator bank_floor must be in [0, 1/4) with a manoeuvre '
                              f'member (bank_manoeuvre_noise > 0), got {self.bank_floor}')
+        if not (math.isfinite(self.bank_manoeuvre_cap)
+                and self.bank_floor < self.bank_manoeuvre_cap <= 1.0):
+            raise ValueError(f'estimator bank_manoeuvre_cap must be in (bank_floor, 1], '
+                             f'got {self.bank_manoeuvre_cap}')
+        for name, off in (('bank_manoeuvre_switch_rate', 0.0), ('bank_manoeuvre_cap', 1.0)):
+            if getattr(self, name) != off and not self.bank_manoeuvre_noise > 0.0:
+                raise ValueError(f'estimator {name} needs a manoeuvre member '
+                                 '(bank_manoeuvre_noise > 0)')
         if not isinstance(self.field_model, FieldModelConfig):
             raise ValueError('estimator field_model must be a FieldModelConfig')
         if self.linearisation_block not in LINEARISATION_BLOCKS:

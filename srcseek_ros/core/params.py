@@ -232,6 +232,14 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'bank: > 0 adds a fourth member, a constant-velocity model with this larger white '
        'acceleration (m^2/s^3) for a source that turns; 0 = off (three members).',
        minimum=0.0, maximum=1e6),
+    _p('estimator.bank_manoeuvre_switch_rate', 0.0,
+       'bank: rate (1/s) at which the probability of the manoeuvre member leaks to the other '
+       'models (a short-lived mode: it lets go of the weight once the readings stop '
+       'telling the models apart); 0 = off (bank_switch_rate, as every member).',
+       minimum=0.0, maximum=1e3),
+    _p('estimator.bank_manoeuvre_cap', 1.0,
+       'bank: most probability of the manoeuvre member, the excess returned to the other '
+       'models in proportion; 1 = off.', minimum=0.05, maximum=1.0),
     _p('estimator.bank_switch_rate', 0.01,
        'bank: rate (1/s) at which the model probabilities leak to the other models.',
        minimum=0.0, maximum=1e3),

@@ -87,7 +87,9 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         pf_noise_every=p['estimator.pf_noise_every'], pf_kernel=p['estimator.pf_kernel'],
         linearisation_noise=p['estimator.linearisation_noise'],
         linearisation_block=p['estimator.linearisation_block'],
-        bank_manoeuvre_noise=p['estimator.bank_manoeuvre_noise'])
+        bank_manoeuvre_noise=p['estimator.bank_manoeuvre_noise'],
+        bank_manoeuvre_switch_rate=p['estimator.bank_manoeuvre_switch_rate'],
+        bank_manoeuvre_cap=p['estimator.bank_manoeuvre_cap'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
