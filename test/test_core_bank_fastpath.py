@@ -140,13 +140,12 @@ def test_float_bank_equals_the_numpy_bank_on_random_inputs(seed, mixing, manoeuv
         _same(fast, slow)
 
 
-def test_random_inputs_reach_the_speed_reset_the_floor_and_the_screens():
-    """What the comparison must cover is taken: a test that cannot miss those paths."""
-    seen = {'speed_resets': 0, 'rejected': 0, 'skipped_weak': 0, 'floor': 0, 'imm': 0}
+def _random_runs(**over):
+    """Yield ``(cfg, float bank, k)`` after each of the 400 readings of the 12 random runs."""
     for seed in range(6):
         for mixing in ('imm', 'none'):
             rng = np.random.default_rng(100 * seed + (mixing == 'imm'))
-            cfg = _config(rng, mixing)
+            cfg = replace(_config(rng, mixing), **over)
             fast, _ = _pair(cfg)
             source = rng.uniform(0.0, 40.0, 2)
             velocity = rng.uniform(-0.15, 0.15, 2) * rng.integers(0, 2)
@@ -157,9 +156,16 @@ def test_random_inputs_reach_the_speed_reset_the_floor_and_the_screens():
                 z = FIELD.measure(xy, tuple(s), float(rng.standard_normal())
                                   * (20.0 if k % 37 == 0 else 1.0))
                 fast.update(z, xy, None if k % 5 else float(rng.uniform(1e-3, 0.1)))
-                floor = cfg.bank_floor
-                seen['floor'] += floor > 0.0 and bool(np.isclose(fast.probabilities,
-                                                                 floor).any())
+                yield cfg, fast, k
+
+
+def test_random_inputs_reach_the_speed_reset_the_floor_and_the_screens():
+    """What the comparison must cover is taken: a test that cannot miss those paths."""
+    seen = {'speed_resets': 0, 'rejected': 0, 'skipped_weak': 0, 'floor': 0, 'imm': 0}
+    for cfg, fast, k in _random_runs():
+        floor = cfg.bank_floor
+        seen['floor'] += floor > 0.0 and bool(np.isclose(fast.probabilities, floor).any())
+        if k == 399:
             seen['speed_resets'] += fast.speed_resets
             seen['rejected'] += fast.rejected
             seen['skipped_weak'] += fast.skipped_weak
@@ -169,23 +175,8 @@ def test_random_inputs_reach_the_speed_reset_the_floor_and_the_screens():
 
 def test_random_inputs_reach_the_manoeuvre_cap_and_its_own_switch_rate():
     """The comparison's manoeuvre options act: the cap is hit, the switch rate is used."""
-    capped = 0
-    for seed in range(6):
-        for mixing in ('imm', 'none'):
-            rng = np.random.default_rng(100 * seed + (mixing == 'imm'))
-            cfg = replace(_config(rng, mixing), bank_manoeuvre_noise=1e-3,
-                          bank_manoeuvre_cap=0.5)
-            fast, _ = _pair(cfg)
-            source = rng.uniform(0.0, 40.0, 2)
-            velocity = rng.uniform(-0.15, 0.15, 2) * rng.integers(0, 2)
-            for k in range(400):
-                fast.predict(float(rng.choice([0.1, 0.1, 0.1, 0.0, 0.35])))
-                s = source + velocity * 0.1 * k
-                xy = tuple(s + rng.uniform(-15.0, 15.0, 2))
-                z = FIELD.measure(xy, tuple(s), float(rng.standard_normal())
-                                  * (20.0 if k % 37 == 0 else 1.0))
-                fast.update(z, xy, None if k % 5 else float(rng.uniform(1e-3, 0.1)))
-                capped += bool(fast.probabilities[3] == 0.5)
+    capped = sum(bool(fast.probabilities[3] == 0.5) for _, fast, _ in
+                 _random_runs(bank_manoeuvre_noise=1e-3, bank_manoeuvre_cap=0.5))
     assert capped > 0
     cfg = replace(EstimatorConfig(model='bank'), bank_manoeuvre_noise=1e-3,
                   bank_manoeuvre_switch_rate=0.2)
