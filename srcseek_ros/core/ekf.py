@@ -17,7 +17,8 @@ Two process models, selected by ``model``:
 - ``constant_velocity``: state ``[sx, sy, vx, vy]``, white-noise acceleration of
   spectral density ``q`` (m^2/s^3); follows a moving source without lag.
 - ``bank`` (:mod:`srcseek_ros.core.bank`): stationary, random-walk and constant-velocity
-  filters side by side, weighted by their likelihoods.
+  filters side by side, weighted by their likelihoods (with ``bank_manoeuvre_noise`` > 0
+  a fourth, a constant-velocity member for a manoeuvring source).
 
 Field parameters (:mod:`srcseek_ros.core.field_model`).  Each of ``log A``, ``log sigma``
 and the background ``b`` that ``field_model`` marks ``estimated`` is appended to the
