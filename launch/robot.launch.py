@@ -46,7 +46,7 @@ def _nodes(context):
     executor = LaunchConfiguration('executor').perform(context)
     return [Node(package=PACKAGE, executable=name, name=name, namespace=namespace or None,
                  parameters=[params_file, params[name]], remappings=remappings,
-                 output='screen', arguments=executor_args(name, executor))
+                 output='screen', arguments=executor_args(executor))
             for name in ROBOT_NODES]
 
 

@@ -57,7 +57,7 @@ def _nodes(context):
     executor = LaunchConfiguration('executor').perform(context)
     return [Node(package=PACKAGE, executable=name, name=name, namespace=namespace or None,
                  parameters=[params_file, params[name]], output='screen',
-                 additional_env=profile_env, arguments=executor_args(name, executor))
+                 additional_env=profile_env, arguments=executor_args(executor))
             for name in SIM_NODES]
 
 

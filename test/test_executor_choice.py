@@ -49,10 +49,10 @@ def test_node_commands_carry_the_executor_to_every_node():
         i = cmd.index('--ros-args')
         assert cmd[i - 2:i] == ['--executor', 'events'] and cmd[i - 3] == name
     assert '--executor' not in node_command('estimator', 'p.yaml')
-    assert executor_args('recorder', 'events') == ['--executor', 'events']
-    assert executor_args('guidance', 'single') == []
+    assert executor_args('events') == ['--executor', 'events']
+    assert executor_args('single') == []
     with pytest.raises(ValueError, match="executor 'multi'"):
-        executor_args('guidance', 'multi')
+        executor_args('multi')
 
 
 @pytest.mark.parametrize('argv, says', [

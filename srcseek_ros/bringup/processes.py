@@ -27,7 +27,7 @@ STOP_ORDER = (('guidance',), ('plant',), ('field', 'estimator'), ('recorder',))
 SETTLE_BEFORE = ('field', 'estimator')
 
 
-def executor_args(executable: str, executor: str = 'single') -> List[str]:
+def executor_args(executor: str = 'single') -> List[str]:
     """Return the node's arguments before ``--ros-args`` for ``executor`` (none: single)."""
     if executor not in ('single', 'events'):
         raise ValueError(f'executor {executor!r}: single or events')
@@ -45,7 +45,7 @@ def node_command(executable: str, params_file: Optional[str] = None,
 
     A list, no shell.  ``executor`` ``events`` is passed on to the node.
     """
-    cmd = [sys.executable, '-m', 'srcseek_ros', executable, *executor_args(executable, executor),
+    cmd = [sys.executable, '-m', 'srcseek_ros', executable, *executor_args(executor),
            '--ros-args']
     if params_file:
         cmd += ['--params-file', str(params_file)]

@@ -120,6 +120,8 @@ class MotionModelBank:
         self._plain = self._float_arithmetic \
             and all(getattr(m, '_fast', False) for m in self.members)
         self._t_cache = (None, None, None)   # (dt, T, T as lists) of the last IMM mixing
+        # the manoeuvre member leaves at its own rate (bank_manoeuvre_switch_rate)
+        self._asymmetric = len(self.members) == 4 and c.bank_manoeuvre_switch_rate > 0.0
         self._field_index = {name: 2 + k for k, name in enumerate(self.members[0]._pidx)}
         self.reset()
 
@@ -151,11 +153,6 @@ class MotionModelBank:
         n = len(self.members)
         rate = self.config.bank_switch_rate if rate is None else rate
         return min(rate * dt, (n - 1.0) / n)
-
-    @property
-    def _asymmetric(self) -> bool:
-        """Whether the manoeuvre member leaves at its own rate (bank_manoeuvre_switch_rate)."""
-        return len(self.members) == 4 and self.config.bank_manoeuvre_switch_rate > 0.0
 
     def _transition(self, dt: float) -> np.ndarray:
         """Markov switch matrix over ``dt``: ``T[i, j]`` = P(model i -> model j)."""

@@ -73,10 +73,9 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         on_pose(t, xy, truth)
         command = step(t, pose, dt)
         on_command(command.v, command.omega)
-        if command.events:
-            for ev in command.events:
-                rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
-                              source_xy(ev.time), ev.trace_p, ev.lam)
+        for ev in command.events:
+            rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
+                          source_xy(ev.time), ev.trace_p, ev.lam)
         if guidance.converged:
             break
         measured = t + 1e-9 >= next_meas

@@ -206,8 +206,8 @@ def _arm_teardown_watchdog() -> None:
 # ``single``: rclpy's SingleThreadedExecutor (the default).  ``events``: rclpy's
 # EventsExecutor (``rclpy.experimental``; C++ event queue, no wait set rebuilt per spin):
 # about a quarter of the CPU per message and half the measurement -> estimate latency at
-# RTF 1 (docs/BENCHMARKS.md 3c), but experimental in Jazzy and unable to take serialized
-# (raw) messages, so not for the recorder.
+# RTF 1 (docs/BENCHMARKS.md 3c), but experimental in Jazzy: it cannot hand a serialized
+# (raw) message its MessageInfo, so the recorder is built for it (``events_factory``).
 EXECUTORS = ('single', 'events')
 EXECUTOR_FLAG = '--executor'
 
