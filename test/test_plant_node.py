@@ -282,3 +282,65 @@ def test_time_holds_while_the_estimate_lags_and_a_hold_ends_at_max_hold(ros_cont
         ex.shutdown()
         plant.destroy_node()
         other.destroy_node()
+
+
+def test_following_a_clock_an_early_timer_call_steps_nothing(ros_context):
+    """
+    Following an external ``/clock``, a duplicate timer dispatch publishes no second odometry.
+
+    rclpy Jazzy's ``EventsExecutor`` can call a ready sim-time timer twice; the plant (with
+    ``plant.publish_clock: false`` it follows the node clock) counts the early call in
+    ``early_timer_calls`` and does nothing, so no odometry stamp repeats.  The duplicate
+    is made as the executor makes it: rcl's timer call, then the callback.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from srcseek_ros.nodes.plant import PlantNode
+
+    params = {'plant.publish_clock': False, 'use_sim_time': True, 'plant.odom_period': 0.1,
+              'plant.wait_for_subscribers': 1, 'agent.start': [0.0, 0.0, 0.0]}
+    plant = PlantNode(context=ros_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    other = Node('clock_source', context=ros_context)
+    odoms = []
+    deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+    other.create_subscription(Odometry, topics.ODOM, odoms.append, deep)
+    clock = other.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(plant)
+    ex.add_node(other)
+
+    def at(t_s):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = int(t_s), round((t_s % 1) * 1e9)
+        clock.publish(msg)
+        assert spin_until(ex, lambda: plant.get_clock().now().nanoseconds
+                          >= round(t_s * 1e9), 10.0)
+        spin_for(ex, 0.05)
+
+    try:
+        assert spin_until(ex, lambda: plant._started, 10.0)
+        for t in (0.1, 0.2):
+            at(t)
+        assert spin_until(ex, lambda: any(ns_from_stamp(m.header.stamp) == 200_000_000
+                                          for m in odoms), 10.0)
+        plant._tick_timer.handle.call_timer()   # the duplicate dispatch at 0.2 s
+        plant._tick_timer.callback()
+        assert plant._counts['early_timer_calls'] == 1
+        for t in (0.3, 0.4):                    # 0.3 s was the early call's period
+            at(t)
+        assert spin_until(ex, lambda: any(ns_from_stamp(m.header.stamp) == 400_000_000
+                                          for m in odoms), 10.0)
+        spin_for(ex, 0.2)
+    finally:
+        ex.shutdown()
+        plant.destroy_node()
+        other.destroy_node()
+    stamps = [ns_from_stamp(m.header.stamp) for m in odoms]
+    moving = [s for s in stamps if s >= 100_000_000]
+    assert moving == sorted(set(moving)), stamps     # no stamp twice, in order
+    assert 200_000_000 in moving and 400_000_000 in moving
+    assert 300_000_000 not in moving                 # the early call took that period
+    assert plant._counts['early_timer_calls'] == 1

@@ -91,6 +91,7 @@ from srcseek_ros.nodes._conversions import (cmd_vel_class, command_msg, ns_from_
                                             sec_from_stamp, sensor_class, sensor_from_key,
                                             stamp_from_sec, yaw_to_quaternion)
 from srcseek_ros.nodes.readiness import MatchReport
+from srcseek_ros.nodes.timer_periods import TimerPeriods
 
 WAITING = 'waiting'
 HOLDING = 'holding'
@@ -277,7 +278,6 @@ class GuidanceNode(Node):
         self._history = CommandHistory()
         self._last_command_t = -math.inf   # stamp (s) of the last command sent
         self._last_tick: Optional[float] = None       # node-clock time of the last tick
-        self._timer_next_ns: Optional[int] = None     # timer's next call (ns), last tick's
         self._on_odometry = p['guidance.tick_source'] == 'odometry'
         self._period_ns = max(1, round(self.dt * 1e9))
         self._period: Optional[int] = None            # control period of the last tick
@@ -321,7 +321,8 @@ class GuidanceNode(Node):
         # odometry is stale (or time jumped back), so the safety stops need no odometry.
         self.timer = self.create_timer(self.dt, self._watchdog if self._on_odometry
                                        else self._tick)
-        self._timer_period_due()    # the first call's time: its lateness merges too
+        self._timer_periods = None if self._on_odometry else TimerPeriods(self.timer,
+                                                                            self.get_clock())
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         cfg = self.core.config
         how = (f'strategy={cfg.strategy} switching={cfg.switching} stop_rule={cfg.stop_rule}'
@@ -642,32 +643,17 @@ class GuidanceNode(Node):
         """
         With ticks on the timer: count the periods a late call merged; False for an early one.
 
-        rcl moves a timer's next call on by whole periods and skips those already past when
-        a callback runs late: the skipped periods are the merged ones.  They are read from
-        the timer's next call time (now plus the time until it) after each callback, not
-        from the time between callbacks, which counted one merge too many whenever a
-        callback ran more than half a period late and the next one on time.  Called once
-        as the timer starts, so the periods a late first call skips count too.
-
-        A call before the time it was due is early: rclpy Jazzy's EventsExecutor can
-        dispatch a ready timer twice when a slow callback and a fast ``/clock`` queue two
-        updates of it (measured: 66 of 164 calls early at 10x, a timer 1.5 s ahead of the
-        clock).  It is counted in ``early_timer_calls`` and runs no tick; the period it
-        took from the timer is then counted merged at the next call.
+        ``timer_periods`` reads both from rcl's schedule; an early call (the
+        ``EventsExecutor``'s duplicate dispatch) is counted in ``early_timer_calls`` and
+        runs no tick, and the period it took counts merged at the next call.
         """
-        until = None if self._on_odometry else self.timer.time_until_next_call()
-        if until is None:
+        if self._timer_periods is None:
             return True
-        now_ns = self.get_clock().now().nanoseconds
-        previous = self._timer_next_ns
-        if previous is not None and now_ns < previous:
+        missed = self._timer_periods.call()
+        if missed is None:
             self.counters['early_timer_calls'] += 1
             return False
-        self._timer_next_ns = now_ns + until
-        if previous is not None:
-            missed = round((self._timer_next_ns - previous) / self._period_ns) - 1
-            if missed > 0:
-                self.counters['merged_ticks'] += missed
+        self.counters['merged_ticks'] += missed
         return True
 
     def _tick(self, t: Optional[float] = None, watchdog: bool = False) -> None:
@@ -691,7 +677,8 @@ class GuidanceNode(Node):
             self._meas_t = self._est_t = now
             self._meas_stamp = None
             self._last_tick = None
-            self._timer_next_ns = None
+            if self._timer_periods is not None:
+                self._timer_periods.restart()
             # the estimates' stamps restart too: take the new ones, not refuse them as old
             for name in SECONDARIES:
                 self._secondary[name] = StampedHistory(SECONDARY_DEPTH)

@@ -61,6 +61,7 @@ from srcseek_ros.nodes._conversions import (clock_msg, cmd_vel_class, diagnostic
                                             stamp_from_ns, twist_is_planar, unicycle_command)
 from srcseek_ros.nodes.readiness import (matched_counts, MatchTable, parse_pairs,
                                          ReadinessError)
+from srcseek_ros.nodes.timer_periods import TimerPeriods
 
 NODE_NAME = 'plant'
 CORE_PARAMS = ('agent.start',)
@@ -165,7 +166,7 @@ class PlantNode(Node):
         self._applied: Tuple[float, float] = (0.0, 0.0)
         self._counts: Dict[str, int] = {'commands': 0, 'timeouts': 0, 'ticks': 0, 'odom': 0,
                                         'callbacks': 0, 'catch_up_steps': 0,
-                                        'skipped_steps': 0}
+                                        'skipped_steps': 0, 'early_timer_calls': 0}
         self._max_burst = int(p['plant.max_catch_up_steps'])
         self._pace_wall0 = 0  # monotonic ns: the wall anchor of the pacing
         self._pace_steps0 = 0  # steps done at that anchor
@@ -281,6 +282,7 @@ class PlantNode(Node):
             self._tick_timer = self.create_timer(period, self._clock_tick, clock=self._wall)
         else:
             self._tick_timer = self.create_timer(p['plant.odom_period'], self._follow_tick)
+            self._tick_periods = TimerPeriods(self._tick_timer, self.get_clock())
 
     def _make_diag_timer(self) -> None:
         if self._diag_timer is not None:
@@ -431,6 +433,12 @@ class PlantNode(Node):
     def _follow_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
         last = self._last_ns
+        if last is not None and now < last:
+            self._tick_periods.restart()
+        if self._tick_periods.call() is None:
+            # the EventsExecutor's duplicate dispatch: no step, no second odometry
+            self._counts['early_timer_calls'] += 1
+            return
         self._last_ns = now
         if last is not None and now < last:
             self._reject('time_jump', f'node clock jumped back {(last - now) * 1e-9:.3f} s; '
