@@ -1,5 +1,7 @@
 """Smoke test of ``bench``: a tiny run, its report's structure, finite numbers, JSON agreement."""
 
+import contextlib
+import io
 import json
 import math
 from pathlib import Path
@@ -125,10 +127,21 @@ def test_estimator_part_pairs_both_filters_on_every_motion(bench_out):
 def mismatch_out(tmp_path_factory) -> Path:
     """Run part 6 alone on one cell and one motion: 2 seeds (own filter), 1 for the others."""
     out = tmp_path_factory.mktemp('bench6')
-    rc = cli.main(['--parts', '6', '--seeds', '2', '--duration', '30', '--mismatch-cells',
-                   'amplitude_x0.5', '--mismatch-motions', 'stationary', '--out', str(out)])
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = cli.main(['--parts', '6', '--seeds', '2', '--duration', '30', '--mismatch-cells',
+                       'amplitude_x0.5', '--mismatch-motions', 'stationary', '--out', str(out)])
     assert rc == 0
+    (out / 'stderr.txt').write_text(err.getvalue(), encoding='utf-8')
     return out
+
+
+def test_mismatch_part_alone_names_only_the_files_it_wrote(mismatch_out):
+    """No part 1 or 2: no runs.json, and the closing line does not claim one."""
+    last = (mismatch_out / 'stderr.txt').read_text(encoding='utf-8').strip().splitlines()[-1]
+    assert last.startswith('wrote ') and 'bench.json' in last, last
+    assert not (mismatch_out / 'runs.json').exists()
+    assert 'runs.json' not in last
 
 
 def test_mismatch_part_rows_report_and_figure(mismatch_out):

@@ -400,8 +400,9 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         _write_json(out / 'runs.json', _run_scalars(runs))
     res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
     report.write_report(res, report_path, update_parts=args.parts if args.update else None)
-    print(f'wrote {report_path}, {out / "bench.json"}, {out / "runs.json"} '
-          f'({res["wall_time_s"]:.0f} s)', file=sys.stderr)
+    written = [report_path, out / 'bench.json'] + ([out / 'runs.json'] if runs else [])
+    print(f'wrote {", ".join(map(str, written))} ({res["wall_time_s"]:.0f} s)',
+          file=sys.stderr)
     return 0
 
 
