@@ -141,7 +141,24 @@ def test_mismatch_part_alone_names_only_the_files_it_wrote(mismatch_out):
     last = (mismatch_out / 'stderr.txt').read_text(encoding='utf-8').strip().splitlines()[-1]
     assert last.startswith('wrote ') and 'bench.json' in last, last
     assert not (mismatch_out / 'runs.json').exists()
-    assert 'runs.json' not in last
+    assert ' runs.json' not in last and '/runs.json' not in last
+    assert 'mismatch_runs.json' in last
+
+
+def test_mismatch_runs_file_holds_every_run_behind_the_rows(mismatch_out):
+    """``mismatch_runs.json``: one record per run, and each row is their summary."""
+    res = json.loads((mismatch_out / 'bench.json').read_text(encoding='utf-8'))
+    records = json.loads((mismatch_out / 'mismatch_runs.json').read_text(encoding='utf-8'))
+    p6 = res['part6']
+    assert 'run_records' not in p6 and len(records) == p6['runs']
+    for row in p6['rows']:
+        if row['same_runs_as']:
+            continue
+        mine = [r for r in records if (r['config'], r['motion'], r['cell'], r['filter'])
+                == (row['config'], row['motion'], row['cell'], row['filter'])]
+        assert sorted(r['seed'] for r in mine) == list(range(row['runs']))
+        won = sum(r['final_distance_m'] <= SUCCESS_DISTANCE_M for r in mine)
+        assert row['success_rate'] == pytest.approx(won / len(mine))
 
 
 def test_mismatch_part_rows_report_and_figure(mismatch_out):

@@ -129,6 +129,17 @@ def test_bench_on_a_local_cluster_gives_the_numbers_of_the_pool(tmp_path):
     res['wall_time_s'] += 1.0
     (dask / 'bench.json').write_text(json.dumps(res))
     assert compare.differences(pool, dask) == []
+    # part 6's runs are compared run for run too: one changed final distance shows
+    records = json.loads((dask / 'mismatch_runs.json').read_text())
+    assert records and run_differences(
+        json.loads((pool / 'mismatch_runs.json').read_text()), records) == []
+    kept = records[0]['final_distance_m']
+    records[0]['final_distance_m'] = kept + 1e-3
+    (dask / 'mismatch_runs.json').write_text(json.dumps(records))
+    assert any(d.startswith('mismatch_runs.json') for d in compare.differences(pool, dask))
+    records[0]['final_distance_m'] = kept
+    (dask / 'mismatch_runs.json').write_text(json.dumps(records))
+    assert compare.differences(pool, dask) == []
     res['part6']['rows'].pop(0)
     (dask / 'bench.json').write_text(json.dumps(res))
     assert compare.differences(pool, dask) != []

@@ -337,6 +337,7 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         }
         previous_wall = 0.0
     runs: List[dict] = []
+    written: List[Path] = []
     if 1 in args.parts or 2 in args.parts:
         p1 = table.run_part(args.config_dir, list(range(seeds)), engine,
                             2 in args.parts, args.duration)
@@ -359,6 +360,8 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         res['part6'] = mismatch.run_part(args.config_dir, p6_configs, seeds, engine,
                                          args.duration, args.mismatch_motions, p6_cells,
                                          args.mismatch_filters)
+        _write_json(out / mismatch.RUNS_FILE, res['part6'].pop('run_records'))
+        written.append(out / mismatch.RUNS_FILE)
         _write_json(out / 'bench.json', res)
     if 7 in args.parts:
         res['part7'] = peers.run_part(args.config_dir, list(range(seeds)), engine,
@@ -400,7 +403,8 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         _write_json(out / 'runs.json', _run_scalars(runs))
     res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
     report.write_report(res, report_path, update_parts=args.parts if args.update else None)
-    written = [report_path, out / 'bench.json'] + ([out / 'runs.json'] if runs else [])
+    written = [report_path, out / 'bench.json'] + ([out / 'runs.json'] if runs else []) \
+        + written
     print(f'wrote {", ".join(map(str, written))} ({res["wall_time_s"]:.0f} s)',
           file=sys.stderr)
     return 0

@@ -10,7 +10,8 @@ output directory in figure paths, the checkout a params file was read from (an a
 ``.../config/NAME.yaml`` counts as ``CONFIG/NAME.yaml``: two clones of one commit differ
 only there; a different file's content shows in the results), and part 3, which measures
 cost.  This walks both
-``bench.json`` files (and ``runs.json``, the runs of parts 1-2, where both have it) with
+``bench.json`` files (and ``runs.json``, the runs of parts 1-2, and ``mismatch_runs.json``,
+part 6's, where both have them) with
 :func:`srcseek_ros.montecarlo.run_differences` and lists every other difference.  Exit code
 0 when there is none, 1 when there is, 2 when an output cannot be read.
 """
@@ -21,6 +22,7 @@ from pathlib import Path
 import sys
 from typing import List, Optional, Sequence
 
+from srcseek_ros.bench import mismatch
 from srcseek_ros.montecarlo import run_differences, WALL_FIELDS
 
 # Keys that describe the invocation or the machine, not the results.
@@ -62,7 +64,8 @@ def _relative(value: object, out: str) -> object:
 def differences(out_a: Path, out_b: Path, limit: int = 50) -> List[str]:
     """Where the benchmark outputs in two directories differ, what measures the machine aside."""
     found: List[str] = []
-    for name, required in (('bench.json', True), ('runs.json', False)):
+    for name, required in (('bench.json', True), ('runs.json', False),
+                           (mismatch.RUNS_FILE, False)):
         pa, pb = Path(out_a) / name, Path(out_b) / name
         if not required and not (pa.exists() and pb.exists()):
             if pa.exists() != pb.exists():

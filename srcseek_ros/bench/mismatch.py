@@ -33,6 +33,7 @@ UNKNOWN_FIELD = 'unknown_field.yaml'
 OTHER_FILTER_DIVISOR = 5
 FAR_START_SIGMAS = 3.0
 BROAD_PRIOR_M2 = 400.0
+RUNS_FILE = 'mismatch_runs.json'   # every run of the part, beside bench.json
 
 
 @dataclass(frozen=True)
@@ -181,7 +182,12 @@ def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers,
              duration: Optional[float] = None, motions: Sequence[str] = MOTIONS,
              cells: Optional[Sequence[Cell]] = None,
              filters: Sequence[str] = FILTERS) -> dict:
-    """Run the matrix; return one row per configuration, motion, cell and filter."""
+    """
+    Run the matrix; return one row per configuration, motion, cell and filter.
+
+    ``run_records`` holds every run's terminal figures (:func:`run_cell`), for
+    ``mismatch_runs.json`` beside ``bench.json``: which seeds failed a cell, and how far out.
+    """
     cells = list(CELLS if cells is None else cells)
     other_seeds = max(1, seeds // OTHER_FILTER_DIVISOR)
     tasks: List[MismatchTask] = []
@@ -223,4 +229,4 @@ def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers,
             'default_filter': own_filter, 'motions': list(motions), 'filters': list(filters),
             'cells': [{'key': c.key, 'group': c.group, 'value': c.value, 'label': c.label}
                       for c in cells],
-            'rows': rows, 'runs': len(runs)}
+            'rows': rows, 'runs': len(runs), 'run_records': runs}
