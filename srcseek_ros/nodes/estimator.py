@@ -332,7 +332,6 @@ class EstimatorNode(Node):
             self._reject('ekf_error', f'measurement at {m.ns * 1e-9:.3f} s not fused: {e}')
             return
         self._report_parameter_resets(m.ns)
-        self._publish_signal(m.ns)
         if not result.accepted and result.uninformative:
             self._counts['weak_signal'] += 1
         elif not result.accepted:
@@ -346,6 +345,9 @@ class EstimatorNode(Node):
         position = ekf.position
         cov = ekf.position_covariance
         self._est_pub.publish(estimate_msg(stamp, position, cov, self._frame))
+        # estimate first (the measurement -> estimate hop); guidance takes the newest
+        # signal whenever it comes, so the order of the topics does not matter to it
+        self._publish_signal(m.ns)
         fe = ekf.field_estimate()
         field, field_sd = field_msgs(stamp, fe, self._frame)
         self._field_pub.publish(field)
