@@ -85,39 +85,3 @@ def test_a_node_reports_its_publishers_and_subscriptions(in_process_ros):
         node.destroy_node()
     finally:
         rclpy.shutdown()
-
-
-def test_a_report_polls_slower_once_counts_hold_still_and_fast_again_on_a_change(
-        in_process_ros):
-    """10 Hz while the counts change, 1 Hz after 10 s unchanged, 10 Hz again at a change."""
-    import rclpy
-    from geometry_msgs.msg import PoseWithCovarianceStamped
-
-    from srcseek_ros.nodes import readiness
-
-    rclpy.init()
-    try:
-        node = rclpy.create_node('readiness_backoff')
-        node.create_subscription(PoseWithCovarianceStamped, 'estimate', lambda m: None, 10)
-        report = readiness.MatchReport(node)
-        sent = []
-        real_publish = report._pub.publish
-        report._pub.publish = lambda msg: (sent.append(msg), real_publish(msg))
-        assert report.period == pytest.approx(readiness.POLL_PERIOD)
-        report.poll()
-        assert len(sent) == 1
-        for _ in range(readiness.QUIET_AFTER_POLLS - 1):
-            report.poll()
-        assert report.period == pytest.approx(readiness.POLL_PERIOD)
-        report.poll()                       # the 100th unchanged poll
-        assert report.period == pytest.approx(readiness.QUIET_POLL_PERIOD)
-        assert len(sent) == 1
-        node.create_publisher(PoseWithCovarianceStamped, 'estimate_copy', 10)
-        report.poll()                       # a new endpoint: reported, polled fast again
-        assert len(sent) == 2 and isinstance(sent[-1], DiagnosticStatus)
-        assert any(kv.key == readiness.PUBLISHER_KEY + 'estimate_copy'
-                   for kv in sent[-1].values)
-        assert report.period == pytest.approx(readiness.POLL_PERIOD)
-        node.destroy_node()
-    finally:
-        rclpy.shutdown()

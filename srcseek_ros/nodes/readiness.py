@@ -32,9 +32,7 @@ from rclpy.node import Node
 
 from srcseek_ros.nodes import qos, topics
 
-POLL_PERIOD = 0.1  # wall s between checks of a node's matched counts while they change
-QUIET_POLL_PERIOD = 1.0  # wall s between checks once they have held still QUIET_AFTER_POLLS
-QUIET_AFTER_POLLS = 100  # 10 s: longer than any start-up wait between two matches measured
+POLL_PERIOD = 0.1  # wall s between checks of a node's matched counts
 
 Pair = Tuple[str, str]  # (topic relative to the namespace, subscribing node's name)
 
@@ -141,38 +139,19 @@ class MatchReport:
     """Publishes a node's matched-publisher counts on ``graph/matched`` when they change."""
 
     def __init__(self, node: Node):
-        """
-        Report every subscription the node has (as it is now), polled on the wall clock.
-
-        Every 0.1 s while the counts change, every 1 s once they have held still for 10 s:
-        a poll asks the middleware once per endpoint (measured: 0.3-0.5 ms a poll in
-        guidance, 5 ms at worst on a loaded host), and at 10 Hz for a whole run that work
-        lands on the graph's own ticks.  A change brings the fast polling back.
-        """
+        """Report every subscription the node has (as it is now), polled on the wall clock."""
         self._node = node
         self._last: Dict[str, int] = {}
         self._pub = node.create_publisher(DiagnosticStatus, topics.MATCHED, qos.MATCHED)
         self._timer = node.create_timer(POLL_PERIOD, self.poll,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._sent = False
-        self._unchanged = 0
-
-    @property
-    def period(self) -> float:
-        """Return how often the counts are polled now (wall s)."""
-        return self._timer.timer_period_ns * 1e-9
 
     def poll(self) -> None:
         """Publish the counts if they changed since the last report (or none was sent)."""
         counts = matched_counts(self._node)
         if self._sent and counts == self._last:
-            self._unchanged += 1
-            if self._unchanged == QUIET_AFTER_POLLS:
-                self._timer.timer_period_ns = round(QUIET_POLL_PERIOD * 1e9)
             return
-        if self._unchanged >= QUIET_AFTER_POLLS:
-            self._timer.timer_period_ns = round(POLL_PERIOD * 1e9)
-        self._unchanged = 0
         self._last = counts
         self._sent = True
         self._pub.publish(DiagnosticStatus(
