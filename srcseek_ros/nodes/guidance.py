@@ -321,8 +321,8 @@ class GuidanceNode(Node):
         # odometry is stale (or time jumped back), so the safety stops need no odometry.
         self.timer = self.create_timer(self.dt, self._watchdog if self._on_odometry
                                        else self._tick)
-        self._timer_periods = None if self._on_odometry else TimerPeriods(self.timer,
-                                                                            self.get_clock())
+        self._timer_periods = (None if self._on_odometry
+                               else TimerPeriods(self.timer, self.get_clock()))
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         cfg = self.core.config
         how = (f'strategy={cfg.strategy} switching={cfg.switching} stop_rule={cfg.stop_rule}'
