@@ -2,10 +2,13 @@
 
 from dataclasses import replace
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from srcseek_ros.bench import mismatch
+from srcseek_ros.core import closed_loop
 from srcseek_ros.core.bank import MotionModelBank
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
 from srcseek_ros.core.estimators import make_estimator, reset_counts
@@ -13,7 +16,7 @@ from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
 from srcseek_ros.core.guidance import GuidanceConfig, lead_point, LoopSwitchingGuidance
 from srcseek_ros.core.params import ParamError, resolve
-from srcseek_ros.core.scenario import estimator_config_from
+from srcseek_ros.core.scenario import estimator_config_from, scenario_from
 from srcseek_ros.core.unicycle import Pose2D, propagate
 
 FIELD = GaussianField(12.0, 14.0, 0.01)
@@ -22,6 +25,7 @@ ESTIMATED = FieldModelConfig(ParameterPrior('estimated', 12.0, 1.0),
                              ParameterPrior('estimated', 0.0, 1.0))
 SOURCE0 = np.array([23.0, 23.0])
 SOURCE_V = np.array([0.1, 0.0])
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
 def bank(mixing='imm', **kw):
@@ -387,3 +391,36 @@ def test_the_manoeuvre_release_parameters_are_declared_and_range_checked(name, v
     # off by default: the three-member bank and the paper's arithmetic untouched
     cfg = estimator_config_from(resolve({'estimator.model': 'bank'}))
     assert (cfg.bank_manoeuvre_switch_rate, cfg.bank_manoeuvre_cap) == (0.0, 1.0)
+
+
+# -- the manoeuvre member on unknown_field.yaml, in a seeded closed loop (docs/BENCHMARKS.md
+# part 6, "Session 13: the manoeuvre member at 100 seeds") ---------------------------------
+MANOEUVRE = {'estimator.bank_manoeuvre_noise': 1e-3, 'estimator.bank_manoeuvre_switch_rate': 0.2}
+
+
+def _wide_circle_run(seed, **over):
+    """unknown_field.yaml on part 6's circular source with twice the spread, traced."""
+    cell = next(c for c in mismatch.CELLS if c.key == 'sigma_x2')
+    p = mismatch.cell_params(CONFIG, str(CONFIG / 'unknown_field.yaml'), 'circular', cell,
+                             'extended')
+    p.update(over)
+    return closed_loop.run(scenario_from(p), seed=seed, keep_trace=True)
+
+
+def _share_within_3m(trace, after_s=300.0):
+    near = [math.hypot(r[1] - r[4], r[2] - r[5]) <= 3.0 for r in trace if r[0] >= after_s]
+    return sum(near) / len(near)
+
+
+def test_the_manoeuvre_member_keeps_the_agent_near_a_wide_circling_source():
+    """
+    Seed 16: the file trails, within 3 m 44 % of 300-600 s, and ends 3.8 m out.
+
+    With the member (the robot-file option of BENCHMARKS part 6) 67 % and 0.25 m out at
+    600 s: the member follows the turn the constant-velocity member lags on, where the
+    wide field's flat top says little.
+    """
+    before = _wide_circle_run(16)
+    after = _wide_circle_run(16, **MANOEUVRE)
+    assert before['final_distance_m'] > 3.0 and _share_within_3m(before['trace']) < 0.5
+    assert after['final_distance_m'] <= 3.0 and _share_within_3m(after['trace']) > 0.6
