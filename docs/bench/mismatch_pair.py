@@ -1,0 +1,117 @@
+"""
+Session 14: one configuration's part 6 runs against another's, seed for seed.
+
+Reads two run-record files of ``bench --parts 6`` (``mismatch_runs.json``, or the
+``.jsonl`` files kept in docs/bench), keeps one configuration and filter from each, and
+prints one markdown row per motion and cell: success / median terminal error / median
+time to 2 m over the straight-line time for each, and the runs the second won (succeeded
+where the first failed) and lost.  ``--figure`` draws the second's success against the
+mismatch, the figure ``bench`` draws for a whole part 6.
+
+    PYTHONPATH=. python docs/bench/mismatch_pair.py BEFORE AFTER [AFTER ...]
+        [--config unknown_field] [--after-config NAME] [--figure PNG] [--write-after JSONL]
+"""
+
+import argparse
+import json
+from pathlib import Path
+from typing import Dict, List, Tuple
+
+from srcseek_ros.bench import figures, mismatch
+from srcseek_ros.bench.common import MOTIONS
+from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
+
+Key = Tuple[str, str, int]   # motion, cell, seed
+MATCHED = [c.key for c in mismatch.CELLS
+           if (c.group, c.value) in (('amplitude', 1.0), ('sigma', 1.0), ('background', 0.0))]
+
+
+def load(path: Path, config: str, kind: str) -> Dict[Key, dict]:
+    """Return the runs of ``config`` with filter ``kind`` in a run-record file."""
+    text = path.read_text(encoding='utf-8')
+    records = json.loads(text) if path.suffix == '.json' else [
+        json.loads(line) for line in text.splitlines() if line.strip()]
+    return {(r['motion'], r['cell'], r['seed']): r for r in records
+            if r['config'] == config and r['filter'] == kind}
+
+
+def succeeded(r: dict) -> bool:
+    """Part 6's success: the agent ends within 3 m of the source."""
+    return r['final_distance_m'] is not None and r['final_distance_m'] <= SUCCESS_DISTANCE_M
+
+
+def _cell(s: dict) -> str:
+    t2 = s['time_to_2m_ratio']['median']
+    return (f"{100 * s['success_rate']:.0f}% / {s['terminal_error_m']['median']:.2f} / "
+            f"{'-' if t2 is None else f'{t2:.2f}'}")
+
+
+def table(before: Dict[Key, dict], after: Dict[Key, dict]) -> Tuple[List[str], List[dict]]:
+    """Return markdown lines for every motion and cell in ``after``, and its summary rows."""
+    labels = {c.key: c.label for c in mismatch.CELLS}
+    order = [(m, c.key) for m in MOTIONS for c in mismatch.CELLS]
+    groups: Dict[Tuple[str, str], List[Key]] = {}
+    for key in after:
+        groups.setdefault(key[:2], []).append(key)
+    lines = ['| source | truth | before | after | won | lost |',
+             '| --- | --- | --- | --- | --- | --- |']
+    rows, totals = [], [0, 0, 0, 0, 0, 0, 0]
+    for motion, cell in (k for k in order if k in groups):
+        keys = sorted(groups[(motion, cell)])
+        missing = [k for k in keys if k not in before]
+        if missing:
+            raise SystemExit(f'{motion} {cell}: seeds {[k[2] for k in missing]} not in BEFORE')
+        b = [before[k] for k in keys]
+        a = [after[k] for k in keys]
+        sb, sa = mismatch.summarize(b), mismatch.summarize(a)
+        won = sum(succeeded(x) and not succeeded(y) for x, y in zip(a, b))
+        lost = sum(succeeded(y) and not succeeded(x) for x, y in zip(a, b))
+        mark = '**' if sa['success_rate'] < 0.95 else ''
+        lines.append(f'| {motion} | {labels[cell]} | {_cell(sb)} | {mark}{_cell(sa)}{mark} | '
+                     f'{won} | {lost} |')
+        # the matched world is run once, as amplitude x 1, and drawn in every panel it is in
+        for shown in (MATCHED if cell == 'amplitude_x1' else (cell,)):
+            rows.append({'motion': motion, 'cell': shown, 'filter': a[0]['filter'], **sa})
+        for i, v in enumerate((sum(map(succeeded, b)), sum(map(succeeded, a)), len(keys),
+                               won, lost, sb['success_rate'] >= 0.95,
+                               sa['success_rate'] >= 0.95)):
+            totals[i] += v
+    lines += ['', f'before {totals[0]} / after {totals[1]} of {totals[2]} runs succeed '
+              f'(won {totals[3]}, lost {totals[4]}); cells at 95 % or more: before '
+              f'{totals[5]}, after {totals[6]} of {len(lines) - 2}']
+    return lines, rows
+
+
+def main() -> None:
+    """Print the paired table; optionally draw the figure and keep the second's runs."""
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument('before', type=Path, help='run records of the first configuration')
+    ap.add_argument('after', type=Path, nargs='+',
+                    help='run records of the second (several files: their union)')
+    ap.add_argument('--config', default='unknown_field', help='configuration in BEFORE')
+    ap.add_argument('--after-config', help='configuration in AFTER (default: --config)')
+    ap.add_argument('--filter', default='extended', help='filter of both')
+    ap.add_argument('--figure', type=Path, help="draw AFTER's success against the mismatch")
+    ap.add_argument('--write-after', type=Path,
+                    help="write AFTER's runs as JSON lines, named --config")
+    args = ap.parse_args()
+    before = load(args.before, args.config, args.filter)
+    after: Dict[Key, dict] = {}
+    for path in args.after:
+        after.update(load(path, args.after_config or args.config, args.filter))
+    if not after:
+        raise SystemExit(f'AFTER: no runs of {args.after_config or args.config}')
+    lines, rows = table(before, after)
+    print('\n'.join(lines))
+    if args.figure:
+        figures.plot_mismatch(rows, [{'key': c.key, 'group': c.group, 'value': c.value,
+                                      'label': c.label} for c in mismatch.CELLS],
+                              f'{args.config}: success against the mismatch', args.figure)
+    if args.write_after:
+        with args.write_after.open('w', encoding='utf-8') as f:
+            for key in sorted(after):
+                f.write(json.dumps({**after[key], 'config': args.config}) + '\n')
+
+
+if __name__ == '__main__':
+    main()
