@@ -48,3 +48,20 @@ def test_the_matched_world_is_drawn_in_every_panel_and_missing_seeds_refused(tmp
     assert sorted(r['cell'] for r in rows) == ['amplitude_x1', 'background_0pct', 'sigma_x1']
     with pytest.raises(SystemExit, match='seeds \\[1\\] not in BEFORE'):
         mod.table(b, {('stationary', 'amplitude_x1', 1): _run('u', 1, 1.0)})
+
+
+def test_the_command_writes_the_renamed_runs_and_the_figure(tmp_path, monkeypatch, capsys):
+    mod = _module()
+    runs = [_run('unknown_field', s, d) for s, d in enumerate((1.0, 4.0))]
+    (tmp_path / 'b.json').write_text(json.dumps(runs), encoding='utf-8')
+    (tmp_path / 'a.json').write_text(json.dumps([{**r, 'config': 'uf_A'} for r in runs]),
+                                     encoding='utf-8')
+    monkeypatch.setattr('sys.argv', [
+        'mismatch_pair', str(tmp_path / 'b.json'), str(tmp_path / 'a.json'),
+        '--after-config', 'uf_A', '--rename', 'member', '--figure', str(tmp_path / 'f.png'),
+        '--write-after', str(tmp_path / 'a.jsonl')])
+    mod.main()
+    assert 'before 1 / after 1 of 2 runs succeed (won 0, lost 0)' in capsys.readouterr().out
+    kept = mod.load(tmp_path / 'a.jsonl', 'member', 'extended')
+    assert sorted(k[2] for k in kept) == [0, 1]
+    assert (tmp_path / 'f.png').stat().st_size > 0

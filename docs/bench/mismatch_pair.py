@@ -9,7 +9,8 @@ where the first failed) and lost.  ``--figure`` draws the second's success again
 mismatch, the figure ``bench`` draws for a whole part 6.
 
     PYTHONPATH=. python docs/bench/mismatch_pair.py BEFORE AFTER [AFTER ...]
-        [--config unknown_field] [--after-config NAME] [--figure PNG] [--write-after JSONL]
+        [--config unknown_field] [--after-config NAME] [--figure PNG] [--rename NAME]
+        [--write-after JSONL]
 """
 
 import argparse
@@ -92,8 +93,8 @@ def main() -> None:
     ap.add_argument('--after-config', help='configuration in AFTER (default: --config)')
     ap.add_argument('--filter', default='extended', help='filter of both')
     ap.add_argument('--figure', type=Path, help="draw AFTER's success against the mismatch")
-    ap.add_argument('--write-after', type=Path,
-                    help="write AFTER's runs as JSON lines, named --config")
+    ap.add_argument('--rename', help="name AFTER's runs this in --write-after and --figure")
+    ap.add_argument('--write-after', type=Path, help="write AFTER's runs as JSON lines")
     args = ap.parse_args()
     before = load(args.before, args.config, args.filter)
     after: Dict[Key, dict] = {}
@@ -101,16 +102,17 @@ def main() -> None:
         after.update(load(path, args.after_config or args.config, args.filter))
     if not after:
         raise SystemExit(f'AFTER: no runs of {args.after_config or args.config}')
+    name = args.rename or args.after_config or args.config
     lines, rows = table(before, after)
     print('\n'.join(lines))
     if args.figure:
         figures.plot_mismatch(rows, [{'key': c.key, 'group': c.group, 'value': c.value,
                                       'label': c.label} for c in mismatch.CELLS],
-                              f'{args.config}: success against the mismatch', args.figure)
+                              f'{name}: success against the mismatch', args.figure)
     if args.write_after:
         with args.write_after.open('w', encoding='utf-8') as f:
             for key in sorted(after):
-                f.write(json.dumps({**after[key], 'config': args.config}) + '\n')
+                f.write(json.dumps({**after[key], 'config': name}) + '\n')
 
 
 if __name__ == '__main__':
