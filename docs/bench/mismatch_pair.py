@@ -56,7 +56,9 @@ def table(before: Dict[Key, dict], after: Dict[Key, dict]) -> Tuple[List[str], L
         groups.setdefault(key[:2], []).append(key)
     lines = ['| source | truth | before | after | won | lost |',
              '| --- | --- | --- | --- | --- | --- |']
-    rows, totals = [], [0, 0, 0, 0, 0, 0, 0]
+    rows: List[dict] = []
+    totals = dict.fromkeys(('before', 'after', 'runs', 'won', 'lost', 'cells_before',
+                            'cells_after', 'cells'), 0)
     for motion, cell in (k for k in order if k in groups):
         keys = sorted(groups[(motion, cell)])
         missing = [k for k in keys if k not in before]
@@ -73,13 +75,15 @@ def table(before: Dict[Key, dict], after: Dict[Key, dict]) -> Tuple[List[str], L
         # the matched world is run once, as amplitude x 1, and drawn in every panel it is in
         for shown in (MATCHED if cell == 'amplitude_x1' else (cell,)):
             rows.append({'motion': motion, 'cell': shown, 'filter': a[0]['filter'], **sa})
-        for i, v in enumerate((sum(map(succeeded, b)), sum(map(succeeded, a)), len(keys),
-                               won, lost, sb['success_rate'] >= 0.95,
-                               sa['success_rate'] >= 0.95)):
-            totals[i] += v
-    lines += ['', f'before {totals[0]} / after {totals[1]} of {totals[2]} runs succeed '
-              f'(won {totals[3]}, lost {totals[4]}); cells at 95 % or more: before '
-              f'{totals[5]}, after {totals[6]} of {len(lines) - 2}']
+        for name, v in (('before', sum(map(succeeded, b))), ('after', sum(map(succeeded, a))),
+                        ('runs', len(keys)), ('won', won), ('lost', lost),
+                        ('cells_before', sb['success_rate'] >= 0.95),
+                        ('cells_after', sa['success_rate'] >= 0.95), ('cells', 1)):
+            totals[name] += v
+    lines += ['', f"before {totals['before']} / after {totals['after']} of {totals['runs']} "
+              f"runs succeed (won {totals['won']}, lost {totals['lost']}); cells at 95 % or "
+              f"more: before {totals['cells_before']}, after {totals['cells_after']} of "
+              f"{totals['cells']}"]
     return lines, rows
 
 
@@ -106,8 +110,7 @@ def main() -> None:
     lines, rows = table(before, after)
     print('\n'.join(lines))
     if args.figure:
-        figures.plot_mismatch(rows, [{'key': c.key, 'group': c.group, 'value': c.value,
-                                      'label': c.label} for c in mismatch.CELLS],
+        figures.plot_mismatch(rows, [c.as_dict() for c in mismatch.CELLS],
                               f'{name}: success against the mismatch', args.figure)
     if args.write_after:
         with args.write_after.open('w', encoding='utf-8') as f:

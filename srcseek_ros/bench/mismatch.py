@@ -62,6 +62,10 @@ class Cell:
         return {'anisotropic': 'anisotropic (sigma_x = 2 sigma_y)',
                 'far_start': 'start 3 sigma out, P0 = 400 m^2'}[self.group]
 
+    def as_dict(self) -> Dict[str, object]:
+        """Return the cell as ``bench.json`` and the mismatch figure describe it."""
+        return {'key': self.key, 'group': self.group, 'value': self.value, 'label': self.label}
+
 
 CELLS: Tuple[Cell, ...] = tuple(
     [Cell('amplitude', v) for v in (0.25, 0.5, 1.0, 2.0, 4.0)]
@@ -227,6 +231,5 @@ def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers,
             'config_files': {config_name(c): (PAPER if c == PAPER else str(Path(c).resolve()))
                              for c in configs},
             'default_filter': own_filter, 'motions': list(motions), 'filters': list(filters),
-            'cells': [{'key': c.key, 'group': c.group, 'value': c.value, 'label': c.label}
-                      for c in cells],
+            'cells': [c.as_dict() for c in cells],
             'rows': rows, 'runs': len(runs), 'run_records': runs}
