@@ -209,7 +209,7 @@ def test_a_runaway_velocity_is_reset():
     v = cv.state_mean()[2:4]
     assert v == pytest.approx([0.0, 0.0]) and b.speed_resets == 1
     assert reset_counts(b) == {'parameter_resets': 0, 'consistency_resets': 0,
-                               'speed_resets': 1}   # what /diagnostics reports
+                               'speed_resets': 1, 'position_resets': 0}   # /diagnostics
     assert cv.covariance[2, 2] == pytest.approx(0.01) and cv.covariance[0, 2] == 0.0
     assert abs(cv.state_mean()[0] - mean[0]) < 1.0   # the position is kept
     # below the limit, or with the limit off, nothing is reset
@@ -230,11 +230,12 @@ def test_reset_counts_sum_the_members_and_name_the_same_keys_for_every_filter():
     b.members[0].consistency_resets = 2
     b.members[2].consistency_resets = 1
     b.members[1].parameter_resets['sigma'] = 3
+    b.position_resets = 4
     assert reset_counts(b) == {'parameter_resets': 3, 'consistency_resets': 3,
-                               'speed_resets': 0}
+                               'speed_resets': 0, 'position_resets': 4}
     pf = make_estimator(FIELD, EstimatorConfig(filter_type='particle', pf_particles=50))
     assert reset_counts(pf) == {'parameter_resets': 0, 'consistency_resets': 0,
-                                'speed_resets': 0}
+                                'speed_resets': 0, 'position_resets': 0}
 
 
 def test_the_manoeuvre_member_is_off_by_default():

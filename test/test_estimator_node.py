@@ -193,7 +193,7 @@ def test_estimator_interpolates_converges_and_rejects_bad_input(driver, ros_env,
                             'unpaired': 2, 'extrapolated': 1,
                             # the filter's safety resets, reported even when none
                             'parameter_resets': 0, 'consistency_resets': 0,
-                            'speed_resets': 0}, proc), h.diag
+                            'speed_resets': 0, 'position_resets': 0}, proc), h.diag
         assert proc.poll() is None
     assert proc.returncode == 0
 

@@ -65,6 +65,7 @@ from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator, UpdateResult
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import estimate_from_state, FieldEstimate
 from srcseek_ros.core.particle import ParticleSourceEstimator
+from srcseek_ros.core.position_check import position_check_for, PositionResets
 from srcseek_ros.core.signal_monitor import Observability
 
 MEMBERS = ('stationary', 'random_walk', 'constant_velocity', 'manoeuvre')
@@ -81,7 +82,7 @@ def _mixture(weights: np.ndarray, means: List[np.ndarray], covs: List[np.ndarray
     return mean, 0.5 * (cov + cov.T)
 
 
-class MotionModelBank:
+class MotionModelBank(PositionResets):
     """Stationary / random-walk / constant-velocity (/ manoeuvre) filters, likelihood-weighted."""
 
     # False: the numpy arithmetic for every member type (the reference the tests compare to)
@@ -94,7 +95,9 @@ class MotionModelBank:
             raise ValueError(f'MotionModelBank needs model bank, got {config.model!r}')
         self.field = field
         self.config = config
-        c = config
+        # the bank checks its mixture's position (position_reset_sigmas), not each member
+        self._position_check = position_check_for(field, config)
+        c = replace(config, position_reset_sigmas=0.0)
         member_configs = (
             replace(c, model='random_walk', process_noise=c.bank_stationary_noise),
             replace(c, model='random_walk'),
@@ -135,6 +138,18 @@ class MotionModelBank:
         self.rejected = 0
         self.skipped_weak = 0
         self.speed_resets = 0
+        self.position_resets = 0
+        if self._position_check is not None:
+            self._position_check.clear()
+        self._refresh()
+
+    def recentre(self, xy, level: Optional[float] = None,
+                 floor: Optional[float] = None) -> None:
+        """Every member :meth:`~SourceEstimator.recentre`'d, equal probabilities (counts kept)."""
+        for m in self.members:
+            m.recentre(xy, level, floor)
+        self.probabilities = np.full(len(self.members), 1.0 / len(self.members))
+        self._pending_dt = 0.0
         self._refresh()
 
     # -- steps ---------------------------------------------------------------------------
@@ -341,14 +356,14 @@ class MotionModelBank:
             p = np.append(p[:3] * ((1.0 - cap) / (1.0 - p[3])), cap)
         return p
 
-    def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
+    def _update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse ``z`` in every member and reweight the models by their likelihoods."""
         if self._plain:
             results, top = self._update_plain(z, agent_xy, variance)
         else:
             self._switch()
             top = int(np.argmax(self.probabilities))
-            results = [m.update(z, agent_xy, variance) for m in self.members]
+            results = [m._update(z, agent_xy, variance) for m in self.members]
             self._limit_speed()
             loglik = np.array([-0.5 * (min(r.nis, NIS_CAP)
                                        + math.log(2.0 * math.pi * r.variance))
@@ -381,7 +396,7 @@ class MotionModelBank:
         p = self._floored_list(p)
         self.probabilities = np.array(p)   # (switched, as :meth:`_switch` leaves them)
         top = max(range(n), key=p.__getitem__)
-        results = [m.update(z, agent_xy, variance) for m in self.members]
+        results = [m._update(z, agent_xy, variance) for m in self.members]
         limit = self.config.bank_max_speed
         if limit > 0.0:
             for member in self.members:

@@ -55,6 +55,7 @@ from srcseek_ros.core.consistency import InnovationBias
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import ANISOTROPY_STATES, estimate_from_state, \
     FieldEstimate, FieldModelConfig, known_estimate, PARAMETERS, shaped_gaussian
+from srcseek_ros.core.position_check import position_check_for, PositionResets
 from srcseek_ros.core.scalar_ekf import ScalarEKF
 from srcseek_ros.core.signal_monitor import Observability, SignalMonitor
 
@@ -108,6 +109,7 @@ class EstimatorConfig:
     bank_manoeuvre_noise: float = 0.0
     bank_manoeuvre_switch_rate: float = 0.0
     bank_manoeuvre_cap: float = 1.0
+    position_reset_sigmas: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -146,7 +148,7 @@ class EstimatorConfig:
                      'consistency_sigma', 'linearisation_noise',
                      'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate',
                      'bank_max_speed', 'bank_manoeuvre_noise',
-                     'bank_manoeuvre_switch_rate'):
+                     'bank_manoeuvre_switch_rate', 'position_reset_sigmas'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')
@@ -247,12 +249,14 @@ def _identity(x, _dt):
     return x
 
 
-class SourceFilterBase:
+class SourceFilterBase(PositionResets):
     """
     What every source filter shares: input checks, screens, field parameters, signal.
 
     A subclass predicts the measurement (field value without background and bias, and the
-    innovation variance ``S``) and hands them to :meth:`_screen` before it fuses anything.
+    innovation variance ``S``) and hands them to :meth:`_screen` before it fuses anything;
+    its ``_update`` is the fusion, :meth:`update` adds the position check
+    (:mod:`~srcseek_ros.core.position_check`), and :meth:`recentre` its reset.
     """
 
     def __init__(self, field: GaussianField, config: EstimatorConfig):
@@ -285,11 +289,15 @@ class SourceFilterBase:
             PARAMETERS + (('anisotropy',) if self._ie is not None else ()), 0)
         # Frozen, so one object serves every call (and guidance checks it only once).
         self._known_field = known_estimate(field)
+        self._position_check = position_check_for(field, config)
 
     def _reset_counters(self) -> None:
         self.updates = 0
         self.rejected = 0
         self.skipped_weak = 0
+        self.position_resets = 0
+        if self._position_check is not None:
+            self._position_check.clear()
         self._monitor.reset()
         for name in self.parameter_resets:
             self.parameter_resets[name] = 0
@@ -355,6 +363,30 @@ class SourceFilterBase:
         return bad
 
     # -- the core API every estimator offers ------------------------------------------
+    def recentre(self, xy, level: Optional[float] = None,
+                 floor: Optional[float] = None) -> None:
+        """
+        Return to the prior centred on ``xy``, the readings' ``level`` and ``floor`` (kept).
+
+        The position check's restart (:mod:`~srcseek_ros.core.position_check`): the
+        counters are kept, and where given (the readings' level above their lowest mean,
+        and that lowest mean) an estimated amplitude starts from the level and an estimated
+        background from the floor less the bias, so the restarted filter predicts what the
+        agent reads; from the prior's means (at the agent's reading, the first updates
+        would put a gain of 1 / A on log A and overshoot it).
+        """
+        raise NotImplementedError
+
+    def _restart_means(self, level: Optional[float], floor: Optional[float]) -> np.ndarray:
+        """Return the field parameters' prior means for :meth:`recentre` (state units)."""
+        means = self._p_mean.copy()
+        m = self._motion_n
+        if level is not None and self._ia is not None and level > 0.0:
+            means[self._ia - m] = math.log(level)
+        if floor is not None and self._ib is not None and math.isfinite(floor):
+            means[self._ib - m] = floor - self._bias
+        return means
+
     def state_mean(self) -> np.ndarray:
         """Return the full state mean (position, velocity if any, field parameters if any)."""
         raise NotImplementedError
@@ -431,24 +463,35 @@ class SourceEstimator(SourceFilterBase):
 
     def reset(self) -> None:
         """Return to the prior."""
+        self._assign_prior(self.config.initial_estimate, self._p_mean)
+        self._reset_counters()
+        if self._consistency is not None:
+            self._consistency.reset()
+        self.consistency_resets = 0
+
+    def recentre(self, xy, level: Optional[float] = None,
+                 floor: Optional[float] = None) -> None:
+        """:meth:`SourceFilterBase.recentre`: the prior at ``xy``, from the readings."""
+        self._assign_prior(xy, self._restart_means(level, floor))
+        if self._consistency is not None:
+            self._consistency.reset()
+
+    def _assign_prior(self, centre, means: np.ndarray) -> None:
+        """Set the state to the prior, its position at ``centre``, parameters at ``means``."""
         c = self.config
         x = np.zeros(self._n) if self._unscented else np.zeros((self._n, 1))
-        x[0], x[1] = c.initial_estimate
+        x[0], x[1] = float(centre[0]), float(centre[1])
         p = np.eye(self._n) * c.initial_variance
         if self._motion_n == 4:
             p[2, 2] = p[3, 3] = c.initial_velocity_variance
         for k, i in enumerate(self._pidx.values()):
-            x[i] = self._p_mean[k]
+            x[i] = means[k]
             p[i, i] = self._p_sd[k] ** 2
         if self._fast:
             self._f.assign(x.reshape(-1), p)
         else:
             self._kf.x = x
             self._kf.P = p
-        self._reset_counters()
-        if self._consistency is not None:
-            self._consistency.reset()
-        self.consistency_resets = 0
 
     def set_state(self, mean, covariance) -> None:
         """Replace the full state mean and covariance (the motion bank's IMM mixing)."""
@@ -713,7 +756,7 @@ class SourceEstimator(SourceFilterBase):
               for i in range(n)]
         return 0.5 * sum(gp[i][j] * gp[j][i] for i in range(n) for j in range(n))
 
-    def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
+    def _update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Fuse measurement ``z`` taken at ``agent_xy``; ``variance`` overrides R once."""
         ax, ay = self._inputs(z, agent_xy, variance)
         r = self._r if variance is None else float(variance)

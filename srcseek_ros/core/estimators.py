@@ -38,10 +38,14 @@ def reset_counts(estimator: Estimator) -> Dict[str, int]:
     parameters, all members); ``consistency_resets``: the EKF's innovation-bias resets
     (``estimator.consistency_sigma``; members summed; 0 where a filter has none);
     ``speed_resets``: the bank's constant-velocity member stopped above
-    ``estimator.bank_max_speed`` (0 without a bank).  An operator reads them on
-    ``/diagnostics``: a count that keeps rising says the model does not fit the field.
+    ``estimator.bank_max_speed`` (0 without a bank); ``position_resets``: the position
+    estimate put back to the prior around the agent, farther from it than the readings'
+    signal allows (``estimator.position_reset_sigmas``, :mod:`.position_check`).  An
+    operator reads them on ``/diagnostics``: a count that keeps rising says the model
+    does not fit the field.
     """
     members = getattr(estimator, 'members', [estimator])
     return {'parameter_resets': sum(estimator.parameter_resets.values()),
             'consistency_resets': sum(getattr(m, 'consistency_resets', 0) for m in members),
-            'speed_resets': getattr(estimator, 'speed_resets', 0)}
+            'speed_resets': getattr(estimator, 'speed_resets', 0),
+            'position_resets': estimator.position_resets}

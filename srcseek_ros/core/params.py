@@ -253,6 +253,12 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'bank: a constant-velocity member faster than this (m/s) has its velocity reset to '
        'zero with the initial velocity variance (a runaway, not a source); 0 = off.',
        minimum=0.0, maximum=1e6),
+    _p('estimator.position_reset_sigmas', 0.0,
+       'While the readings show a signal (their 1 s mean 3 noise sds above the lowest such '
+       'mean), a position estimate farther than this many configured spreads (the spread '
+       "prior's mean, or field.sigma) from the agent is implausible: the estimator goes back "
+       'to its prior centred on the agent and counts it (position_resets); 0 = off.',
+       minimum=0.0, maximum=1e6),
     _p('estimator.iterations', 1,
        'EKF linearisations per measurement: 1 = the EKF; more = the iterated EKF '
        '(Gauss-Newton on each measurement, H taken at the updated state); extended only.',

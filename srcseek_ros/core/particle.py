@@ -78,18 +78,7 @@ class ParticleSourceEstimator(SourceFilterBase):
 
     def reset(self) -> None:
         """Draw a fresh cloud from the prior."""
-        c = self.config
-        sd = np.full(self._n, math.sqrt(c.initial_variance))
-        if self._motion_n == 4:
-            sd[2:4] = math.sqrt(c.initial_velocity_variance)
-        mean = np.zeros(self._n)
-        mean[:2] = c.initial_estimate
-        m = self._motion_n
-        sd[m:] = self._p_sd
-        mean[m:] = self._p_mean
-        draws = self._rng.standard_normal((self._count, self._n))
-        self._x = np.ascontiguousarray((mean + draws * sd).T)
-        self._w = np.full(self._count, 1.0 / self._count)
+        self._draw_prior(self.config.initial_estimate, self._p_mean)
         # Work buffers, one of each shape: the same arithmetic as fresh arrays, no allocation.
         self._buf = np.empty(self._count)
         self._buf2 = np.empty(self._count)
@@ -109,6 +98,29 @@ class ParticleSourceEstimator(SourceFilterBase):
             self._centre = (0.0, 0.0)
         self._changed()
         self._reset_counters()
+
+    def recentre(self, xy, level: Optional[float] = None,
+                 floor: Optional[float] = None) -> None:
+        """:meth:`SourceFilterBase.recentre`: a fresh cloud at ``xy``, from the readings."""
+        self._draw_prior(xy, self._restart_means(level, floor))
+        self._owed_dt = 0.0
+        self._owed = 0
+        self._changed()
+
+    def _draw_prior(self, centre, means: np.ndarray) -> None:
+        """Draw the cloud from the prior at ``centre``, the parameters at ``means``."""
+        c = self.config
+        sd = np.full(self._n, math.sqrt(c.initial_variance))
+        if self._motion_n == 4:
+            sd[2:4] = math.sqrt(c.initial_velocity_variance)
+        mean = np.zeros(self._n)
+        mean[:2] = float(centre[0]), float(centre[1])
+        m = self._motion_n
+        sd[m:] = self._p_sd
+        mean[m:] = means
+        draws = self._rng.standard_normal((self._count, self._n))
+        self._x = np.ascontiguousarray((mean + draws * sd).T)
+        self._w = np.full(self._count, 1.0 / self._count)
 
     def _changed(self, cloud: bool = True) -> None:
         """Mark the mean and covariance stale: the cloud (or, ``cloud`` False, the weights)."""
@@ -278,7 +290,7 @@ class ParticleSourceEstimator(SourceFilterBase):
                 self._x[axis + 2] += draw[:, 1]
         self._changed()
 
-    def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
+    def _update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
         """Weight the particles by measurement ``z`` at ``agent_xy``; ``variance`` sets R once."""
         ax, ay = self._inputs(z, agent_xy, variance)
         r = self._r if variance is None else float(variance)

@@ -89,7 +89,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         linearisation_block=p['estimator.linearisation_block'],
         bank_manoeuvre_noise=p['estimator.bank_manoeuvre_noise'],
         bank_manoeuvre_switch_rate=p['estimator.bank_manoeuvre_switch_rate'],
-        bank_manoeuvre_cap=p['estimator.bank_manoeuvre_cap'])
+        bank_manoeuvre_cap=p['estimator.bank_manoeuvre_cap'],
+        position_reset_sigmas=p['estimator.position_reset_sigmas'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:

@@ -28,9 +28,12 @@ Field model and signal.  With ``estimator.<amplitude|sigma|background>.mode: est
 the range check follows the current field estimate (no upper bound while the amplitude
 is estimated, :func:`srcseek_ros.core.pairing.plausible_range`).  A parameter estimate
 that leaves its plausible range is reset to its prior by the core, and counted and
-warned here (``reset_amplitude``, ``reset_sigma``, ``reset_background``).  The
-diagnostics carry ``signal`` (none / weak / ok, the core's ``signal_state()``) and, with
-``signal`` none, level WARN and the message "no signal above noise".
+warned here (``reset_amplitude``, ``reset_sigma``, ``reset_background``), and so is a
+position estimate farther from the agent than the readings' signal allows, restarted from
+the prior at the agent (``reset_position``, ``estimator.position_reset_sigmas``,
+:mod:`srcseek_ros.core.position_check`).  The diagnostics carry ``signal`` (none / weak /
+ok, the core's ``signal_state()``) and, with ``signal`` none, level WARN and the message
+"no signal above noise".
 
 Pairing (:class:`srcseek_ros.core.pairing.Pairing`, shared with ``reestimate``).  A
 measurement newer than the newest odometry waits in a small FIFO until odometry passes
@@ -197,6 +200,7 @@ class EstimatorNode(Node):
         self._counts.update(odom=0, measurements=0, estimates=0, interpolated=0,
                             exact=0, extrapolated=0, weak_signal=0)
         self._resets_seen = dict(self._ekf.parameter_resets)
+        self._position_resets_seen = self._ekf.position_resets
         self._reject.counts.clear()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
@@ -373,13 +377,19 @@ class EstimatorNode(Node):
         self._signal_pub.publish(msg)
 
     def _report_parameter_resets(self, ns: int) -> None:
-        """Warn and count each field parameter the core reset to its prior."""
+        """Warn and count each field parameter (and position) the core reset to its prior."""
         now = dict(self._ekf.parameter_resets)
         for name, count in now.items():
             for _ in range(count - self._resets_seen.get(name, 0)):
                 self._reject(f'reset_{name}', f'{name} estimate left its plausible range at '
                              f'{ns * 1e-9:.3f} s: reset to its prior')
         self._resets_seen = now
+        position = self._ekf.position_resets
+        for _ in range(position - self._position_resets_seen):
+            self._reject('reset_position', f'position estimate farther from the agent than '
+                         f'the readings allow at {ns * 1e-9:.3f} s: restarted from the prior '
+                         'at the agent (estimator.position_reset_sigmas)')
+        self._position_resets_seen = position
 
     def _update(self, z: float, xy, variance: Optional[float]):
         """Core update, with this measurement's variance as R when one is given."""
