@@ -333,6 +333,63 @@ def test_estimator_publishes_the_field_estimate_and_velocity(driver, ros_env,  #
     assert proc.returncode == 0
 
 
+def test_a_position_the_readings_refute_is_restarted_counted_and_warned(driver,  # noqa: F811
+                                                                        ros_env, tmp_path):
+    """
+    ``estimator.position_reset_sigmas``: an estimate 400 m from an agent that reads a signal.
+
+    The node restarts the filter from its prior at the agent as the core does (the same
+    estimates, stamp by stamp), counts it on ``/diagnostics`` and as a ``reset_position``.
+    """
+    from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
+    node, ex = driver
+    h = Harness(node, ex)
+    estimated = {f'estimator.{name}.mode': 'estimated'
+                 for name in ('amplitude', 'sigma', 'background')}
+    params = dict(PARAMS, **estimated, **{'estimator.initial_estimate': [300.0, 300.0],
+                                          'estimator.initial_variance': 1.0,
+                                          'estimator.position_reset_sigmas': 5.0})
+    config = EstimatorConfig(initial_estimate=(300.0, 300.0), initial_variance=1.0,
+                             position_reset_sigmas=5.0, field_model=FieldModelConfig(
+                                 ParameterPrior('estimated', 12.0, 1.0),
+                                 ParameterPrior('estimated', 14.0, 0.5),
+                                 ParameterPrior('estimated', 0.0, 1.0)))
+    n = 20
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        # first the sensor's floor (no signal), then the field on the circle about the source
+        sent = []
+        h.odom(ns_from_sec(0.0), _circle(0.0))
+        for k in range(n):
+            ta, tb = 0.1 * k, 0.1 * (k + 1)
+            mid_ns = ns_from_sec(ta + 0.05)
+            h.meas(mid_ns, 0.05)
+            h.odom(ns_from_sec(tb), _circle(tb))
+            assert h.wait_estimate(mid_ns, proc), h.diag
+            sent.append((mid_ns, 0.05, interpolate(_circle(ta), _circle(tb), 0.5)))
+        sent += _stream(h, proc, GaussianField(), np.random.default_rng(5), 60, t0=0.1 * n)
+        assert len(h.estimates) >= 75
+        ekf = make_estimator(GaussianField(), config)
+        ekf.reset()
+        want, last = {}, None
+        for ns, z, pose in sent:
+            if ns not in h.estimates:
+                continue
+            if last is not None:
+                ekf.predict((ns - last) * 1e-9)
+            ekf.update(z, pose.xy)
+            last = ns
+            want[ns] = (ekf.position, ekf.position_covariance)
+        _assert_same_estimates(h.estimates, want)
+        assert ekf.position_resets >= 1
+        final = estimate_from_msg(h.estimates[max(h.estimates)])[0]
+        assert math.dist(final, SOURCE) < 70.0      # no longer 400 m out
+        assert h.wait_diag({'position_resets': ekf.position_resets,
+                            'reset_position': ekf.position_resets}, proc), h.diag
+        assert int(h.diag['position_resets']) == ekf.position_resets, h.diag
+    assert proc.returncode == 0
+
+
 def test_estimator_publishes_its_state_for_readings_without_signal(driver, ros_env,  # noqa
                                                                    tmp_path):
     """
