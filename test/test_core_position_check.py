@@ -156,7 +156,8 @@ def test_the_amplitude_x4_runaway_ends_at_the_source_with_the_check():
     p = mismatch.cell_params(CONFIG, UNKNOWN, 'stationary', cell, 'extended', duration=150.0)
     before = closed_loop.run(scenario_from({**p, 'estimator.position_reset_sigmas': 0.0}),
                              seed=51)
-    assert before['terminal_error_m'] > 1000.0
+    assert before['terminal_error_m'] > 1000.0 and before['position_resets'] == 0
     after = closed_loop.run(scenario_from({**p, 'estimator.position_reset_sigmas': 5.0}),
                             seed=51)
     assert after['terminal_error_m'] < 5.0 and after['final_distance_m'] < 3.0
+    assert after['position_resets'] >= 1

@@ -167,7 +167,8 @@ def run_cell(task: MismatchTask) -> dict:
             'terminal_error_m': r['terminal_error_m'],
             'final_distance_m': r['final_distance_m'],
             'time_to_2m_ratio': None if t2 is None else t2 / straight_line_time(task.params),
-            'sim_time_s': r['sim_time_s'], 'wall_time_s': r['wall_time_s']}
+            'sim_time_s': r['sim_time_s'], 'wall_time_s': r['wall_time_s'],
+            'position_resets': r['position_resets']}
 
 
 def summarize(runs: List[dict]) -> dict:

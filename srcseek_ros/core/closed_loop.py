@@ -117,6 +117,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         'final_truth': [float(truth[0]), float(truth[1])],
         'final_trace_p': None if ekf is None else ekf.trace_position_covariance(),
         'ekf_rejected': 0 if ekf is None else ekf.rejected,
+        'position_resets': 0 if ekf is None else ekf.position_resets,
         'method': method,
     }
     out['realtime_factor'] = t / wall if wall > 0 else math.inf
