@@ -39,6 +39,11 @@ def test_pairs_seed_for_seed_and_counts_won_and_lost(tmp_path):
                         '| 2 | 1 |')
     assert lines[-1].startswith('before 2 / after 3 of 4 runs succeed (won 2, lost 1)')
     assert [r['success_rate'] for r in rows] == [0.75]
+    # --runaway-m: terminal errors (final / 2 here) above 1.5 m: before 2.0, 2.5; after 2.0
+    lines, _ = mod.table(b, a, runaway_m=1.5)
+    assert lines[0].endswith('| lost | terminal error > 1.5 m |')
+    assert lines[2].endswith('| 2 | 1 | 2 / 1 |')
+    assert lines[-1].endswith('terminal error > 1.5 m: before 2, after 1')
 
 
 def test_the_matched_world_is_drawn_in_every_panel_and_missing_seeds_refused(tmp_path):
