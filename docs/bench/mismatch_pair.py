@@ -82,9 +82,9 @@ def table(before: Dict[Key, dict], after: Dict[Key, dict],
         mark = '**' if sa['success_rate'] < 0.95 else ''
         far = (0, 0) if runaway_m is None else (sum(runaway(r, runaway_m) for r in b),
                                                 sum(runaway(r, runaway_m) for r in a))
+        tail = '' if runaway_m is None else f' {far[0]} / {far[1]} |'
         lines.append(f'| {motion} | {labels[cell]} | {_cell(sb)} | {mark}{_cell(sa)}{mark} | '
-                     f'{won} | {lost} |' + ('' if runaway_m is None
-                                           else f' {far[0]} / {far[1]} |'))
+                     f'{won} | {lost} |' + tail)
         # the matched world is run once, as amplitude x 1, and drawn in every panel it is in
         for shown in (MATCHED if cell == 'amplitude_x1' else (cell,)):
             rows.append({'motion': motion, 'cell': shown, 'filter': a[0]['filter'], **sa})
