@@ -17,9 +17,12 @@ above the background and the sensor's bias, whatever the filter believes them to
 source whose signal the agent reads lies within a few spreads of it, so an estimate
 farther than ``position_reset_sigmas`` configured spreads (the spread prior's mean, or
 ``field.sigma`` where the spread is known; not the estimated spread, which runs away with
-the position) from the agent is implausible: the estimator goes back to its prior,
-centred on the agent (:meth:`recentre` of each filter), and counts it
-(``position_resets``, on ``/diagnostics``).
+the position) from the agent is implausible: the estimator goes back to its prior centred
+on the agent, an estimated amplitude starting at the readings' level and an estimated
+background at their lowest mean, so that it predicts what the agent reads (``recentre``
+of each filter and of the bank), and counts it (``position_resets``, on ``/diagnostics``).
+Until it fires the check only watches: a run in which it never fires is the same, bit for
+bit, as without it.
 """
 
 from collections import deque
