@@ -339,7 +339,8 @@ def test_a_position_the_readings_refute_is_restarted_counted_and_warned(driver, 
     ``estimator.position_reset_sigmas``: an estimate 400 m from an agent that reads a signal.
 
     The node restarts the filter from its prior at the agent as the core does (the same
-    estimates, stamp by stamp), counts it on ``/diagnostics`` and as a ``reset_position``.
+    estimates, stamp by stamp), counts it on ``/diagnostics`` and as a ``reset_position``;
+    a field parameter's reset is counted as ``reset_<name>``.
     """
     from srcseek_ros.core.field_model import FieldModelConfig, ParameterPrior
     node, ex = driver
@@ -387,6 +388,14 @@ def test_a_position_the_readings_refute_is_restarted_counted_and_warned(driver, 
         assert h.wait_diag({'position_resets': ekf.position_resets,
                             'reset_position': ekf.position_resets}, proc), h.diag
         assert int(h.diag['position_resets']) == ekf.position_resets, h.diag
+        # a sensor fault no check stops (the range has no upper bound while A is
+        # estimated): the amplitude leaves its plausible range and goes back to its prior
+        t = 0.1 * (n + 60)
+        h.meas(ns_from_sec(t + 0.05), 1e9)
+        h.odom(ns_from_sec(t + 0.1), _circle(t + 0.1))
+        assert h.wait_estimate(ns_from_sec(t + 0.05), proc), h.diag
+        assert h.wait_diag({'reset_amplitude': 1, 'parameter_resets': 1}, proc), h.diag
+        assert proc.poll() is None
     assert proc.returncode == 0
 
 
