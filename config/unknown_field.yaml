@@ -61,6 +61,11 @@
                                # 59 m out without, 0.14 m with
       bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s)
       bank_floor: 0.01         # least probability of any model
+      position_reset_sigmas: 5.0  # a position estimate more than 5 sigma (70 m) from an
+                               # agent whose readings show a signal restarts from the prior
+                               # at the agent (core/position_check.py).  Part 6, 100 seeds:
+                               # estimates ending > 100 m off 127 -> 1 of 3,900 runs, success
+                               # 3,653 -> 3,673, paper cases unchanged (docs part 6, Session 15)
       amplitude:               # A: estimated as log A
         mode: estimated
         prior_mean: 12.0       # field units

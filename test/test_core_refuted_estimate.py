@@ -183,7 +183,10 @@ def _run(motion, seed, **over):
 
 @pytest.mark.parametrize('motion, seed', [('stationary', 9), ('straight', 8)])
 def test_amplitude_x0_25_runs_that_ended_beyond_3_m_end_within_2_m(motion, seed):
-    before = _run(motion, seed, **{'guidance.refuted_estimate': 'follow'})
+    # before: Session 9's file, without the position check of Session 15 (with it the
+    # straight seed 8 is restarted once and ends 2.38 m out even with 'follow')
+    before = _run(motion, seed, **{'guidance.refuted_estimate': 'follow',
+                                   'estimator.position_reset_sigmas': 0.0})
     assert before['final_distance_m'] > 3.0
     after = _run(motion, seed, **{'guidance.refuted_estimate': 'readings'})
     assert after['final_distance_m'] <= 2.0

@@ -118,8 +118,14 @@ def _run(cell_key, motion, seed, **over):
 
 
 def test_amplitude_x4_seed_7_with_the_slope_width_ends_at_the_source():
-    """It ended 3.8 m out, the background estimated at the readings' level (46.9 of 48)."""
-    before = _run('amplitude_x4', 'stationary', 7)
+    """
+    It ended 3.8 m out, the background estimated at the readings' level (46.9 of 48).
+
+    Measured in Session 10, without the position check of Session 15: with the check the
+    estimate restarts at the agent and the seed ends 3.7 m out with ``slope_near`` too.
+    """
+    off = {'estimator.position_reset_sigmas': 0.0}
+    before = _run('amplitude_x4', 'stationary', 7, **off)
     assert before['final_distance_m'] > 3.0
-    after = _run('amplitude_x4', 'stationary', 7, **{'guidance.slope_near': 0.15})
+    after = _run('amplitude_x4', 'stationary', 7, **{'guidance.slope_near': 0.15}, **off)
     assert after['final_distance_m'] <= 2.5
