@@ -107,7 +107,11 @@ def _stream(h, proc, field, rng, n, variance=0.01, t0=0.0):
 
 def _replay(sent, stamps, field, config=EstimatorConfig()):
     """Run the core estimator over the measurements the node fused, in order."""
-    ekf = make_estimator(field, config)
+    return _replay_with(make_estimator(field, config), sent, stamps)
+
+
+def _replay_with(ekf, sent, stamps):
+    """:func:`_replay` with the estimator given (the caller reads its counts after)."""
     ekf.reset()  # as the node does on start-up (a particle filter draws a fresh cloud)
     out, last = {}, None
     for ns, z, pose in sent:
@@ -371,16 +375,7 @@ def test_a_position_the_readings_refute_is_restarted_counted_and_warned(driver, 
         sent += _stream(h, proc, GaussianField(), np.random.default_rng(5), 60, t0=0.1 * n)
         assert len(h.estimates) >= 75
         ekf = make_estimator(GaussianField(), config)
-        ekf.reset()
-        want, last = {}, None
-        for ns, z, pose in sent:
-            if ns not in h.estimates:
-                continue
-            if last is not None:
-                ekf.predict((ns - last) * 1e-9)
-            ekf.update(z, pose.xy)
-            last = ns
-            want[ns] = (ekf.position, ekf.position_covariance)
+        want = _replay_with(ekf, sent, h.estimates)
         _assert_same_estimates(h.estimates, want)
         assert ekf.position_resets >= 1
         final = estimate_from_msg(h.estimates[max(h.estimates)])[0]
