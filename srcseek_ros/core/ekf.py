@@ -372,8 +372,8 @@ class SourceFilterBase(PositionResets):
         counters are kept, and where given (the readings' level above their lowest mean,
         and that lowest mean) an estimated amplitude starts from the level and an estimated
         background from the floor less the bias, so the restarted filter predicts what the
-        agent reads; from the prior's means (at the agent's reading, the first updates
-        would put a gain of 1 / A on log A and overshoot it).
+        agent reads (restarted from the prior's means instead, the first updates at the
+        agent's reading would put a gain of 1 / A on log A and overshoot it).
         """
         raise NotImplementedError
 

@@ -95,12 +95,13 @@ class PositionResets:
     """
     ``update`` of a filter or a bank: its own ``_update``, then the position check.
 
-    The class sets ``_position_check`` (:func:`position_check_for`) and offers
-    ``_update``, ``position`` and ``recentre(xy)``.
+    The class sets ``_position_check`` (:func:`position_check_for`) and
+    ``position_resets`` when built (its ``reset``), and offers ``_update``, ``position`` and
+    ``recentre(xy, level, floor)``.
     """
 
-    _position_check: Optional[PositionCheck] = None
-    position_resets = 0
+    _position_check: Optional[PositionCheck]
+    position_resets: int
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None):
         """Fuse ``z`` taken at ``agent_xy`` (``variance`` overrides R once); check."""
