@@ -70,3 +70,21 @@ def test_the_command_writes_the_renamed_runs_and_the_figure(tmp_path, monkeypatc
     kept = mod.load(tmp_path / 'a.jsonl', 'member', 'extended')
     assert sorted(k[2] for k in kept) == [0, 1]
     assert (tmp_path / 'f.png').stat().st_size > 0
+
+
+def test_another_filter_is_paired_with_the_first_on_the_same_seeds(
+        tmp_path, monkeypatch, capsys):
+    mod = _module()
+    ekf = [_run('unknown_field', s, d) for s, d in enumerate((1.0, 4.0, 2.0))]
+    pf = [{**_run('unknown_field', s, d), 'filter': 'particle'}
+          for s, d in enumerate((4.0, 1.0))]   # fewer seeds: paired on its own
+    (tmp_path / 'runs.json').write_text(json.dumps(ekf + pf), encoding='utf-8')
+    argv = ['mismatch_pair', str(tmp_path / 'runs.json'), str(tmp_path / 'runs.json')]
+    monkeypatch.setattr('sys.argv', argv + ['--after-filter', 'particle'])
+    mod.main()
+    out = capsys.readouterr().out
+    assert '| circular | sigma x 2 | 50% / 1.25 / 1.50 | **50% / 1.25 / 1.50** | 1 | 1 |' in out
+    assert 'before 1 / after 1 of 2 runs succeed (won 1, lost 1)' in out
+    monkeypatch.setattr('sys.argv', argv + ['--after-filter', 'unscented'])
+    with pytest.raises(SystemExit, match='no runs of unknown_field with filter unscented'):
+        mod.main()

@@ -9,10 +9,12 @@ where the first failed) and lost.  ``--figure`` draws the second's success again
 mismatch, the figure ``bench`` draws for a whole part 6.  ``--runaway-m M`` adds a column:
 the runs whose terminal error (the estimate's distance from the source at the end)
 exceeds M metres, before / after (Session 15: the position estimates that run away).
+``--after-filter KIND`` pairs another filter's runs with the first's (Session 16: the
+unscented and particle filters against the EKF on the same seeds).
 
     PYTHONPATH=. python docs/bench/mismatch_pair.py BEFORE AFTER [AFTER ...]
         [--config unknown_field] [--after-config NAME] [--figure PNG] [--rename NAME]
-        [--write-after JSONL] [--runaway-m M]
+        [--write-after JSONL] [--runaway-m M] [--filter KIND] [--after-filter KIND]
 """
 
 import argparse
@@ -112,7 +114,8 @@ def main() -> None:
                     help='run records of the second (several files: their union)')
     ap.add_argument('--config', default='unknown_field', help='configuration in BEFORE')
     ap.add_argument('--after-config', help='configuration in AFTER (default: --config)')
-    ap.add_argument('--filter', default='extended', help='filter of both')
+    ap.add_argument('--filter', default='extended', help='filter in BEFORE (and AFTER)')
+    ap.add_argument('--after-filter', help='filter in AFTER (default: --filter)')
     ap.add_argument('--figure', type=Path, help="draw AFTER's success against the mismatch")
     ap.add_argument('--rename', help="name AFTER's runs this in --write-after and --figure")
     ap.add_argument('--write-after', type=Path, help="write AFTER's runs as JSON lines")
@@ -122,9 +125,11 @@ def main() -> None:
     before = load(args.before, args.config, args.filter)
     after: Dict[Key, dict] = {}
     for path in args.after:
-        after.update(load(path, args.after_config or args.config, args.filter))
+        after.update(load(path, args.after_config or args.config,
+                          args.after_filter or args.filter))
     if not after:
-        raise SystemExit(f'AFTER: no runs of {args.after_config or args.config}')
+        raise SystemExit(f'AFTER: no runs of {args.after_config or args.config} with filter '
+                         f'{args.after_filter or args.filter}')
     name = args.rename or args.after_config or args.config
     lines, rows = table(before, after, args.runaway_m)
     print('\n'.join(lines))
