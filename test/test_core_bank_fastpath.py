@@ -110,15 +110,19 @@ def _config(rng, mixing):
     {'bank_manoeuvre_noise': 1e-3},
     {'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_switch_rate': 0.2},
     {'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_cap': 0.5},
+    {'bank_output_min_weight': 0.2},
+    {'bank_manoeuvre_noise': 1e-3, 'bank_output_min_weight': 0.3},
 ])
 @pytest.mark.parametrize('mixing', ['imm', 'none'])
 @pytest.mark.parametrize('seed', range(6))
 def test_float_bank_equals_the_numpy_bank_on_random_inputs(seed, mixing, manoeuvre):
     rng = np.random.default_rng(100 * seed + (mixing == 'imm'))
     # a manoeuvre member: the four-member bank (a second, noisier constant-velocity
-    # member), also with its own switch rate out (an asymmetric Markov switch) or a cap
+    # member), also with its own switch rate out (an asymmetric Markov switch) or a cap;
+    # bank_output_min_weight: the published moments of the likely members only
     cfg = replace(_config(rng, mixing), **manoeuvre)
-    assert len(MotionModelBank(FIELD, cfg).members) == (4 if manoeuvre else 3)
+    assert len(MotionModelBank(FIELD, cfg).members) == \
+        (4 if 'bank_manoeuvre_noise' in manoeuvre else 3)
     fast, slow = _pair(cfg)
     _same(fast, slow)
     source = rng.uniform(0.0, 40.0, 2)
@@ -171,6 +175,13 @@ def test_random_inputs_reach_the_speed_reset_the_floor_and_the_screens():
             seen['skipped_weak'] += fast.skipped_weak
             seen['imm'] += fast._mixing
     assert all(v > 0 for v in seen.values()), seen
+
+
+def test_random_inputs_leave_members_out_of_the_published_moments():
+    """bank_output_min_weight acts in the comparison: members are left out, and not all."""
+    left_out = [int((fast._output_weights() == 0.0).sum()) for _, fast, _ in
+                _random_runs(bank_output_min_weight=0.2)]
+    assert max(left_out) == 2 and 0 in left_out and 1 in left_out
 
 
 def test_random_inputs_reach_the_manoeuvre_cap_and_its_own_switch_rate():

@@ -457,7 +457,7 @@ class MotionModelBank(PositionResets):
         if self._plain:
             self._moments_plain()
             return
-        w = self.probabilities
+        w = self._output_weights()
         reduced = [self._reduced(m) for m in self.members]
         mean, cov = _mixture(w, [r[0] for r in reduced], [r[1] for r in reduced])
         vel = [m.velocity() for m in self.members]
@@ -468,7 +468,7 @@ class MotionModelBank(PositionResets):
 
     def _moments_plain(self) -> None:
         """Compute the moments of :meth:`_moments` in floats on the members' lists."""
-        w = self.probabilities.tolist()
+        w = self._output_weights().tolist()
         mixture = self._mixture_plain if len(w) == 3 else self._mixture_plain_n
         self._mean, self._cov = mixture(*self._layout_lists(False), w)
         zero = [0.0, 0.0]
@@ -479,6 +479,27 @@ class MotionModelBank(PositionResets):
             vels.append(x[2:4] if moving else zero)
             vcovs.append([p[2][2:4], p[3][2:4]] if moving else [zero, zero])
         self._vel, self._vel_cov = mixture(vels, vcovs, w)
+
+    def _output_weights(self) -> np.ndarray:
+        """
+        Weights of the published moments: the probabilities, or with ``bank_output_min_weight``
+        those of the models at or above it (the most probable always), renormalised.
+
+        Where the readings hardly tell the models apart (a wide, flat peak), the Markov
+        switch keeps refilling the losing models to about ``bank_switch_rate`` over the
+        evidence rate, and the mixture carries their lag: on a source moving at 0.1 m/s in
+        a field twice as wide as believed, the stationary and random-walk members hold 0.13
+        each while 2 m behind, the mixture 0.8-1.1 m behind against the constant-velocity
+        member's 0.5-0.75 m (docs/BENCHMARKS.md part 6, Session 16).
+        """
+        w = self.probabilities
+        cut = self.config.bank_output_min_weight
+        if cut <= 0.0:
+            return w
+        kept = np.where(w >= cut, w, 0.0)
+        top = int(np.argmax(w))
+        kept[top] = w[top]
+        return kept / kept.sum()
 
     @staticmethod
     def _reduced(member) -> tuple:

@@ -110,6 +110,7 @@ class EstimatorConfig:
     bank_manoeuvre_switch_rate: float = 0.0
     bank_manoeuvre_cap: float = 1.0
     position_reset_sigmas: float = 0.0
+    bank_output_min_weight: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -164,6 +165,10 @@ class EstimatorConfig:
         if self.bank_manoeuvre_noise > 0.0 and not self.bank_floor < 0.25:
             raise ValueError('estimator bank_floor must be in [0, 1/4) with a manoeuvre '
                              f'member (bank_manoeuvre_noise > 0), got {self.bank_floor}')
+        if not (math.isfinite(self.bank_output_min_weight)
+                and 0.0 <= self.bank_output_min_weight < 1.0):
+            raise ValueError('estimator bank_output_min_weight must be in [0, 1), '
+                             f'got {self.bank_output_min_weight}')
         if not (math.isfinite(self.bank_manoeuvre_cap)
                 and self.bank_floor < self.bank_manoeuvre_cap <= 1.0):
             raise ValueError(f'estimator bank_manoeuvre_cap must be in (bank_floor, 1], '

@@ -245,6 +245,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        minimum=0.0, maximum=1e3),
     _p('estimator.bank_floor', 0.01, 'bank: least probability of any model.',
        minimum=0.0, maximum=0.3),
+    _p('estimator.bank_output_min_weight', 0.0,
+       'bank: the published estimate (position, velocity, field parameters and their '
+       'covariance) is the mixture of the models with at least this probability, the most '
+       'probable always included; the weights and mixing are unchanged. 0 = the whole '
+       'mixture.', minimum=0.0, maximum=0.99),
     _p('estimator.bank_mixing', 'none',
        'bank: none (the members never exchange states) or imm (before each predict every '
        'Kalman member restarts from the mixture its Markov switch implies: IMM).',

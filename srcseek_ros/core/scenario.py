@@ -90,7 +90,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         bank_manoeuvre_noise=p['estimator.bank_manoeuvre_noise'],
         bank_manoeuvre_switch_rate=p['estimator.bank_manoeuvre_switch_rate'],
         bank_manoeuvre_cap=p['estimator.bank_manoeuvre_cap'],
-        position_reset_sigmas=p['estimator.position_reset_sigmas'])
+        position_reset_sigmas=p['estimator.position_reset_sigmas'],
+        bank_output_min_weight=p['estimator.bank_output_min_weight'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
