@@ -45,7 +45,7 @@ def _published(b, probabilities):
 
 
 def _by_hand(b, w):
-    """The moment-matched mixture of the members with weights ``w`` (position, velocity)."""
+    """Return the mixture of the members by weights ``w`` (position, velocity), by hand."""
     w = np.asarray(w) / np.sum(w)
     xs = np.array([m.position for m in b.members])
     vs = np.array([m.velocity() for m in b.members])

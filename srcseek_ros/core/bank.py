@@ -482,8 +482,10 @@ class MotionModelBank(PositionResets):
 
     def _output_weights(self) -> np.ndarray:
         """
-        Weights of the published moments: the probabilities, or with ``bank_output_min_weight``
-        those of the models at or above it (the most probable always), renormalised.
+        Return the weights of the published moments (``bank_output_min_weight``).
+
+        The probabilities, or those of the models at or above ``bank_output_min_weight``
+        (the most probable always), renormalised.
 
         Where the readings hardly tell the models apart (a wide, flat peak), the Markov
         switch keeps refilling the losing models to about ``bank_switch_rate`` over the
