@@ -59,7 +59,10 @@
                                # of sight takes up the range error while the agent closes
                                # in), reset to zero; paper straight source, seed 6: lost
                                # 59 m out without, 0.14 m with
-      bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s)
+      bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s).  0.003 (100
+                               # seeds, whole matrix): straight sigma x 2 91 -> 99 % but
+                               # circular amplitude x 0.5 98 -> 89 %, so not used (docs
+                               # part 6, Session 16)
       bank_floor: 0.01         # least probability of any model
       position_reset_sigmas: 5.0  # a position estimate more than 5 sigma (70 m) from an
                                # agent whose readings show a signal restarts from the prior

@@ -44,7 +44,9 @@ is no Gaussian to mix); their probabilities still switch.
 Outputs are the mixture's: position mean and covariance (moment-matched, the spread of
 the members' means included), velocity (stationary and random walk contribute zero with
 zero covariance), field parameters, and :meth:`stationary_probability` = the stationary
-model's weight.
+model's weight.  With ``bank_output_min_weight`` > 0 the moments are those of the members
+with at least that weight (the most probable always), renormalised; the weights and the
+mixing stay as above.
 
 Arithmetic.  With EKF members on the ``fast`` backend (the default) the mixing, the
 mixture's moments and the probabilities run in plain floats on the members' own lists
