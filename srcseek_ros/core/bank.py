@@ -20,6 +20,14 @@ the same measurements, each with the same field-parameter state:
   its weight decays to about ``bank_switch_rate / 3 / bank_manoeuvre_switch_rate``), and
   ``bank_manoeuvre_cap`` (1 = off) the most weight it may have, the excess returned to the
   others in proportion.
+- ``turn_left`` and ``turn_right`` (only with ``bank_turn_rate`` omega > 0): two more
+  constant-velocity filters (``bank_cv_noise``) whose velocity turns at +omega and -omega
+  (the coordinated turn of known rate; ``F`` stays linear).  A source on a curve is
+  followed without the lag a straight-line model carries into every turn (the
+  constant-velocity member trailed the paper's circle 1.5-2 m in a field twice as wide as
+  believed, docs/BENCHMARKS.md part 6, Session 16); IMM mixing of the three
+  constant-velocity models spans the turn rates between.  Same layout, so mixing is
+  unchanged.
 
 Each measurement reweights the models by their predictive likelihood
 ``N(z; z_hat_i, S_i)`` (NIS capped at ``NIS_CAP`` so one outlier cannot decide), after a
@@ -70,7 +78,9 @@ from srcseek_ros.core.particle import ParticleSourceEstimator
 from srcseek_ros.core.position_check import position_check_for, PositionResets
 from srcseek_ros.core.signal_monitor import Observability
 
-MEMBERS = ('stationary', 'random_walk', 'constant_velocity', 'manoeuvre')
+# in this order; manoeuvre only with bank_manoeuvre_noise > 0, the turns with bank_turn_rate > 0
+MEMBERS = ('stationary', 'random_walk', 'constant_velocity', 'manoeuvre', 'turn_left',
+           'turn_right')
 NIS_CAP = 25.0
 
 
@@ -85,14 +95,14 @@ def _mixture(weights: np.ndarray, means: List[np.ndarray], covs: List[np.ndarray
 
 
 class MotionModelBank(PositionResets):
-    """Stationary / random-walk / constant-velocity (/ manoeuvre) filters, likelihood-weighted."""
+    """Stationary / random-walk / constant-velocity (/ manoeuvre, turns) filters, weighted."""
 
     # False: the numpy arithmetic for every member type (the reference the tests compare to)
     _float_arithmetic = True
 
     def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
                  seed: Optional[int] = None):
-        """Build the three (four with a manoeuvre member) filters of ``config.filter_type``."""
+        """Build the members (three to six, see :data:`MEMBERS`) of ``config.filter_type``."""
         if config.model != 'bank':
             raise ValueError(f'MotionModelBank needs model bank, got {config.model!r}')
         self.field = field
@@ -100,24 +110,31 @@ class MotionModelBank(PositionResets):
         # the bank checks its mixture's position (position_reset_sigmas), not each member
         self._position_check = position_check_for(field, config)
         c = replace(config, position_reset_sigmas=0.0)
-        member_configs = (
-            replace(c, model='random_walk', process_noise=c.bank_stationary_noise),
-            replace(c, model='random_walk'),
-            replace(c, model='constant_velocity', process_noise=c.bank_cv_noise),
-        )
+        cv = replace(c, model='constant_velocity', process_noise=c.bank_cv_noise)
+        # (name, config, turn rate) of each member
+        members = [('stationary', replace(c, model='random_walk',
+                                          process_noise=c.bank_stationary_noise), 0.0),
+                   ('random_walk', replace(c, model='random_walk'), 0.0),
+                   ('constant_velocity', cv, 0.0)]
         if c.bank_manoeuvre_noise > 0.0:
-            member_configs += (replace(c, model='constant_velocity',
-                                       process_noise=c.bank_manoeuvre_noise),)
+            members.append(('manoeuvre', replace(cv, process_noise=c.bank_manoeuvre_noise),
+                            0.0))
+        if c.bank_turn_rate > 0.0:
+            members += [('turn_left', cv, c.bank_turn_rate),
+                        ('turn_right', cv, -c.bank_turn_rate)]
+        self.names = tuple(name for name, _, _ in members)
+        # the manoeuvre member's index (its own switch rate out and cap), or None
+        self._im = self.names.index('manoeuvre') if 'manoeuvre' in self.names else None
         # IMM mixing needs a Gaussian per member: Kalman filters only.
         self._particle = c.filter_type == 'particle'
         self._mixing = c.bank_mixing == 'imm' and not self._particle
         self.members = []
-        for i, mc in enumerate(member_configs):
+        for i, (_, mc, turn) in enumerate(members):
             if c.filter_type == 'particle':
                 mc = replace(mc, pf_seed=(c.pf_seed + 7919 * i) % (2 ** 31))
-                self.members.append(ParticleSourceEstimator(field, mc, seed))
+                self.members.append(ParticleSourceEstimator(field, mc, seed, turn_rate=turn))
             else:
-                self.members.append(SourceEstimator(field, mc))
+                self.members.append(SourceEstimator(field, mc, turn_rate=turn))
         self._full_n = 4 + len(self.members[0]._pidx)
         self._keep = [self._layout(m) for m in self.members]
         self._keep_ix = [np.ix_(k, k) for k in self._keep]
@@ -126,7 +143,7 @@ class MotionModelBank(PositionResets):
             and all(getattr(m, '_fast', False) for m in self.members)
         self._t_cache = (None, None, None)   # (dt, T, T as lists) of the last IMM mixing
         # the manoeuvre member leaves at its own rate (bank_manoeuvre_switch_rate)
-        self._asymmetric = len(self.members) == 4 and c.bank_manoeuvre_switch_rate > 0.0
+        self._asymmetric = self._im is not None and c.bank_manoeuvre_switch_rate > 0.0
         self._field_index = {name: 2 + k for k, name in enumerate(self.members[0]._pidx)}
         self.reset()
 
@@ -179,8 +196,9 @@ class MotionModelBank(PositionResets):
         np.fill_diagonal(t, 1.0 - leave)
         if self._asymmetric:   # the manoeuvre member's row: its own rate out
             out = self._leave(dt, self.config.bank_manoeuvre_switch_rate)
-            t[3, :] = out / (n - 1)
-            t[3, 3] = 1.0 - out
+            im = self._im
+            t[im, :] = out / (n - 1)
+            t[im, im] = 1.0 - out
         return t
 
     def _switched(self, p: np.ndarray, dt: float) -> np.ndarray:
@@ -339,10 +357,10 @@ class MotionModelBank(PositionResets):
                 if not is_low:
                     high += v
             p = [floor if is_low else v * rest / high for v, is_low in zip(p, low)]
-        cap = self.config.bank_manoeuvre_cap
-        if len(p) == 4 and p[3] > cap:   # the excess back to the others in proportion
-            scale = (1.0 - cap) / (1.0 - p[3])
-            p = [v * scale for v in p[:3]] + [cap]
+        cap, im = self.config.bank_manoeuvre_cap, self._im
+        if im is not None and p[im] > cap:   # the excess back to the others in proportion
+            scale = (1.0 - cap) / (1.0 - p[im])
+            p = [cap if i == im else v * scale for i, v in enumerate(p)]
         return p
 
     def _floored(self, p: np.ndarray) -> np.ndarray:
@@ -353,9 +371,10 @@ class MotionModelBank(PositionResets):
             low = p < floor
             rest = 1.0 - floor * low.sum()
             p = np.where(low, floor, p * rest / p[~low].sum())
-        cap = self.config.bank_manoeuvre_cap
-        if len(p) == 4 and p[3] > cap:   # the excess back to the others in proportion
-            p = np.append(p[:3] * ((1.0 - cap) / (1.0 - p[3])), cap)
+        cap, im = self.config.bank_manoeuvre_cap, self._im
+        if im is not None and p[im] > cap:   # the excess back to the others in proportion
+            p = p * ((1.0 - cap) / (1.0 - p[im]))
+            p[im] = cap
         return p
 
     def _update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
@@ -569,7 +588,7 @@ class MotionModelBank(PositionResets):
 
     def model_probabilities(self) -> dict:
         """Weight of each model by name."""
-        return {name: float(p) for name, p in zip(MEMBERS, self.probabilities)}
+        return {name: float(p) for name, p in zip(self.names, self.probabilities)}
 
     def signal_state(self) -> str:
         """Return the signal state (the members see the same readings): the top one's."""

@@ -15,10 +15,13 @@ Two process models, selected by ``model``:
 - ``random_walk`` (the paper's preset): state ``[sx, sy]``, ``F = I``,
   ``Q = q dt I`` with ``q`` in m^2/s.
 - ``constant_velocity``: state ``[sx, sy, vx, vy]``, white-noise acceleration of
-  spectral density ``q`` (m^2/s^3); follows a moving source without lag.
+  spectral density ``q`` (m^2/s^3); follows a moving source without lag.  Built with a
+  ``turn_rate`` omega (rad/s, the motion bank's turning members) its velocity turns at
+  omega: the exact coordinated turn of known rate, ``F`` still linear, ``Q`` the same.
 - ``bank`` (:mod:`srcseek_ros.core.bank`): stationary, random-walk and constant-velocity
   filters side by side, weighted by their likelihoods (with ``bank_manoeuvre_noise`` > 0
-  a fourth, a constant-velocity member for a manoeuvring source).
+  a fourth, a constant-velocity member for a manoeuvring source; with ``bank_turn_rate``
+  > 0 two more that turn left and right at that rate).
 
 Field parameters (:mod:`srcseek_ros.core.field_model`).  Each of ``log A``, ``log sigma``
 and the background ``b`` that ``field_model`` marks ``estimated`` is appended to the
@@ -73,6 +76,9 @@ UKF_BETA = 2.0
 # The iterated EKF's most linearisations per measurement (estimator.iterations), and the
 # step below which it stops early (largest change of any state, in state units).
 MAX_ITERATIONS = 50
+# estimator.bank_turn_rate's largest value (rad/s): a source turning faster than the
+# agent's own loops (0.6 rad/s in the paper) is not one a coordinated-turn member follows
+MAX_TURN_RATE = 1.0
 ITERATION_TOLERANCE = 1e-9
 
 
@@ -111,6 +117,7 @@ class EstimatorConfig:
     bank_manoeuvre_cap: float = 1.0
     position_reset_sigmas: float = 0.0
     bank_output_min_weight: float = 0.0
+    bank_turn_rate: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -149,7 +156,8 @@ class EstimatorConfig:
                      'consistency_sigma', 'linearisation_noise',
                      'bank_stationary_noise', 'bank_cv_noise', 'bank_switch_rate',
                      'bank_max_speed', 'bank_manoeuvre_noise',
-                     'bank_manoeuvre_switch_rate', 'position_reset_sigmas'):
+                     'bank_manoeuvre_switch_rate', 'position_reset_sigmas',
+                     'bank_turn_rate'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'estimator {name} must be finite and >= 0, got {value}')
@@ -165,6 +173,13 @@ class EstimatorConfig:
         if self.bank_manoeuvre_noise > 0.0 and not self.bank_floor < 0.25:
             raise ValueError('estimator bank_floor must be in [0, 1/4) with a manoeuvre '
                              f'member (bank_manoeuvre_noise > 0), got {self.bank_floor}')
+        if not self.bank_turn_rate <= MAX_TURN_RATE:
+            raise ValueError(f'estimator bank_turn_rate must be in [0, {MAX_TURN_RATE}] rad/s, '
+                             f'got {self.bank_turn_rate}')
+        members = 3 + (self.bank_manoeuvre_noise > 0.0) + 2 * (self.bank_turn_rate > 0.0)
+        if members > 4 and not self.bank_floor < 1.0 / members:
+            raise ValueError(f'estimator bank_floor must be in [0, 1/{members}) with '
+                             f'{members} members (bank_turn_rate > 0), got {self.bank_floor}')
         if not (math.isfinite(self.bank_output_min_weight)
                 and 0.0 <= self.bank_output_min_weight < 1.0):
             raise ValueError('estimator bank_output_min_weight must be in [0, 1), '
@@ -246,6 +261,21 @@ if getattr(_filterpy_ekf, 'linalg', None) is scipy.linalg:
     _filterpy_ekf.linalg = _SmallMatrixLinalg()
 
 
+def turn_coefficients(turn_rate: float, dt: float) -> tuple:
+    """
+    Return ``(a, b, c, s)`` of a coordinated turn at ``turn_rate`` (rad/s) over ``dt``.
+
+    Position ``+= [[a, -b], [b, a]] v``, velocity ``= [[c, -s], [s, c]] v``: ``s, c`` the
+    sine and cosine of ``turn_rate dt``, ``a = s / turn_rate``, ``b = (1 - c) /
+    turn_rate`` (``a = dt``, ``b = 0`` at rate 0: constant velocity).
+    """
+    if turn_rate == 0.0:
+        return dt, 0.0, 1.0, 0.0
+    angle = turn_rate * dt
+    s, c = math.sin(angle), math.cos(angle)
+    return s / turn_rate, (1.0 - c) / turn_rate, c, s
+
+
 def _constant(_x, value):
     return value
 
@@ -264,9 +294,17 @@ class SourceFilterBase(PositionResets):
     (:mod:`~srcseek_ros.core.position_check`), and :meth:`recentre` its reset.
     """
 
-    def __init__(self, field: GaussianField, config: EstimatorConfig):
+    def __init__(self, field: GaussianField, config: EstimatorConfig, turn_rate: float = 0.0):
+        if not (math.isfinite(turn_rate) and abs(turn_rate) <= MAX_TURN_RATE):
+            raise ValueError(f'turn_rate must be finite and within +-{MAX_TURN_RATE} rad/s, '
+                             f'got {turn_rate}')
+        if turn_rate != 0.0 and config.model != 'constant_velocity':
+            raise ValueError('turn_rate needs the constant_velocity model, '
+                             f'got {config.model!r}')
         self.field = field
         self.config = config
+        # the velocity turns at this rate (rad/s; 0 = constant velocity)
+        self.turn_rate = float(turn_rate)
         self._r = field.noise_variance
         self._sigma2 = field.sigma ** 2
         self._bias = field.noise_bias
@@ -430,12 +468,13 @@ class SourceFilterBase(PositionResets):
 class SourceEstimator(SourceFilterBase):
     """Kalman filter of the source position from scalar field samples at known positions."""
 
-    def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig()):
+    def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
+                 turn_rate: float = 0.0):
         if config.filter_type not in ('extended', 'unscented') or config.model == 'bank':
             raise ValueError(f'SourceEstimator is one Kalman filter, not {config.filter_type!r}'
                              f' / {config.model!r}; build estimators with '
                              'srcseek_ros.core.estimators.make_estimator')
-        super().__init__(field, config)
+        super().__init__(field, config, turn_rate)
         n = self._motion_n + len(self._pidx)
         self._n = n
         self._unscented = config.filter_type == 'unscented'
@@ -462,6 +501,7 @@ class SourceEstimator(SourceFilterBase):
             self._kf.R = np.array([[field.noise_variance]])
         self._cache_dt = None
         self._q_fast = None   # fast: Q's diagonal (random walk) or its blocks (cv), cached dt
+        self._turn = None     # fast, turning: turn_coefficients at the cached dt
         self._consistency = None if config.consistency_sigma <= 0.0 \
             else InnovationBias(config.consistency_sigma)
         self.reset()
@@ -581,6 +621,7 @@ class SourceEstimator(SourceFilterBase):
                 self._q_fast = [q * dt, q * dt] + rest
             else:
                 self._q_fast = (q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt, rest)
+                self._turn = turn_coefficients(self.turn_rate, dt)
             self._cache_dt = dt
             return
         if self._motion_n == 2:
@@ -588,7 +629,12 @@ class SourceEstimator(SourceFilterBase):
             qm = np.eye(2) * (q * dt)
         else:
             f = np.eye(4)
-            f[0, 2] = f[1, 3] = dt
+            if self.turn_rate == 0.0:
+                f[0, 2] = f[1, 3] = dt
+            else:
+                a, b, c, s = turn_coefficients(self.turn_rate, dt)
+                f[:2, 2:] = ((a, -b), (b, a))
+                f[2:, 2:] = ((c, -s), (s, c))
             q11 = q * dt ** 3 / 3.0
             q12 = q * dt ** 2 / 2.0
             q22 = q * dt
@@ -618,9 +664,12 @@ class SourceEstimator(SourceFilterBase):
         if self._fast:
             if self._motion_n == 2:
                 self._f.add_diagonal(self._q_fast)
-            else:
+            elif self.turn_rate == 0.0:
                 q11, q12, q22, rest = self._q_fast
                 self._f.predict_constant_velocity(dt, q11, q12, q22, rest)
+            else:
+                q11, q12, q22, rest = self._q_fast
+                self._f.predict_turn(self._turn, q11, q12, q22, rest)
         elif self._motion_n == 2:
             # F = I: filterpy's predict would compute I x and I P I^T + Q at ten times
             # the cost of the one addition it amounts to (the unscented transform of the
@@ -643,6 +692,14 @@ class SourceEstimator(SourceFilterBase):
 
     def _cv_fx(self, x, dt: float) -> np.ndarray:
         """Constant-velocity motion of the source state over ``dt`` (parameters unchanged)."""
+        if self.turn_rate != 0.0:   # the coordinated turn (turn_coefficients)
+            a, b, c, s = turn_coefficients(self.turn_rate, dt)
+            out = np.array(x, dtype=float)
+            out[0] += a * x[2] - b * x[3]
+            out[1] += b * x[2] + a * x[3]
+            out[2] = c * x[2] - s * x[3]
+            out[3] = s * x[2] + c * x[3]
+            return out
         if self._augmented:
             out = np.array(x, dtype=float)
             out[0] += dt * x[2]

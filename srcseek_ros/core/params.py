@@ -240,6 +240,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('estimator.bank_manoeuvre_cap', 1.0,
        'bank: most probability of the manoeuvre member, the excess returned to the other '
        'models in proportion; 1 = off.', minimum=0.05, maximum=1.0),
+    _p('estimator.bank_turn_rate', 0.0,
+       'bank: > 0 adds two constant-velocity members whose velocity turns at this rate '
+       '(rad/s), left and right (coordinated turns of known rate, for a source on a curved '
+       'path); 0 = off.', minimum=0.0, maximum=1.0),
     _p('estimator.bank_switch_rate', 0.01,
        'bank: rate (1/s) at which the model probabilities leak to the other models.',
        minimum=0.0, maximum=1e3),

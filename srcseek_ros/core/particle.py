@@ -30,7 +30,8 @@ from typing import Optional
 
 import numpy as np
 
-from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceFilterBase, UpdateResult
+from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceFilterBase, turn_coefficients, \
+    UpdateResult
 from srcseek_ros.core.field import GaussianField
 
 ROUGHENING = 0.2
@@ -57,11 +58,11 @@ class ParticleSourceEstimator(SourceFilterBase):
     """Bootstrap particle filter with the same interface as the Kalman SourceEstimator."""
 
     def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
-                 seed: Optional[int] = None):
+                 seed: Optional[int] = None, turn_rate: float = 0.0):
         if config.model == 'bank':
             raise ValueError('ParticleSourceEstimator is one motion model, not a bank; build '
                              'estimators with srcseek_ros.core.estimators.make_estimator')
-        super().__init__(field, config)
+        super().__init__(field, config, turn_rate)
         self._n = self._motion_n + len(self._pidx)
         self._count = config.pf_particles
         # With a run seed, its own stream (pf_seed, seed): never the measurement noise's.
@@ -250,7 +251,7 @@ class ParticleSourceEstimator(SourceFilterBase):
             # the interval (random walks: q T; constant velocity: Q(T) after the moves of
             # its parts), so the cloud after a draw is distributed as with one per predict.
             if self._motion_n == 4:
-                self._x[:2] += dt * self._x[2:4]
+                self._move(dt)
                 self._changed()
             self._owed_dt += dt
             self._owed += 1
@@ -258,8 +259,21 @@ class ParticleSourceEstimator(SourceFilterBase):
                 return
             dt, self._owed_dt, self._owed = self._owed_dt, 0.0, 0
         elif self._motion_n == 4:
-            self._x[:2] += dt * self._x[2:4]
+            self._move(dt)
         self._draw_noise(dt)
+
+    def _move(self, dt: float) -> None:
+        """Constant velocity over ``dt`` (a turning member: the coordinated turn)."""
+        x = self._x
+        if self.turn_rate == 0.0:
+            x[:2] += dt * x[2:4]
+            return
+        a, b, c, s = turn_coefficients(self.turn_rate, dt)
+        vx, vy = x[2].copy(), x[3].copy()
+        x[0] += a * vx - b * vy
+        x[1] += b * vx + a * vy
+        x[2] = c * vx - s * vy
+        x[3] = s * vx + c * vy
 
     def _draw_noise(self, dt: float) -> None:
         """Add the process noise of ``dt`` seconds (> 0) to every particle."""

@@ -10,8 +10,8 @@ the Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T``.  With one scalar meas
 numpy products (n = 2 .. 7 here) cost far more in call overhead than in arithmetic.  The
 covariance is computed on its upper triangle and mirrored, so it is symmetric by
 construction (no re-symmetrising).  ``F`` is the identity except the constant-velocity
-block (``x += dt v``), and ``Q`` is the estimator's (block) diagonal; both enter through
-those shapes, not as matrices.
+block (``x += dt v``; a turning member's coordinated turn of known rate), and ``Q`` is the
+estimator's (block) diagonal; both enter through those shapes, not as matrices.
 
 Equal to filterpy's result to rounding: test/test_core_fastpath.py compares the two
 backends through the estimator's public API on random seeded inputs (1e-9 relative).
@@ -60,6 +60,47 @@ class ScalarEKF:
         out = [row0, [row0[1], g1[1] + dt * g1[3]] + g1[2:]]
         for i in range(2, self.n):
             out.append([row[i] for row in out] + p[i][i:])
+        out[0][0] += q11
+        out[1][1] += q11
+        out[2][2] += q22
+        out[3][3] += q22
+        for i, j in ((0, 2), (1, 3)):
+            out[i][j] += q12
+            out[j][i] = out[i][j]
+        for k, qk in enumerate(q_rest):
+            out[4 + k][4 + k] += qk
+        self.p = out
+
+    def predict_turn(self, turn: Sequence[float], q11: float, q12: float, q22: float,
+                     q_rest: Sequence[float]) -> None:
+        """
+        Predict a coordinated turn of known rate: ``P = F P F^T + Q``, ``x = F x``.
+
+        :meth:`predict_constant_velocity` with ``F``'s motion block ``[[1, 0, a, -b],
+        [0, 1, b, a], [0, 0, c, -s], [0, 0, s, c]]``; ``turn`` is ``(a, b, c, s)`` of
+        :func:`srcseek_ros.core.ekf.turn_coefficients`.
+        """
+        a, b, c, s = turn
+        x = self.x
+        vx, vy = x[2], x[3]
+        x[0] += a * vx - b * vy
+        x[1] += b * vx + a * vy
+        x[2] = c * vx - s * vy
+        x[3] = s * vx + c * vy
+        p = self.p
+        # G = F P: rows 0-3 combine rows 0-3, the others are P's
+        p0, p1, p2, p3 = p[0], p[1], p[2], p[3]
+        g = [[e + a * f - b * h for e, f, h in zip(p0, p2, p3)],
+             [e + b * f + a * h for e, f, h in zip(p1, p2, p3)],
+             [c * f - s * h for f, h in zip(p2, p3)],
+             [s * f + c * h for f, h in zip(p2, p3)]] + p[4:]
+        # P = G F^T: columns 0-3 likewise; the upper triangle, mirrored
+        out = []
+        for i, gi in enumerate(g):
+            g0, g1, g2, g3 = gi[0], gi[1], gi[2], gi[3]
+            row = [g0 + a * g2 - b * g3, g1 + b * g2 + a * g3,
+                   c * g2 - s * g3, s * g2 + c * g3] + gi[4:]
+            out.append([r[i] for r in out] + row[i:])
         out[0][0] += q11
         out[1][1] += q11
         out[2][2] += q22

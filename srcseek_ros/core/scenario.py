@@ -91,7 +91,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         bank_manoeuvre_switch_rate=p['estimator.bank_manoeuvre_switch_rate'],
         bank_manoeuvre_cap=p['estimator.bank_manoeuvre_cap'],
         position_reset_sigmas=p['estimator.position_reset_sigmas'],
-        bank_output_min_weight=p['estimator.bank_output_min_weight'])
+        bank_output_min_weight=p['estimator.bank_output_min_weight'],
+        bank_turn_rate=p['estimator.bank_turn_rate'])
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
