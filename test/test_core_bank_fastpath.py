@@ -112,6 +112,8 @@ def _config(rng, mixing):
     {'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_cap': 0.5},
     {'bank_output_min_weight': 0.2},
     {'bank_manoeuvre_noise': 1e-3, 'bank_output_min_weight': 0.3},
+    {'bank_turn_rate': 0.01},
+    {'bank_turn_rate': 0.3, 'bank_manoeuvre_noise': 1e-3, 'bank_manoeuvre_cap': 0.5},
 ])
 @pytest.mark.parametrize('mixing', ['imm', 'none'])
 @pytest.mark.parametrize('seed', range(6))
@@ -119,10 +121,11 @@ def test_float_bank_equals_the_numpy_bank_on_random_inputs(seed, mixing, manoeuv
     rng = np.random.default_rng(100 * seed + (mixing == 'imm'))
     # a manoeuvre member: the four-member bank (a second, noisier constant-velocity
     # member), also with its own switch rate out (an asymmetric Markov switch) or a cap;
-    # bank_output_min_weight: the published moments of the likely members only
+    # bank_output_min_weight: the published moments of the likely members only;
+    # bank_turn_rate: two turning members (five or six)
     cfg = replace(_config(rng, mixing), **manoeuvre)
     assert len(MotionModelBank(FIELD, cfg).members) == \
-        (4 if 'bank_manoeuvre_noise' in manoeuvre else 3)
+        3 + ('bank_manoeuvre_noise' in manoeuvre) + 2 * ('bank_turn_rate' in manoeuvre)
     fast, slow = _pair(cfg)
     _same(fast, slow)
     source = rng.uniform(0.0, 40.0, 2)
@@ -234,6 +237,8 @@ def _cell(motion: str, over: dict) -> dict:
                   'estimator.bank_manoeuvre_switch_rate': 0.2}, 0),
     ('stationary', {'estimator.bank_manoeuvre_noise': 1e-3,
                     'estimator.bank_manoeuvre_cap': 0.5}, 1),
+    ('circular', {'estimator.bank_turn_rate': 0.01}, 0),
+    ('straight', {'estimator.bank_turn_rate': 0.01, 'truth.sigma': 28.0}, 1),
 ])
 def test_closed_loops_of_unknown_field_agree(monkeypatch, motion, over, seed):
     sc = scenario_from(load_scenario_params(str(CONFIG / 'unknown_field.yaml'),

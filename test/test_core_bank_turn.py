@@ -157,33 +157,50 @@ def test_the_manoeuvre_cap_and_its_switch_rate_stay_on_the_manoeuvre_member(plai
     assert t[4, 4] == pytest.approx(0.99) and t.sum(axis=1) == pytest.approx(np.ones(6))
 
 
-@pytest.mark.parametrize('kind', [{}, {'backend': 'filterpy'}, {'filter_type': 'unscented'}])
-def test_a_counter_clockwise_source_is_the_left_turn(kind):
-    """Readings of a source on the paper's circle (0.1 m/s, 0.01 rad/s) pick turn_left."""
-    cfg = replace(EstimatorConfig(model='bank', bank_mixing='imm', bank_turn_rate=0.01,
-                                  bank_cv_noise=1e-5, initial_estimate=(10.0, 0.0),
-                                  initial_variance=1.0, initial_velocity_variance=1e-4,
-                                  process_noise=1e-5), **kind)
+def _follow_the_circle(cfg: EstimatorConfig) -> tuple:
+    """
+    Track a source on the paper's circle (0.1 m/s, 0.01 rad/s counter-clockwise) for 300 s.
+
+    The agent circles the source at 3 m.  Return the bank, its turn_left weight and its
+    position error at each step.
+    """
     b = MotionModelBank(FIELD, cfg)
     for m in b.members[2:]:   # every moving member starts on the source's velocity
         mean = m.state_mean()
         mean[2:4] = (0.0, 0.1)
         m.set_state(mean, m.covariance)
     rng = np.random.default_rng(3)
-    left = []
+    left, errors = [], []
     for k in range(1, 3001):
         t = 0.1 * k
         source = (10.0 * math.cos(0.01 * t), 10.0 * math.sin(0.01 * t))
-        # the agent circles the source at 3 m
         agent = (source[0] + 3.0 * math.cos(0.6 * t), source[1] + 3.0 * math.sin(0.6 * t))
         b.predict(0.1)
         b.update(FIELD.measure(agent, source, float(rng.standard_normal())), agent)
-        left.append(b.model_probabilities()['turn_left'])
+        left.append(b.model_probabilities().get('turn_left', 0.0))
+        errors.append(math.dist(b.position_xy(), source))
+    return b, left, errors
+
+
+CIRCLE = EstimatorConfig(model='bank', bank_mixing='imm', bank_turn_rate=0.01,
+                         bank_cv_noise=1e-5, initial_estimate=(10.0, 0.0), initial_variance=1.0,
+                         initial_velocity_variance=1e-4, process_noise=1e-5)
+
+
+@pytest.mark.parametrize('kind', [{}, {'backend': 'filterpy'}, {'filter_type': 'unscented'}])
+def test_a_counter_clockwise_source_is_the_left_turn(kind):
+    b, left, errors = _follow_the_circle(replace(CIRCLE, **kind))
     probs = b.model_probabilities()
     assert probs['turn_left'] > probs['turn_right'] and probs['turn_left'] > 0.3, probs
     assert np.mean(left[1500:]) > 0.3
-    error = math.dist(b.position_xy(), source)
-    assert error < 1.0, error
+    assert errors[-1] < 1.0, errors[-1]
+
+
+def test_the_turning_members_follow_the_circle_closer():
+    """Over the second half the estimate is nearer the circling source than without them."""
+    _, _, turning = _follow_the_circle(CIRCLE)
+    _, _, straight = _follow_the_circle(replace(CIRCLE, bank_turn_rate=0.0))
+    assert np.mean(turning[1500:]) < 0.9 * np.mean(straight[1500:])
 
 
 @pytest.mark.parametrize('over, message', [
