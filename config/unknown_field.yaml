@@ -63,6 +63,12 @@
                                # seeds, whole matrix): straight sigma x 2 91 -> 99 % but
                                # circular amplitude x 0.5 98 -> 89 %, so not used (docs
                                # part 6, Session 16)
+      bank_turn_rate: 0.0      # (rad/s) off.  0.01 adds members turning left and right at
+                               # that rate; with bank_switch_rate 0.003, 5 worlds x 3
+                               # motions at 100 seeds: 1,407 -> 1,528 of 1,600 runs,
+                               # circular sigma x 2 49 -> 99 %, but the paper's circle 100
+                               # -> 98 % and still amplitude x 0.25 97 -> 92 %, so off
+                               # (docs part 6, Session 17)
       bank_floor: 0.01         # least probability of any model
       position_reset_sigmas: 5.0  # a position estimate more than 5 sigma (70 m) from an
                                # agent whose readings show a signal restarts from the prior
