@@ -18,14 +18,13 @@ import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
-import yaml
 
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.directions import STRATEGIES
 from srcseek_ros.core.methods import METHODS
 from srcseek_ros.core.metrics import summarize_runs
-from srcseek_ros.core.params import (ParamError, PARAMS, read_params_file, refuse_renamed,
-                                     resolve)
+from srcseek_ros.core.params import (load_yaml, ParamError, PARAMS, read_params_file,
+                                     refuse_renamed, resolve)
 from srcseek_ros.core.scenario import Scenario, scenario_from
 from srcseek_ros.montecarlo import ClusterError, Engine
 
@@ -40,7 +39,7 @@ def parse_overrides(items: Sequence[str]) -> Dict[str, object]:
         refuse_renamed([name])
         if name not in PARAMS:
             raise ParamError(f'--set: unknown parameter {name!r}')
-        out[name] = yaml.safe_load(raw)
+        out[name] = load_yaml(raw)
     return out
 
 

@@ -31,7 +31,6 @@ from pathlib import Path
 import sys
 from typing import Dict, Optional, Sequence
 
-import yaml
 
 from srcseek_ros.analysis.bagread import BagReadError, read_run, RunSeries, Series
 from srcseek_ros.analysis.summary import summarize
@@ -41,7 +40,7 @@ from srcseek_ros.batch import parse_overrides
 from srcseek_ros.core import pairing
 from srcseek_ros.core import pose_buffer as pb
 from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.params import (ParamError, PARAMS as CORE_SCHEMA, ParamSpec,
+from srcseek_ros.core.params import (load_yaml, ParamError, PARAMS as CORE_SCHEMA, ParamSpec,
                                      read_params_file, resolve)
 from srcseek_ros.core.scenario import estimator_config_from, field_from
 from srcseek_ros.core.unicycle import Pose2D
@@ -144,7 +143,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         overrides = parse_overrides([s for s in args.set if s not in node_sets])
         for item in node_sets:
             name, _, raw = item.partition('=')
-            overrides[name] = yaml.safe_load(raw)
+            overrides[name] = load_yaml(raw)
         p = load_params(args.params, overrides)
         field_from(p)
         estimator_config_from(p)

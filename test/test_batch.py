@@ -181,3 +181,22 @@ def test_old_ekf_names_are_refused_with_the_new_name(tmp_path):
     path = tmp_path / 'old.yaml'
     path.write_text('/**:\n  ros__parameters:\n    ekf:\n      gate_sigma: 3.0\n')
     assert main(['--params', str(path), '--quiet']) == 2
+
+
+def test_an_exponent_without_a_point_is_a_float_as_in_ros(tmp_path):
+    """``1e-5`` means 1e-05 in a params file and in ``--set``, as the nodes read it."""
+    path = tmp_path / 'exponent.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    estimator:\n      process_noise: 1e-5\n'
+                    '      bank_stationary_noise: 2E-6\n    field:\n      sigma: 14\n')
+    values = read_params_file(str(path))
+    assert values['estimator.process_noise'] == 1e-5
+    assert values['estimator.bank_stationary_noise'] == 2e-6
+    assert values['field.sigma'] == 14
+    p = resolve(values, strict=False)
+    assert p['estimator.process_noise'] == 1e-5 and type(p['field.sigma']) is float
+    assert parse_overrides(['guidance.stationary_chi2=1e-6', 'estimator.bank_turn_rate=1e-2',
+                            'source.motion=circular']) == {
+        'guidance.stationary_chi2': 1e-6, 'estimator.bank_turn_rate': 0.01,
+        'source.motion': 'circular'}
+    assert main(['--params', str(path), '--seeds', '1', '--duration', '2', '--quiet',
+                 '--set', 'estimator.gate_sigma=3e0']) == 0

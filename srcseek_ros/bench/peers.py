@@ -41,6 +41,7 @@ from srcseek_ros.bench.common import (default_config_dir, MOTIONS, preset_params
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.methods import METHODS, uses_estimate
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
+from srcseek_ros.core.params import load_yaml
 from srcseek_ros.core.scenario import scenario_from
 
 PAPER_CELLS = ({'name': 'stationary', 'motion': 'stationary', 'truth': {}},
@@ -540,8 +541,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         args.grid):
             print(row, flush=True)
     elif args.orbit:
-        import yaml
-        extra = {k: yaml.safe_load(v) for k, v in (a.split('=', 1) for a in args.set)}
+        extra = {k: load_yaml(v) for k, v in (a.split('=', 1) for a in args.set)}
         res = orbit(config_dir, args.orbit, list(range(args.seeds)), extra=extra)
         for row in res['runs']:
             print(row, flush=True)

@@ -36,7 +36,6 @@ import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
-import yaml
 
 from srcseek_ros.batch import load_scenario_params, parse_overrides
 from srcseek_ros.bringup import composed, dds_profile
@@ -44,7 +43,7 @@ from srcseek_ros.bringup.common import finish, MONITOR, Monitor, prepare_out, se
     start_monitor, Stop, stop_monitor
 from srcseek_ros.bringup.processes import node_command, ProcessGroup
 from srcseek_ros.core.methods import METHODS
-from srcseek_ros.core.params import flatten, ParamError, PARAMS as CORE_PARAMS
+from srcseek_ros.core.params import flatten, load_yaml, ParamError, PARAMS as CORE_PARAMS
 from srcseek_ros.core.scenario import truth_from
 from srcseek_ros.nodes import estimator as estimator_node, field as field_node
 from srcseek_ros.nodes import guidance as guidance_node, topics
@@ -110,7 +109,7 @@ def graph_pairs(monitor: bool = True) -> List[Pair]:
 def read_all_params(path: str) -> Dict[str, object]:
     """Every parameter a params file sets, in any node section (flattened names)."""
     with open(path, 'r', encoding='utf-8') as f:
-        doc = yaml.safe_load(f)
+        doc = load_yaml(f)
     names: Dict[str, object] = {}
     for body in (doc or {}).values():
         if isinstance(body, dict) and isinstance(body.get('ros__parameters'), dict):

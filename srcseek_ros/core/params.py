@@ -8,6 +8,7 @@ flattens them.  Every value is checked against its spec: type, range and choices
 
 from dataclasses import dataclass
 import math
+import re
 from typing import Any, Dict, Iterable, Optional, Tuple
 
 import yaml
@@ -527,11 +528,32 @@ def flatten(tree: Dict[str, Any], prefix: str = '') -> Dict[str, Any]:
     return out
 
 
+class _RosYamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading an exponent without a decimal point as a float."""
+
+
+# YAML 1.1 (PyYAML) reads 1e-5 as text; ROS 2's params parser (and YAML 1.2) read a double
+_RosYamlLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float', re.compile(r'^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
+    list('-+0123456789'))
+
+
+def load_yaml(text):
+    """
+    Parse YAML (a string or a file) as ROS 2 reads a params file.
+
+    ``yaml.safe_load`` but ``1e-5`` is the float 1e-05, as the nodes read it, not the
+    string PyYAML's YAML 1.1 makes of it (it needs ``1.0e-5``): a params file or a
+    ``--set`` value then means the same to ``batch`` as to the nodes.
+    """
+    return yaml.load(text, Loader=_RosYamlLoader)
+
+
 def read_params_file(path: str, node_name: str = '/**') -> Dict[str, Any]:
     """Parameters from a ROS 2 params YAML: the ``/**`` section merged with ``node_name``'s."""
     try:
         with open(path, 'r', encoding='utf-8') as f:
-            doc = yaml.safe_load(f)
+            doc = load_yaml(f)
     except OSError as e:
         raise ParamError(f'cannot read params file {path}: {e.strerror}') from None
     except yaml.YAMLError as e:
