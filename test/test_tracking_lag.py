@@ -55,3 +55,16 @@ def test_the_command_prints_a_line_per_seed():
     assert [ln.split(':')[0] for ln in lines] == ['seed 0', 'seed 1']
     assert all('within 3 m' in ln and '|' in ln and 'constant_velocity' not in ln
                for ln in lines)
+
+
+def test_a_run_stopped_before_the_window_says_so():
+    """The stop rule ended the run (stationary, seed 50, about 90 s) before 300 s."""
+    mod = _module()
+    from srcseek_ros.bench import mismatch
+    cell = mismatch.select_cells(['amplitude_x1'])[0]
+    params = mismatch.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
+                                  'stationary', cell, 'extended')
+    r = mod.lag_of_run(params, 50, 300.0, np.inf)
+    assert r['sim_time_s'] < 300.0 and r['stop_reason']
+    assert 'lag' not in r and 'members' not in r
+    assert np.isfinite(r['final_distance_m']) and np.isfinite(r['terminal_error_m'])

@@ -3,10 +3,11 @@ Session 16: how far a moving source's estimate lags, and whose lag it is.
 
 Runs seeds of one cell and motion of ``bench --parts 6`` with a configuration (default
 ``config/unknown_field.yaml``, the EKF) and prints, per seed, averages over ``--start`` to
-``--end`` (default the second half of the run): the estimate's error along the source's
-motion (lag, positive = behind) and across it, the agent's distances from the estimate and
-from the source, the share of measurements with the agent within 3 m, the estimated
-spread, and for a motion bank every member's weight and lag.  The trailing runs of part 6
+``--end`` (default the second half of the run; a run the stop rule ended earlier says
+so): the estimate's error along the source's motion (lag, positive = behind) and across
+it, the agent's distances from the estimate and from the source, the share of
+measurements with the agent within 3 m, the estimated spread, and for a motion bank every
+member's weight and lag.  The trailing runs of part 6
 (the seven cells below 95 %) are runs whose estimate lags: this says by how much, and
 whether the mixture or its members lag.
 
@@ -87,14 +88,15 @@ def lag_of_run(params: Dict[str, object], seed: int, start: float, end: float) -
                 weight.setdefault(name, []).append(p)
                 member_lag.setdefault(name, []).append(
                     _along_across(np.array(pos) - src, v)[0])
-    if not acc['lag']:
-        raise SystemExit(f'no measurement between {start} and {end} s')
-    out = {k: float(np.mean(x)) for k, x in acc.items()}
+    out = {'final_distance_m': result['final_distance_m'],
+           'terminal_error_m': result['terminal_error_m'],
+           'sim_time_s': result['sim_time_s'], 'stop_reason': result['stop_reason']}
+    if not acc['lag']:   # the stop rule ended the run before the window
+        return out
+    out.update({k: float(np.mean(x)) for k, x in acc.items()})
     out['within_3m'] = float(np.mean(np.array(acc['agent_source']) <= SUCCESS_DISTANCE_M))
     out['members'] = {name: (float(np.mean(weight[name])), float(np.mean(member_lag[name])))
                       for name in weight}
-    out['final_distance_m'] = result['final_distance_m']
-    out['terminal_error_m'] = result['terminal_error_m']
     return out
 
 
@@ -115,6 +117,11 @@ def main() -> None:
     start = args.start if args.start is not None else 0.5 * float(params['sim.duration'])
     for seed in (int(s) for s in args.seeds.split(',')):
         r = lag_of_run(params, seed, start, args.end)
+        if 'lag' not in r:
+            print(f"seed {seed}: final {r['final_distance_m']:.2f} m, terminal error "
+                  f"{r['terminal_error_m']:.2f} m | stopped at {r['sim_time_s']:.1f} s "
+                  f"({r['stop_reason']}), before {start} s: nothing to average")
+            continue
         members = '  '.join(f'{name} {w:.2f} lag {lag:.2f}'
                             for name, (w, lag) in r['members'].items())
         print(f"seed {seed}: final {r['final_distance_m']:.2f} m, terminal error "
