@@ -67,8 +67,9 @@
                                # that rate; with bank_switch_rate 0.003, 5 worlds x 3
                                # motions at 100 seeds: 1,407 -> 1,528 of 1,600 runs,
                                # circular sigma x 2 49 -> 99 %, but the paper's circle 100
-                               # -> 98 % and still amplitude x 0.25 97 -> 92 %, so off
-                               # (docs part 6, Session 17)
+                               # -> 98 % and still amplitude x 0.25 97 -> 92 %; with
+                               # switch rate 0.01 circular amplitude x 0.5 98 -> 91 %; so
+                               # off (docs part 6, Session 17)
       bank_floor: 0.01         # least probability of any model
       position_reset_sigmas: 5.0  # a position estimate more than 5 sigma (70 m) from an
                                # agent whose readings show a signal restarts from the prior
