@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from srcseek_ros.core.bank import MotionModelBank
-from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator, turn_coefficients
+from srcseek_ros.core.coordinated_turn import turn_coefficients
+from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.params import ParamError, resolve
 from srcseek_ros.core.particle import ParticleSourceEstimator

@@ -78,9 +78,6 @@ from srcseek_ros.core.particle import ParticleSourceEstimator
 from srcseek_ros.core.position_check import position_check_for, PositionResets
 from srcseek_ros.core.signal_monitor import Observability
 
-# in this order; manoeuvre only with bank_manoeuvre_noise > 0, the turns with bank_turn_rate > 0
-MEMBERS = ('stationary', 'random_walk', 'constant_velocity', 'manoeuvre', 'turn_left',
-           'turn_right')
 NIS_CAP = 25.0
 
 
@@ -102,7 +99,7 @@ class MotionModelBank(PositionResets):
 
     def __init__(self, field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
                  seed: Optional[int] = None):
-        """Build the members (three to six, see :data:`MEMBERS`) of ``config.filter_type``."""
+        """Build the members (three to six, in the module docstring's order) of the filter type."""
         if config.model != 'bank':
             raise ValueError(f'MotionModelBank needs model bank, got {config.model!r}')
         self.field = field

@@ -55,6 +55,7 @@ import numpy as np
 import scipy.linalg
 
 from srcseek_ros.core.consistency import InnovationBias
+from srcseek_ros.core.coordinated_turn import turn_coefficients, turned
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import ANISOTROPY_STATES, estimate_from_state, \
     FieldEstimate, FieldModelConfig, known_estimate, PARAMETERS, shaped_gaussian
@@ -259,21 +260,6 @@ class _SmallMatrixLinalg:
 
 if getattr(_filterpy_ekf, 'linalg', None) is scipy.linalg:
     _filterpy_ekf.linalg = _SmallMatrixLinalg()
-
-
-def turn_coefficients(turn_rate: float, dt: float) -> tuple:
-    """
-    Return ``(a, b, c, s)`` of a coordinated turn at ``turn_rate`` (rad/s) over ``dt``.
-
-    Position ``+= [[a, -b], [b, a]] v``, velocity ``= [[c, -s], [s, c]] v``: ``s, c`` the
-    sine and cosine of ``turn_rate dt``, ``a = s / turn_rate``, ``b = (1 - c) /
-    turn_rate`` (``a = dt``, ``b = 0`` at rate 0: constant velocity).
-    """
-    if turn_rate == 0.0:
-        return dt, 0.0, 1.0, 0.0
-    angle = turn_rate * dt
-    s, c = math.sin(angle), math.cos(angle)
-    return s / turn_rate, (1.0 - c) / turn_rate, c, s
 
 
 def _constant(_x, value):
@@ -692,13 +678,11 @@ class SourceEstimator(SourceFilterBase):
 
     def _cv_fx(self, x, dt: float) -> np.ndarray:
         """Constant-velocity motion of the source state over ``dt`` (parameters unchanged)."""
-        if self.turn_rate != 0.0:   # the coordinated turn (turn_coefficients)
-            a, b, c, s = turn_coefficients(self.turn_rate, dt)
+        if self.turn_rate != 0.0:   # the coordinated turn
             out = np.array(x, dtype=float)
-            out[0] += a * x[2] - b * x[3]
-            out[1] += b * x[2] + a * x[3]
-            out[2] = c * x[2] - s * x[3]
-            out[3] = s * x[2] + c * x[3]
+            dx, dy, out[2], out[3] = turned(x[2], x[3], turn_coefficients(self.turn_rate, dt))
+            out[0] += dx
+            out[1] += dy
             return out
         if self._augmented:
             out = np.array(x, dtype=float)

@@ -30,8 +30,8 @@ from typing import Optional
 
 import numpy as np
 
-from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceFilterBase, turn_coefficients, \
-    UpdateResult
+from srcseek_ros.core.coordinated_turn import turn_coefficients, turned
+from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceFilterBase, UpdateResult
 from srcseek_ros.core.field import GaussianField
 
 ROUGHENING = 0.2
@@ -268,12 +268,9 @@ class ParticleSourceEstimator(SourceFilterBase):
         if self.turn_rate == 0.0:
             x[:2] += dt * x[2:4]
             return
-        a, b, c, s = turn_coefficients(self.turn_rate, dt)
-        vx, vy = x[2].copy(), x[3].copy()
-        x[0] += a * vx - b * vy
-        x[1] += b * vx + a * vy
-        x[2] = c * vx - s * vy
-        x[3] = s * vx + c * vy
+        dx, dy, x[2], x[3] = turned(x[2], x[3], turn_coefficients(self.turn_rate, dt))
+        x[0] += dx
+        x[1] += dy
 
     def _draw_noise(self, dt: float) -> None:
         """Add the process noise of ``dt`` seconds (> 0) to every particle."""

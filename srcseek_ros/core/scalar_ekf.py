@@ -19,6 +19,8 @@ backends through the estimator's public API on random seeded inputs (1e-9 relati
 
 from typing import List, Optional, Sequence
 
+from srcseek_ros.core.coordinated_turn import turned
+
 
 class ScalarEKF:
     """State ``x`` (list of n floats) and covariance ``p`` (n x n nested lists, symmetric)."""
@@ -60,6 +62,12 @@ class ScalarEKF:
         out = [row0, [row0[1], g1[1] + dt * g1[3]] + g1[2:]]
         for i in range(2, self.n):
             out.append([row[i] for row in out] + p[i][i:])
+        self.p = self._white_acceleration(out, q11, q12, q22, q_rest)
+
+    @staticmethod
+    def _white_acceleration(out: list, q11: float, q12: float, q22: float,
+                            q_rest: Sequence[float]) -> list:
+        """Add ``Q`` (the white-acceleration blocks and ``q_rest``'s diagonal) to ``out``."""
         out[0][0] += q11
         out[1][1] += q11
         out[2][2] += q22
@@ -69,7 +77,7 @@ class ScalarEKF:
             out[j][i] = out[i][j]
         for k, qk in enumerate(q_rest):
             out[4 + k][4 + k] += qk
-        self.p = out
+        return out
 
     def predict_turn(self, turn: Sequence[float], q11: float, q12: float, q22: float,
                      q_rest: Sequence[float]) -> None:
@@ -78,22 +86,20 @@ class ScalarEKF:
 
         :meth:`predict_constant_velocity` with ``F``'s motion block ``[[1, 0, a, -b],
         [0, 1, b, a], [0, 0, c, -s], [0, 0, s, c]]``; ``turn`` is ``(a, b, c, s)`` of
-        :func:`srcseek_ros.core.ekf.turn_coefficients`.
+        :func:`srcseek_ros.core.coordinated_turn.turn_coefficients`.
         """
         a, b, c, s = turn
         x = self.x
-        vx, vy = x[2], x[3]
-        x[0] += a * vx - b * vy
-        x[1] += b * vx + a * vy
-        x[2] = c * vx - s * vy
-        x[3] = s * vx + c * vy
+        dx, dy, x[2], x[3] = turned(x[2], x[3], turn)
+        x[0] += dx
+        x[1] += dy
         p = self.p
-        # G = F P: rows 0-3 combine rows 0-3, the others are P's
+        # G = F P, rows 0-3 (they combine rows 0-3; the others are P's)
         p0, p1, p2, p3 = p[0], p[1], p[2], p[3]
         g = [[e + a * f - b * h for e, f, h in zip(p0, p2, p3)],
              [e + b * f + a * h for e, f, h in zip(p1, p2, p3)],
              [c * f - s * h for f, h in zip(p2, p3)],
-             [s * f + c * h for f, h in zip(p2, p3)]] + p[4:]
+             [s * f + c * h for f, h in zip(p2, p3)]]
         # P = G F^T: columns 0-3 likewise; the upper triangle, mirrored
         out = []
         for i, gi in enumerate(g):
@@ -101,16 +107,9 @@ class ScalarEKF:
             row = [g0 + a * g2 - b * g3, g1 + b * g2 + a * g3,
                    c * g2 - s * g3, s * g2 + c * g3] + gi[4:]
             out.append([r[i] for r in out] + row[i:])
-        out[0][0] += q11
-        out[1][1] += q11
-        out[2][2] += q22
-        out[3][3] += q22
-        for i, j in ((0, 2), (1, 3)):
-            out[i][j] += q12
-            out[j][i] = out[i][j]
-        for k, qk in enumerate(q_rest):
-            out[4 + k][4 + k] += qk
-        self.p = out
+        for i in range(4, self.n):   # the parameters' rows: columns 0-3 are mirrored
+            out.append([r[i] for r in out] + p[i][i:])
+        self.p = self._white_acceleration(out, q11, q12, q22, q_rest)
 
     def project(self, h: Sequence[float], r: float) -> tuple:
         """
