@@ -6,6 +6,7 @@ from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bench import mismatch, peers
 from srcseek_ros.bench.common import default_config_dir, preset_params
 from srcseek_ros.bench.report import _part7
+from srcseek_ros.core import closed_loop
 from srcseek_ros.core.scenario import source_from, truth_from
 
 CONFIG = default_config_dir()
@@ -135,6 +136,10 @@ def test_runs_log_keeps_each_run_and_a_second_call_reuses_them(tmp_path, monkeyp
     assert again['rows'] == first['rows']
     with pytest.raises(AssertionError, match='ran mts seed 2 again'):
         peers.run_part(CONFIG, [0, 1, 2], 1, 5.0, cells, rows, runs_log=log)
+    # runs logged before the figures of a run changed meaning are not reused
+    monkeypatch.setattr(closed_loop, 'FIGURES_VERSION', closed_loop.FIGURES_VERSION + 1)
+    with pytest.raises(AssertionError, match='ran mts seed 0 again'):
+        peers.run_part(CONFIG, [0, 1], 1, 5.0, cells, rows, runs_log=log)
 
 
 def test_unknown_field_row_runs_and_reaches_the_report(tmp_path):

@@ -245,8 +245,14 @@ def summarize(group: List[dict], method: str) -> dict:
 
 
 def params_digest(params: dict) -> str:
-    """Return a short digest of resolved parameters (a logged run is reused only if equal)."""
-    text = json.dumps(params, sort_keys=True, default=str)
+    """
+    Return a short digest of resolved parameters (a logged run is reused only if equal).
+
+    With :data:`~srcseek_ros.core.closed_loop.FIGURES_VERSION`: a run logged before the
+    figures of a run changed meaning is not reused.
+    """
+    text = json.dumps({'params': params, 'figures': closed_loop.FIGURES_VERSION},
+                      sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

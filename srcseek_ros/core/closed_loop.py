@@ -17,6 +17,11 @@ from srcseek_ros.core.metrics import final_metrics, RunRecorder
 from srcseek_ros.core.scenario import Scenario
 from srcseek_ros.core.unicycle import propagate
 
+# Bumped whenever the figures of a run change for the same parameters, so that a log of
+# runs kept by their parameters (bench part 7's runs log) is not reused across the change.
+# 2: a run that stops holds still to the end of its duration, its final figures taken there.
+FIGURES_VERSION = 2
+
 
 def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] = None,
         duration: Optional[float] = None, keep_trace: bool = False,
@@ -27,6 +32,11 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     ``method`` overrides ``scenario.method`` (``guidance.method``).  The estimator runs only
     for methods that steer by it (``switched_turn``, ``fim_gradient``); for the others the
     estimate fields are ``None`` (NaN in the trace).
+
+    A run whose guidance stops (``converged``) ends its loop there (``sim_time_s``) and the
+    agent holds still for the rest of ``duration`` (``held_s``), the source moving on: the
+    final figures (``final_distance_m``, ``terminal_error_m`` with the estimate of the
+    stop, ``final_truth``) are at the end of ``duration`` whether or not the run stopped.
 
     ``keep_trace`` adds ``trace``: one row per control step, ``(t, x, y, yaw, truth_x,
     truth_y, est_x, est_y, tr_p, p_xx, p_xy, p_yy, measured)`` - the estimate and its
@@ -103,6 +113,16 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     else:
         truth = source_xy(t)
         on_pose(t, pose.xy, truth)
+    held = 0.0
+    if guidance.converged:
+        # Held still to the end of the run, as the guidance node holds on a stop
+        # (guidance.stop_on_converged): the final figures are at the run's end, so a stop
+        # on a source that moves counts as the loss it is, not as where the source was then.
+        xy = pose.xy
+        for j in range(k + 1, steps + 1):
+            truth = source_xy(j * dt)
+            on_pose(j * dt, xy, truth)
+        held = max(steps * dt - t, 0.0)
     wall = time.perf_counter() - wall0
     out = {
         'seed': seed,
@@ -111,6 +131,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         'stopped_early': guidance.converged,
         'stop_reason': guidance.stop_reason,
         'sim_time_s': t,
+        'held_s': held,
         'wall_time_s': wall,
         'final_agent': [pose.x, pose.y],
         'final_estimate': None if ekf is None else [float(v) for v in ekf.position],
