@@ -224,7 +224,7 @@ def test_guidance_takes_the_newest_signal_state_by_stamp(ros_context):
 
 
 def test_guidance_diagnostics_count_refused_stops_and_climbs(ros_context):
-    """/diagnostics carries the core's found_refusals, climbs and refutations (the slope's)."""
+    """/diagnostics carries the core's refused stops (slope, level), climbs and refutations."""
     ctx = ros_context
     g = GuidanceNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in {
         'use_sim_time': True, 'guidance.stop_rule': 'auto', 'guidance.found_slope_chi2': 13.8,
@@ -240,11 +240,12 @@ def test_guidance_diagnostics_count_refused_stops_and_climbs(ros_context):
         assert _spin_until(ex, lambda: g.diag_pub.get_subscription_count() > 0)
         assert g.core.config.refuted_estimate == 'readings'
         g.core.found_refusals, g.core.climbs, g.core.refutations = 4, 7, 2
+        g.core.level_refusals = 3
         g._publish_diagnostics()
         assert _spin_until(ex, lambda: got)
         values = {kv.key: kv.value for kv in got[-1].status[0].values}
-        assert (values['found_refusals'], values['climbs'], values['refutations']) == (
-            '4', '7', '2')
+        assert (values['found_refusals'], values['level_refusals'], values['climbs'],
+                values['refutations']) == ('4', '3', '7', '2')
     finally:
         ex.shutdown()
         g.destroy_node()

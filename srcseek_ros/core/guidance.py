@@ -146,6 +146,7 @@ class GuidanceConfig:
     slope_window_loops: int = SLOPE_LOOPS
     refuted_estimate: str = 'follow'
     slope_near: float = 0.0
+    found_level_sigma: float = 0.0
 
     def __post_init__(self):
         checks = [
@@ -204,6 +205,8 @@ class GuidanceConfig:
              'refuted_estimate readings needs slope_steering climb (the window it uses)'),
             (math.isfinite(self.slope_near) and 0.0 <= self.slope_near <= 10.0,
              'slope_near must be in [0, 10] (0 = off)'),
+            (math.isfinite(self.found_level_sigma) and 0.0 <= self.found_level_sigma <= 100.0,
+             'found_level_sigma must be in [0, 100] (0 = off)'),
         ]
         for ok, message in checks:
             if not ok:
@@ -489,6 +492,7 @@ class LoopSwitchingGuidance:
         self._poses: deque = deque(maxlen=POSE_HISTORY)
         self._fit_origin: Optional[tuple] = None
         self.found_refusals = 0   # stops the readings' slope refused (kept across reset)
+        self.level_refusals = 0   # stops the readings' level refused (kept across reset)
         self.climbs = 0           # loops steered up the readings' slope (kept across reset)
         self.refutations = 0      # loops steered to the readings' peak (refuted_estimate)
         # the lowest mean reading of a completed loop: the background is no higher (kept
@@ -520,6 +524,9 @@ class LoopSwitchingGuidance:
         self._loop_sum = 0.0
         self._loop_n = 0
         self._best_loop_mean = -math.inf
+        self._best_loop_n = 0
+        self._last_loop_mean = math.nan   # the loop just closed (found_level_sigma)
+        self._last_loop_n = 0
         self._no_improve = 0
         self._prev_switch_z = None
         self._open: List[SwitchEvent] = []  # switching points whose loop is not complete
@@ -742,6 +749,10 @@ class LoopSwitchingGuidance:
                 self.found_refusals += 1
                 self.stop_reason = ''
                 return False
+            if robust and self.level_refutes():
+                self.level_refusals += 1
+                self.stop_reason = ''
+                return False
             return robust
         if rule == 'robust':
             return self._robust_stop()
@@ -771,6 +782,36 @@ class LoopSwitchingGuidance:
         for fit in list(self._recent_fits)[-SLOPE_LOOPS:]:
             window.merge(fit)
         return self._window_refutes(window)
+
+    def level_refutes(self) -> bool:
+        """
+        ``found_level_sigma``: the loop just closed reads too far below the best to be found.
+
+        A loop of radius ``rho`` (``u / omega``) centred ``d`` = ``found_radius`` loop radii
+        from the peak of the believed field (amplitude ``A``, spread ``sigma``) reads on
+        average ``A exp(-r^2 / (2 sigma^2))``, ``r^2 = d^2 + rho^2`` (to first order in
+        ``rho / sigma``; an anisotropic field's steepest axis); the best loop mean read is
+        at most the peak.  A loop mean below
+        the best by more than ``A (1 - exp(-r^2 / (2 sigma^2)))`` plus ``found_level_sigma``
+        standard errors of the two means (noise variance R of the model) was driven away
+        from the peak the agent passed: the estimate it circles is not the source, whatever
+        its slope shows.  This is the weak field's case: too little slope across two loops
+        to be significant, a level fallen clearly over a few (amplitude x 0.25, seed 53:
+        stopped 4.6 m out, docs/BENCHMARKS.md part 6, "Session 18").  Off (0): False.
+        """
+        cfg = self.config
+        n_last, n_best = self._last_loop_n, self._best_loop_n
+        if cfg.found_level_sigma <= 0.0 or n_last == 0 or n_best == 0:
+            return False
+        field = believed_field(self.field, self.field_estimate)
+        loop_radius = cfg.speed / cfg.turn_rate
+        reach2 = (cfg.found_radius ** 2 + 1.0) * loop_radius ** 2
+        # the steepest axis of an anisotropic field: sigma^2 exp(-rho)
+        rho = math.hypot(*tuple(getattr(self.field_estimate, 'anisotropy', (0.0, 0.0))))
+        allowed = field.amplitude * -math.expm1(
+            -reach2 * math.exp(rho) / (2.0 * field.sigma ** 2))
+        se = math.sqrt(self.field.noise_variance * (1.0 / n_last + 1.0 / n_best))
+        return self._best_loop_mean - self._last_loop_mean > allowed + cfg.found_level_sigma * se
 
     def _window_refutes(self, window: PlaneFit) -> bool:
         """:func:`refutes_peak` of ``window`` with the believed field and the config's test."""
@@ -947,8 +988,10 @@ class LoopSwitchingGuidance:
         if self._loop_n == 0:
             return False
         mean = self._loop_sum / self._loop_n
+        self._last_loop_mean, self._last_loop_n = mean, self._loop_n
         if mean > self._best_loop_mean:
             self._best_loop_mean = mean
+            self._best_loop_n = self._loop_n
             self._no_improve = 0
         else:
             self._no_improve += 1

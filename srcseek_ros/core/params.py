@@ -413,6 +413,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
     _p('guidance.found_radius', 1.0,
        'found_slope_chi2: the distance from the peak (in loop radii u / omega) whose slope '
        'the readings may show and still be found.', minimum=1e-3, maximum=100.0),
+    _p('guidance.found_level_sigma', 0.0,
+       'stop_rule auto: and only if the loop just closed reads no lower than the best '
+       'loop mean by more than a loop within found_radius of the believed peak can, plus '
+       'this many standard errors of the two means (noise variance field.noise_variance); '
+       '0 = off.', minimum=0.0, maximum=100.0),
     _p('guidance.slope_steering', 'none',
        'none = the strategy steers every loop; climb = a loop heads up the slope of the '
        'readings of the last two loops wherever that slope passes the found_slope_chi2 '

@@ -116,6 +116,7 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         lead_max_deg=p['guidance.lead_max_deg'],
         found_slope_chi2=p['guidance.found_slope_chi2'],
         found_radius=p['guidance.found_radius'],
+        found_level_sigma=p['guidance.found_level_sigma'],
         slope_steering=p['guidance.slope_steering'],
         slope_window_loops=p['guidance.slope_window_loops'],
         refuted_estimate=p['guidance.refuted_estimate'],

@@ -927,11 +927,12 @@ class GuidanceNode(Node):
         status.values += [KeyValue(key=k, value=str(v)) for k, v in c.items()]
         status.values += [KeyValue(key=k, value=str(v))
                           for k, v in self.rejections.counts.items()]
-        # the found test's refused stops, the loops steered up the readings' slope and to
-        # their peak (guidance.found_slope_chi2 / slope_steering / refuted_estimate; the
-        # peers have none)
+        # the found tests' refused stops (slope, level), the loops steered up the readings'
+        # slope and to their peak (guidance.found_slope_chi2 / found_level_sigma /
+        # slope_steering / refuted_estimate; the peers have none)
         status.values += [KeyValue(key=k, value=str(getattr(self.core, k)))
-                          for k in ('found_refusals', 'climbs', 'refutations')
+                          for k in ('found_refusals', 'level_refusals', 'climbs',
+                                    'refutations')
                           if hasattr(self.core, k)]
         if self._signal is not None:   # the newest estimate/signal taken, by its stamp
             ns, signal, p_stationary = self._signal
