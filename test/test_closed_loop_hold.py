@@ -20,7 +20,8 @@ def test_a_stop_on_a_moving_source_is_measured_at_the_end_of_the_run():
     sc, r = _run('paper_straight.yaml', {'guidance.stop_rule': 'robust',
                                          'sim.duration': 300.0})
     assert r['stopped_early'] and r['sim_time_s'] < 300.0
-    assert math.isclose(r['held_s'], 300.0 - r['sim_time_s'], abs_tol=1e-9)
+    # held from the switching point that closed the stop, found a tick or two after it
+    assert 0.0 <= r['held_s'] - (300.0 - r['sim_time_s']) < 0.5
     end = sc.source.position_xy(300.0)
     assert r['final_truth'] == [float(end[0]), float(end[1])]
     agent, estimate = r['final_agent'], r['final_estimate']
@@ -30,7 +31,7 @@ def test_a_stop_on_a_moving_source_is_measured_at_the_end_of_the_run():
     # the source drove 0.1 m/s x held_s on, away from the parked agent: a loss (> 3 m),
     # where the figures taken at the stop (1.6 m) counted a success
     assert at_stop < 3.0 < r['final_distance_m']
-    assert r['final_distance_m'] >= 0.1 * r['held_s'] - at_stop - 1e-9
+    assert r['final_distance_m'] >= 0.1 * (300.0 - r['sim_time_s']) - at_stop - 1e-9
 
 
 def test_a_stop_on_a_still_source_keeps_the_distance_it_stopped_at():

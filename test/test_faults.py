@@ -146,6 +146,38 @@ def test_no_measurements_circle_is_bounded_then_new_initial_loop(ros_context):
         loop.close()
 
 
+def test_a_watched_stop_seeks_again_where_the_readings_fall(ros_context):
+    """guidance.resume_sigma: held still, the readings fall (the source left): it seeks."""
+    loop = Loop(ros_context, **{'guidance.stop_rule': 'robust', 'guidance.stop_patience': 1,
+                                'guidance.resume_sigma': 5.0, 'guidance.resume_window': 5})
+    g, d = loop.g, loop.d
+    try:
+        for _ in range(int(120.0 / CLOCK_STEP)):
+            loop.step()
+            if g.core.converged:
+                break
+        assert g.core.converged and g.counters['restarts'] == 0
+        loop.run(3.0)   # held still at one level: the stop holds
+        assert g.core.converged and _cmd(d.cmds[-1]) == (0.0, 0.0)
+        level = d.field.value(d.pose.xy, (23.0, 23.0))
+
+        def publish_low():
+            d.measurement(level - 1.0)   # 1.0 below: 16 standard errors of a difference
+            d.estimate()
+            d.odom()
+        for _ in range(int(3.0 / CLOCK_STEP)):
+            _step(loop.ex, g, d, publish_low)
+            if not g.core.converged:
+                break
+        assert g.core.resumes == 1 and g.counters['restarts'] == 1
+        assert g.core.state in ('initial_loop', 'seeking')
+        loop.step()
+        assert _moving(d.cmds[-1])
+        g._publish_diagnostics()
+    finally:
+        loop.close()
+
+
 def test_estimator_lost_waits_for_a_fresh_estimate(ros_context):
     """Measurements but no estimate for estimate_timeout: waiting, zero Twist, resume."""
     loop = Loop(ros_context, **{'guidance.estimate_timeout': 1.0})

@@ -240,12 +240,12 @@ def test_guidance_diagnostics_count_refused_stops_and_climbs(ros_context):
         assert _spin_until(ex, lambda: g.diag_pub.get_subscription_count() > 0)
         assert g.core.config.refuted_estimate == 'readings'
         g.core.found_refusals, g.core.climbs, g.core.refutations = 4, 7, 2
-        g.core.level_refusals = 3
+        g.core.level_refusals, g.core.resumes = 3, 5
         g._publish_diagnostics()
         assert _spin_until(ex, lambda: got)
         values = {kv.key: kv.value for kv in got[-1].status[0].values}
-        assert (values['found_refusals'], values['level_refusals'], values['climbs'],
-                values['refutations']) == ('4', '3', '7', '2')
+        assert (values['found_refusals'], values['level_refusals'], values['resumes'],
+                values['climbs'], values['refutations']) == ('4', '3', '5', '7', '2')
     finally:
         ex.shutdown()
         g.destroy_node()

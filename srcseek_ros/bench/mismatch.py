@@ -168,7 +168,8 @@ def run_cell(task: MismatchTask) -> dict:
             'final_distance_m': r['final_distance_m'],
             'time_to_2m_ratio': None if t2 is None else t2 / straight_line_time(task.params),
             'sim_time_s': r['sim_time_s'], 'wall_time_s': r['wall_time_s'],
-            'position_resets': r['position_resets']}
+            'position_resets': r['position_resets'],
+            'stopped': r['stopped_early'], 'resumes': r['resumes']}
 
 
 def summarize(runs: List[dict]) -> dict:

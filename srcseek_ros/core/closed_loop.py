@@ -37,6 +37,10 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     agent holds still for the rest of ``duration`` (``held_s``), the source moving on: the
     final figures (``final_distance_m``, ``terminal_error_m`` with the estimate of the
     stop, ``final_truth``) are at the end of ``duration`` whether or not the run stopped.
+    With ``guidance.resume_sigma`` > 0 a stop is watched: the loop runs on to the end,
+    the agent held still, the estimator and guidance taking the readings, and guidance
+    seeks again where they fall (``resumes``); ``stopped_early`` is then whether it holds
+    at the end, ``held_s`` for how long.
 
     ``keep_trace`` adds ``trace``: one row per control step, ``(t, x, y, yaw, truth_x,
     truth_y, est_x, est_y, tr_p, p_xx, p_xy, p_yy, measured)`` - the estimate and its
@@ -66,6 +70,8 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
     on_pose = rec.on_pose
     on_command = rec.on_command
     estimating = ekf is not None
+    # guidance.resume_sigma: a stop is watched, so the run goes on (held still) after it
+    watching = getattr(guidance, 'watches_hold', False)
     read_estimate = estimator_reader(ekf) if estimating else None
     predict = ekf.predict if estimating else None
     update = ekf.update if estimating else None
@@ -86,7 +92,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         for ev in command.events:
             rec.on_switch(ev.time, ev.loop, ev.position, ev.estimate,
                           source_xy(ev.time), ev.trace_p, ev.lam)
-        if guidance.converged:
+        if guidance.converged and not watching:
             break
         measured = t + 1e-9 >= next_meas
         if measured:
@@ -114,7 +120,10 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         truth = source_xy(t)
         on_pose(t, pose.xy, truth)
     held = 0.0
-    if guidance.converged:
+    if guidance.converged:   # held since the stop (the switching point that closed it)
+        stop_t = getattr(guidance, 'converged_time', None)
+        held = max(steps * dt - (t if stop_t is None else stop_t), 0.0)
+    if guidance.converged and not watching:
         # Held still to the end of the run, as the guidance node holds on a stop
         # (guidance.stop_on_converged): the final figures are at the run's end, so a stop
         # on a source that moves counts as the loss it is, not as where the source was then.
@@ -122,7 +131,6 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         for j in range(k + 1, steps + 1):
             truth = source_xy(j * dt)
             on_pose(j * dt, xy, truth)
-        held = max(steps * dt - t, 0.0)
     wall = time.perf_counter() - wall0
     out = {
         'seed': seed,
@@ -132,6 +140,7 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         'stop_reason': guidance.stop_reason,
         'sim_time_s': t,
         'held_s': held,
+        'resumes': getattr(guidance, 'resumes', 0),
         'wall_time_s': wall,
         'final_agent': [pose.x, pose.y],
         'final_estimate': None if ekf is None else [float(v) for v in ekf.position],

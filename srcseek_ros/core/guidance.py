@@ -147,6 +147,8 @@ class GuidanceConfig:
     refuted_estimate: str = 'follow'
     slope_near: float = 0.0
     found_level_sigma: float = 0.0
+    resume_sigma: float = 0.0
+    resume_window: int = 50
 
     def __post_init__(self):
         checks = [
@@ -207,6 +209,10 @@ class GuidanceConfig:
              'slope_near must be in [0, 10] (0 = off)'),
             (math.isfinite(self.found_level_sigma) and 0.0 <= self.found_level_sigma <= 100.0,
              'found_level_sigma must be in [0, 100] (0 = off)'),
+            (math.isfinite(self.resume_sigma) and 0.0 <= self.resume_sigma <= 100.0,
+             'resume_sigma must be in [0, 100] (0 = off)'),
+            (isinstance(self.resume_window, int) and 2 <= self.resume_window <= 100000,
+             'resume_window must be an integer in [2, 100000]'),
         ]
         for ok, message in checks:
             if not ok:
@@ -493,6 +499,7 @@ class LoopSwitchingGuidance:
         self._fit_origin: Optional[tuple] = None
         self.found_refusals = 0   # stops the readings' slope refused (kept across reset)
         self.level_refusals = 0   # stops the readings' level refused (kept across reset)
+        self.resumes = 0          # stops left because the readings fell (kept across reset)
         self.climbs = 0           # loops steered up the readings' slope (kept across reset)
         self.refutations = 0      # loops steered to the readings' peak (refuted_estimate)
         # the lowest mean reading of a completed loop: the background is no higher (kept
@@ -533,6 +540,11 @@ class LoopSwitchingGuidance:
         self._last_t = -math.inf
         self.converged_time: Optional[float] = None
         self.converging_event: Optional[SwitchEvent] = None
+        # resume_sigma: the readings held still since the stop, in blocks of resume_window
+        self._hold_sum = 0.0
+        self._hold_n = 0
+        self._hold_best = -math.inf
+        self._resume_due = False
         self._explore_out: Optional[np.ndarray] = None
         self._explore_leg = 0
         self._loop_fit: Optional[PlaneFit] = None   # readings of the loop in progress
@@ -617,6 +629,9 @@ class LoopSwitchingGuidance:
                 self._close_loop(self._open.pop(0))
                 if self.state == CONVERGED:
                     return
+        if self.state == CONVERGED:
+            self._watch_hold(z)
+            return
         self.last_z = z
         self._loop_sum += z
         self._loop_n += 1
@@ -647,8 +662,50 @@ class LoopSwitchingGuidance:
 
     @property
     def converged(self) -> bool:
-        """Whether the stopping rule has fired."""
+        """Whether the stopping rule has fired (and the agent holds still)."""
         return self.state == CONVERGED
+
+    @property
+    def watches_hold(self) -> bool:
+        """Whether a stop is watched (``resume_sigma`` > 0): the run goes on after it."""
+        return self.config.resume_sigma > 0.0
+
+    @property
+    def resume_due(self) -> bool:
+        """Whether the readings held still since the stop fell: seek again (:meth:`resume`)."""
+        return self.state == CONVERGED and self._resume_due
+
+    def _watch_hold(self, z: float) -> None:
+        """
+        ``resume_sigma``: take in a reading held still since the stop.
+
+        Held still at a still source the readings keep one level; at a source that moves
+        they fall as it leaves.  In blocks of ``resume_window`` readings: a block mean
+        below the highest since the stop by more than ``resume_sigma`` standard errors of
+        the difference (``sqrt(2 R / window)``, noise variance R of the model) makes the
+        resume due: the stop was on a source that moves, which the stop rule is to track.
+        """
+        cfg = self.config
+        if cfg.resume_sigma <= 0.0 or self._resume_due:
+            return
+        self._hold_sum += z
+        self._hold_n += 1
+        if self._hold_n < cfg.resume_window:
+            return
+        mean = self._hold_sum / self._hold_n
+        self._hold_sum, self._hold_n = 0.0, 0
+        se = math.sqrt(2.0 * self.field.noise_variance / cfg.resume_window)
+        if mean > self._hold_best:
+            self._hold_best = mean
+        elif self._hold_best - mean > cfg.resume_sigma * se:
+            self._resume_due = True
+
+    def resume(self) -> None:
+        """Leave a stop: a new initial loop where the agent is, the estimate kept."""
+        estimate, trace_p = self.estimate, self.trace_p
+        self.reset()
+        self.estimate, self.trace_p = estimate, trace_p
+        self.resumes += 1
 
     # -- the tick ------------------------------------------------------------------------
     def _turned(self) -> float:
@@ -688,7 +745,9 @@ class LoopSwitchingGuidance:
     def step(self, t: float, pose: Pose2D, dt: float) -> Command:
         """Command for the next ``dt`` seconds, starting at ``pose`` at time ``t``."""
         if self.state == CONVERGED:
-            return Command(0.0, 0.0)
+            if not self._resume_due:
+                return Command(0.0, 0.0)
+            self.resume()
         self._track_yaw(pose.yaw)
         if self.config.found_slope_chi2 > 0.0:
             self._poses.append((t, pose.x, pose.y))

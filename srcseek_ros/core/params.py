@@ -418,6 +418,15 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'loop mean by more than a loop within found_radius of the believed peak can, plus '
        'this many standard errors of the two means (noise variance field.noise_variance); '
        '0 = off.', minimum=0.0, maximum=100.0),
+    _p('guidance.resume_sigma', 0.0,
+       'A stop is watched: held still, the readings are averaged in blocks of '
+       'resume_window; a block below the highest since the stop by more than this many '
+       'standard errors of the difference (field.noise_variance) means the source moved: '
+       'guidance seeks again from where the agent is.  0 = off (a stop is final).',
+       minimum=0.0, maximum=100.0),
+    _p('guidance.resume_window', 50,
+       'resume_sigma: readings per block (50 = 5 s at the 0.1 s measurement period).',
+       minimum=2, maximum=100000),
     _p('guidance.slope_steering', 'none',
        'none = the strategy steers every loop; climb = a loop heads up the slope of the '
        'readings of the last two loops wherever that slope passes the found_slope_chi2 '

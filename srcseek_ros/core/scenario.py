@@ -117,6 +117,8 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         found_slope_chi2=p['guidance.found_slope_chi2'],
         found_radius=p['guidance.found_radius'],
         found_level_sigma=p['guidance.found_level_sigma'],
+        resume_sigma=p['guidance.resume_sigma'],
+        resume_window=p['guidance.resume_window'],
         slope_steering=p['guidance.slope_steering'],
         slope_window_loops=p['guidance.slope_window_loops'],
         refuted_estimate=p['guidance.refuted_estimate'],

@@ -698,10 +698,14 @@ class GuidanceNode(Node):
         if self._inputs_lost(now, t):
             return
         if self.core.converged:
-            if self.params['guidance.stop_on_converged']:
+            if getattr(self.core, 'resume_due', False):   # guidance.resume_sigma
+                self._restart('the readings fell while held still at the stop (the source '
+                              'moves): seeking again', resume=True)
+            elif self.params['guidance.stop_on_converged']:
                 self._command(t, 0.0, 0.0)
                 return
-            self._restart()
+            else:
+                self._restart()
         age = t - self._pose_t
         if age > self.params['guidance.pose_timeout']:
             self.counters['stale_ticks'] += 1
@@ -790,10 +794,13 @@ class GuidanceNode(Node):
             return True
         return False
 
-    def _restart(self, why: str = '') -> None:
+    def _restart(self, why: str = '', resume: bool = False) -> None:
         """Start a new initial loop where the agent is, keeping the estimate."""
         self.counters['restarts'] += 1
-        self.core.reset()
+        if resume:
+            self.core.resume()   # counts the core's resumes
+        else:
+            self.core.reset()
         self._converged_reported = False
         if self._estimate is not None:
             self.core.set_estimate(**self._estimate_inputs)
@@ -931,7 +938,7 @@ class GuidanceNode(Node):
         # slope and to their peak (guidance.found_slope_chi2 / found_level_sigma /
         # slope_steering / refuted_estimate; the peers have none)
         status.values += [KeyValue(key=k, value=str(getattr(self.core, k)))
-                          for k in ('found_refusals', 'level_refusals', 'climbs',
+                          for k in ('found_refusals', 'level_refusals', 'resumes', 'climbs',
                                     'refutations')
                           if hasattr(self.core, k)]
         if self._signal is not None:   # the newest estimate/signal taken, by its stamp
