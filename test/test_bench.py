@@ -159,6 +159,11 @@ def test_mismatch_runs_file_holds_every_run_behind_the_rows(mismatch_out):
         assert sorted(r['seed'] for r in mine) == list(range(row['runs']))
         won = sum(r['final_distance_m'] <= SUCCESS_DISTANCE_M for r in mine)
         assert row['success_rate'] == pytest.approx(won / len(mine))
+    # what the stop rule did in each run: stopped, stops left, stops refused
+    for r in records:
+        assert isinstance(r['stopped'], bool)
+        assert all(isinstance(r[k], int) and r[k] >= 0
+                   for k in ('resumes', 'found_refusals', 'level_refusals'))
 
 
 def test_mismatch_part_rows_report_and_figure(mismatch_out):

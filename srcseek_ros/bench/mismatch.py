@@ -169,7 +169,8 @@ def run_cell(task: MismatchTask) -> dict:
             'time_to_2m_ratio': None if t2 is None else t2 / straight_line_time(task.params),
             'sim_time_s': r['sim_time_s'], 'wall_time_s': r['wall_time_s'],
             'position_resets': r['position_resets'],
-            'stopped': r['stopped_early'], 'resumes': r['resumes']}
+            'stopped': r['stopped_early'], 'resumes': r['resumes'],
+            'found_refusals': r['found_refusals'], 'level_refusals': r['level_refusals']}
 
 
 def summarize(runs: List[dict]) -> dict:

@@ -141,6 +141,8 @@ def run(scenario: Scenario, seed: Optional[int] = None, strategy: Optional[str] 
         'sim_time_s': t,
         'held_s': held,
         'resumes': getattr(guidance, 'resumes', 0),
+        'found_refusals': getattr(guidance, 'found_refusals', 0),
+        'level_refusals': getattr(guidance, 'level_refusals', 0),
         'wall_time_s': wall,
         'final_agent': [pose.x, pose.y],
         'final_estimate': None if ekf is None else [float(v) for v in ekf.position],
