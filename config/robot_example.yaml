@@ -116,6 +116,10 @@
       found_slope_chi2: 13.8   # ... and the readings of the last two loops show no
                                # significant slope towards a peak beyond found_radius
       found_radius: 2.0        # loop radii (unknown_field.yaml; docs part 6, Session 7)
+      found_level_sigma: 3.0   # ... and the readings' level has not fallen from the best
+                               # loop mean farther than a peak within found_radius allows
+      resume_sigma: 5.0        # held still at a stop, readings that fall mean the source
+      resume_window: 50        # moves: seek again (unknown_field.yaml; part 6, Session 18)
       slope_steering: climb    # loops head up a clear slope of the readings
       refuted_estimate: readings  # head for the readings' peak where they refute the
                                # estimate (unknown_field.yaml; docs part 6, Session 9)

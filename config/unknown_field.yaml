@@ -165,6 +165,17 @@
                                # the agent circles, stopped 12 of 120 stationary runs 3-21 m
                                # out (docs part 6, Session 7)
       found_radius: 2.0        # loop radii (m here); d = sigma^2 |slope| / (z - b)
+      found_level_sigma: 3.0   # ... and the loop just closed reads no lower than the best
+                               # loop mean by more than a loop 2 loop radii from the believed
+                               # peak can, plus 3 standard errors: the weak field's stop 3-5 m
+                               # out after passing the source (docs part 6, Session 18)
+      resume_sigma: 5.0        # a stop is watched: held still, readings that fall by 5
+                               # standard errors (blocks of resume_window) mean the source
+                               # moves, and guidance seeks again.  The bank judges a moving
+                               # source stationary in about 4 % of runs; held still there,
+                               # the source left the agent: 91 runs won back, none lost
+                               # (docs part 6, Session 18)
+      resume_window: 50        # readings per block (5 s)
       slope_steering: climb    # a loop heads up the readings' slope wherever it passes the
                                # test above, whatever the estimate says (Session 7); the
                                # moving sources' median terminal error rose with it (0.25 ->

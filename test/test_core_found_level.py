@@ -117,7 +117,8 @@ def test_amplitude_x025_seed_53_no_longer_stops_away_from_the_source():
     """
     cell = next(c for c in mismatch.CELLS if c.key == 'amplitude_x0.25')
     p = mismatch.cell_params(CONFIG, UNKNOWN, 'stationary', cell, 'extended')
-    p.update({'estimator.bank_turn_rate': 0.01, 'estimator.bank_switch_rate': 0.003})
+    p.update({'estimator.bank_turn_rate': 0.01, 'estimator.bank_switch_rate': 0.003,
+              'guidance.found_level_sigma': 0.0, 'guidance.resume_sigma': 0.0})
     before = closed_loop.run(scenario_from(p), seed=53)
     assert before['stopped_early'] and before['final_distance_m'] > 4.0
     p['guidance.found_level_sigma'] = 3.0

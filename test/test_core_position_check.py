@@ -151,12 +151,14 @@ def test_the_amplitude_x4_runaway_ends_at_the_source_with_the_check():
 
     The background took the signal (47.9 for a prior of 0 +- 1) while the agent, steered
     by the readings, ended 1.7 m from the source (docs/BENCHMARKS.md part 6, "Session 15").
+    With the stop watched (guidance.resume_sigma, Session 18) the estimator runs on after
+    the stop, and the estimate ends some 200 m off instead: a runaway all the same.
     """
     cell = mismatch.select_cells(['amplitude_x4'])[0]
     p = mismatch.cell_params(CONFIG, UNKNOWN, 'stationary', cell, 'extended', duration=150.0)
     before = closed_loop.run(scenario_from({**p, 'estimator.position_reset_sigmas': 0.0}),
                              seed=51)
-    assert before['terminal_error_m'] > 1000.0 and before['position_resets'] == 0
+    assert before['terminal_error_m'] > 100.0 and before['position_resets'] == 0
     after = closed_loop.run(scenario_from({**p, 'estimator.position_reset_sigmas': 5.0}),
                             seed=51)
     assert after['terminal_error_m'] < 5.0 and after['final_distance_m'] < 3.0

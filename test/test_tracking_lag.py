@@ -64,6 +64,7 @@ def test_a_run_stopped_before_the_window_says_so():
     cell = mismatch.select_cells(['amplitude_x1'])[0]
     params = mismatch.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
                                   'stationary', cell, 'extended')
+    params['guidance.resume_sigma'] = 0.0   # a stop not watched ends the run
     r = mod.lag_of_run(params, 50, 300.0, np.inf)
     assert r['sim_time_s'] < 300.0 and r['stop_reason']
     assert 'lag' not in r and 'members' not in r
