@@ -103,8 +103,8 @@ def _cell_run(motion, cell_key, seed, **over):
 
 def test_circular_amplitude_x05_seed_5_seeks_again_after_a_wrong_stop():
     """The bank judged the circling source stationary: stopped at 137.6 s, 13 m out at 600."""
-    before = _cell_run('circular', 'amplitude_x0.5', 5, **{'guidance.resume_sigma': 0.0,
-                                                            'guidance.found_level_sigma': 0.0})
+    off = {'guidance.resume_sigma': 0.0, 'guidance.found_level_sigma': 0.0}
+    before = _cell_run('circular', 'amplitude_x0.5', 5, **off)
     assert before['stopped_early'] and before['final_distance_m'] > 10.0
     after = _cell_run('circular', 'amplitude_x0.5', 5)   # the file: watched (and the level)
     assert after['resumes'] >= 1 and after['final_distance_m'] <= 3.0
