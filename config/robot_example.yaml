@@ -156,4 +156,7 @@ robot_bringup:
         - cmd_vel:=/base/cmd_vel             # cmd_vel.type (Twist here) to the base driver
         - measurement:=/gas_sensor/reading   # sensor.type (Temperature here) from the sensor
       namespace: ''            # namespace of the three nodes ('' = none)
-      exit_on_converged: true  # stop everything once guidance reports converged
+      exit_on_converged: false # true = stop everything once guidance reports converged;
+                               # false: guidance holds still at a stop and watches it
+                               # (guidance.resume_sigma), seeking again if the readings
+                               # fall; Ctrl-C or --duration ends the run
