@@ -69,7 +69,10 @@
                                # circular sigma x 2 49 -> 99 %, but the paper's circle 100
                                # -> 98 % and still amplitude x 0.25 97 -> 92 %; with
                                # switch rate 0.01 circular amplitude x 0.5 98 -> 91 %; so
-                               # off (docs part 6, Session 17)
+                               # off (docs part 6, Session 17).  With the two stop
+                               # settings below, the 16 deciding cells x motions: 1,404 ->
+                               # 1,536 of 1,600, no goal of theirs lost; the other 23 not
+                               # run (Session 18)
       bank_floor: 0.01         # least probability of any model
       position_reset_sigmas: 5.0  # a position estimate more than 5 sigma (70 m) from an
                                # agent whose readings show a signal restarts from the prior
