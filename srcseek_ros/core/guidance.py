@@ -850,13 +850,13 @@ class LoopSwitchingGuidance:
         from the peak of the believed field (amplitude ``A``, spread ``sigma``) reads on
         average ``A exp(-r^2 / (2 sigma^2))``, ``r^2 = d^2 + rho^2`` (to first order in
         ``rho / sigma``; an anisotropic field's steepest axis); the best loop mean read is
-        at most the peak.  A loop mean below
-        the best by more than ``A (1 - exp(-r^2 / (2 sigma^2)))`` plus ``found_level_sigma``
-        standard errors of the two means (noise variance R of the model) was driven away
-        from the peak the agent passed: the estimate it circles is not the source, whatever
-        its slope shows.  This is the weak field's case: too little slope across two loops
-        to be significant, a level fallen clearly over a few (amplitude x 0.25, seed 53:
-        stopped 4.6 m out, docs/BENCHMARKS.md part 6, "Session 18").  Off (0): False.
+        at most the peak.  A loop mean below the best by more than
+        ``A (1 - exp(-r^2 / (2 sigma^2)))`` plus ``found_level_sigma`` standard errors of the
+        two means (noise variance R of the model) was driven away from the peak the agent
+        passed: the estimate it circles is not the source, whatever its slope shows.  This
+        is the weak field's case: too little slope across two loops to be significant, a
+        level fallen clearly over a few (amplitude x 0.25, seed 53: stopped 4.6 m out,
+        docs/BENCHMARKS.md part 6, "Session 18").  Off (0): False.
         """
         cfg = self.config
         n_last, n_best = self._last_loop_n, self._best_loop_n
