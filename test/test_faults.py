@@ -178,6 +178,28 @@ def test_a_watched_stop_seeks_again_where_the_readings_fall(ros_context):
         loop.close()
 
 
+def test_a_stop_outlives_lost_measurements(ros_context):
+    """Stopped, the measurements lapse (holding) and come back: converged again, still held."""
+    loop = Loop(ros_context, **{'guidance.stop_rule': 'robust', 'guidance.stop_patience': 1,
+                                'guidance.measurement_timeout': 1.0})
+    g, d = loop.g, loop.d
+    try:
+        for _ in range(int(120.0 / CLOCK_STEP)):
+            loop.step()
+            if g.core.converged:
+                break
+        assert g.core.converged and g.state == 'converged'
+        loop.run(2.0, measurement=False)
+        assert g.state == 'holding' and g.counters['measurements_lost'] == 1
+        rest = d.pose
+        loop.run(1.0)
+        assert g.state == 'converged', 'the stop is reported again once readings are back'
+        assert d.pose == rest and _cmd(d.cmds[-1]) == (0.0, 0.0)
+        assert g.counters['restarts'] == 0
+    finally:
+        loop.close()
+
+
 def test_estimator_lost_waits_for_a_fresh_estimate(ros_context):
     """Measurements but no estimate for estimate_timeout: waiting, zero Twist, resume."""
     loop = Loop(ros_context, **{'guidance.estimate_timeout': 1.0})

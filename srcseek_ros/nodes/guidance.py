@@ -702,6 +702,7 @@ class GuidanceNode(Node):
                 self._restart('the readings fell while held still at the stop (the source '
                               'moves): seeking again', resume=True)
             elif self.params['guidance.stop_on_converged']:
+                self._set_state(self.core.state)   # converged again after a hold
                 self._command(t, 0.0, 0.0)
                 return
             else:
