@@ -98,13 +98,15 @@ def field_at(t):
 
 
 def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_every=1,
-              switch_log_delay=None, converged=None, drop=None, odom_tail=0, field=False):
+              switch_log_delay=None, converged=None, drop=None, odom_tail=0, field=False,
+              states=()):
     """
     Write the run as a rosbag2 MCAP bag with the graph's topics (rosbags' writer).
 
     ``switch_log_delay(i)`` (s) delays the log time of switching point ``i`` past its
     stamp (delivery order); ``converged = (stamp_s, state_log_s)`` adds guidance/converged
-    stamped ``stamp_s`` and the ``converged`` state logged at ``state_log_s``;
+    stamped ``stamp_s`` and the ``converged`` state logged at ``state_log_s`` (a list of
+    such pairs: one per stop); ``states``: more ``(log_s, state)`` on guidance/state;
     ``drop(topic, t)`` leaves a message out; ``odom_tail`` more odometry samples of the
     last pose follow the run, 0.1 s apart, with no measurement or truth (a sensor stopped).
     ``field`` adds estimate/field and estimate/field_sd (:func:`field_at`) with every
@@ -192,12 +194,14 @@ def write_bag(path, sim, namespace='', truth=True, clock=True, skip=(), odom_eve
         add(t, 'guidance/lambda', T['std_msgs/msg/Float64'](data=float(s['lam'])))
         if i == 0:
             add(t, 'guidance/state', T['std_msgs/msg/String'](data='seeking'))
-    if converged is not None:
-        stamp, state_log = converged
+    for stamp, state_log in [] if converged is None else (
+            [converged] if isinstance(converged, tuple) else converged):
         add(state_log, 'guidance/state', T['std_msgs/msg/String'](data='converged'))
         add(state_log + 0.01, 'guidance/converged', T['geometry_msgs/msg/PoseStamped'](
             header=_header(stamp), pose=T['geometry_msgs/msg/Pose'](
                 position=_point(0.0, 0.0), orientation=_quat(0.0))))
+    for state_log, state in states:
+        add(state_log, 'guidance/state', T['std_msgs/msg/String'](data=state))
     msgs.sort(key=lambda m: m[0])
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {}
@@ -375,6 +379,40 @@ def test_run_end_and_loops_come_from_stamps_not_delivery(sim, tmp_path):
     # a bag from before guidance/converged: the state's log time ends the run, as it did
     old = summarize(read_run(write_bag(tmp_path / 'old', sim)))
     assert old['metrics']['loops'] == len(switches)
+
+
+def test_a_stop_left_does_not_end_the_run(sim, tmp_path):
+    """
+    A watched stop guidance left does not end the run (guidance.resume_sigma).
+
+    The run ends at the last stop guidance did not leave, or with the recording; a hold at
+    a stop (measurements lapsed) does not count as leaving it.
+    """
+    switches = sim['run']['switches']
+    n = len(switches)
+    first, second = switches[n // 3]['time_s'], switches[2 * n // 3]['time_s']
+    whole = summarize(read_run(write_bag(tmp_path / 'whole', sim)))['metrics']
+    # stopped, sought again, stopped again and held: the run ends at the second stop
+    twice = summarize(read_run(write_bag(
+        tmp_path / 'twice', sim, converged=[(first, first + 0.05), (second, second + 0.05)],
+        states=[(first + 5.0, 'initial_loop'), (first + 15.0, 'seeking')])))['metrics']
+    assert twice['loops'] == 2 * n // 3 + 1 and twice['stops'] == 2 and twice['ends_at_stop']
+    # stopped and sought again, never stopped after: the run ends with the recording
+    left = summarize(read_run(write_bag(
+        tmp_path / 'left', sim, converged=[(first, first + 0.05)],
+        states=[(first + 5.0, 'initial_loop')])))['metrics']
+    assert left['loops'] == n and left['stops'] == 1 and not left['ends_at_stop']
+    assert left['duration_s'] == pytest.approx(whole['duration_s'])
+    assert left['final_distance_m'] == pytest.approx(whole['final_distance_m'])
+    # a stop whose measurements lapsed (holding) and came back (converged again, a state
+    # only: guidance/converged is published once per stop) is still where the run ends
+    held = summarize(read_run(write_bag(
+        tmp_path / 'held', sim, converged=[(first, first + 0.05)],
+        states=[(first + 5.0, 'holding'), (first + 9.0, 'converged')])))
+    assert held['metrics']['loops'] == n // 3 + 1 and held['metrics']['stops'] == 1
+    assert held['metrics']['ends_at_stop']
+    assert held['metrics']['duration_s'] <= first - held['start_time_s'] + 1e-9
+    assert whole['stops'] == 0 and not whole['ends_at_stop']
 
 
 @pytest.mark.parametrize('case, warns', [

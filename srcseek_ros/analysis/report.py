@@ -12,6 +12,8 @@ METRIC_ROWS = (
     ('duration_s', 'duration', 's'),
     ('final_trace_p', 'final tr(P)', 'm^2'),
     ('final_state', 'final guidance state', ''),
+    ('stops', 'stops (guidance/converged)', ''),
+    ('ends_at_stop', 'ends at its last stop (not sought again)', ''),
     ('measurements', 'measurements', ''),
     ('estimates', 'estimates', ''),
 )

@@ -31,6 +31,9 @@ from srcseek_ros.analysis.bagread import FIELD_PARAMS, RunSeries, Series
 from srcseek_ros.core.metrics import final_metrics, RunRecorder
 
 TRUTH_HOLD_S = 1.0
+# guidance/state values: a stop, and the states in which guidance is not seeking
+CONVERGED = 'converged'
+NOT_SEEKING = (CONVERGED, 'holding', 'waiting')
 NO_TRUTH = 'no source/truth topic in the bag (e.g. a real-robot run): the true source is unknown'
 NO_ESTIMATE = 'no estimate topic in the bag'
 NO_SWITCHES = 'no guidance/switch_point messages in the bag'
@@ -114,15 +117,23 @@ def final_field(field: Optional[Series], t0: float) -> Optional[dict]:
 
 def end_time(run: RunSeries) -> Optional[float]:
     """
-    Where the run ends: the stamp of the converging switching point, or None.
+    Where the run ends: the stamp of the last stop it did not leave, or None.
 
-    The batch simulator stops there too; what the bag holds after it is the graph shutting
-    down.  ``guidance/converged`` carries that stamp.  Bags older than it have only the
+    A stop is final unless guidance watches it (``guidance.resume_sigma``): the batch
+    simulator and ``sim`` end such a run there, and what the bag holds after it is the graph
+    shutting down.  ``guidance/converged`` carries each stop's stamp.  A run that sought
+    again after its last stop (a state other than converged, holding or waiting logged
+    after the last ``converged``) ends with its recording (None), as a watched batch run
+    ends at its duration.  Bags older than ``guidance/converged`` have only the
     ``converged`` state, a String without a header, so its receipt (log) time stands in.
     """
+    last_stop = max((t for t, state in run.states if state == CONVERGED), default=None)
+    if last_stop is not None and any(t > last_stop and state not in NOT_SEEKING
+                                     for t, state in run.states):
+        return None
     if len(run.converged):
-        return float(run.converged[0])
-    return next((t for t, state in run.states if state == 'converged'), None)
+        return float(run.converged[-1])
+    return last_stop
 
 
 def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
@@ -136,6 +147,7 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
     field = run.field if estimate is None else None
     t0 = run.start_time
     t_end = end_time(run)
+    ends_at_stop = t_end is not None
     if len(run.measurement):
         # Poses more than TRUTH_HOLD_S after the last measurement are the shut-down edge
         # (the sensor has stopped): not part of the run.
@@ -180,7 +192,10 @@ def summarize(run: RunSeries, estimate: Optional[Series] = None) -> dict:
         'final_truth': None if last_truth is None else list(last_truth),
         'final_trace_p': float(est['pxx'][-1] + est['pyy'][-1]) if has_est else None,
         'final_state': run.states[-1][1] if run.states else None,
-        'converged': any(s == 'converged' for _, s in run.states),
+        'converged': any(s == CONVERGED for _, s in run.states),
+        # stops (each stamped on guidance/converged) and whether the run ended at the last
+        'stops': len(run.converged) or sum(s == CONVERGED for _, s in run.states),
+        'ends_at_stop': ends_at_stop,
         'measurements': len(run.measurement),
         'estimates': len(est),
     })

@@ -193,7 +193,7 @@ EXIT_CODES = {'converged': 0, 'duration': 0, 'node_died': 1, 'timeout': 3,
 
 
 METRICS = ('terminal_error_m', 'final_distance_m', 'min_distance_m', 'time_to_2m_s',
-           'path_length_m', 'loops')
+           'path_length_m', 'loops', 'stops', 'ends_at_stop')
 
 
 def _metrics_from_bag(summary: Dict[str, object]) -> None:
@@ -201,8 +201,8 @@ def _metrics_from_bag(summary: Dict[str, object]) -> None:
     Replace the monitor's live figures with the bag analysis' (``analyze``'s definitions).
 
     One definition of every metric for the batch simulator, ``analyze`` and this summary:
-    the run ends where guidance reported convergence.  The monitor's figures stay where
-    the bag cannot be read (they are marked as such).
+    the run ends at the last stop guidance did not leave, else with the recording.  The
+    monitor's figures stay where the bag cannot be read (they are marked as such).
     """
     bag = summary.get('bag')
     summary['metrics_source'] = 'monitor'
@@ -265,6 +265,7 @@ def print_summary(s: Dict[str, object]) -> None:
     for key, label, unit in (('terminal_error_m', 'terminal estimation error', ' m'),
                              ('final_distance_m', 'final distance to source', ' m'),
                              ('loops', 'loops (switching points)', ''),
+                             ('stops', 'stops (guidance/converged)', ''),
                              ('sim_time_s', 'sim time', ' s'),
                              ('wall_time_s', 'wall time', ' s')):
         if key in s:

@@ -10,11 +10,13 @@ file would do), on localhost discovery in a domain of their own (claimed unless
 ``--domain-id`` or ``ROS_DOMAIN_ID`` says otherwise).  The plant starts simulated time only
 once every other node (and this bring-up's monitor) subscribes to ``odom``.  The monitor
 (an in-process node on sim time) ends the run when guidance reports ``converged`` or the
-simulated duration has elapsed; then the children are stopped in order (guidance first, so
-it sends a zero Twist; recorder last, so the bag is complete) and a summary is printed and
-written to ``OUT/summary.json`` beside the bag ``OUT/bag``.  ``--set`` overrides a core
-parameter of the params file as ``batch --set`` does, and goes only to the nodes that
-declare it (``truth.*`` to ``field`` alone).
+simulated duration has elapsed - at the duration only where guidance watches its stops
+(``guidance.resume_sigma`` > 0: held still, it seeks again if the readings fall, as the
+batch simulator's runs do; :func:`ends_at_stop`); then the children are stopped in order
+(guidance first, so it sends a zero Twist; recorder last, so the bag is complete) and a
+summary is printed and written to ``OUT/summary.json`` beside the bag ``OUT/bag``.
+``--set`` overrides a core parameter of the params file as ``batch --set`` does, and goes
+only to the nodes that declare it (``truth.*`` to ``field`` alone).
 
 Several agents in one domain: give each its own ``--namespace``.  ``/clock`` is absolute,
 so two plants would both drive it; ``--isolated-clock`` remaps it to ``NS/clock`` for all
@@ -157,10 +159,28 @@ def resolve_domain(domain_id: Optional[int]):
     return claim.domain_id, claim
 
 
+def ends_at_stop(p: Dict[str, object], given: Dict[str, object]) -> bool:
+    """
+    Whether ``sim`` ends the run at guidance's first stop (``converged``).
+
+    Yes unless guidance watches its stops (``guidance.resume_sigma`` > 0, holding still at
+    them: ``guidance.stop_on_converged``, the default): such a stop is not the end, since
+    readings that fall while the agent holds mean the source moves and guidance seeks again.
+    That run goes on to its duration, as the batch simulator's does, and is measured there.
+    ``p``: the resolved core parameters (with ``--set``); ``given``: the params file's.
+    """
+    return not (float(p.get('guidance.resume_sigma', 0.0)) > 0.0
+                and bool(given.get('guidance.stop_on_converged', True)))
+
+
 def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, duration: float,
               wall_timeout: float, expected: List[str],
-              startup_timeout: float = STARTUP_TIMEOUT_S) -> str:
-    """Spin the monitor until the run ends; return why: converged, duration, node_died..."""
+              startup_timeout: float = STARTUP_TIMEOUT_S, end_at_stop: bool = True) -> str:
+    """
+    Spin the monitor until the run ends; return why: converged, duration, node_died...
+
+    ``end_at_stop`` False: a stop does not end the run (:func:`ends_at_stop`).
+    """
     wall0 = time.monotonic()
     while True:
         executor.spin_once(timeout_sec=0.05)
@@ -168,7 +188,7 @@ def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, durat
             return 'interrupted'
         if group.dead():
             return 'node_died'
-        if monitor.state == 'converged':
+        if end_at_stop and monitor.state == 'converged':
             return 'converged'
         t = monitor.sim_time()
         if t >= duration:
@@ -309,7 +329,7 @@ def run_composed(params_file: str, node_params: Dict[str, Dict[str, object]],
                  remaps: List[str], ns: str, domain_id: int, out: Path,
                  summary: Dict[str, object], stop: Stop, duration: float, wall_timeout: float,
                  wall0: float, executor: str = 'single',
-                 startup_timeout: float = STARTUP_TIMEOUT_S) -> int:
+                 startup_timeout: float = STARTUP_TIMEOUT_S, end_at_stop: bool = True) -> int:
     """``sim --composed``: the same run with every node in this process (:mod:`composed`)."""
     node_file = composed.write_node_params(out / 'node_params.yaml', ns, node_params)
     try:
@@ -320,7 +340,7 @@ def run_composed(params_file: str, node_params: Dict[str, Dict[str, object]],
         return 2 if e.known else 1
     try:
         ended = run_graph(graph, monitor, graph, stop, duration, wall_timeout,
-                          list(SIM_NODES), startup_timeout)
+                          list(SIM_NODES), startup_timeout, end_at_stop)
         summary['ended'] = ended
         summary.update(monitor.summary())
         summary['sim_time_s'] = monitor.sim_time()
@@ -439,6 +459,8 @@ def main(argv=None) -> int:
         'dds_profile': str(profile) if profile else None}
     wall_timeout = args.wall_timeout or args.startup_timeout + 3.0 * duration / args.rtf
     given = read_all_params(params_file)
+    end_at_stop = ends_at_stop(p, given)
+    summary['stop_ends_run'] = end_at_stop
     tick_source = node_params['guidance'].get('guidance.tick_source',
                                               given.get('guidance.tick_source'))
     if one_step_per_callback(given, args.composed, tick_source):
@@ -448,7 +470,7 @@ def main(argv=None) -> int:
         try:
             return run_composed(params_file, node_params, remaps, ns, domain_id, out, summary,
                                 stop, duration, wall_timeout, wall0, args.executor,
-                                args.startup_timeout)
+                                args.startup_timeout, end_at_stop)
         finally:
             if claim is not None:
                 claim.release()
@@ -462,7 +484,7 @@ def main(argv=None) -> int:
             group.start(name, node_command(name, params_file, node_params[name], remaps, ns,
                                            executor=args.executor))
         ended = run_graph(group, monitor, executor, stop, duration, wall_timeout,
-                          list(SIM_NODES), args.startup_timeout)
+                          list(SIM_NODES), args.startup_timeout, end_at_stop)
         summary['ended'] = ended
         summary.update(monitor.summary())
         summary['sim_time_s'] = monitor.sim_time()
