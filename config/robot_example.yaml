@@ -47,9 +47,10 @@
                                # of sight takes up the range error while the agent closes
                                # in), reset to zero; paper straight source, seed 6: lost
                                # 59 m out without, 0.14 m with
-      bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s)
-      bank_turn_rate: 0.0      # (rad/s) 0.01: members turning left and right, for a
-                               # source on curved paths (docs part 6, Session 17)
+      bank_switch_rate: 0.003  # model probabilities leak at this rate (1/s)
+      bank_turn_rate: 0.01     # (rad/s) members turning left and right, for a source on
+                               # curved paths (as in unknown_field.yaml; docs part 6,
+                               # Sessions 17 and 19)
       bank_floor: 0.01         # least probability of any model
       position_reset_sigmas: 5.0  # a position estimate more than 5 sigma (70 m) from an
                                # agent whose readings show a signal restarts from the prior

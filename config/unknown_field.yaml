@@ -59,20 +59,16 @@
                                # of sight takes up the range error while the agent closes
                                # in), reset to zero; paper straight source, seed 6: lost
                                # 59 m out without, 0.14 m with
-      bank_switch_rate: 0.01   # model probabilities leak at this rate (1/s).  0.003 (100
-                               # seeds, whole matrix): straight sigma x 2 91 -> 99 % but
-                               # circular amplitude x 0.5 98 -> 89 %, so not used (docs
-                               # part 6, Session 16)
-      bank_turn_rate: 0.0      # (rad/s) off.  0.01 adds members turning left and right at
-                               # that rate; with bank_switch_rate 0.003, 5 worlds x 3
-                               # motions at 100 seeds: 1,407 -> 1,528 of 1,600 runs,
-                               # circular sigma x 2 49 -> 99 %, but the paper's circle 100
-                               # -> 98 % and still amplitude x 0.25 97 -> 92 %; with
-                               # switch rate 0.01 circular amplitude x 0.5 98 -> 91 %; so
-                               # off (docs part 6, Session 17).  With the two stop
-                               # settings below, the 16 deciding cells x motions: 1,404 ->
-                               # 1,536 of 1,600, no goal of theirs lost; the other 23 not
-                               # run (Session 18)
+      bank_switch_rate: 0.003  # model probabilities leak at this rate (1/s), with the
+                               # turning members below (alone, 0.003 lost circular
+                               # amplitude x 0.5 98 -> 89 %: docs part 6, Session 16)
+      bank_turn_rate: 0.01     # (rad/s) adds members turning left and right at that rate
+                               # (core/bank.py).  With switch rate 0.003 and the two stop
+                               # settings below, the whole matrix at 100 seeds: 3,663 ->
+                               # 3,803 of 3,900 runs, cells at 95 % or more 32 -> 35 of 39,
+                               # circular sigma x 2 49 -> 99 %, no met goal lost; and the
+                               # still source stops (judged stationary) in 782 of 1,300
+                               # runs, not 92 (docs part 6, Session 19)
       bank_floor: 0.01         # least probability of any model
       position_reset_sigmas: 5.0  # a position estimate more than 5 sigma (70 m) from an
                                # agent whose readings show a signal restarts from the prior

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import traced_runs
 
 from srcseek_ros.bench import mismatch
 from srcseek_ros.core import closed_loop
@@ -402,8 +403,8 @@ MANOEUVRE = {'estimator.bank_manoeuvre_noise': 1e-3, 'estimator.bank_manoeuvre_s
 def _wide_circle_run(seed, **over):
     """unknown_field.yaml on part 6's circular source with twice the spread, traced."""
     cell = next(c for c in mismatch.CELLS if c.key == 'sigma_x2')
-    p = mismatch.cell_params(CONFIG, str(CONFIG / 'unknown_field.yaml'), 'circular', cell,
-                             'extended')
+    p = traced_runs.cell_params(CONFIG, str(CONFIG / 'unknown_field.yaml'), 'circular', cell,
+                                'extended')
     p.update(over)
     return closed_loop.run(scenario_from(p), seed=seed, keep_trace=True)
 

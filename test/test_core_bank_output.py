@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import traced_runs
 
 from srcseek_ros.bench import mismatch
 from srcseek_ros.core import closed_loop
@@ -116,8 +117,8 @@ def test_the_wide_straight_source_is_no_longer_trailed():
     within 3 m (1.9 m).
     """
     cell = next(c for c in mismatch.CELLS if c.key == 'sigma_x2')
-    p = mismatch.cell_params(CONFIG, str(CONFIG / 'unknown_field.yaml'), 'straight', cell,
-                             'extended')
+    p = traced_runs.cell_params(CONFIG, str(CONFIG / 'unknown_field.yaml'), 'straight', cell,
+                                'extended')
     p['estimator.bank_output_min_weight'] = 0.0
     before = closed_loop.run(scenario_from(p), seed=31)
     p['estimator.bank_output_min_weight'] = 0.2

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import traced_runs
 
 from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bench import mismatch
@@ -164,7 +165,7 @@ def test_bad_slope_parameters_refused_in_one_line(name, value, expect):
 # -- seeded closed loops that failed before (docs/BENCHMARKS.md part 6, Session 7) -----------
 def _run(cell_key, motion, seed, **over):
     cell = next(c for c in mismatch.CELLS if c.key == cell_key)
-    p = mismatch.cell_params(CONFIG, UNKNOWN, motion, cell, 'extended')
+    p = traced_runs.cell_params(CONFIG, UNKNOWN, motion, cell, 'extended')
     p.update(over)
     return closed_loop.run(scenario_from(p), seed=seed)
 

@@ -5,6 +5,7 @@ import math
 from pathlib import Path
 
 import pytest
+import traced_runs
 
 from srcseek_ros.bench import mismatch
 from srcseek_ros.core import closed_loop
@@ -155,7 +156,7 @@ def test_the_amplitude_x4_runaway_ends_at_the_source_with_the_check():
     the stop, and the estimate ends some 200 m off instead: a runaway all the same.
     """
     cell = mismatch.select_cells(['amplitude_x4'])[0]
-    p = mismatch.cell_params(CONFIG, UNKNOWN, 'stationary', cell, 'extended', duration=150.0)
+    p = traced_runs.cell_params(CONFIG, UNKNOWN, 'stationary', cell, 'extended', duration=150.0)
     before = closed_loop.run(scenario_from({**p, 'estimator.position_reset_sigmas': 0.0}),
                              seed=51)
     assert before['terminal_error_m'] > 100.0 and before['position_resets'] == 0

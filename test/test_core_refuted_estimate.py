@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import traced_runs
 
 from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bench import mismatch
@@ -176,7 +177,7 @@ def test_default_is_follow():
 # -- seeded closed loops of the amplitude x 0.25 cell (docs/BENCHMARKS.md part 6, Session 9) --
 def _run(motion, seed, **over):
     cell = next(c for c in mismatch.CELLS if c.key == 'amplitude_x0.25')
-    p = mismatch.cell_params(CONFIG, UNKNOWN, motion, cell, 'extended')
+    p = traced_runs.cell_params(CONFIG, UNKNOWN, motion, cell, 'extended')
     p.update(over)
     return closed_loop.run(scenario_from(p), seed=seed)
 

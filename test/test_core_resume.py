@@ -4,6 +4,7 @@ import math
 from pathlib import Path
 
 import pytest
+import traced_runs
 
 from srcseek_ros.batch import load_scenario_params
 from srcseek_ros.bench import mismatch
@@ -96,7 +97,7 @@ def test_bad_resume_parameters_refused_in_one_line(name, value):
 
 def _cell_run(motion, cell_key, seed, **over):
     cell = next(c for c in mismatch.CELLS if c.key == cell_key)
-    p = mismatch.cell_params(CONFIG, UNKNOWN, motion, cell, 'extended')
+    p = traced_runs.cell_params(CONFIG, UNKNOWN, motion, cell, 'extended')
     p.update(over)
     return closed_loop.run(scenario_from(p), seed=seed)
 

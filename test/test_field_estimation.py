@@ -2,13 +2,16 @@
 
 from dataclasses import replace
 import math
+from pathlib import Path
 import subprocess
 import sys
 
 import field_loop
 import numpy as np
 import pytest
+import traced_runs
 
+from srcseek_ros.bench import mismatch
 from srcseek_ros.core import closed_loop, params as core_params, signal_monitor
 from srcseek_ros.core.bank import MotionModelBank
 from srcseek_ros.core.ekf import EstimatorConfig
@@ -140,8 +143,20 @@ def test_known_estimators_report_the_configured_field_and_no_opinions():
 @pytest.mark.parametrize('motion, winner', [('stationary', 'stationary'),
                                             ('straight', 'constant_velocity')])
 def test_bank_judges_whether_the_source_moves(motion, winner):
+    """
+    400 s without a stop: the still source judged stationary, the straight one moving.
+
+    The still source with the three-member bank of before Session 19 (switch rate 0.01):
+    the file's five-member bank at 0.003 locks onto a moving member on seeds 0 and 3
+    (turn_right 0.96 from 40 s on): the estimate's approach, 10 m in 40 s, looks like
+    motion, and at that switch rate the stationary member, at the floor by then, never
+    recovers, since a member whose velocity has fallen to ~0 predicts as it does.  Seeds 1
+    and 2 end at 0.91 and 0.90.  The next test shows what the file does with it.
+    """
     over = {'estimator.model': 'bank', 'guidance.stop_rule': 'never',
             'source.motion': motion, 'source.speed': 0.1 if motion == 'straight' else 0.0}
+    if motion == 'stationary':
+        over.update(traced_runs.BANK_BEFORE_S19)
     sc = _scenario(UNKNOWN, **over)
     out = field_loop.run(sc, sc.field, seed=0, duration=400.0)
     bank = out['estimator']
@@ -158,6 +173,30 @@ def test_bank_judges_whether_the_source_moves(motion, winner):
         assert np.hypot(*v) < 0.03
     assert out['terminal_error_m'] < 1.0
     assert np.all(np.linalg.eigvalsh(bank.velocity_covariance()) >= 0.0)
+
+
+def test_the_file_stops_on_the_still_source_it_judges_stationary():
+    """
+    unknown_field.yaml on the paper's sources (stop rule auto, told nothing of the motion).
+
+    The still source, seed 1: judged stationary, it stops near the source.  Seed 0: its
+    bank locks onto a moving member (above), so it never stops and circles the source to
+    the end: a stop missed, not a source lost (part 6, Session 19: 75 of the paper case's
+    100 seeds stop, 2 with the three-member bank of before).  The straight source: tracked,
+    no stop.
+    """
+    cell = next(c for c in mismatch.CELLS if c.key == 'amplitude_x1')
+
+    def run(motion, seed):
+        p = mismatch.cell_params(Path('config'), UNKNOWN, motion, cell, 'extended')
+        return closed_loop.run(scenario_from(p), seed=seed)
+    stopped = run('stationary', 1)
+    assert stopped['stopped_early'] and stopped['resumes'] == 0
+    assert stopped['final_distance_m'] <= 2.0 and stopped['held_s'] > 100.0
+    circled = run('stationary', 0)
+    assert not circled['stopped_early'] and circled['final_distance_m'] <= 2.0
+    tracked = run('straight', 1)
+    assert not tracked['stopped_early'] and tracked['final_distance_m'] <= 2.0
 
 
 def test_range_follows_the_field_estimate():

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+import traced_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / 'docs' / 'bench' / 'tracking_lag.py'
@@ -32,8 +33,8 @@ def test_the_mixture_lags_by_its_members_weighted_lags():
     mod = _module()
     from srcseek_ros.bench import mismatch
     cell = mismatch.select_cells(['amplitude_x1'])[0]
-    params = mismatch.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
-                                  'straight', cell, 'extended', duration=200.0)
+    params = traced_runs.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
+                                     'straight', cell, 'extended', duration=200.0)
     r = mod.lag_of_run(params, 1, 100.0, 200.0)
     members = r['members']
     assert list(members) == ['stationary', 'random_walk', 'constant_velocity']
@@ -62,8 +63,8 @@ def test_a_run_stopped_before_the_window_says_so():
     mod = _module()
     from srcseek_ros.bench import mismatch
     cell = mismatch.select_cells(['amplitude_x1'])[0]
-    params = mismatch.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
-                                  'stationary', cell, 'extended')
+    params = traced_runs.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
+                                     'stationary', cell, 'extended')
     params['guidance.resume_sigma'] = 0.0   # a stop not watched ends the run
     r = mod.lag_of_run(params, 50, 300.0, np.inf)
     assert r['sim_time_s'] < 300.0 and r['stop_reason']
