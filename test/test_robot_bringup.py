@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 import yaml
 
 from srcseek_ros.bringup.processes import node_command
-from srcseek_ros.bringup.robot import RobotConfig
+from srcseek_ros.bringup.robot import RobotConfig, unwatched_stop_warning
 from srcseek_ros.core.params import ParamError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -36,6 +36,15 @@ def test_robot_config_checks_remaps():
         RobotConfig({'robot.remaps': ['odom:= /x']}, 'f.yaml')
     with pytest.raises(ParamError, match=r'unknown robot parameter\(s\): robot\.remap$'):
         RobotConfig({'robot.remap': []}, 'f.yaml')
+
+
+def test_exit_at_the_first_stop_with_a_watch_is_warned_of():
+    """robot.exit_on_converged true and guidance.resume_sigma > 0: the watch never acts."""
+    exits = RobotConfig({}, 'f.yaml')
+    holds = RobotConfig({'robot.exit_on_converged': False}, 'f.yaml')
+    assert 'never acts' in unwatched_stop_warning(exits, {'guidance.resume_sigma': 5.0})
+    assert unwatched_stop_warning(holds, {'guidance.resume_sigma': 5.0}) is None
+    assert unwatched_stop_warning(exits, {'guidance.resume_sigma': 0.0}) is None
 
 
 def test_example_config_is_valid():

@@ -81,6 +81,15 @@ class RobotConfig:
         self.exit_on_converged = exit_on
 
 
+def unwatched_stop_warning(cfg: RobotConfig, core: Dict[str, object]) -> Optional[str]:
+    """Return why a watched stop would never act (exit at the first stop), or None."""
+    if cfg.exit_on_converged and float(core.get('guidance.resume_sigma', 0.0)) > 0.0:
+        return ('robot.exit_on_converged is true, so the run ends at the first stop and '
+                'guidance.resume_sigma (the watch that seeks again if the source moves) '
+                'never acts; set robot.exit_on_converged: false to keep it')
+    return None
+
+
 def robot_env() -> Dict[str, str]:
     """Return this environment as it is (domain, discovery), plus what children need."""
     env = graph_env(0)
@@ -139,8 +148,11 @@ def main(argv=None) -> int:
     wall0 = time.monotonic()
     try:
         params_file = str(Path(args.params).resolve())
-        load(params_file)
+        core = load(params_file)
         cfg = RobotConfig(read_params_file(params_file, SECTION), params_file)
+        warning = unwatched_stop_warning(cfg, core)
+        if warning:
+            print(f'warning: {warning}', file=sys.stderr)
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
         stamp = datetime.now().strftime('%Y%m%d_%H%M%S_%f')
         out = prepare_out(args.out if args.out is not None else Path('runs') / f'robot_{stamp}')
