@@ -5,13 +5,17 @@ from pathlib import Path
 import subprocess
 import sys
 
+import traced_runs
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / 'docs' / 'bench' / 'estimate_trace.py'
 
 
 def _trace(*args: str) -> list:
+    """Trace a run with the bank it was traced with (traced_runs.BANK_BEFORE_S19)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    done = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True,
+    bank = [a for name, v in traced_runs.BANK_BEFORE_S19.items() for a in ('--set', f'{name}={v}')]
+    done = subprocess.run([sys.executable, str(SCRIPT), *args, *bank], capture_output=True,
                           text=True, timeout=600, env=env, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     return done.stdout.splitlines()
