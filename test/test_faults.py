@@ -146,16 +146,21 @@ def test_no_measurements_circle_is_bounded_then_new_initial_loop(ros_context):
         loop.close()
 
 
+def _run_to_stop(loop, seconds=120.0):
+    """Step the loop until guidance stops (at most ``seconds``)."""
+    for _ in range(int(seconds / CLOCK_STEP)):
+        loop.step()
+        if loop.g.core.converged:
+            break
+
+
 def test_a_watched_stop_seeks_again_where_the_readings_fall(ros_context):
     """guidance.resume_sigma: held still, the readings fall (the source left): it seeks."""
     loop = Loop(ros_context, **{'guidance.stop_rule': 'robust', 'guidance.stop_patience': 1,
                                 'guidance.resume_sigma': 5.0, 'guidance.resume_window': 5})
     g, d = loop.g, loop.d
     try:
-        for _ in range(int(120.0 / CLOCK_STEP)):
-            loop.step()
-            if g.core.converged:
-                break
+        _run_to_stop(loop)
         assert g.core.converged and g.counters['restarts'] == 0
         loop.run(3.0)   # held still at one level: the stop holds
         assert g.core.converged and _cmd(d.cmds[-1]) == (0.0, 0.0)
@@ -184,10 +189,7 @@ def test_a_stop_outlives_lost_measurements(ros_context):
                                 'guidance.measurement_timeout': 1.0})
     g, d = loop.g, loop.d
     try:
-        for _ in range(int(120.0 / CLOCK_STEP)):
-            loop.step()
-            if g.core.converged:
-                break
+        _run_to_stop(loop)
         assert g.core.converged and g.state == 'converged'
         loop.run(2.0, measurement=False)
         assert g.state == 'holding' and g.counters['measurements_lost'] == 1

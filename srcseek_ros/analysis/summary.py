@@ -28,11 +28,12 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from srcseek_ros.analysis.bagread import FIELD_PARAMS, RunSeries, Series
+from srcseek_ros.core.guidance import CONVERGED
 from srcseek_ros.core.metrics import final_metrics, RunRecorder
 
 TRUTH_HOLD_S = 1.0
-# guidance/state values: a stop, and the states in which guidance is not seeking
-CONVERGED = 'converged'
+# guidance/state values in which guidance is not seeking: a stop, and the node's own two
+# (nodes/guidance.py HOLDING and WAITING; that module needs rclpy, this one does not)
 NOT_SEEKING = (CONVERGED, 'holding', 'waiting')
 NO_TRUTH = 'no source/truth topic in the bag (e.g. a real-robot run): the true source is unknown'
 NO_ESTIMATE = 'no estimate topic in the bag'
@@ -119,12 +120,12 @@ def end_time(run: RunSeries) -> Optional[float]:
     """
     Where the run ends: the stamp of the last stop it did not leave, or None.
 
-    A stop is final unless guidance watches it (``guidance.resume_sigma``): the batch
-    simulator and ``sim`` end such a run there, and what the bag holds after it is the graph
-    shutting down.  ``guidance/converged`` carries each stop's stamp.  A run that sought
-    again after its last stop (a state other than converged, holding or waiting logged
-    after the last ``converged``) ends with its recording (None), as a watched batch run
-    ends at its duration.  Bags older than ``guidance/converged`` have only the
+    A stop is final unless guidance watches it (``guidance.resume_sigma``): ``sim`` ends the
+    run at a final stop, and what the bag holds after it is the graph shutting down.
+    ``guidance/converged`` carries each stop's stamp.  A run that sought again after its
+    last stop (a state other than converged, holding or waiting logged after the last
+    ``converged``) ends with its recording (None), as a watched batch run ends at its
+    duration.  Bags older than ``guidance/converged`` have only the
     ``converged`` state, a String without a header, so its receipt (log) time stands in.
     """
     last_stop = max((t for t, state in run.states if state == CONVERGED), default=None)

@@ -169,8 +169,9 @@ def ends_at_stop(p: Dict[str, object], given: Dict[str, object]) -> bool:
     That run goes on to its duration, as the batch simulator's does, and is measured there.
     ``p``: the resolved core parameters (with ``--set``); ``given``: the params file's.
     """
-    return not (float(p.get('guidance.resume_sigma', 0.0)) > 0.0
-                and bool(given.get('guidance.stop_on_converged', True)))
+    holds = given.get('guidance.stop_on_converged', next(
+        s.default for s in guidance_node.NODE_PARAMS if s.name == 'guidance.stop_on_converged'))
+    return not (float(p.get('guidance.resume_sigma', 0.0)) > 0.0 and bool(holds))
 
 
 def run_graph(group: ProcessGroup, monitor: Monitor, executor, stop: Stop, duration: float,
