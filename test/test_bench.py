@@ -10,7 +10,7 @@ import shutil
 
 import pytest
 
-from srcseek_ros.bench import cli
+from srcseek_ros.bench import cli, cost
 from srcseek_ros.bench.report import f, RECOMMENDATION, section_key, splice_sections
 from srcseek_ros.bench.table import cell_key, CELLS
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
@@ -99,6 +99,7 @@ def test_report_agrees_with_json(bench_out):
     bank = cost['bank_step']   # the motion bank of unknown_field.yaml
     assert bank['cpu_us'] > cost['ekf_update']['median_us'] / 10 and bank['steps'] == 500
     assert f'{f(bank["wall_us"], 1)} us wall, {f(bank["cpu_us"], 1)} us CPU' in text
+    assert f'`config/unknown_field.yaml`: {bank["members"]} members' in text
     for row in res['part4']['rows']:
         assert 0.0 <= row['success_rate'] <= 1.0
     assert res['part4']['unique_runs'] <= len(res['part4']['rows'])
@@ -121,6 +122,28 @@ def test_estimator_part_pairs_both_filters_on_every_motion(bench_out):
         for kind, paired in by_kind.items():
             assert paired['pairs'] == SEEDS, motion
             assert f'- {motion}, {kind}: time to 2 m over the EKF time' in text
+
+
+def test_report_rounds_the_json_numbers_once(tmp_path, monkeypatch):
+    """
+    A figure near a rounding boundary reads the same in the report and in bench.json.
+
+    bench.json keeps 6 significant digits; a report written from the raw value showed
+    747.4497 as 747.4 where the JSON's 747.45 reads 747.5.
+    """
+    def bank_step_us(sc, n=3000):
+        return {'wall_us': 747.4497, 'cpu_us': 222.4996, 'steps': n}
+
+    monkeypatch.setattr(cost, 'bank_step_us', bank_step_us)
+    with contextlib.redirect_stderr(io.StringIO()):
+        rc = cli.main(['--parts', '3', '--quick', '--no-ros', '--duration', '5',
+                       '--out', str(tmp_path)])
+    assert rc == 0
+    bank = json.loads((tmp_path / 'bench.json').read_text(encoding='utf-8'))['part3'][
+        'bank_step']
+    assert (bank['wall_us'], bank['cpu_us']) == (747.45, 222.5)
+    text = (tmp_path / 'report.md').read_text(encoding='utf-8')
+    assert '747.5 us wall, 222.5 us CPU' in text
 
 
 @pytest.fixture(scope='module')

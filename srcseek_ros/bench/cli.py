@@ -398,7 +398,10 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
     res['recommendation'] = report.recommendation(res)
     res['engine_start_s'] = engine.start_s
     res['wall_time_s'] = previous_wall + time.perf_counter() - wall0
-    _write_json(out / 'bench.json', res)
+    # The report is written from the numbers bench.json holds (6 significant digits), so a
+    # figure is rounded once: rounding the raw value to a table's digits could differ in
+    # the last digit from rounding the JSON's (747.4497 -> 747.4, but 747.450 -> 747.5).
+    res = _write_json(out / 'bench.json', res)
     if runs:
         _write_json(out / 'runs.json', _run_scalars(runs))
     res['json_name'] = os.path.relpath(out / 'bench.json', report_path.parent)
@@ -425,13 +428,14 @@ def _clean(obj):
     return obj
 
 
-def _write_json(path: Path, obj) -> None:
-    """Write ``obj`` (cleaned) atomically."""
+def _write_json(path: Path, obj):
+    """Write ``obj`` cleaned (:func:`_clean`) atomically; return what was written."""
+    clean = _clean(obj)
     tmp = path.with_suffix('.json.tmp')
     with open(tmp, 'w', encoding='utf-8') as fh:
-        json.dump(_clean(obj), fh, separators=(',', ':'), allow_nan=False,
-                  default=_json_default)
+        json.dump(clean, fh, separators=(',', ':'), allow_nan=False, default=_json_default)
     os.replace(tmp, path)
+    return clean
 
 
 def _json_default(o):

@@ -80,7 +80,8 @@ def bank_step_us(sc, n: int = 3000) -> Dict[str, float]:
         est.update(z, xy)
         read()
     return {'wall_us': (time.perf_counter() - t0) / n * 1e6,
-            'cpu_us': (time.process_time() - c0) / n * 1e6, 'steps': n}
+            'cpu_us': (time.process_time() - c0) / n * 1e6, 'steps': n,
+            'members': len(getattr(est, 'members', (est,)))}
 
 
 ESTIMATORS = ('ekf_fast', 'ekf_filterpy', 'pf', 'pf_reference', 'pf_fast')

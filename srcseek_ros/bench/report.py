@@ -167,7 +167,8 @@ def _part3(res: dict) -> List[str]:
            f'- Plant + sensor alone per 0.1 s step: {f(c["plant_sensor_us_per_step"], 1)} us.']
     bank = c.get('bank_step')
     if bank:
-        out.append(f'- Motion bank (`config/unknown_field.yaml`: three EKF members, IMM, A, '
+        members = f'{bank["members"]} members' if 'members' in bank else 'its members'
+        out.append(f'- Motion bank (`config/unknown_field.yaml`: {members}, IMM, A, '
                    f'sigma and b estimated) predict + update + the estimate guidance reads, '
                    f'per 0.1 s step: {f(bank["wall_us"], 1)} us wall, {f(bank["cpu_us"], 1)} us '
                    f'CPU (mean of {bank["steps"]}).')
