@@ -37,6 +37,10 @@
       pf_noise_every: 1        # ours: process noise every k predicts, one draw of their
                                # variance; 1 = every predict (particle only; BENCHMARKS 3a)
       model: random_walk       # paper: 2-D source-position state
+      known_velocity: [0.1, 0.0]  # paper: f known (eq. 1, "the structure of f is assumed
+                               # known"): the prediction is s + v dt.  With f = 0 (a random
+                               # walk without drift) the estimate lagged: 0.676 m, 98 %
+                               # (docs/BENCHMARKS.md part 6, Session 20)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
       initial_variance: 30.0   # paper: P0 = 30 I
       initial_velocity_variance: 0.04  # constant_velocity model only

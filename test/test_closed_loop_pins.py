@@ -21,7 +21,9 @@ REL = 1e-9
 # name: (source motion, parameter overrides, seed, duration s)
 CASES = {
     'ekf_circular': ('circular', {}, 3, 120.0),
-    'ekf_straight_cv': ('straight', {'estimator.model': 'constant_velocity'}, 1, 120.0),
+    # the constant-velocity model estimates its motion: the file's known drift is off
+    'ekf_straight_cv': ('straight', {'estimator.model': 'constant_velocity',
+                                     'estimator.known_velocity': [0.0, 0.0]}, 1, 120.0),
     'ekf_stationary_fields': ('stationary', {'estimator.amplitude.mode': 'estimated',
                                              'estimator.background.mode': 'estimated'}, 2,
                               120.0),
@@ -31,6 +33,7 @@ CASES = {
     'pf_straight_cv_clip': ('straight', {'estimator.filter': 'particle',
                                          'estimator.pf_kernel': 'reference',
                                          'estimator.model': 'constant_velocity',
+                                         'estimator.known_velocity': [0.0, 0.0],
                                          'estimator.max_step_m': 0.2}, 1, 40.0),
     # session 9: the fused kernel (the default), and with the noise every 10 predicts
     'pf_circular_fused': ('circular', {'estimator.filter': 'particle',

@@ -62,9 +62,10 @@ def _prior(mode, mean, sd, q):
 
 estimated = st.booleans()
 config = st.builds(
-    lambda model, ea, es, eb, gate, weak, step, q, est, var, a_mean, s_mean: EstimatorConfig(
+    lambda model, ea, es, eb, gate, weak, step, q, est, var, a_mean, s_mean, kv: EstimatorConfig(
         model=model, initial_estimate=est, initial_variance=var, process_noise=q,
         max_step_m=step, gate_sigma=gate, weak_signal_sigma=weak,
+        known_velocity=kv if model == 'random_walk' else (0.0, 0.0),
         field_model=FieldModelConfig(
             _prior('estimated' if ea else 'known', a_mean, 0.8, 1e-5),
             _prior('estimated' if es else 'known', s_mean, 0.4, 1e-5),
@@ -73,7 +74,9 @@ config = st.builds(
     st.one_of(st.just(0.0), st.floats(0.5, 5.0)), st.one_of(st.just(0.0), st.floats(0.5, 3.0)),
     st.one_of(st.just(0.0), st.floats(0.01, 2.0)), st.floats(0.0, 0.1),
     st.tuples(st.floats(-30.0, 50.0), st.floats(-30.0, 50.0)), st.floats(0.5, 100.0),
-    st.floats(4.0, 40.0), st.floats(5.0, 30.0))
+    st.floats(4.0, 40.0), st.floats(5.0, 30.0),
+    # the random walk's known drift (the paper's f): off, or a velocity of up to 0.3 m/s
+    st.one_of(st.just((0.0, 0.0)), st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3))))
 # one step: dt (0 = no predict), agent position, unit noise or an outlier, variance override
 step = st.tuples(st.one_of(st.just(0.0), st.floats(0.01, 2.0)),
                  st.floats(-40.0, 60.0), st.floats(-40.0, 60.0),

@@ -13,7 +13,10 @@ predicted measurement and innovation variance (:class:`SourceFilterBase`).
 Two process models, selected by ``model``:
 
 - ``random_walk`` (the paper's preset): state ``[sx, sy]``, ``F = I``,
-  ``Q = q dt I`` with ``q`` in m^2/s.
+  ``Q = q dt I`` with ``q`` in m^2/s.  With ``known_velocity`` v (m/s, default 0) the
+  prediction is ``s + v dt``: the paper's EKF predicts with the source kinematics ``f``,
+  whose structure it assumes known (eq. 1); a source moving at a known constant velocity
+  is then followed without the lag of ``f = 0``.  ``F`` stays ``I``.
 - ``constant_velocity``: state ``[sx, sy, vx, vy]``, white-noise acceleration of
   spectral density ``q`` (m^2/s^3); follows a moving source without lag.  Built with a
   ``turn_rate`` omega (rad/s, the motion bank's turning members) its velocity turns at
@@ -119,6 +122,7 @@ class EstimatorConfig:
     position_reset_sigmas: float = 0.0
     bank_output_min_weight: float = 0.0
     bank_turn_rate: float = 0.0
+    known_velocity: tuple = (0.0, 0.0)
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -149,6 +153,14 @@ class EstimatorConfig:
                 and all(math.isfinite(v) for v in self.initial_estimate)):
             raise ValueError(f'estimator initial_estimate must be two finite numbers, '
                              f'got {self.initial_estimate!r}')
+        if not (len(self.known_velocity) == 2
+                and all(math.isfinite(v) for v in self.known_velocity)):
+            raise ValueError(f'estimator known_velocity must be two finite numbers, '
+                             f'got {self.known_velocity!r}')
+        if any(self.known_velocity) and self.model != 'random_walk':
+            raise ValueError("estimator known_velocity is the random_walk model's drift (the "
+                             f"paper's known f); model {self.model!r} estimates its own "
+                             'motion: set known_velocity to [0.0, 0.0]')
         for name in ('initial_variance', 'initial_velocity_variance'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -296,6 +308,9 @@ class SourceFilterBase(PositionResets):
         self._bias = field.noise_bias
         self._noise_std = math.sqrt(field.noise_variance)
         self._motion_n = 2 if config.model == 'random_walk' else 4
+        # the random walk's known drift (the paper's f), None when 0 (f = identity)
+        self._drift = (tuple(float(v) for v in config.known_velocity)
+                       if any(config.known_velocity) else None)
         names, means, sds, qs = config.field_model.state_prior()
         self._pidx = {name: self._motion_n + i for i, name in enumerate(names)}
         self._p_mean = np.array(means, dtype=float)
@@ -421,9 +436,9 @@ class SourceFilterBase(PositionResets):
         raise NotImplementedError
 
     def velocity(self) -> np.ndarray:
-        """Estimate of the source velocity, m/s; zero for the random-walk model."""
+        """Estimate of the source velocity, m/s; the random walk's: its known drift (or 0)."""
         if self._motion_n == 2:
-            return np.zeros(2)
+            return np.array(self.config.known_velocity, dtype=float)
         return self.state_mean()[2:4].copy()
 
     def velocity_covariance(self) -> np.ndarray:
@@ -556,6 +571,13 @@ class SourceEstimator(SourceFilterBase):
             return np.array([x[0], x[1]])
         return self._kf.x[:2].reshape(-1).copy()
 
+    def _move_known(self, dt: float) -> None:
+        """Move the mean by the known drift over ``dt`` (``F = I``: P is unchanged)."""
+        vx, vy = self._drift
+        x = self._f.x if self._fast else self._kf.x
+        x[0] += vx * dt
+        x[1] += vy * dt
+
     def position_xy(self) -> tuple:
         """Return the estimated source position as a plain ``(x, y)`` tuple (cheap)."""
         if self._fast:
@@ -647,6 +669,8 @@ class SourceEstimator(SourceFilterBase):
         cached = self._cache_dt
         if cached is None or not abs(dt - cached) < 1e-12:
             self._set_dt(dt)
+        if self._drift is not None:
+            self._move_known(dt)
         if self._fast:
             if self._motion_n == 2:
                 self._f.add_diagonal(self._q_fast)

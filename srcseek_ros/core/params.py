@@ -203,6 +203,10 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'Process model of the source: random_walk, constant_velocity, or bank (stationary, '
        'random walk and constant velocity weighted by their likelihoods).',
        choices=('random_walk', 'constant_velocity', 'bank')),
+    _p('estimator.known_velocity', [0.0, 0.0],
+       'random_walk only: the source velocity the model knows (m/s); the prediction is '
+       "s + v dt (the paper's f, eq. 1, whose structure it assumes known). 0 = a random "
+       'walk without drift.', length=2),
     _p('estimator.initial_estimate', [15.0, 15.0], 'EKF initial source estimate (m).', length=2),
     _p('estimator.initial_variance', 30.0,
        'EKF initial position variance per axis, P0 = v I (m^2).',

@@ -245,6 +245,10 @@ class ParticleSourceEstimator(SourceFilterBase):
             raise ValueError(f'predict dt must be finite and >= 0, got {dt}')
         if dt == 0.0:
             return
+        if self._drift is not None:   # the random walk's known drift (the paper's f)
+            self._x[0] += self._drift[0] * dt
+            self._x[1] += self._drift[1] * dt
+            self._changed()
         if self._noise_every > 1:
             # The motion every predict; the noise of the owed seconds every pf_noise_every
             # predicts, in one draw: each noise model is the integral of white noise over

@@ -92,7 +92,8 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         bank_manoeuvre_cap=p['estimator.bank_manoeuvre_cap'],
         position_reset_sigmas=p['estimator.position_reset_sigmas'],
         bank_output_min_weight=p['estimator.bank_output_min_weight'],
-        bank_turn_rate=p['estimator.bank_turn_rate'])
+        bank_turn_rate=p['estimator.bank_turn_rate'],
+        known_velocity=tuple(p['estimator.known_velocity']))
 
 
 def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
