@@ -227,6 +227,34 @@ def test_estimator_runs_the_filter_asked_for(driver, ros_env, tmp_path, kind):  
     assert proc.returncode == 0
 
 
+def test_estimator_predicts_with_a_known_velocity(driver, ros_env, tmp_path):  # noqa: F811
+    """``estimator.known_velocity``: the core's drifting estimates, the velocity published."""
+    from geometry_msgs.msg import TwistWithCovarianceStamped
+    node, ex = driver
+    h = Harness(node, ex)
+    velocities = {}
+    node.create_subscription(TwistWithCovarianceStamped, topics.ESTIMATE_VELOCITY,
+                             lambda m: velocities.__setitem__(ns_from_stamp(m.header.stamp), m),
+                             qos.STREAM)
+    field = GaussianField()
+    params = dict(PARAMS, **{'estimator.known_velocity': [0.1, 0.0]})
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        sent = _stream(h, proc, field, np.random.default_rng(5), 60)
+        assert len(h.estimates) >= 55
+        want = _replay(sent, h.estimates, field, EstimatorConfig(known_velocity=(0.1, 0.0)))
+        still = _replay(sent, h.estimates, field)
+        _assert_same_estimates(h.estimates, want)
+        last = max(want)
+        assert math.dist(want[last][0], still[last][0]) > 1e-3   # not the random walk's
+        assert spin_until(ex, lambda: set(h.estimates) <= set(velocities), 10.0, proc)
+        for ns in h.estimates:
+            v = velocities[ns].twist
+            assert (v.twist.linear.x, v.twist.linear.y) == (0.1, 0.0)
+            assert list(v.covariance) == [0.0] * 36
+    assert proc.returncode == 0
+
+
 def test_estimator_message_variance_and_reset(driver, ros_env, tmp_path):  # noqa: F811
     """With use_message_variance each update uses the message's R; reset restores the prior."""
     node, ex = driver
