@@ -189,6 +189,34 @@ def test_mismatch_runs_file_holds_every_run_behind_the_rows(mismatch_out):
                    for k in ('resumes', 'found_refusals', 'level_refusals'))
 
 
+def test_a_seed_range_runs_the_same_seeds_as_the_whole(mismatch_out, tmp_path):
+    """``--mismatch-seed-start``: seed 1 alone is the run seed 1 was in the range from 0."""
+    with contextlib.redirect_stderr(io.StringIO()):
+        rc = cli.main(['--parts', '6', '--seeds', '1', '--mismatch-seed-start', '1',
+                       '--duration', '30', '--mismatch-cells', 'amplitude_x0.5',
+                       '--mismatch-motions', 'stationary', '--mismatch-configs', 'paper',
+                       '--mismatch-filters', 'extended', '--out', str(tmp_path)])
+    assert rc == 0
+    (one,) = json.loads((tmp_path / 'mismatch_runs.json').read_text(encoding='utf-8'))
+    whole = json.loads((mismatch_out / 'mismatch_runs.json').read_text(encoding='utf-8'))
+    (same,) = [r for r in whole if (r['config'], r['filter'], r['seed'])
+               == ('paper', 'extended', 1)]
+    assert one['seed'] == 1
+    assert {k: v for k, v in one.items() if k != 'wall_time_s'} == \
+        {k: v for k, v in same.items() if k != 'wall_time_s'}
+    res = json.loads((tmp_path / 'bench.json').read_text(encoding='utf-8'))
+    assert res['part6']['seed_start'] == 1
+    assert 'from seed 1;' in (tmp_path / 'report.md').read_text(encoding='utf-8')
+
+
+@pytest.mark.parametrize('bad', ['-1', 'x', '1.5'])
+def test_a_bad_seed_start_exits_2(bad, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(['--parts', '6', '--mismatch-seed-start', bad])
+    assert e.value.code == 2
+    assert 'seed' in capsys.readouterr().err
+
+
 def test_mismatch_part_rows_report_and_figure(mismatch_out):
     res = json.loads((mismatch_out / 'bench.json').read_text(encoding='utf-8'))
     text = (mismatch_out / 'report.md').read_text(encoding='utf-8')

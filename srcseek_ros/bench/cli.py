@@ -75,6 +75,16 @@ def _motions(text: str) -> List[str]:
     return vals
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'expected a seed, an integer >= 0, got {text!r}')
+    return value
+
+
 def _names(text: str) -> List[str]:
     vals = [v.strip() for v in text.split(',') if v.strip()]
     if not vals:
@@ -134,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='part 6: source motions (default all three)')
     ap.add_argument('--mismatch-filters', type=_filters, default=list(FILTERS),
                     help='part 6: filters (default extended,unscented,particle)')
+    ap.add_argument('--mismatch-seed-start', type=_seed, default=0,
+                    help="part 6: each cell's first seed (default 0): a matrix split into "
+                    'seed ranges, e.g. --seeds 50 --mismatch-seed-start 50 for seeds 50-99')
     ap.add_argument('--update', action='store_true',
                     help='rerun only --parts, merge them into the existing OUT/bench.json and '
                     'rewrite only their sections of the report (the others keep their text)')
@@ -359,7 +372,7 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
         p6_configs, p6_cells = part6
         res['part6'] = mismatch.run_part(args.config_dir, p6_configs, seeds, engine,
                                          args.duration, args.mismatch_motions, p6_cells,
-                                         args.mismatch_filters)
+                                         args.mismatch_filters, args.mismatch_seed_start)
         _write_json(out / mismatch.RUNS_FILE, res['part6'].pop('run_records'))
         written.append(out / mismatch.RUNS_FILE)
         _write_json(out / 'bench.json', res)

@@ -188,14 +188,20 @@ def summarize(runs: List[dict]) -> dict:
 def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers,
              duration: Optional[float] = None, motions: Sequence[str] = MOTIONS,
              cells: Optional[Sequence[Cell]] = None,
-             filters: Sequence[str] = FILTERS) -> dict:
+             filters: Sequence[str] = FILTERS, seed_start: int = 0) -> dict:
     """
     Run the matrix; return one row per configuration, motion, cell and filter.
+
+    Each cell runs seeds ``seed_start, seed_start + 1, ...`` (``seeds`` of them for the
+    configuration's own filter, a fifth for the others), so a matrix can be split into
+    seed ranges and its records joined: a seed's run is the same in any range.
 
     ``run_records`` holds every run's terminal figures (:func:`run_cell`), for
     ``mismatch_runs.json`` beside ``bench.json``: which seeds failed a cell, and how far out.
     """
     cells = list(CELLS if cells is None else cells)
+    if isinstance(seed_start, bool) or not isinstance(seed_start, int) or seed_start < 0:
+        raise ValueError(f'seed_start must be an integer >= 0, got {seed_start!r}')
     other_seeds = max(1, seeds // OTHER_FILTER_DIVISOR)
     tasks: List[MismatchTask] = []
     own_filter: Dict[str, str] = {}
@@ -217,7 +223,7 @@ def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers,
                         continue
                     n = seeds if kind == own_filter[name] else other_seeds
                     tasks += [MismatchTask(name, motion, cell.key, kind, s, p)
-                              for s in range(n)]
+                              for s in range(seed_start, seed_start + n)]
     runs = run_tasks(run_cell, tasks, workers, 'part 6 mismatch')
     groups: Dict[tuple, List[dict]] = {}
     for r in runs:
@@ -229,7 +235,7 @@ def run_part(config_dir: Path, configs: Sequence[str], seeds: int, workers,
                      'default_filter': kind == own_filter[config],
                      'same_runs_as': None if source == here else source[2],
                      **summarize(groups[source])})
-    return {'seeds': seeds, 'other_filter_seeds': other_seeds,
+    return {'seeds': seeds, 'other_filter_seeds': other_seeds, 'seed_start': seed_start,
             'configs': [config_name(c) for c in configs],
             'config_files': {config_name(c): (PAPER if c == PAPER else str(Path(c).resolve()))
                              for c in configs},

@@ -438,7 +438,9 @@ def _part6(res: dict, report: Path) -> List[str]:
            'by sigma / sqrt(2), axes along x and y). Far start: the agent 3 sigma from the '
            'source on the bearing of the paper start, P0 = 400 m^2. '
            f'{p6["seeds"]} seeds per cell for the own filter of the configuration, '
-           f'{p6["other_filter_seeds"]} for the others; {p6["runs"]} runs. Columns per '
+           f'{p6["other_filter_seeds"]} for the others'
+           + (f', from seed {p6["seed_start"]}' if p6.get('seed_start') else '')
+           + f'; {p6["runs"]} runs. Columns per '
            'filter: success (final distance <= 3 m) / median terminal error (m) / time to '
            '2 m over the straight-line time, median.', '']
     labels = {c['key']: c['label'] for c in p6['cells']}
