@@ -96,7 +96,9 @@
                                # to 100 / 90 % (straight / circular), matched cells unchanged,
                                # but loses 7 runs of 60 in amplitude x 0.5 / x 4 and sigma x
                                # 0.5 (straight x 0.5: median error 0.69 -> 13.65 m; docs part
-                               # 6, Session 8)
+                               # 6, Session 8).  With this file (50 seeds, Session 20):
+                               # anisotropic 82 / 90 -> 98 / 100 %, amplitude x 0.25, x 0.5
+                               # and x 4 lose up to 10 points
         prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
         process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
