@@ -55,6 +55,8 @@ pytestmark = pytest.mark.ros
      'estimator.amplitude.prior_sd=0.0 is not allowed: must be a finite float in [1e-09,'),
     ('estimator', {'estimator.sigma.prior_mean': -14.0},
      'estimator.sigma.prior_mean=-14.0 is not allowed: must be a finite float in [1e-06,'),
+    ('estimator', {'estimator.model': 'bank', 'estimator.known_velocity': [0.1, 0.0]},
+     "estimator known_velocity is the random_walk model's drift"),
     ('estimator', {'ekf.filter': 'particle'},
      'parameter ekf.filter was renamed estimator.filter'),
     ('recorder', {'recorder.output': 'x', 'recorder.chunk_size': 0},
