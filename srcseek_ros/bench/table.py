@@ -167,8 +167,8 @@ def run_part(config_dir: Path, seeds: List[int], workers: Workers, limits: bool,
 
 SETTING_NAMES = ('guidance.switching', 'guidance.lambda_mode', 'guidance.lambda_c',
                  'guidance.zigzag_angle_deg', 'guidance.min_turn_deg', 'guidance.stop_rule',
-                 'estimator.model', 'estimator.process_noise', 'sim.measurement_period',
-                 'sim.duration')
+                 'estimator.model', 'estimator.process_noise', 'estimator.known_velocity',
+                 'sim.measurement_period', 'sim.duration')
 
 
 def _settings(p: dict) -> dict:
