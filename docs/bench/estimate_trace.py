@@ -23,6 +23,33 @@ from srcseek_ros.core.scenario import scenario_from
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def run_logging_updates(sc, seed: int, log) -> dict:
+    """
+    Run ``closed_loop.run(sc, seed)``, calling ``log(estimator, z, xy)`` after every update.
+
+    The batch's own loop, its estimator wrapped as it is built: what a trace reads is what
+    the run did.
+    """
+    make = closed_loop.make_estimator
+
+    def traced(*a, **k):
+        est = make(*a, **k)
+        update = est.update
+
+        def update_and_log(z, xy, *rest, **kw):
+            result = update(z, xy, *rest, **kw)
+            log(est, z, xy)
+            return result
+        est.update = update_and_log
+        return est
+
+    closed_loop.make_estimator = traced
+    try:
+        return closed_loop.run(sc, seed=seed)
+    finally:
+        closed_loop.make_estimator = make
+
+
 def main() -> None:
     """Print the trace of one run."""
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -40,25 +67,9 @@ def main() -> None:
     p.update(parse_overrides(args.set))
     sc = scenario_from(p)
     rows = []
-    make = closed_loop.make_estimator
-
-    def traced(*a, **k):
-        est = make(*a, **k)
-        update = est.update
-
-        def update_and_log(z, xy, *rest, **kw):
-            result = update(z, xy, *rest, **kw)
-            rows.append((z, tuple(xy), tuple(est.position), est.field_estimate(),
-                         est.signal_state(), est.position_resets))
-            return result
-        est.update = update_and_log
-        return est
-
-    closed_loop.make_estimator = traced
-    try:
-        r = closed_loop.run(sc, seed=args.seed)
-    finally:
-        closed_loop.make_estimator = make
+    r = run_logging_updates(sc, args.seed, lambda est, z, xy: rows.append(
+        (z, tuple(xy), tuple(est.position), est.field_estimate(), est.signal_state(),
+         est.position_resets)))
     dt = sc.measurement_period
     for i in range(0, len(rows), args.every):
         t = i * dt

@@ -16,10 +16,10 @@ import argparse
 import math
 from pathlib import Path
 
+from estimate_trace import run_logging_updates   # beside this script
 import numpy as np
 
 from srcseek_ros.bench import mismatch
-from srcseek_ros.core import closed_loop
 from srcseek_ros.core.guidance import judged_stationary
 from srcseek_ros.core.scenario import scenario_from
 
@@ -32,25 +32,9 @@ def probe(motion: str, cell: str, seed: int) -> dict:
                              motion, mismatch.select_cells([cell])[0], 'extended')
     sc = scenario_from(p)
     rows = []
-    make = closed_loop.make_estimator
-
-    def traced(*a, **k):
-        est = make(*a, **k)
-        update = est.update
-
-        def update_and_test(z, xy, *rest, **kw):
-            result = update(z, xy, *rest, **kw)
-            held = judged_stationary(None, est.velocity(), est.velocity_covariance())
-            rows.append((tuple(xy), held, est.stationary_probability()))
-            return result
-        est.update = update_and_test
-        return est
-
-    closed_loop.make_estimator = traced
-    try:
-        r = closed_loop.run(sc, seed=seed)
-    finally:
-        closed_loop.make_estimator = make
+    r = run_logging_updates(sc, seed, lambda est, z, xy: rows.append(
+        (tuple(xy), judged_stationary(None, est.velocity(), est.velocity_covariance()),
+         est.stationary_probability())))
     dt = sc.measurement_period
     arrival = next((i for i, row in enumerate(rows)
                     if math.dist(row[0], sc.source.position_xy(i * dt)) <= 2.0), None)
