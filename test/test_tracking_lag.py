@@ -15,6 +15,8 @@ SCRIPT = ROOT / 'docs' / 'bench' / 'tracking_lag.py'
 
 
 def _module():
+    if str(SCRIPT.parent) not in sys.path:   # as when run: its siblings importable
+        sys.path.insert(0, str(SCRIPT.parent))
     spec = importlib.util.spec_from_file_location('tracking_lag', SCRIPT)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def run_logging_updates(sc, seed: int, log) -> dict:
     """
-    Run ``closed_loop.run(sc, seed)``, calling ``log(estimator, z, xy)`` after every update.
+    Run ``closed_loop.run(sc, seed)``; ``log(estimator, z, xy, result)`` after every update.
 
     The batch's own loop, its estimator wrapped as it is built: what a trace reads is what
     the run did.
@@ -38,7 +38,7 @@ def run_logging_updates(sc, seed: int, log) -> dict:
 
         def update_and_log(z, xy, *rest, **kw):
             result = update(z, xy, *rest, **kw)
-            log(est, z, xy)
+            log(est, z, xy, result)
             return result
         est.update = update_and_log
         return est
@@ -67,7 +67,7 @@ def main() -> None:
     p.update(parse_overrides(args.set))
     sc = scenario_from(p)
     rows = []
-    r = run_logging_updates(sc, args.seed, lambda est, z, xy: rows.append(
+    r = run_logging_updates(sc, args.seed, lambda est, z, xy, _result: rows.append(
         (z, tuple(xy), tuple(est.position), est.field_estimate(), est.signal_state(),
          est.position_resets)))
     dt = sc.measurement_period

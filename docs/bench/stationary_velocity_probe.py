@@ -32,7 +32,7 @@ def probe(motion: str, cell: str, seed: int) -> dict:
                              motion, mismatch.select_cells([cell])[0], 'extended')
     sc = scenario_from(p)
     rows = []
-    r = run_logging_updates(sc, seed, lambda est, z, xy: rows.append(
+    r = run_logging_updates(sc, seed, lambda est, z, xy, _result: rows.append(
         (tuple(xy), judged_stationary(None, est.velocity(), est.velocity_covariance()),
          est.stationary_probability())))
     dt = sc.measurement_period

@@ -22,11 +22,12 @@ import math
 from pathlib import Path
 from typing import Dict, List
 
+from estimate_trace import run_logging_updates   # beside this script
+
 import numpy as np
 
 from srcseek_ros.batch import parse_overrides
 from srcseek_ros.bench import mismatch
-from srcseek_ros.core import closed_loop
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
 from srcseek_ros.core.scenario import scenario_from
 
@@ -46,27 +47,14 @@ def lag_of_run(params: Dict[str, object], seed: int, start: float, end: float) -
     """Run one seed and return its averages over ``start`` <= t <= ``end``."""
     sc = scenario_from(params)
     rows: List[tuple] = []
-    make = closed_loop.make_estimator
 
-    def traced(*a, **k):
-        est = make(*a, **k)
-        update = est.update
+    def log(est, z, xy, _result):
         members = getattr(est, 'members', None)
+        rows.append((tuple(xy), tuple(est.position), est.field_estimate().sigma,
+                     None if members is None else
+                     ([tuple(m.position) for m in members], est.model_probabilities())))
 
-        def update_and_log(z, xy, *rest, **kw):
-            result = update(z, xy, *rest, **kw)
-            rows.append((tuple(xy), tuple(est.position), est.field_estimate().sigma,
-                         None if members is None else
-                         ([tuple(m.position) for m in members], est.model_probabilities())))
-            return result
-        est.update = update_and_log
-        return est
-
-    closed_loop.make_estimator = traced
-    try:
-        result = closed_loop.run(sc, seed=seed)
-    finally:
-        closed_loop.make_estimator = make
+    result = run_logging_updates(sc, seed, log)
     acc: Dict[str, list] = {k: [] for k in ('lag', 'across', 'agent_estimate',
                                             'agent_source', 'sigma')}
     member_lag: Dict[str, list] = {}

@@ -25,6 +25,8 @@ import math
 from pathlib import Path
 import statistics
 
+from estimate_trace import run_logging_updates   # beside this script
+
 from srcseek_ros.bench import mismatch
 from srcseek_ros.core import closed_loop
 from srcseek_ros.core.scenario import scenario_from
@@ -83,29 +85,6 @@ def _shape(fe, sc) -> str:
     return f' {major:.1f} {minor:.1f} {math.degrees(theta):.0f}'
 
 
-def run_recorded(sc, seed: int, record) -> dict:
-    """Run ``sc`` once; ``record(est, z, xy, result)`` after every reading is fused."""
-    make = closed_loop.make_estimator
-
-    def traced(*a, **kw):
-        est = make(*a, **kw)
-        update = est.update
-
-        def update_and_record(z, xy, variance=None):
-            r = update(z, xy, variance)
-            record(est, z, xy, r)
-            return r
-
-        est.update = update_and_record
-        return est
-
-    closed_loop.make_estimator = traced
-    try:
-        return closed_loop.run(sc, seed=seed)
-    finally:
-        closed_loop.make_estimator = make
-
-
 def trace(args) -> None:
     """Print the estimate after every ``--every``-th reading of one run."""
     sc = scenario_from(_params(args.cells, args.motions, args.set))
@@ -115,7 +94,7 @@ def trace(args) -> None:
         rows.append((xy, z, est.position_xy(), est.trace_position_covariance(),
                      est.field_estimate(), r, list(getattr(est, 'probabilities', []))))
 
-    out = run_recorded(sc, args.seeds, record)
+    out = run_logging_updates(sc, args.seeds, record)
     print(f'final distance {out["final_distance_m"]:.2f} m, estimate error '
           f'{out["terminal_error_m"]:.2f} m, {out["sim_time_s"]:.0f} s')
     print('t  agent  z  estimate  err  closest  trP  A  sigma  b  sd(logA)  sd(logs)  innov  p'
