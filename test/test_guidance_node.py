@@ -684,3 +684,33 @@ def test_on_the_wall_clock_an_odometry_stamp_of_zero_reads_as_now(ros_context):
         assert _spin_until(ex, lambda: g._pose_t > 0.0)
         assert before <= g._pose_t <= g.get_clock().now().nanoseconds * 1e-9
         assert g.counters['rejected_odom'] == 0
+
+
+@pytest.mark.ros
+def test_a_tick_that_switches_publishes_its_command_before_the_switching_point(ros_context):
+    """
+    The command goes out first: a switch's topics and markers do not delay it.
+
+    Publication order inside the node (one process, one call sequence; nothing here
+    depends on what DDS delivers first): the tick whose core step places the switching
+    point of a 90 deg initial arc (t = pi/4 s) publishes ``cmd_vel``, then the switching
+    point, its direction, lambda and the markers.
+    """
+    with _running(ros_context, **{
+            'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
+            'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 90.0}) as (g, d, ex):
+        assert _connected(ex, g, d)
+        d.estimate()
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        calls = []
+        for name in ('cmd_pub', 'switch_pub', 'direction_pub', 'lambda_pub', 'marker_pub'):
+            pub = getattr(g, name)
+            pub.publish = (lambda msg, _p=pub.publish, _n=name:
+                           (calls.append((g.counters['ticks'], _n)), _p(msg))[1])
+        for _ in range(20):                          # t = 0, 0.05, ..., 0.95 s
+            _step(ex, g, d, _inputs(d))
+        assert _spin_until(ex, lambda: len(d.switches) == 1)
+        tick = next(t for t, n in calls if n == 'switch_pub')
+        assert [n for t, n in calls if t == tick] == [
+            'cmd_pub', 'switch_pub', 'direction_pub', 'lambda_pub', 'marker_pub']
+        assert _stamp_s(d.switches[0]) == pytest.approx((math.pi / 2.0) / TURN_RATE, abs=1e-6)

@@ -717,19 +717,25 @@ class GuidanceNode(Node):
         pose = self._pose
         if self.params['guidance.extrapolate_pose']:
             pose = self._history.carry(pose, self._pose_t, t)
-        command = self._step_core(t, pose)
+        command = self._step_core(t, pose, publish_events=False)
         self._stepped = True
         self._command(t, command.v, command.omega)
+        self._publish_events(command)   # after the command: a switch does not delay it
         if not self._report_convergence():
             self._set_state(self.core.state)
 
-    def _step_core(self, t: float, pose: Pose2D):
+    def _step_core(self, t: float, pose: Pose2D, publish_events: bool = True):
         """Step the core one control period from ``pose`` at ``t``; publish its switches."""
         command = self.core.step(t, pose, self.dt)
+        if publish_events:
+            self._publish_events(command)
+        return command
+
+    def _publish_events(self, command) -> None:
+        """Publish the switching points of one core step (methods that have them)."""
         if has_switching_points(self.method):
             for event in command.events:
                 self._publish_event(event)
-        return command
 
     def _report_convergence(self) -> bool:
         """Once per convergence: publish ``guidance/converged`` and the state; True if so."""
