@@ -603,6 +603,18 @@ def test_a_lagging_guidance_observes_readings_before_the_ticks_stamped_after_the
         d.node.destroy_node()
 
 
+@contextmanager
+def _arc_90(ctx):
+    """Guidance on odometry ticks with a 90 deg initial arc, connected and given an estimate."""
+    with _running(ctx, **{
+            'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
+            'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 90.0}) as (g, d, ex):
+        assert _connected(ex, g, d)
+        d.estimate()
+        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+        yield g, d, ex
+
+
 @pytest.mark.ros
 def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_context):
     """
@@ -614,12 +626,7 @@ def test_a_period_without_odometry_steps_the_core_so_its_switch_is_not_late(ros_
     one), so the switching point is at pi/4 s on the arc, where the robot reached it, not
     at the next odometry (0.8 s) after a period's overshoot.  No command for those periods.
     """
-    with _running(ros_context, **{
-            'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
-            'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 90.0}) as (g, d, ex):
-        assert _connected(ex, g, d)
-        d.estimate()
-        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+    with _arc_90(ros_context) as (g, d, ex):
 
         def no_odometry():
             d.measurement()
@@ -696,12 +703,7 @@ def test_a_tick_that_switches_publishes_its_command_before_the_switching_point(r
     point of a 90 deg initial arc (t = pi/4 s) publishes ``cmd_vel``, then the switching
     point, its direction, lambda and the markers.
     """
-    with _running(ros_context, **{
-            'cmd_vel.type': 'twist_stamped', 'guidance.tick_source': 'odometry',
-            'guidance.initial_loop': 'arc', 'guidance.initial_arc_deg': 90.0}) as (g, d, ex):
-        assert _connected(ex, g, d)
-        d.estimate()
-        assert _spin_until(ex, lambda: g.counters['estimates'] == 1)
+    with _arc_90(ros_context) as (g, d, ex):
         calls = []
         for name in ('cmd_pub', 'switch_pub', 'direction_pub', 'lambda_pub', 'marker_pub'):
             pub = getattr(g, name)
