@@ -129,3 +129,61 @@ def test_amplitude_x4_seed_7_with_the_slope_width_ends_at_the_source():
     assert before['final_distance_m'] > 3.0
     after = _run('amplitude_x4', 'stationary', 7, **{'guidance.slope_near': 0.15}, **off)
     assert after['final_distance_m'] <= 2.5
+
+
+# -- slope_width_near latched: the slope narrows the zigzag on the approach only ----------
+def _drive_moving(g, seconds, seed=0):
+    """
+    Drive ``g`` over the model's field about a source moving at 0.1 m/s along +x.
+
+    Return its switching points, each with the time and whether the latch was set by then.
+    """
+    rng = np.random.default_rng(seed)
+    pose, events = Pose2D(0.0, 0.0, 0.0), []
+    for k in range(int(round(seconds / DT))):
+        t = k * DT
+        source = (SOURCE[0] + 0.1 * t, SOURCE[1])
+        g.set_estimate((120.0, 60.0), 0.5)   # a runaway estimate: the readings steer
+        command = g.step(t, pose, DT)
+        events.extend((ev, g._near_seen) for ev in command.events)
+        g.observe(FIELD.value(pose.xy, source) + 0.1 * rng.standard_normal())
+        pose = propagate(pose, command.v, command.omega, DT)
+    return events
+
+
+def test_latched_keeps_the_widest_zigzag_from_the_first_loop_near_the_peak_on():
+    here = _drive_moving(_guidance(slope_near=0.15), 300.0)
+    latched = _drive_moving(_guidance(slope_near=0.15, slope_width_near='latched'), 300.0)
+    first = next(i for i, (_, seen) in enumerate(latched) if seen)
+    assert 5 < first < len(latched) - 20
+    # the same run up to that loop, the widest zigzag at every loop after it
+    for (a, _), (b, _) in zip(here[:first], latched[:first]):
+        assert (a.time, *a.position) == pytest.approx((b.time, *b.position), abs=1e-12)
+    assert all(_past_deg(ev) == pytest.approx(60.0) for ev, _ in latched[first:])
+    # without the latch the slope narrows it again behind the moving source
+    assert min(_past_deg(ev) for ev, _ in here[first:]) < 55.0
+
+
+def test_a_reset_clears_the_latch():
+    g = _guidance(slope_near=0.15, slope_width_near='latched')
+    _drive_moving(g, 300.0)
+    assert g._near_seen
+    g.reset()
+    assert not g._near_seen
+
+
+@pytest.mark.parametrize('bad, match', [
+    ({'slope_width_near': 'always'}, 'slope_width_near must be one of'),
+    ({'slope_width_near': 'latched'}, 'slope_width_near latched needs slope_near > 0'),
+    ({'slope_width_near': 'latched', 'slope_near': 0.15, 'zigzag_width': 'fixed'},
+     'slope_width_near latched needs'),
+])
+def test_a_bad_slope_width_near_is_refused_with_one_line(bad, match):
+    assert GuidanceConfig().slope_width_near == 'here'   # Session 10's rule by default
+    with pytest.raises(ValueError, match=match) as info:
+        _guidance(**bad)
+    assert '\n' not in str(info.value)
+    with pytest.raises(ParamError, match='guidance.slope_width_near') as info:
+        load_scenario_params(str(CONFIG / 'unknown_field.yaml'),
+                             {'guidance.slope_width_near': 'always'})
+    assert '\n' not in str(info.value)

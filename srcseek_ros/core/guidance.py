@@ -40,7 +40,9 @@ the estimate (:meth:`~LoopSwitchingGuidance.readings_target`; docs/BENCHMARKS.md
 "Session 9").  ``slope_near`` (0 = off): where those readings, by their own level above the
 lowest loop mean read, imply a peak within that many scales ``s``, the slope is fitted to
 two loops whatever ``slope_window_loops`` says and ``zigzag_width: slope`` is at its widest
-(:meth:`~LoopSwitchingGuidance.readings_near_peak`; "Session 10: arrival").
+(:meth:`~LoopSwitchingGuidance.readings_near_peak`; "Session 10: arrival");
+``slope_width_near: latched`` keeps it at its widest from the first such loop on, until the
+next initial loop, so the slope narrows the zigzag on the approach only ("Session 21").
 
 Scale-free settings (issue 10): ``scale`` names the problem's own length ``s`` (``sigma``:
 the estimated spread, else the configured one; ``loop_radius``: ``u / omega``), against
@@ -96,6 +98,7 @@ NO_SIGNAL_ACTIONS = ('chase', 'explore', 'hold')
 AIMS = ('estimate', 'lead')
 SLOPE_STEERINGS = ('none', 'climb')
 REFUTED_ESTIMATES = ('follow', 'readings')
+SLOPE_WIDTHS_NEAR = ('here', 'latched')   # slope_width_near
 SLOPE_LOOPS = 2   # loops whose readings the slope tests fit: one zigzag period
 MAX_SLOPE_WINDOW = 12   # slope_window_loops: at most this many loops' readings
 SIGNAL_STATES = ('none', 'weak', 'ok')
@@ -146,6 +149,7 @@ class GuidanceConfig:
     slope_window_loops: int = SLOPE_LOOPS
     refuted_estimate: str = 'follow'
     slope_near: float = 0.0
+    slope_width_near: str = 'here'
     found_level_sigma: float = 0.0
     resume_sigma: float = 0.0
     resume_window: int = 50
@@ -207,6 +211,11 @@ class GuidanceConfig:
              'refuted_estimate readings needs slope_steering climb (the window it uses)'),
             (math.isfinite(self.slope_near) and 0.0 <= self.slope_near <= 10.0,
              'slope_near must be in [0, 10] (0 = off)'),
+            (self.slope_width_near in SLOPE_WIDTHS_NEAR,
+             f'slope_width_near must be one of {SLOPE_WIDTHS_NEAR}'),
+            (self.slope_width_near == 'here' or (self.slope_near > 0.0
+                                                 and self.zigzag_width == 'slope'),
+             'slope_width_near latched needs slope_near > 0 and zigzag_width slope'),
             (math.isfinite(self.found_level_sigma) and 0.0 <= self.found_level_sigma <= 100.0,
              'found_level_sigma must be in [0, 100] (0 = off)'),
             (math.isfinite(self.resume_sigma) and 0.0 <= self.resume_sigma <= 100.0,
@@ -551,6 +560,8 @@ class LoopSwitchingGuidance:
         # of the last loops: the found test fits SLOPE_LOOPS, climbing and the slope width
         # slope_window_loops
         self._recent_fits: deque = deque(maxlen=int(self.config.slope_window_loops))
+        # slope_width_near latched: the readings have implied a peak within slope_near
+        self._near_seen = False
 
     # -- inputs --------------------------------------------------------------------------
     def set_estimate(self, position: tuple, trace_p: float, covariance=None, field=None,
@@ -982,10 +993,14 @@ class LoopSwitchingGuidance:
         from it to ``direction`` in quadrature
         (:func:`~srcseek_ros.core.zigzag_width.slope_heading_error`); else ``None`` (the
         widest zigzag).  ``slope_near`` > 0: also ``None`` where the readings imply a
-        peak within that many scales ``s`` (:meth:`readings_near_peak`).
+        peak within that many scales ``s`` (:meth:`readings_near_peak`), and with
+        ``slope_width_near: latched`` at every loop after the first such one (until
+        :meth:`reset`).
         """
         window, near = self._slope_window_near()
-        if window is None or near or not self._window_refutes(window):
+        if near and self.config.slope_width_near == 'latched':
+            self._near_seen = True
+        if window is None or near or self._near_seen or not self._window_refutes(window):
             return None
         gx, gy, cxx, cxy, cyy = window.solve()
         b = slope_bearing_sd(gx, gy, cxx, cxy, cyy, self.field.noise_variance)

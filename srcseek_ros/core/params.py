@@ -454,6 +454,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'the estimated background), the slope is fitted to 2 loops and zigzag_width slope '
        'is at its widest; 0 = off (the found test alone).',
        minimum=0.0, maximum=10.0),
+    _p('guidance.slope_width_near', 'here',
+       'zigzag_width slope with slope_near > 0: here = the widest zigzag only on the loops '
+       'whose readings imply a peak within slope_near s; latched = from the first such loop '
+       'on, until the next initial loop (the slope narrows the zigzag on the approach only).',
+       choices=('here', 'latched')),
     _p('guidance.aim', 'estimate',
        'Where the loops head: estimate = the source estimate; lead = on the collision course '
        'with the estimated velocity across the line of sight (core.guidance.lead_point).',

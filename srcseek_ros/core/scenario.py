@@ -123,7 +123,8 @@ def guidance_from(p: Dict[str, Any]) -> GuidanceConfig:
         slope_steering=p['guidance.slope_steering'],
         slope_window_loops=p['guidance.slope_window_loops'],
         refuted_estimate=p['guidance.refuted_estimate'],
-        slope_near=p['guidance.slope_near'])
+        slope_near=p['guidance.slope_near'],
+        slope_width_near=p['guidance.slope_width_near'])
 
 
 def peers_from(p: Dict[str, Any]) -> PeerConfigs:
