@@ -152,6 +152,11 @@
                                # adding slope_near 0.15 keeps 1.27 / 1.29x (20 seeds) and
                                # cures the amplitude x4 loss, not checked on every cell
                                # (docs part 6, Sessions 8 and 10)
+                               # with slope_width_near: latched as well (the slope
+                               # narrows the zigzag on the approach only): 1.07 / 1.27 /
+                               # 1.29x, 100 / 99 / 98 % (100 seeds), the matrix at 20 seeds
+                               # 993 of 1,020 against 997, the narrow field losing 5: not
+                               # adopted yet (docs part 6, Session 21)
       min_turn_deg: 0.0        # literal rule only
       initial_loop: arc        # no full initial loop: switch at the first switching point
       initial_arc_deg: 0.0     # arc only: turn before the first switching point (deg)
