@@ -636,7 +636,7 @@ class GuidanceNode(Node):
             if self.params['guidance.extrapolate_pose']:
                 pose = self._history.carry(pose, self._pose_t, t)
             self.counters['missed_steps'] += 1
-            self._step_core(t, pose)
+            self._publish_events(self.core.step(t, pose, self.dt))
             self._report_convergence()
 
     def _timer_period_due(self) -> bool:
@@ -717,19 +717,12 @@ class GuidanceNode(Node):
         pose = self._pose
         if self.params['guidance.extrapolate_pose']:
             pose = self._history.carry(pose, self._pose_t, t)
-        command = self._step_core(t, pose, publish_events=False)
+        command = self.core.step(t, pose, self.dt)
         self._stepped = True
         self._command(t, command.v, command.omega)
         self._publish_events(command)   # after the command: a switch does not delay it
         if not self._report_convergence():
             self._set_state(self.core.state)
-
-    def _step_core(self, t: float, pose: Pose2D, publish_events: bool = True):
-        """Step the core one control period from ``pose`` at ``t``; publish its switches."""
-        command = self.core.step(t, pose, self.dt)
-        if publish_events:
-            self._publish_events(command)
-        return command
 
     def _publish_events(self, command) -> None:
         """Publish the switching points of one core step (methods that have them)."""
