@@ -997,10 +997,12 @@ class LoopSwitchingGuidance:
         ``slope_width_near: latched`` at every loop after the first such one (until
         :meth:`reset`).
         """
+        if self._near_seen:   # slope_width_near latched, once near: the widest from now on
+            return None
         window, near = self._slope_window_near()
         if near and self.config.slope_width_near == 'latched':
             self._near_seen = True
-        if window is None or near or self._near_seen or not self._window_refutes(window):
+        if window is None or near or not self._window_refutes(window):
             return None
         gx, gy, cxx, cxy, cyy = window.solve()
         b = slope_bearing_sd(gx, gy, cxx, cxy, cyy, self.field.noise_variance)
