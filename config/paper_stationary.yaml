@@ -34,6 +34,8 @@
       pf_seed: 0               # ours: seed of the particle draws (particle only)
       pf_kernel: fused         # ours: particle arithmetic, the reference filter to rounding
                                # (position-only state, field known); reference = as before
+      pf_normals: box_muller   # ours: normals from uniforms (angle in float32, 1e-7 rad);
+                               # ziggurat = numpy's standard_normal, as before (BENCHMARKS 3a)
       pf_noise_every: 1        # ours: process noise every k predicts, one draw of their
                                # variance; 1 = every predict (particle only; BENCHMARKS 3a)
       model: random_walk       # paper: 2-D source-position state

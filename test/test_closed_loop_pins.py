@@ -27,20 +27,29 @@ CASES = {
     'ekf_stationary_fields': ('stationary', {'estimator.amplitude.mode': 'estimated',
                                              'estimator.background.mode': 'estimated'}, 2,
                               120.0),
-    # the particle filter as before: estimator.pf_kernel reference, noise every predict
+    # the particle filter as before: estimator.pf_kernel reference, noise every predict,
+    # numpy's ziggurat normals
     'pf_circular': ('circular', {'estimator.filter': 'particle',
-                                 'estimator.pf_kernel': 'reference'}, 3, 60.0),
+                                 'estimator.pf_kernel': 'reference',
+                                 'estimator.pf_normals': 'ziggurat'}, 3, 60.0),
     'pf_straight_cv_clip': ('straight', {'estimator.filter': 'particle',
                                          'estimator.pf_kernel': 'reference',
+                                         'estimator.pf_normals': 'ziggurat',
                                          'estimator.model': 'constant_velocity',
                                          'estimator.known_velocity': [0.0, 0.0],
                                          'estimator.max_step_m': 0.2}, 1, 40.0),
     # session 9: the fused kernel (the default), and with the noise every 10 predicts
     'pf_circular_fused': ('circular', {'estimator.filter': 'particle',
-                                       'estimator.pf_kernel': 'fused'}, 3, 60.0),
+                                       'estimator.pf_kernel': 'fused',
+                                       'estimator.pf_normals': 'ziggurat'}, 3, 60.0),
     'pf_circular_every_10': ('circular', {'estimator.filter': 'particle',
                                           'estimator.pf_kernel': 'fused',
-                                          'estimator.pf_noise_every': 10}, 3, 60.0),
+                                          'estimator.pf_noise_every': 10,
+                                          'estimator.pf_normals': 'ziggurat'}, 3, 60.0),
+    # session 22: the files' step, fused with Box-Muller normals (estimator.pf_normals)
+    'pf_circular_box_muller': ('circular', {'estimator.filter': 'particle',
+                                            'estimator.pf_kernel': 'fused',
+                                            'estimator.pf_normals': 'box_muller'}, 3, 60.0),
 }
 
 # Computed on main before the change (/tmp script: the same runs, keep_trace=True; trace_sum
@@ -97,6 +106,16 @@ PINNED = {
         'final_estimate': [28.039186669690345, 24.95503683148041],
         'final_agent': [19.40167939821337, 14.098463006686233],
         'trace_sum': 85373.41531459402},
+    # Computed at session 22's change (estimator.pf_normals: box_muller, the new default) by
+    # the same runs: other draws, so another run (its figures differ from the ziggurat's in
+    # the first digits), which must now stay where it is.
+    'pf_circular_box_muller': {
+        'terminal_error_m': 0.45877453660800305, 'final_distance_m': 14.104770077111784,
+        'final_trace_p': 5.873963713675906, 'path_length_m': 35.994689676481556,
+        'loops': 15, 'min_distance_m': 13.888239902544276,
+        'final_estimate': [28.652863801290355, 24.287914503845847],
+        'final_agent': [19.581650601969418, 13.940423009908098],
+        'trace_sum': 81950.87858851334},
 }
 
 

@@ -120,8 +120,10 @@ def test_vectorised_cloud_reproduces_the_previous_filter_seed_for_seed(case):
         kwargs = dict(kwargs, field_model=FieldModelConfig(
             ParameterPrior('estimated', 12.0, 1.0), ParameterPrior('estimated', 14.0, 0.5),
             ParameterPrior('estimated', 0.0, 1.0)))
+    # (numpy's ziggurat normals, the draws of before)
     pf = ParticleSourceEstimator(FIELD, EstimatorConfig(filter_type='particle', pf_particles=500,
-                                                        **kwargs), seed=3)
+                                                        pf_normals='ziggurat', **kwargs),
+                                 seed=3)
     rng = np.random.default_rng(7)
     for k in range(200):
         a = k * 0.1

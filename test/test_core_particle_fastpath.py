@@ -131,8 +131,9 @@ ESTIMATED = FieldModelConfig(ParameterPrior('estimated', 12.0, 0.5, 1e-4),
                              ParameterPrior('estimated', 14.0, 0.3, 1e-4),
                              ParameterPrior('estimated', 0.0, 0.5, 1e-4))
 # The reference kernel (estimator.pf_kernel: reference, the filter as it was; the default,
-# fused, is compared with it in test_core_particle_fused.py).
-CONFIGS = {name: replace(cfg, pf_kernel='reference') for name, cfg in {
+# fused, is compared with it in test_core_particle_fused.py) on numpy's ziggurat normals, the
+# draws the plain expressions below make.
+CONFIGS = {name: replace(cfg, pf_kernel='reference', pf_normals='ziggurat') for name, cfg in {
     'random_walk': EstimatorConfig(filter_type='particle'),
     'random_walk_clip_gate': EstimatorConfig(filter_type='particle', max_step_m=0.05,
                                              gate_sigma=3.0, weak_signal_sigma=2.0),

@@ -19,6 +19,7 @@ from test_core_particle_fastpath import _close as _close_to, run_side_by_side
 from srcseek_ros.core import closed_loop, params as core_params
 from srcseek_ros.core.ekf import EstimatorConfig
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.normals import NormalDraws, NORMALS
 from srcseek_ros.core.particle import ParticleSourceEstimator
 from srcseek_ros.core.scenario import scenario_from
 
@@ -64,36 +65,44 @@ def test_fused_kernel_leaves_other_states_to_the_reference():
         assert f._fused == (cfg.model == 'random_walk')
 
 
-def _owed_draws(est: ParticleSourceEstimator, shape) -> np.ndarray:
-    """Return the standard normals the estimator's generator draws next (its state kept)."""
+def _next_normals(est: ParticleSourceEstimator) -> NormalDraws:
+    """Return normal draws that repeat the estimator's next ones (its generator's state)."""
     rng = np.random.default_rng()
     rng.bit_generator.state = est._rng.bit_generator.state
-    return rng.standard_normal(shape)
+    return NormalDraws(rng, est.config.pf_normals)
 
 
+def _owed_draws(est: ParticleSourceEstimator, shape) -> np.ndarray:
+    """Return the standard normals the estimator draws next (its state kept)."""
+    return _next_normals(est).draw(shape)
+
+
+@pytest.mark.parametrize('normals', NORMALS)
 @pytest.mark.parametrize('kernel', ['reference', 'fused'])
-def test_random_walk_noise_every_k_is_the_closed_form(kernel):
+def test_random_walk_noise_every_k_is_the_closed_form(kernel, normals):
     q, k, dts = 0.01, 5, (0.1, 0.05, 0.2, 0.1, 0.15)
     cfg = EstimatorConfig(filter_type='particle', process_noise=q, pf_noise_every=k,
-                          pf_kernel=kernel)
+                          pf_kernel=kernel, pf_normals=normals)
     est = ParticleSourceEstimator(FIELD, cfg, seed=3)
     for _ in range(2):
         before = est._x.copy()
         for dt in dts[:-1]:
             est.predict(dt)
             assert np.array_equal(est._x, before)   # no draw before the k-th predict
-        draws = _owed_draws(est, (est._count, 2))
+        owed = np.zeros((2, est._count))
+        _next_normals(est).add_scaled(owed, math.sqrt(q * sum(dts)))
         est.predict(dts[-1])
         step = est._x - before
-        _close(step, (draws * math.sqrt(q * sum(dts))).T, 'the owed noise')
+        _close(step, owed, 'the owed noise')
     est.predict(0.0)   # no time, nothing owed
     assert est._owed == 0
 
 
-def test_constant_velocity_noise_every_k_is_the_closed_form():
+@pytest.mark.parametrize('normals', NORMALS)
+def test_constant_velocity_noise_every_k_is_the_closed_form(normals):
     q, k, dt = 0.02, 4, 0.1
     cfg = EstimatorConfig(filter_type='particle', model='constant_velocity', process_noise=q,
-                          pf_noise_every=k)
+                          pf_noise_every=k, pf_normals=normals)
     est = ParticleSourceEstimator(FIELD, cfg, seed=5)
     before = est._x.copy()
     for _ in range(k - 1):
@@ -131,7 +140,8 @@ def test_owed_noise_has_the_variance_of_every_predict():
 
 @pytest.mark.parametrize('name, value', [('estimator.pf_noise_every', 0),
                                          ('estimator.pf_noise_every', 2.5),
-                                         ('estimator.pf_kernel', 'numba')])
+                                         ('estimator.pf_kernel', 'numba'),
+                                         ('estimator.pf_normals', 'inverse_cdf')])
 def test_bad_values_are_refused_with_one_line(name, value):
     with pytest.raises(core_params.ParamError) as err:
         core_params.resolve({name: value})
@@ -146,6 +156,8 @@ def test_config_refuses_bad_values():
         EstimatorConfig(pf_noise_every=True)
     with pytest.raises(ValueError, match='pf_kernel'):
         EstimatorConfig(pf_kernel='compiled')
+    with pytest.raises(ValueError, match='pf_normals'):
+        EstimatorConfig(pf_normals='polar')
 
 
 def test_a_seeded_closed_loop_with_the_fast_step_converges():

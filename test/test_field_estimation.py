@@ -62,7 +62,9 @@ def test_known_field_reproduces_the_numbers_from_before(kind):
     # filterpy's EKF as before to 1e-9 relative (bit for bit on the machine that computed
     # the numbers; another CPU's BLAS and libm round some last digits differently, and a
     # closed loop carries that to about 1e-14); the default float EKF (backend fast) too
-    sc = _scenario(STATIONARY, **{'estimator.filter': kind, 'estimator.backend': 'filterpy'})
+    # (the particle filter on numpy's ziggurat normals, its draws of before)
+    sc = _scenario(STATIONARY, **{'estimator.filter': kind, 'estimator.backend': 'filterpy',
+                                  'estimator.pf_normals': 'ziggurat'})
     assert not sc.estimator.field_model.any_estimated
     assert closed_loop.run(sc, seed=0)['final_estimate'] == pytest.approx(BEFORE[kind],
                                                                           rel=1e-9)

@@ -8,10 +8,11 @@ update (``bench.cost.ekf_update_us``, median of 5 x 1,000), the step as the batc
 runs it with the estimate guidance reads (``bench.cost.bank_step_us``, 3,000 steps, wall and
 CPU) and the closed loop (``bench.cost.batch_speed``: recommended preset, joint, stop rule
 never, seeds 0-2, 600 s, three sources; wall, and CPU time around it).  Variants: the
-reference step (``estimator.pf_kernel: reference``, noise every predict: the filter as
-before), the fused kernel alone (every predict), and the fused kernel with the noise every
-10 predicts (``bench.cost.PF_STEPS``).  Prints one JSON line per repeat and variant, then
-the medians and the load.
+config's step (``pf``: the fused kernel on Box-Muller normals since session 22), the
+reference step (``estimator.pf_kernel: reference``, ziggurat normals, noise every predict:
+the filter as before), the fused kernel on the ziggurat's normals (the files' step before
+session 22), and the fused kernel with the noise every 10 predicts (``bench.cost.PF_STEPS``).
+Prints one JSON line per repeat and variant, then the medians and the load.
 """
 
 import json
@@ -25,7 +26,7 @@ from srcseek_ros.bench import cost
 from srcseek_ros.bench.common import preset_params
 from srcseek_ros.core.scenario import scenario_from
 
-VARIANTS = tuple(cost.PF_STEPS)   # pf_reference, pf_fused, pf_fast
+VARIANTS = ('pf',) + tuple(cost.PF_STEPS)   # pf, pf_reference, pf_fused, pf_fast
 CONFIG = Path('config')
 
 

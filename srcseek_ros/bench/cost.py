@@ -84,11 +84,13 @@ def bank_step_us(sc, n: int = 3000) -> Dict[str, float]:
             'members': len(getattr(est, 'members', (est,)))}
 
 
-ESTIMATORS = ('ekf_fast', 'ekf_filterpy', 'pf', 'pf_reference', 'pf_fast')
+ESTIMATORS = ('ekf_fast', 'ekf_filterpy', 'pf', 'pf_fused', 'pf_reference', 'pf_fast')
 # The particle filter's steps (``pf`` is the one the config sets): kernel and process-noise
-# interval (estimator.pf_kernel, estimator.pf_noise_every); part 3a runs those in ESTIMATORS,
-# docs/bench/pf_step_ab.py all three.
-PF_STEPS = {'pf_reference': ('reference', 1), 'pf_fused': ('fused', 1), 'pf_fast': ('fused', 10)}
+# interval and normals (estimator.pf_kernel, estimator.pf_noise_every, estimator.pf_normals:
+# None keeps the config's); part 3a runs those in ESTIMATORS, docs/bench/pf_step_ab.py all.
+# pf_reference is the filter before session 9, pf_fused the files' step before session 22.
+PF_STEPS = {'pf_reference': ('reference', 1, 'ziggurat'), 'pf_fused': ('fused', 1, 'ziggurat'),
+            'pf_fast': ('fused', 10, None)}
 
 
 def with_estimator(sc, kind: str):
@@ -101,9 +103,10 @@ def with_estimator(sc, kind: str):
     if kind == 'pf':
         return replace(sc, estimator=replace(sc.estimator, filter_type='particle'))
     if kind in PF_STEPS:
-        kernel, every = PF_STEPS[kind]
+        kernel, every, normals = PF_STEPS[kind]
         return replace(sc, estimator=replace(sc.estimator, filter_type='particle',
-                                             pf_kernel=kernel, pf_noise_every=every))
+                                             pf_kernel=kernel, pf_noise_every=every,
+                                             pf_normals=normals or sc.estimator.pf_normals))
     backend = kind.split('_', 1)[-1]
     if not kind.startswith('ekf_') or backend not in BACKENDS:
         raise ValueError(f'unknown estimator {kind!r}; one of {ESTIMATORS}')

@@ -153,7 +153,10 @@ def _part2(res: dict, report: Path) -> List[str]:
 ESTIMATOR_NAMES = {'ekf_fast': 'EKF, backend fast (default)',
                    'ekf_filterpy': 'EKF, backend filterpy',
                    'pf': "particle filter (the config's step)",
-                   'pf_reference': 'particle filter, kernel reference, noise every predict',
+                   'pf_fused': 'particle filter, kernel fused, ziggurat normals (the step '
+                               'before session 22)',
+                   'pf_reference': 'particle filter, kernel reference, ziggurat normals, '
+                                   'noise every predict',
                    'pf_fast': 'particle filter, kernel fused, noise every 10 predicts'}
 
 

@@ -62,6 +62,7 @@ from srcseek_ros.core.coordinated_turn import turn_coefficients, turned
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.field_model import ANISOTROPY_STATES, estimate_from_state, \
     FieldEstimate, FieldModelConfig, known_estimate, PARAMETERS, shaped_gaussian
+from srcseek_ros.core.normals import NORMALS
 from srcseek_ros.core.position_check import position_check_for, PositionResets
 from srcseek_ros.core.scalar_ekf import ScalarEKF
 from srcseek_ros.core.signal_monitor import Observability, SignalMonitor
@@ -114,6 +115,7 @@ class EstimatorConfig:
     consistency_sigma: float = 0.0
     pf_noise_every: int = 1
     pf_kernel: str = 'fused'
+    pf_normals: str = 'box_muller'
     linearisation_noise: float = 0.0
     linearisation_block: str = 'all'
     bank_manoeuvre_noise: float = 0.0
@@ -149,6 +151,9 @@ class EstimatorConfig:
         if self.pf_kernel not in PF_KERNELS:
             raise ValueError(f'estimator pf_kernel must be one of {PF_KERNELS}, '
                              f'got {self.pf_kernel!r}')
+        if self.pf_normals not in NORMALS:
+            raise ValueError(f'estimator pf_normals must be one of {NORMALS}, '
+                             f'got {self.pf_normals!r}')
         if not (len(self.initial_estimate) == 2
                 and all(math.isfinite(v) for v in self.initial_estimate)):
             raise ValueError(f'estimator initial_estimate must be two finite numbers, '

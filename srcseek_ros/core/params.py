@@ -199,6 +199,11 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'position-only state with the field known, else reference) or reference '
        '(log-weights, centred moments: the filter as before); particle filter only.',
        choices=('reference', 'fused')),
+    _p('estimator.pf_normals', 'box_muller',
+       "The particle filter's standard normal draws: box_muller (from two uniforms a pair, "
+       'the angle in float32: exact normals but for a direction resolved to about 1e-7 rad; '
+       "about twice as fast) or ziggurat (numpy's standard_normal: the draws of before); "
+       'particle filter only.', choices=('ziggurat', 'box_muller')),
     _p('estimator.model', 'random_walk',
        'Process model of the source: random_walk, constant_velocity, or bank (stationary, '
        'random walk and constant velocity weighted by their likelihoods).',

@@ -23,6 +23,9 @@ Two settings of the step (docs/BENCHMARKS.md part 3a, session 9): ``pf_kernel`` 
 same draws, the reference arithmetic's results to rounding - and ``reference`` is the
 arithmetic of before; ``pf_noise_every`` k > 1 draws the process noise of k predicts at the
 k-th, in one draw of their summed variance (fewer draws; the cloud does not spread between).
+Its normals (``pf_normals``, :mod:`srcseek_ros.core.normals`): ``box_muller`` (the default)
+from two uniforms a pair, about twice as fast as numpy's ziggurat, ``ziggurat`` the draws of
+before (session 22).
 """
 
 import math
@@ -33,6 +36,7 @@ import numpy as np
 from srcseek_ros.core.coordinated_turn import turn_coefficients, turned
 from srcseek_ros.core.ekf import accepted, EstimatorConfig, SourceFilterBase, UpdateResult
 from srcseek_ros.core.field import GaussianField
+from srcseek_ros.core.normals import NormalDraws
 
 ROUGHENING = 0.2
 # The reductions behind ndarray.min / max / sum, called directly (the methods add a Python
@@ -68,6 +72,7 @@ class ParticleSourceEstimator(SourceFilterBase):
         # With a run seed, its own stream (pf_seed, seed): never the measurement noise's.
         self._rng = np.random.default_rng(
             config.pf_seed if seed is None else np.random.SeedSequence([config.pf_seed, seed]))
+        self._normals = NormalDraws(self._rng, config.pf_normals)
         self._q_dt = None
         self._q_chol = None
         self.resamples = 0
@@ -83,7 +88,6 @@ class ParticleSourceEstimator(SourceFilterBase):
         # Work buffers, one of each shape: the same arithmetic as fresh arrays, no allocation.
         self._buf = np.empty(self._count)
         self._buf2 = np.empty(self._count)
-        self._noise = np.empty((self._count, 2))
         self._dev = np.empty((self._n, self._count))
         self._wdev = np.empty((self._n, self._count))
         # Process noise owed since the last draw (pf_noise_every): its seconds and predicts.
@@ -119,7 +123,7 @@ class ParticleSourceEstimator(SourceFilterBase):
         m = self._motion_n
         sd[m:] = self._p_sd
         mean[m:] = means
-        draws = self._rng.standard_normal((self._count, self._n))
+        draws = self._normals.draw((self._count, self._n))
         self._x = np.ascontiguousarray((mean + draws * sd).T)
         self._w = np.full(self._count, 1.0 / self._count)
 
@@ -281,17 +285,14 @@ class ParticleSourceEstimator(SourceFilterBase):
         q = self.config.process_noise
         if self._augmented:
             m = self._motion_n
-            self._x[m:] += (self._rng.standard_normal((self._count, self._n - m))
+            self._x[m:] += (self._normals.draw((self._count, self._n - m))
                             * np.sqrt(self._p_q * dt)).T
         if q == 0.0:
             if self._augmented or self._motion_n == 4:
                 self._changed()
             return
         if self._motion_n == 2:
-            # standard_normal((count, 2)) into a buffer: the same draws in the same order
-            noise = self._rng.standard_normal(out=self._noise)
-            noise *= math.sqrt(q * dt)
-            self._x[:2] += noise.T
+            self._normals.add_scaled(self._x[:2], math.sqrt(q * dt))
         else:
             if self._q_dt != dt:
                 q11, q12, q22 = q * dt ** 3 / 3.0, q * dt ** 2 / 2.0, q * dt
@@ -300,7 +301,7 @@ class ParticleSourceEstimator(SourceFilterBase):
                 self._q_dt = dt
             # x and vx (and y and vy) share one 2x2 noise block each.
             for axis in (0, 1):
-                draw = self._rng.standard_normal((self._count, 2)) @ self._q_chol.T
+                draw = self._normals.draw((self._count, 2)) @ self._q_chol.T
                 self._x[axis] += draw[:, 0]
                 self._x[axis + 2] += draw[:, 1]
         self._changed()
@@ -441,8 +442,7 @@ class ParticleSourceEstimator(SourceFilterBase):
         for name in bad:
             i = self._pidx[name]
             k = i - self._motion_n
-            self._x[i] = self._p_mean[k] + self._rng.standard_normal(self._count) \
-                * self._p_sd[k]
+            self._x[i] = self._p_mean[k] + self._normals.draw(self._count) * self._p_sd[k]
         self._changed()
 
     def _resample(self) -> None:
@@ -460,6 +460,6 @@ class ParticleSourceEstimator(SourceFilterBase):
         self._x = np.take(self._x, idx, axis=1) if self._fused else self._x[:, idx]
         self._w = np.full(self._count, 1.0 / self._count)
         jitter = ROUGHENING * self._count ** (-1.0 / 6.0)
-        self._x += (self._rng.standard_normal((self._count, self._n)) * (sd * jitter)).T
+        self._x += (self._normals.draw((self._count, self._n)) * (sd * jitter)).T
         self._changed()
         self.resamples += 1

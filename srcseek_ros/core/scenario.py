@@ -85,6 +85,7 @@ def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:
         bank_max_speed=p['estimator.bank_max_speed'], iterations=p['estimator.iterations'],
         consistency_sigma=p['estimator.consistency_sigma'],
         pf_noise_every=p['estimator.pf_noise_every'], pf_kernel=p['estimator.pf_kernel'],
+        pf_normals=p['estimator.pf_normals'],
         linearisation_noise=p['estimator.linearisation_noise'],
         linearisation_block=p['estimator.linearisation_block'],
         bank_manoeuvre_noise=p['estimator.bank_manoeuvre_noise'],
