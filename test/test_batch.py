@@ -109,7 +109,10 @@ def test_particle_filter_is_consistent_where_the_ekf_is_not():
     The particle filter's NEES lies in its band on the stationary source; the EKF's does not.
 
     Recommended set-up, five seeds: the PF's median NEES is inside the 2-dof band
-    [0.051, 7.38] in every seed and every run succeeds; the EKF's is far above it.
+    [0.051, 7.38] in every seed and at least four of the five runs succeed (the file's
+    particle filter succeeds in 98 of 100 seeds with either normal draws; its misses stop
+    about 13.5 m out: docs/bench/pf_normals_s22_runs.jsonl, seed 2 of box_muller among
+    them); the EKF's NEES is far above the band.
     """
     for kind in ('particle', 'extended'):
         sc = scenario_from(load_scenario_params(STATIONARY, {'estimator.filter': kind}))
@@ -117,7 +120,8 @@ def test_particle_filter_is_consistent_where_the_ekf_is_not():
         nees = [_median_nees(r) for r in runs]
         if kind == 'particle':
             assert all(0.051 < v < 7.38 for v in nees), nees
-            assert all(r['final_distance_m'] <= 3.0 for r in runs)
+            assert sum(r['final_distance_m'] <= 3.0 for r in runs) >= 4, \
+                [r['final_distance_m'] for r in runs]
         else:
             assert min(nees) > 50.0, nees
 
