@@ -10,7 +10,7 @@ import shutil
 
 import pytest
 
-from srcseek_ros.bench import cli, cost
+from srcseek_ros.bench import cli, cost, report
 from srcseek_ros.bench.report import f, RECOMMENDATION, section_key, splice_sections
 from srcseek_ros.bench.table import cell_key, CELLS
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
@@ -122,6 +122,40 @@ def test_estimator_part_pairs_both_filters_on_every_motion(bench_out):
         for kind, paired in by_kind.items():
             assert paired['pairs'] == SEEDS, motion
             assert f'- {motion}, {kind}: time to 2 m over the EKF time' in text
+
+
+def test_part3_alternates_the_estimators_and_keeps_each_source_s_median(monkeypatch):
+    """
+    The closed loops run every estimator once a repeat, and report the median repeat.
+
+    A drifting host: each call of the fake is slower than the one before, so a pass per
+    estimator would rank them by the order they ran in; alternated, each repeat samples all.
+    """
+    calls = []
+
+    def batch_speed(config_dir, duration, seeds, kind):
+        calls.append(kind)
+        speed = {'a': 100.0, 'b': 200.0}[kind] / len(calls)
+        return {m: {'sim_s_per_wall_s': speed * k, 'us_per_step': 1e5 / (speed * k),
+                    'sim_s': 1.0, 'wall_s': 1.0, 'runs': 1}
+                for k, m in enumerate(('stationary', 'circular'), start=1)}
+
+    monkeypatch.setattr(cost, 'batch_speed', batch_speed)
+    out = cost.alternated_speeds(Path('config'), None, (0,), ('a', 'b'), repeats=3)
+    assert calls == ['a', 'b'] * 3
+    # a ran at calls 1, 3, 5 (100, 33.3, 20), b at 2, 4, 6 (100, 50, 33.3): medians 33.3 and 50
+    assert out['a']['stationary']['sim_s_per_wall_s'] == pytest.approx(100.0 / 3)
+    assert out['b']['stationary']['sim_s_per_wall_s'] == pytest.approx(50.0)
+    assert out['b']['circular']['sim_s_per_wall_s'] == pytest.approx(100.0)
+    assert out['a']['stationary']['sim_s_per_wall_s_range'] == pytest.approx([20.0, 100.0])
+    assert out['a']['circular']['us_per_step'] == pytest.approx(1e5 / (200.0 / 3))
+    assert out['a']['stationary']['repeats'] == 3
+    with pytest.raises(ValueError, match='repeats must be >= 1'):
+        cost.alternated_speeds(Path('config'), None, (0,), ('a',), repeats=0)
+    # the report: the median, then the repeats' range (none for a single pass)
+    assert report._speed_cell({'sim_s_per_wall_s': 1131.2, 'repeats': 5,
+                               'sim_s_per_wall_s_range': [816.4, 1253.0]}) == '1131 (816-1253)'
+    assert report._speed_cell({'sim_s_per_wall_s': 1131.2}) == '1131'
 
 
 def test_report_rounds_the_json_numbers_once(tmp_path, monkeypatch):

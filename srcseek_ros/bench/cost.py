@@ -169,6 +169,40 @@ def batch_speed(config_dir: Path, duration: Optional[float], seeds=(0, 1, 2),
     return out
 
 
+# Part 3a's closed loops: every estimator once a repeat, the repeats' median per source.
+SPEED_REPEATS = 5
+
+
+def alternated_speeds(config_dir: Path, duration: Optional[float], seeds, kinds,
+                      repeats: int = SPEED_REPEATS) -> Dict[str, Dict[str, dict]]:
+    """
+    :func:`batch_speed` of every estimator in ``kinds``, the kinds alternated ``repeats`` times.
+
+    This host's speed drifts by up to 2x within seconds (docs/BENCHMARKS.md part 3, session
+    22), so one pass per estimator compares moments as much as estimators; in alternation
+    each repeat samples them all under the same drift.  Per kind and source: the figures of
+    the repeat with the median speed (``repeats`` odd: the median itself), with
+    ``sim_s_per_wall_s_range`` (slowest, fastest) and ``repeats``.
+    """
+    if repeats < 1:
+        raise ValueError(f'repeats must be >= 1, got {repeats}')
+    runs: Dict[str, List[Dict[str, dict]]] = {kind: [] for kind in kinds}
+    for _ in range(repeats):
+        for kind in kinds:
+            runs[kind].append(batch_speed(config_dir, duration, seeds, kind))
+    out: Dict[str, Dict[str, dict]] = {}
+    for kind, passes in runs.items():
+        out[kind] = {}
+        for motion in passes[0]:
+            ordered = sorted((p[motion] for p in passes), key=lambda b: b['sim_s_per_wall_s'])
+            middle = dict(ordered[len(ordered) // 2])
+            middle['sim_s_per_wall_s_range'] = [ordered[0]['sim_s_per_wall_s'],
+                                                ordered[-1]['sim_s_per_wall_s']]
+            middle['repeats'] = repeats
+            out[kind][motion] = middle
+    return out
+
+
 def profile_run(config_dir: Path, duration: Optional[float], top: int = 15,
                 estimator: str = 'ekf_fast') -> dict:
     """Profile one circular-source run (recommended preset, joint): where time goes."""
@@ -223,7 +257,8 @@ def run_part(config_dir: Path, duration: Optional[float], quick: bool) -> dict:
                for kind in ESTIMATORS}
     guid = guidance_step_us(sc, n)
     floor = plant_sensor_floor_us(sc, n)
-    speeds = {kind: batch_speed(config_dir, duration, seeds, kind) for kind in ESTIMATORS}
+    speeds = alternated_speeds(config_dir, duration, seeds, ESTIMATORS,
+                               1 if quick else SPEED_REPEATS)
     profiles = {kind: profile_run(config_dir, duration, estimator=kind)
                 for kind in ('ekf_fast', 'pf')}
     bank = scenario_from(load_scenario_params(str(config_dir / 'unknown_field.yaml'), {}))

@@ -160,6 +160,15 @@ ESTIMATOR_NAMES = {'ekf_fast': 'EKF, backend fast (default)',
                    'pf_fast': 'particle filter, kernel fused, noise every 10 predicts'}
 
 
+def _speed_cell(b: dict) -> str:
+    """Format a closed-loop speed: the median, and its repeats' range if there are several."""
+    cell = f(b.get('sim_s_per_wall_s'), 0)
+    low, high = b.get('sim_s_per_wall_s_range', (None, None))
+    if b.get('repeats', 1) > 1 and low is not None:
+        cell += f' ({f(low, 0)}-{f(high, 0)})'
+    return cell
+
+
 def _part3(res: dict) -> List[str]:
     c = res['part3']
     out = ['## 3. Compute cost', '', '### 3a. Core (one process, one core)', '',
@@ -180,9 +189,13 @@ def _part3(res: dict) -> List[str]:
     speeds = c.get('batch_by_estimator')
     if updates and speeds:
         n_pf = c.get('pf_particles')
+        repeats = max((b.get('repeats', 1) for by in speeds.values() for b in by.values()),
+                      default=1)
+        alternated = (f', the median of {repeats} repeats with the estimators alternated '
+                      '(slowest-fastest)' if repeats > 1 else '')
         out += ['Estimators side by side, measured in the same run (predict + update: median '
                 'of 5 repeats; closed loop: recommended preset, joint, stop rule never, '
-                'sim s per wall s per source):', '',
+                f'sim s per wall s per source{alternated}):', '',
                 '| estimator | predict + update (us) | stationary | straight | circular | '
                 'us per 0.1 s step (circular) |', '| --- | --- | --- | --- | --- | --- |']
         for kind, u in updates.items():
@@ -190,7 +203,7 @@ def _part3(res: dict) -> List[str]:
             name = ESTIMATOR_NAMES.get(kind, kind)
             if kind.startswith('pf') and n_pf:
                 name += f' ({n_pf} particles)'
-            cells = ' | '.join(f(b.get(m, {}).get('sim_s_per_wall_s'), 0)
+            cells = ' | '.join(_speed_cell(b.get(m, {}))
                                for m in ('stationary', 'straight', 'circular'))
             out.append(f'| {name} | {f(u["median_us"], 1)} | {cells} | '
                        f'{f(b.get("circular", {}).get("us_per_step"), 1)} |')
