@@ -58,24 +58,24 @@ class NormalDraws:
         """
         n = rows.shape[1]
         if self.method == 'ziggurat':
-            noise = self._buffer(n)[0]
+            noise, = self._buffer(n)
             self.rng.standard_normal(out=noise)
             noise *= scale
             rows += noise.T
             return
-        _, u, angle, cos, term = self._buffer(n)
+        u, angle, cos, term = self._buffer(n)
         self.rng.random(out=u)
         radius, cos, sin = self._pairs(u, -2.0 * scale * scale, angle, cos)
         rows[0] += np.multiply(radius, cos, out=term)
         rows[1] += np.multiply(radius, sin, out=term)
 
     def _buffer(self, n: int) -> Tuple[np.ndarray, ...]:
-        """Work buffers for rows of ``n``: ziggurat's (n, 2); uniforms, angle, cosine, term."""
+        """Return the method's work buffers for rows of ``n`` (ziggurat: the draw; else four)."""
         buf = self._buffers.get(n)
         if buf is None:
-            buf = self._buffers[n] = (np.empty((n, 2)), np.empty((2, n)),
-                                      np.empty(n, np.float32), np.empty(n, np.float32),
-                                      np.empty(n))
+            buf = self._buffers[n] = ((np.empty((n, 2)),) if self.method == 'ziggurat' else
+                                      (np.empty((2, n)), np.empty(n, np.float32),
+                                       np.empty(n, np.float32), np.empty(n)))
         return buf
 
     @staticmethod
