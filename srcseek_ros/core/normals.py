@@ -7,8 +7,8 @@ draw on this host: about half the filter's step (docs/BENCHMARKS.md part 3a, ses
 
 ``box_muller`` makes each pair from two uniform doubles ``u``, ``v`` of the same generator:
 ``sqrt(-2 ln(1 - u)) (cos 2 pi v, sin 2 pi v)``, the radius in float64, the angle rounded
-to float32 and its cosine and sine taken by numpy's float32 (vectorised) kernels, about a
-dozen nanoseconds less a pair.  The pairs are exactly standard normal but for that angle:
+to float32 and its cosine and sine taken by numpy's float32 (vectorised) kernels, about
+ten nanoseconds less a pair.  The pairs are exactly standard normal but for that angle:
 the direction is resolved to about 1e-7 rad (float32 rounding and cosine error), nothing
 beside the spread a particle filter draws them for.  ``ziggurat`` is numpy's draw, as before.
 Both are fixed by the generator's seed.
