@@ -11,7 +11,8 @@ import shutil
 import pytest
 
 from srcseek_ros.bench import cli, cost, report
-from srcseek_ros.bench.report import f, RECOMMENDATION, section_key, splice_sections
+from srcseek_ros.bench.report import (f, merge_subsections, RECOMMENDATION, section_key,
+                                      splice_sections)
 from srcseek_ros.bench.table import cell_key, CELLS
 from srcseek_ros.core.metrics import SUCCESS_DISTANCE_M
 
@@ -350,6 +351,27 @@ def test_splice_replaces_only_the_fresh_sections():
     assert got[3][1] == ['## 6. Mismatch', 'six']
     assert section_key('## Recommendation') == RECOMMENDATION
     assert section_key('## Notes') is None
+
+
+def test_splice_keeps_the_subsections_a_rerun_does_not_write():
+    """Hand-written ``### `` notes and other runs' subsections survive a part's rerun."""
+    old = ['## 3. Cost', 'old intro', '### Session 22: a note', 'hand', '### 3a. Core', 'old a',
+           '### Session 21: more', 'hand 21', '### 3b. Graph', 'old b', '### 3c. Latency',
+           'old c', '## 4. Sweeps', 'four']
+    fresh = {3: ['## 3. Cost', 'new intro', '### 3c. Latency', 'new c']}
+    got = dict(splice_sections(old, fresh))
+    assert got[3] == ['## 3. Cost', 'new intro', '### Session 22: a note', 'hand', '### 3a. Core',
+                      'old a', '### Session 21: more', 'hand 21', '### 3b. Graph', 'old b',
+                      '### 3c. Latency', 'new c']
+    assert got[4] == ['## 4. Sweeps', 'four']
+    fresh = {3: ['## 3. Cost', 'new', '### 3a. Core', 'new a', '### 3z. New', 'z', '### 3b. Graph',
+                 'new b']}
+    got = dict(splice_sections(old, fresh))
+    assert got[3] == ['## 3. Cost', 'new', '### Session 22: a note', 'hand', '### 3a. Core',
+                      'new a', '### Session 21: more', 'hand 21', '### 3z. New', 'z',
+                      '### 3b. Graph', 'new b', '### 3c. Latency', 'old c']
+    assert merge_subsections(['## 5.', 'x'], ['## 5.', 'y', '### 5a.', 'a']) == \
+        ['## 5.', 'y', '### 5a.', 'a']
 
 
 def test_update_rewrites_only_the_sections_of_its_parts(bench_out, tmp_path):

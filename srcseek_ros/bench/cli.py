@@ -149,7 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
                     'seed ranges, e.g. --seeds 50 --mismatch-seed-start 50 for seeds 50-99')
     ap.add_argument('--update', action='store_true',
                     help='rerun only --parts, merge them into the existing OUT/bench.json and '
-                    'rewrite only their sections of the report (the others keep their text)')
+                    'rewrite only their sections of the report (the others keep their text; '
+                    'within a rewritten section, ### subsections it does not generate stay)')
     ap.add_argument('--duration', type=float,
                     help='override sim.duration of every run (s); for smoke tests')
     ap.add_argument('--workers', type=int, default=MAX_WORKERS,

@@ -2,7 +2,7 @@
 
 import os
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Set, Tuple
 
 from srcseek_ros.bench.common import MOTIONS, STRATEGIES
 from srcseek_ros.bench.sensitivity import SWEEP_MOTIONS
@@ -622,7 +622,8 @@ def splice_sections(old: List[str], fresh: Dict[int, List[str]]) -> List[tuple]:
     Return ``(key, lines)`` sections: ``old``'s below its header, ``fresh`` replacing its own.
 
     A section runs from its ``## `` heading to the next; a fresh section the old report
-    does not have goes in the order of the part numbers.
+    does not have goes in the order of the part numbers. Within a replaced section the old
+    ``### `` subsections the fresh one does not write survive (see ``merge_subsections``).
     """
     out: List[tuple] = []
     key: Optional[int] = None
@@ -636,12 +637,60 @@ def splice_sections(old: List[str], fresh: Dict[int, List[str]]) -> List[tuple]:
             body.append(line)
     if body is not None:
         out.append((key, body))
-    out = [(k, fresh.get(k, b)) for k, b in out]
+    out = [(k, merge_subsections(b, fresh[k]) if k in fresh else b) for k, b in out]
     have = {k for k, _ in out}
     for k in sorted(set(fresh) - have):
         at = next((i for i, (other, _) in enumerate(out)
                    if other is not None and other > k), len(out))
         out.insert(at, (k, fresh[k]))
+    return out
+
+
+def _subsections(body: List[str]) -> Tuple[List[str], List[Tuple[str, List[str]]]]:
+    """Split a section into the lines before its first ``### `` heading and its subsections."""
+    head: List[str] = []
+    subs: List[Tuple[str, List[str]]] = []
+    for line in body:
+        if line.startswith('### '):
+            subs.append((line, [line]))
+        elif subs:
+            subs[-1][1].append(line)
+        else:
+            head.append(line)
+    return head, subs
+
+
+def merge_subsections(old: List[str], fresh: List[str]) -> List[str]:
+    """
+    Return ``fresh`` with the subsections of ``old`` that ``fresh`` does not write.
+
+    A rerun rewrites the subsections it generates (matched by their heading line) and keeps
+    every other ``### `` subsection of the old section, hand-written measurements and the
+    subsections of the part's other runs (``--latency-only`` writes 3c alone), each where it
+    stood relative to the generated ones; the section's lines before its first subsection
+    are the fresh ones.
+    """
+    head, fresh_subs = _subsections(fresh)
+    _, old_subs = _subsections(old)
+    written = {heading for heading, _ in fresh_subs}
+    order = [heading for heading, _ in fresh_subs]
+    by_heading = dict(fresh_subs)
+    out = list(head)
+    done: Set[str] = set()
+
+    def emit_fresh_through(heading: str) -> None:
+        for h in order[:order.index(heading) + 1]:
+            if h not in done:
+                out.extend(by_heading[h])
+                done.add(h)
+
+    for heading, lines in old_subs:
+        if heading in written:
+            emit_fresh_through(heading)
+        else:
+            out.extend(lines)
+    if order:
+        emit_fresh_through(order[-1])
     return out
 
 
