@@ -195,3 +195,48 @@ def test_probe_logs_a_real_graph_over_dds(ros_env, in_process_ros, tmp_path):
     res = analyse(log, 0.1, tick_source='odometry')
     assert res['publish']['measurement_to_estimate_ms']['n'] == 20
     assert res['callback']['measurement_to_estimate_ms']['n'] == 20
+
+
+def _goal_run(rtf, bringup, repeat, m2e, beyond, dropped=0):
+    q = {'measurement_to_estimate_ms': {'p50': 1.0, 'p99': m2e, 'max': m2e + 1, 'n': 600},
+         'estimate_to_cmd_vel_beyond_tick_ms': {'p50': 1.0, 'p99': beyond, 'max': 9.0,
+                                                'n': 599}}
+    return {'rtf': rtf, 'bringup': bringup, 'repeat': repeat, 'dropped': dropped,
+            'probe': {'publish': q, 'callback': {}}}
+
+
+def test_latency_goals_count_the_repeats_within_5_ms_per_rtf_and_bringup():
+    """Part 3c's goal table: each repeat's p99 kept, the count within the goal, per cell."""
+    from srcseek_ros.bench.report import _latency_goal_table
+    from srcseek_ros.bench.ros_cost import latency_goals
+    runs = [_goal_run(1.0, 'events', 1, 4.2, 5.7), _goal_run(10.0, 'events', 1, 6.0, 3.0, 2),
+            _goal_run(1.0, 'events', 2, 5.0, 4.9), _goal_run(10.0, 'events', 2, 7.0, 3.5),
+            _goal_run(1.0, 'events', 3, 6.1, 5.01)]
+    runs.append({'rtf': 1.0, 'bringup': 'events', 'repeat': 4, 'ended': 'bench_error'})
+    goals = {(g['rtf'], g['bringup']): g for g in latency_goals(runs)}
+    one = goals[(1.0, 'events')]
+    assert one['runs'] == 4 and one['dropped'] == 0
+    m2e = one['hops']['measurement_to_estimate_ms']
+    assert m2e['p99_ms'] == [4.2, 5.0, 6.1] and m2e['within_goal'] == 2
+    assert m2e['measured'] == 3 and m2e['median_p99_ms'] == 5.0
+    assert one['hops']['estimate_to_cmd_vel_beyond_tick_ms']['within_goal'] == 1
+    ten = goals[(10.0, 'events')]
+    assert ten['dropped'] == 2
+    assert ten['hops']['measurement_to_estimate_ms']['within_goal'] == 0
+    assert ten['hops']['estimate_to_cmd_vel_beyond_tick_ms']['within_goal'] == 2
+    table = _latency_goal_table({'repeats': 4, 'goals': latency_goals(runs)})
+    assert '| 1 | events | 4 | 0 | 4.20, 5.00, 6.10 | 2 of 3 | 5.70, 4.90, 5.01 | 1 of 3 |' \
+        in table
+    assert '| 10 | events | 2 | 2 | 6.00, 7.00 | 0 of 2 | 3.00, 3.50 | 2 of 2 |' in table
+    assert _latency_goal_table({'runs': runs}) == []
+
+
+def test_latency_repeats_must_be_positive(tmp_path):
+    """``--latency-repeats 0`` is refused by the parser, and by the part itself."""
+    from srcseek_ros.bench import cli, ros_cost
+    with pytest.raises(SystemExit) as e:
+        cli.build_parser().parse_args(['--latency-repeats', '0'])
+    assert e.value.code == 2
+    assert cli.build_parser().parse_args(['--latency-repeats', '3']).latency_repeats == 3
+    with pytest.raises(ValueError, match='repeats'):
+        ros_cost.run_latency_part(tmp_path / 'p.yaml', [1.0], 1.0, tmp_path, repeats=0)

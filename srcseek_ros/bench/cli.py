@@ -108,6 +108,16 @@ def _bringups(text: str) -> List[str]:
     return names
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'expected at least 1, got {value}')
+    return value
+
+
 def _floats(text: str) -> List[float]:
     try:
         vals = [float(v) for v in text.split(',') if v.strip()]
@@ -177,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='real-time factors of part 3c, the latency probe (default 1,10,20)')
     ap.add_argument('--latency-duration', type=float,
                     help='sim seconds per latency run (default 20; --quick 10)')
+    ap.add_argument('--latency-repeats', type=_positive_int, default=1,
+                    help='run the sweep of part 3c this many times in turn and count the repeats '
+                    'that meet the 5 ms p99 goals (default 1)')
     ap.add_argument('--latency-bringup', type=_bringups,
                     default=list(ros_cost.LATENCY_BRINGUPS),
                     help='bring-ups of part 3c, comma-separated, each at every RTF (default '
@@ -405,7 +418,7 @@ def _run(args: argparse.Namespace, argv: List[str], engine: Engine, out: Path,
                 scenario_file(args.config_dir, 'stationary'),
                 args.latency_rtf or [1.0, 10.0, 20.0],
                 args.latency_duration or (10.0 if args.quick else 20.0), ros_dir,
-                bringups=tuple(args.latency_bringup))
+                bringups=tuple(args.latency_bringup), repeats=args.latency_repeats)
             res['part3c']['runs_dir'] = str(ros_dir)
     # An update of parts 3/4 keeps parts 1-2's figures (their runs are not rerun).
     _figures(res, runs, out, loops=not args.update or 1 in args.parts or 2 in args.parts)

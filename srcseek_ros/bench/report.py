@@ -314,12 +314,16 @@ def _part3c(res: dict) -> List[str]:
     out += [f'Source: {lat["params"]}, {lat["duration_s"]} s simulated per run, guidance '
             f'control period {lat["control_period_s"]} s, measurement period '
             f'{lat["measurement_period_s"]} s. Each cell: p50 / p99 / max in wall ms.', '']
+    out += _latency_goal_table(lat)
+    repeated = lat.get('repeats', 1) > 1
     for r in lat['runs']:
         pr = r.get('probe') or {}
         bases = [(b, label) for b, label in BASES if b in pr]
         c, b = pr.get('counts') or {}, r.get('bag_counts') or {}
         out.append(f'RTF {f(r["rtf"], 0)} ({r.get("bringup", "processes")}, ticks on '
-                   f'{pr.get("tick_source", "timer")}): ended {r.get("ended")} (attempt '
+                   f'{pr.get("tick_source", "timer")}'
+                   + (f', repeat {r.get("repeat")}' if repeated else '')
+                   + f'): ended {r.get("ended")} (attempt '
                    f'{r.get("attempts", 1)}), sim '
                    f'{f(r.get("sim_time_s"), 1)} s, dropped {r.get("dropped")}; the probe '
                    f'received {c.get("measurement")} measurements, {c.get("estimate")} '
@@ -351,6 +355,29 @@ def _part3c(res: dict) -> List[str]:
         out.append('')
     out += [lat.get('note', ''), '']
     return out
+
+
+def _latency_goal_table(lat: dict) -> List[str]:
+    """Issue 12's latency goals: each repeat's p99 of the two goal hops, and the count met."""
+    goals = lat.get('goals')
+    if not goals:
+        return []
+    goal = f(goals[0]['goal_ms'], 0)
+    out = [f'Against the goal (p99 <= {goal} ms wall; {goals[0]["base"]} times): the p99 of '
+           f'every repeat ({lat.get("repeats", 1)} of each RTF and bring-up, run in turn), '
+           f'and how many meet {goal} ms.', '',
+           '| RTF | bring-up | runs | dropped | measurement -> estimate p99 (ms) | within '
+           f'{goal} ms | beyond the tick p99 (ms) | within {goal} ms |',
+           '| --- | --- | --- | --- | --- | --- | --- | --- |']
+    for g in goals:
+        cells = []
+        for hop in ('measurement_to_estimate_ms', 'estimate_to_cmd_vel_beyond_tick_ms'):
+            h = g['hops'][hop]
+            cells += [', '.join(f(v, 2) for v in h['p99_ms']) or '-',
+                      f'{h["within_goal"]} of {h["measured"]}']
+        out.append(f'| {f(g["rtf"], 0)} | {g["bringup"]} | {g["runs"]} | {g["dropped"]} | '
+                   + ' | '.join(cells) + ' |')
+    return out + ['']
 
 
 def _part4(res: dict, report: Path) -> List[str]:

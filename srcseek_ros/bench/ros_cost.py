@@ -323,14 +323,15 @@ def run_part(params: Path, rtfs: List[float], duration: float, out: Path,
 
 
 def _latency_run(params: Path, rtf: float, duration: float, out: Path, bringup: str,
-                 retries: int) -> dict:
+                 retries: int, repeat: int = 1) -> dict:
     """One probed run of part 3c (tried again on ``startup_timeout``)."""
     print(f'[part 3c] sim ({bringup}) with latency probe at rtf {rtf:g} for {duration:g} '
-          'sim s ...', file=sys.stderr, flush=True)
+          f'sim s (repeat {repeat}) ...', file=sys.stderr, flush=True)
     for attempt in range(1 + retries):
         stamp = time.strftime('%H%M%S')
         try:
-            r = run_one(params, rtf, duration, out / f'probe_{bringup}_rtf_{rtf:g}_{stamp}',
+            r = run_one(params, rtf, duration,
+                        out / f'probe_{bringup}_rtf_{rtf:g}_r{repeat}_{stamp}',
                         probe=True, bringup=bringup)
         except Exception as e:  # noqa: BLE001 - one failed run must not end the bench
             r = {'rtf': rtf, 'bringup': bringup, 'ended': 'bench_error',
@@ -342,32 +343,73 @@ def _latency_run(params: Path, rtf: float, duration: float, out: Path, bringup: 
               + ('; once more' if attempt < retries else ''), file=sys.stderr, flush=True)
     keys = ('rtf', 'bringup', 'ended', 'attempts', 'exit_code', 'sim_time_s',
             'wall_time_total_s', 'dropped', 'bag_counts', 'cpu_pct', 'probe', 'error')
-    return {k: r[k] for k in keys if k in r}
+    return dict({k: r[k] for k in keys if k in r}, repeat=repeat)
+
+
+LATENCY_GOAL_MS = 5.0   # issue 12: p99 of each goal hop at RTF 1, wall ms
+LATENCY_GOAL_HOPS = ('measurement_to_estimate_ms', 'estimate_to_cmd_vel_beyond_tick_ms')
+
+
+def latency_goals(runs: List[dict], goal_ms: float = LATENCY_GOAL_MS,
+                  base: str = 'publish') -> List[dict]:
+    """
+    Collect the goal hops' p99 of every repeat per RTF and bring-up; count those within the goal.
+
+    One run's p99 rests on its few largest samples, and on a shared host the p99 of runs of
+    the same code spreads wider than any change measured to the code, so a goal is judged
+    by the count of repeats that meet it, not by one run.
+    """
+    rows: Dict[tuple, dict] = {}
+    for r in runs:
+        key = (r['rtf'], r.get('bringup', 'processes'))
+        row = rows.setdefault(key, {'rtf': key[0], 'bringup': key[1], 'runs': 0,
+                                    'dropped': 0, 'hops': {h: [] for h in LATENCY_GOAL_HOPS}})
+        row['runs'] += 1
+        row['dropped'] += int(r.get('dropped') or 0)
+        q = ((r.get('probe') or {}).get(base) or {})
+        for hop in LATENCY_GOAL_HOPS:
+            p99 = (q.get(hop) or {}).get('p99')
+            if p99 is not None:
+                row['hops'][hop].append(float(p99))
+    out = []
+    for row in rows.values():
+        for hop, values in list(row['hops'].items()):
+            row['hops'][hop] = {
+                'p99_ms': values, 'median_p99_ms': float(np.median(values)) if values else None,
+                'within_goal': sum(v <= goal_ms for v in values), 'measured': len(values)}
+        out.append(dict(row, goal_ms=goal_ms, base=base))
+    return out
 
 
 def run_latency_part(params: Path, rtfs: List[float], duration: float, out: Path,
-                     retries: int = 1, bringups=LATENCY_BRINGUPS) -> dict:
+                     retries: int = 1, bringups=LATENCY_BRINGUPS, repeats: int = 1) -> dict:
     """
     Part 3c: runs with the latency probe at each RTF and bring-up; per-hop p50 / p99 / max.
 
-    Wall ms; the bring-ups side by side at each RTF (processes first).
+    Wall ms; the bring-ups side by side at each RTF (processes first). With ``repeats`` > 1
+    the whole sweep runs that many times in turn, so a drift of the host's speed falls on
+    every RTF and bring-up alike, and ``goals`` counts the repeats that meet the 5 ms p99.
 
     A run whose graph did not start (``startup_timeout``: a loaded host) is tried again up
     to ``retries`` times; ``attempts`` says how often.
     """
+    if repeats < 1:
+        raise ValueError(f'repeats must be at least 1, got {repeats}')
     reason = available()
     if reason:
         return {'available': False, 'reason': reason}
     from srcseek_ros.core.params import load
     out.mkdir(parents=True, exist_ok=True)
     runs = []
-    for rtf in rtfs:
-        for bringup in bringups:
-            runs.append(_latency_run(params, rtf, duration, out, bringup, retries))
+    for repeat in range(1, repeats + 1):
+        for rtf in rtfs:
+            for bringup in bringups:
+                runs.append(_latency_run(params, rtf, duration, out, bringup, retries, repeat))
     p = load(str(params))
     return {'available': True, 'params': str(params), 'duration_s': duration,
             'control_period_s': p['guidance.control_period'],
             'measurement_period_s': p['sim.measurement_period'], 'runs': runs,
+            'repeats': repeats, 'goals': latency_goals(runs),
             'note': "Time bases: probe callback = time.monotonic_ns() at the probe's "
                     "callback entry (includes the probe's own executor queue, which under "
                     "load reorders topics); DDS reception = the middleware's reception "
