@@ -227,6 +227,35 @@ def test_estimator_runs_the_filter_asked_for(driver, ros_env, tmp_path, kind):  
     assert proc.returncode == 0
 
 
+def test_estimator_selects_the_shape_by_the_readings(driver, ros_env, tmp_path):  # noqa: F811
+    """``estimator.anisotropy.mode: selected``: the core's selection, its choice on diagnostics."""
+    from srcseek_ros.core.field_model import AnisotropyPrior, FieldModelConfig
+    from srcseek_ros.core.shape_selection import ShapeSelection
+    node, ex = driver
+    h = Harness(node, ex)
+    field = GaussianField()
+    # a short memory and a low bar, so 80 readings can move the choice either way
+    params = dict(PARAMS, **{'estimator.anisotropy.mode': 'selected',
+                             'estimator.anisotropy.select_tau': 2.0,
+                             'estimator.anisotropy.select_nats': 0.5})
+    config = EstimatorConfig(field_model=FieldModelConfig(
+        anisotropy=AnisotropyPrior('selected', select_tau=2.0, select_nats=0.5)))
+    with node_process('estimator', ros_env, params, tmp_path) as proc:
+        assert h.ready(proc)
+        sent = _stream(h, proc, field, np.random.default_rng(5), 80)
+        assert len(h.estimates) >= 75
+        core = make_estimator(field, config)
+        assert isinstance(core, ShapeSelection)
+        want = _replay_with(core, sent, h.estimates)
+        _assert_same_estimates(h.estimates, want)
+        assert h.wait_diag({'estimates': len(want)}, proc), h.diag
+        assert h.diag['shape_model'] == core.shape_model
+        assert int(h.diag['shape_selections']) == core.selections
+        assert float(h.diag['shape_log_likelihood_ratio']) == pytest.approx(
+            core.log_likelihood_ratio, abs=1e-3)
+    assert proc.returncode == 0
+
+
 def test_estimator_predicts_with_a_known_velocity(driver, ros_env, tmp_path):  # noqa: F811
     """``estimator.known_velocity``: the core's drifting estimates, the velocity published."""
     from geometry_msgs.msg import TwistWithCovarianceStamped

@@ -16,13 +16,24 @@ from srcseek_ros.core.bank import MotionModelBank
 from srcseek_ros.core.ekf import EstimatorConfig, SourceEstimator
 from srcseek_ros.core.field import GaussianField
 from srcseek_ros.core.particle import ParticleSourceEstimator
+from srcseek_ros.core.shape_selection import ShapeSelection, with_shape_mode
 
-Estimator = Union[SourceEstimator, ParticleSourceEstimator, MotionModelBank]
+Estimator = Union[SourceEstimator, ParticleSourceEstimator, MotionModelBank, ShapeSelection]
 
 
 def make_estimator(field: GaussianField, config: EstimatorConfig = EstimatorConfig(),
                    seed: Optional[int] = None) -> Estimator:
-    """Return the filter ``config`` asks for; ``seed`` overrides the particle filter's."""
+    """
+    Return the filter ``config`` asks for; ``seed`` overrides the particle filter's.
+
+    ``estimator.anisotropy.mode: selected``: the filter with the shape known and the same
+    filter with it estimated, side by side (:class:`ShapeSelection`).
+    """
+    shape = config.field_model.anisotropy
+    if shape.selected:
+        return ShapeSelection(make_estimator(field, with_shape_mode(config, 'known'), seed),
+                              make_estimator(field, with_shape_mode(config, 'estimated'), seed),
+                              shape.select_tau, shape.select_nats)
     if config.model == 'bank':
         return MotionModelBank(field, config, seed)
     if config.filter_type == 'particle':

@@ -42,6 +42,7 @@ import numpy as np
 from srcseek_ros.core.field import GaussianField
 
 MODES = ('known', 'estimated')
+ANISOTROPY_MODES = MODES + ('selected',)
 PARAMETERS = ('amplitude', 'sigma', 'background')
 # The anisotropy's two state elements (estimator.anisotropy), after the three above.
 ANISOTROPY_STATES = ('anisotropy_e1', 'anisotropy_e2')
@@ -84,17 +85,38 @@ class ParameterPrior:
 
 @dataclass(frozen=True)
 class AnisotropyPrior:
-    """The spread's shape ``(e1, e2)``: known (isotropic) or estimated, zero-mean prior."""
+    """
+    The spread's shape ``(e1, e2)``: known (isotropic), estimated, or selected.
+
+    ``selected`` runs the isotropic and the shaped estimator side by side on the same
+    readings and publishes the one their forgotten log-likelihood ratio favours
+    (:mod:`.shape_selection`; ``select_tau`` s of memory, ``select_nats`` to change).
+    """
 
     mode: str = 'known'
     prior_sd: float = 0.5
     process_noise: float = 1e-5
+    select_tau: float = 120.0
+    select_nats: float = 3.0
 
     def check(self) -> None:
         """Raise ValueError naming ``estimator.anisotropy.<field>`` for a nonsense prior."""
+        if self.mode not in ANISOTROPY_MODES:
+            raise ValueError(f'estimator.anisotropy.mode must be one of {ANISOTROPY_MODES}, '
+                             f'got {self.mode!r}')
         # the same checks as a field parameter's; its prior mean is 0 (isotropic)
-        ParameterPrior(self.mode, 0.0, self.prior_sd, self.process_noise).check(
-            'anisotropy', positive=False)
+        ParameterPrior('estimated' if self.selected else self.mode, 0.0, self.prior_sd,
+                       self.process_noise).check('anisotropy', positive=False)
+        for name in ('select_tau', 'select_nats'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'estimator.anisotropy.{name} must be finite and > 0, '
+                                 f'got {value}')
+
+    @property
+    def selected(self) -> bool:
+        """Whether an isotropic and a shaped estimator run side by side (one published)."""
+        return self.mode == 'selected'
 
     @property
     def estimated(self) -> bool:

@@ -325,14 +325,22 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'estimated: random-walk variance rate of b (field units^2/s).',
        minimum=0.0, maximum=1e6),
     _p('estimator.anisotropy.mode', 'known',
-       'Spread shape: known (isotropic) or estimated ((e1, e2) in the state: inverse shape '
-       'M = exp([[e1, e2], [e2, -e1]]) / sigma^2, sigma the geometric-mean spread).',
-       choices=('known', 'estimated')),
+       'Spread shape: known (isotropic), estimated ((e1, e2) in the state: inverse shape '
+       'M = exp([[e1, e2], [e2, -e1]]) / sigma^2, sigma the geometric-mean spread) or '
+       'selected (an isotropic and an estimated-shape filter on the same readings, the '
+       'one their log-likelihood ratio favours published).',
+       choices=('known', 'estimated', 'selected')),
     _p('estimator.anisotropy.prior_sd', 0.5,
        'estimated: prior sd of e1 and e2 (zero mean; axis ratio exp(|e|)).',
        minimum=1e-9, maximum=100.0),
     _p('estimator.anisotropy.process_noise', 1e-5,
        'estimated: random-walk variance rate of e1 and e2 (1/s).', minimum=0.0, maximum=1e3),
+    _p('estimator.anisotropy.select_tau', 120.0,
+       'selected: memory of the log-likelihood ratio of the two filters (s; the ratio is '
+       'multiplied by exp(-dt / tau) each predict).', minimum=1e-3, maximum=1e6),
+    _p('estimator.anisotropy.select_nats', 3.0,
+       'selected: publish the shaped filter once the ratio exceeds this (nats), the '
+       'isotropic one again once it falls below minus this.', minimum=1e-6, maximum=1e6),
     # guidance
     _p('guidance.method', 'switched_turn',
        "Seeker: switched_turn = the paper's loops (guidance.strategy); the peers mts = "

@@ -68,7 +68,9 @@ def field_model_from(p: Dict[str, Any]) -> FieldModelConfig:
                             _prior(p, 'background'),
                             AnisotropyPrior(p['estimator.anisotropy.mode'],
                                             p['estimator.anisotropy.prior_sd'],
-                                            p['estimator.anisotropy.process_noise']))
+                                            p['estimator.anisotropy.process_noise'],
+                                            p['estimator.anisotropy.select_tau'],
+                                            p['estimator.anisotropy.select_nats']))
 
 
 def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:

@@ -80,6 +80,7 @@ from srcseek_ros.core.estimators import make_estimator, reset_counts
 from srcseek_ros.core.interfaces import SENSOR_TYPE
 from srcseek_ros.core.params import PARAMS as CORE_SCHEMA, ParamSpec
 from srcseek_ros.core.scenario import estimator_config_from, field_from
+from srcseek_ros.core.shape_selection import ShapeSelection
 from srcseek_ros.core.unicycle import Pose2D
 from srcseek_ros.nodes import qos, topics
 from srcseek_ros.nodes._common import (run_node, StartupError, subscribe_sensor, take_delivered,
@@ -447,6 +448,10 @@ class EstimatorNode(Node):
         p_stationary = ekf.stationary_probability()
         if p_stationary is not None:
             values['stationary_probability'] = f'{p_stationary:.4f}'
+        if isinstance(ekf, ShapeSelection):   # estimator.anisotropy.mode: selected
+            values['shape_model'] = ekf.shape_model
+            values['shape_log_likelihood_ratio'] = f'{ekf.log_likelihood_ratio:.3f}'
+            values['shape_selections'] = ekf.selections
         if self._ekf.config.filter_type == 'particle':
             # A cloud that keeps collapsing (resampled on most updates, effective size far
             # below the count) needs more particles or more process noise.

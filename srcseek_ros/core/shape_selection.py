@@ -1,0 +1,174 @@
+"""
+The spread's shape chosen by the readings: an isotropic and a shaped estimator side by side.
+
+``estimator.anisotropy.mode: selected``.  Estimating the shape ``(e1, e2)`` cures an
+elongated field but costs where the field is isotropic and weak or strong: during the
+approach a misfit of A or sigma passes for shape (docs/BENCHMARKS.md part 6, Sessions 8
+and 20).  Here both models see every reading: the isotropic filter (the shape known) and
+the shaped one (the shape estimated), each the estimator ``model`` asks for (a bank or
+one filter).  Each fused reading adds the difference of their log predictive densities
+(shaped minus isotropic; for a bank, its mixture's) to a ratio that forgets with time
+constant ``select_tau``; the shaped filter is published once the ratio exceeds
+``select_nats`` and the isotropic one again once it falls below ``-select_nats``.  A shape
+the data only seem to show predicts the next readings no better than the isotropic
+model, so it is not chosen; a field that is elongated is predicted better by the shape.
+
+What it publishes is the chosen filter's, whole: position, covariance, field estimate
+(zero shape while the isotropic one is chosen), velocity, counters.  Each filter keeps its
+own position check and resets.
+"""
+
+import dataclasses
+import math
+from typing import Optional
+
+from srcseek_ros.core.bank import NIS_CAP
+from srcseek_ros.core.ekf import EstimatorConfig, UpdateResult
+
+
+def with_shape_mode(config: EstimatorConfig, mode: str) -> EstimatorConfig:
+    """Return ``config`` with ``estimator.anisotropy.mode`` set to ``mode``."""
+    fm = config.field_model
+    return dataclasses.replace(
+        config, field_model=dataclasses.replace(
+            fm, anisotropy=dataclasses.replace(fm.anisotropy, mode=mode)))
+
+
+def log_predictive_density(estimator, result: UpdateResult) -> Optional[float]:
+    """
+    Return the log density the estimator gave the reading it just fused (None: not fused).
+
+    A bank's mixture density (``last_log_likelihood``), else the filter's own Gaussian
+    ``N(z; z_hat, S)`` from the update's innovation and variance, its NIS capped as the
+    bank caps it.
+    """
+    if not result.accepted:
+        return None
+    if hasattr(estimator, 'last_log_likelihood'):
+        return estimator.last_log_likelihood
+    s = result.variance
+    if not (math.isfinite(s) and s > 0.0 and math.isfinite(result.nis)):
+        return None
+    return -0.5 * (min(result.nis, NIS_CAP) + math.log(2.0 * math.pi * s))
+
+
+class ShapeSelection:
+    """Two estimators on the same readings; the one the readings favour is published."""
+
+    def __init__(self, isotropic, shaped, tau: float, nats: float):
+        if not (math.isfinite(tau) and tau > 0.0 and math.isfinite(nats) and nats > 0.0):
+            raise ValueError(f'shape selection needs tau > 0 and nats > 0, got {tau}, {nats}')
+        self.isotropic, self.shaped = isotropic, shaped
+        self.tau, self.nats = tau, nats
+        self.active = isotropic
+        self.log_likelihood_ratio = 0.0
+        self.selections = 0
+        self.shaped_time_s = 0.0
+
+    @property
+    def shape_model(self) -> str:
+        """Name the published filter: ``isotropic`` or ``shaped``."""
+        return 'shaped' if self.active is self.shaped else 'isotropic'
+
+    # -- steps ---------------------------------------------------------------------------
+    def predict(self, dt: float) -> None:
+        """Propagate both filters; the ratio forgets ``dt / tau`` of itself."""
+        self.isotropic.predict(dt)
+        self.shaped.predict(dt)
+        if dt > 0.0:
+            self.log_likelihood_ratio *= math.exp(-dt / self.tau)
+            if self.active is self.shaped:
+                self.shaped_time_s += dt
+
+    def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
+        """Fuse ``z`` in both; add their log density difference; choose; the chosen's result."""
+        ri = self.isotropic.update(z, agent_xy, variance)
+        rs = self.shaped.update(z, agent_xy, variance)
+        li = log_predictive_density(self.isotropic, ri)
+        ls = log_predictive_density(self.shaped, rs)
+        if li is not None and ls is not None:
+            self.log_likelihood_ratio += ls - li
+        self._choose()
+        return rs if self.active is self.shaped else ri
+
+    def _choose(self) -> None:
+        before = self.active
+        if self.active is self.isotropic and self.log_likelihood_ratio > self.nats:
+            self.active = self.shaped
+        elif self.active is self.shaped and self.log_likelihood_ratio < -self.nats:
+            self.active = self.isotropic
+        if self.active is not before:
+            self.selections += 1
+
+    def reset(self) -> None:
+        """Both filters back to their priors; the isotropic one published, the ratio 0."""
+        self.isotropic.reset()
+        self.shaped.reset()
+        self.active = self.isotropic
+        self.log_likelihood_ratio = 0.0
+        self.selections = 0
+        self.shaped_time_s = 0.0
+
+    def recentre(self, xy, level: Optional[float] = None,
+                 floor: Optional[float] = None) -> None:
+        """Both filters restarted at ``xy`` (the ratio and the choice kept)."""
+        self.isotropic.recentre(xy, level, floor)
+        self.shaped.recentre(xy, level, floor)
+
+    # -- what guidance and the nodes read: the chosen filter's, looked up at each call ---
+    @property
+    def position(self):
+        """Return the chosen filter's position estimate."""
+        return self.active.position
+
+    def position_xy(self) -> tuple:
+        """Return the chosen filter's position as floats."""
+        return self.active.position_xy()
+
+    @property
+    def position_covariance(self):
+        """Return the chosen filter's position covariance."""
+        return self.active.position_covariance
+
+    @property
+    def covariance(self):
+        """Return the chosen filter's full covariance."""
+        return self.active.covariance
+
+    def state_mean(self):
+        """Return the chosen filter's state."""
+        return self.active.state_mean()
+
+    def trace_position_covariance(self) -> float:
+        """Return the chosen filter's tr P of the position."""
+        return self.active.trace_position_covariance()
+
+    def velocity(self):
+        """Return the chosen filter's velocity estimate."""
+        return self.active.velocity()
+
+    def velocity_covariance(self):
+        """Return the chosen filter's velocity covariance."""
+        return self.active.velocity_covariance()
+
+    def field_estimate(self):
+        """Return the chosen filter's field estimate (zero shape from the isotropic one)."""
+        return self.active.field_estimate()
+
+    def stationary_probability(self):
+        """Return the chosen filter's stationary probability (None without a bank)."""
+        return self.active.stationary_probability()
+
+    def signal_state(self) -> str:
+        """Return the chosen filter's signal state."""
+        return self.active.signal_state()
+
+    def observability(self):
+        """Return the chosen filter's observability."""
+        return self.active.observability()
+
+    def __getattr__(self, name: str):
+        # counters and the rest of a filter's API: the chosen filter's
+        if name in ('isotropic', 'shaped', 'active'):
+            raise AttributeError(name)
+        return getattr(self.active, name)
