@@ -75,7 +75,8 @@
         prior_sd: 1.0          # field units
         process_noise: 1.0e-5  # (field units^2/s)
       anisotropy:              # the spread's shape (an elongated plume): known (isotropic),
-        mode: known            # as in unknown_field.yaml (docs part 6, Session 8)
+        mode: known            # as in unknown_field.yaml (docs part 6, Sessions 8, 23;
+                               # selected: the shape chosen by the readings, 2x the cost)
         prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
         process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)

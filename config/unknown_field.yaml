@@ -100,7 +100,10 @@
                                # 0.5 (straight x 0.5: median error 0.69 -> 13.65 m; docs part
                                # 6, Session 8).  With this file (50 seeds, Session 20):
                                # anisotropic 82 / 90 -> 98 / 100 %, amplitude x 0.25, x 0.5
-                               # and x 4 lose up to 10 points
+                               # and x 4 lose up to 10 points.  selected (both side by
+                               # side, the one the readings favour published; Session 23,
+                               # 20 seeds a cell): 773 of 780 runs against 758, every cell
+                               # at 95 % or more; to adopt once the 100 seeds agree
         prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
         process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
