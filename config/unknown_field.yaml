@@ -103,7 +103,8 @@
                                # and x 4 lose up to 10 points.  selected (both side by
                                # side, the one the readings favour published; Session 23,
                                # 20 seeds a cell): 773 of 780 runs against 758, every cell
-                               # at 95 % or more; to adopt once the 100 seeds agree
+                               # at 95 % or more, but its shaped estimate can walk off
+                               # along a ridge through the path: a gate first
         prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
         process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
