@@ -699,7 +699,6 @@ def merge_subsections(old: List[str], fresh: List[str]) -> List[str]:
     """
     head, fresh_subs = _subsections(fresh)
     _, old_subs = _subsections(old)
-    written = {heading for heading, _ in fresh_subs}
     order = [heading for heading, _ in fresh_subs]
     by_heading = dict(fresh_subs)
     out = list(head)
@@ -712,7 +711,7 @@ def merge_subsections(old: List[str], fresh: List[str]) -> List[str]:
                 done.add(h)
 
     for heading, lines in old_subs:
-        if heading in written:
+        if heading in by_heading:
             emit_fresh_through(heading)
         else:
             out.extend(lines)

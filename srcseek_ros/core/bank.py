@@ -155,7 +155,7 @@ class MotionModelBank(PositionResets):
         self.skipped_weak = 0
         self.speed_resets = 0
         self.position_resets = 0
-        self.last_log_likelihood: Optional[float] = None
+        self._density: Optional[tuple] = None   # the last reading's, for last_log_likelihood
         if self._position_check is not None:
             self._position_check.clear()
         self._refresh()
@@ -389,19 +389,19 @@ class MotionModelBank(PositionResets):
                                if math.isfinite(r.variance) and r.variance > 0.0 else 0.0
                                for r in results])
             w = self.probabilities * np.exp(loglik - loglik.max())
-            self._mixture_log_likelihood(results, float(loglik.max()), float(w.sum()))
+            self._density = (loglik.max(), w.sum(), results)
             if np.isfinite(w).all() and w.sum() > 0.0:
                 self.probabilities = self._floored(w)
         self._refresh()
         result = results[top]
-        if not result.accepted:
-            self.last_log_likelihood = None
         if result.accepted:
             self.updates += 1
-        elif result.uninformative:
-            self.skipped_weak += 1
         else:
-            self.rejected += 1
+            self._density = None   # nothing fused: no density to compare
+            if result.uninformative:
+                self.skipped_weak += 1
+            else:
+                self.rejected += 1
         return result
 
     def _update_plain(self, z: float, agent_xy, variance: Optional[float]) -> tuple:
@@ -431,22 +431,29 @@ class MotionModelBank(PositionResets):
                   for r in results]
         # numpy's exp (SIMD: not always math.exp's last bit), as in the numpy arithmetic
         w = [v * e for v, e in zip(p, np.exp(np.array(loglik) - max(loglik)).tolist())]
-        self._mixture_log_likelihood(results, max(loglik), sum(w))
+        self._density = (max(loglik), sum(w), results)
         if all(math.isfinite(v) for v in w) and sum(w) > 0.0:
             self.probabilities = np.array(self._floored_list(w))
         return results, top
 
-    def _mixture_log_likelihood(self, results: list, top_loglik: float, weight: float) -> None:
+    @property
+    def last_log_likelihood(self) -> Optional[float]:
         """
-        Keep ``last_log_likelihood``: log of the mixture's predictive density of the reading.
+        Return the log of the mixture's predictive density of the last fused reading.
 
         ``sum_i p_i N(z; z_hat_i, S_i)`` over the members (the switched prior weights, each
-        NIS capped as in the reweighting), from the reweighting's own sum; None where a
-        member gave no density.  :mod:`.shape_selection` compares two banks by it.
+        NIS capped as in the reweighting), from the reweighting's own sum, worked out only
+        when asked (the update keeps its pieces); None where nothing was fused or a member
+        gave no density.  :mod:`.shape_selection` compares two banks by it.
         """
-        ok = weight > 0.0 and math.isfinite(weight) and all(
-            math.isfinite(r.variance) and r.variance > 0.0 for r in results)
-        self.last_log_likelihood = top_loglik + math.log(weight) if ok else None
+        if self._density is None:
+            return None
+        top_loglik, weight, results = self._density
+        weight = float(weight)
+        if not (weight > 0.0 and math.isfinite(weight) and all(
+                math.isfinite(r.variance) and r.variance > 0.0 for r in results)):
+            return None
+        return float(top_loglik) + math.log(weight)
 
     def _limit_speed(self) -> None:
         """
