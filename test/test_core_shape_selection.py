@@ -35,6 +35,7 @@ class _Stub:
         self.name, self.densities = name, list(log_densities)
         self.predicted, self.updates, self.recentred, self.resets = 0.0, 0, None, 0
         self.rejected = 7 if name == 'iso' else 9
+        self.xy, self.restarted = ((1.0, 0.0) if name == 'iso' else (2.0, 0.0)), []
 
     def predict(self, dt):
         self.predicted += dt
@@ -54,8 +55,12 @@ class _Stub:
     def recentre(self, xy, level=None, floor=None):
         self.recentred = (xy, level, floor)
 
+    def restart_at(self, xy):
+        self.restarted.append(xy)
+        self.xy = xy
+
     def position_xy(self):
-        return (1.0, 0.0) if self.name == 'iso' else (2.0, 0.0)
+        return self.xy
 
     def trace_position_covariance(self):
         return 1.0 if self.name == 'iso' else 2.0
@@ -119,12 +124,53 @@ def test_the_ratio_sums_forgets_and_changes_filters_past_the_bar():
     assert sel.shape_model == 'isotropic' and sel.shaped_time_s == 0.0
 
 
+def test_past_the_gate_the_filter_farther_from_the_agent_is_restarted_on_the_other():
+    """Farther apart than ``gate_m``: the agent judges; restarted there, ratio 0, counted."""
+    iso = _Stub('iso', [0.0] * 8)
+    shaped = _Stub('shaped', [4.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 0.0])
+    sel = ShapeSelection(iso, shaped, tau=10.0, nats=3.0, gate_m=5.0)
+    sel.update(1.0, (0, 0))                 # 1 m apart: within the gate; 4 > 3: shaped
+    assert sel.shape_model == 'shaped' and shaped.restarted == [] and sel.gate_restarts == 0
+    shaped.xy = (1.0, 5.0)                  # exactly at the gate: kept
+    sel.update(1.0, (0, 0))
+    assert sel.shape_model == 'shaped' and sel.gate_restarts == 0
+    shaped.xy = (1.0, 5.01)                 # past it, and farther from the agent at (0, 0)
+    r = sel.update(1.0, (0, 0))
+    assert shaped.restarted == [(1.0, 0.0)] and iso.restarted == [] and sel.gate_restarts == 1
+    assert sel.log_likelihood_ratio == 0.0 and sel.shape_model == 'isotropic'
+    assert sel.selections == 2 and r.accepted and sel.position_xy() == (1.0, 0.0)
+    sel.update(1.0, (0, 0))                 # 4 > 3: shaped again
+    assert sel.shape_model == 'shaped'
+    iso.xy = (30.0, 0.0)                    # now the isotropic one strays from the agent
+    sel.update(1.0, (2.0, 0.0))
+    assert iso.restarted == [(1.0, 0.0)] and sel.gate_restarts == 2
+    assert sel.shape_model == 'shaped' and sel.log_likelihood_ratio == 0.0   # kept
+    shaped.xy = (math.nan, 0.0)             # a non-finite position has strayed, wherever
+    sel.update(1.0, (0, 0))
+    assert shaped.restarted[-1] == (1.0, 0.0) and sel.gate_restarts == 3
+    assert sel.shape_model == 'isotropic' and sel.selections == 4
+    iso.xy, shaped.xy = (math.inf, 0.0), (0.0, 0.0)
+    sel.update(1.0, (50.0, 0.0))            # the isotropic one, though the shaped is farther
+    assert iso.restarted[-1] == (0.0, 0.0) and sel.gate_restarts == 4
+    sel.reset()
+    assert sel.gate_restarts == 0
+    free = ShapeSelection(_Stub('iso', [0.0]), _Stub('shaped', [0.0]), 10.0, 3.0)
+    free.shaped.xy = (1e6, 0.0)             # no gate: never restarted
+    free.update(1.0, (0, 0))
+    assert free.gate_restarts == 0 and free.shaped.restarted == []
+
+
 def test_a_nonsense_memory_or_bar_is_refused():
-    """``select_tau`` and ``select_nats`` must be finite and positive; the mode one of three."""
+    """``select_tau`` and ``select_nats`` must be finite and positive; the gate not negative."""
     for kw, name in (({'select_tau': 0.0}, 'select_tau'), ({'select_nats': -1.0}, 'select_nats'),
-                     ({'select_tau': math.inf}, 'select_tau')):
+                     ({'select_tau': math.inf}, 'select_tau'),
+                     ({'select_gate_sigmas': -0.5}, 'select_gate_sigmas'),
+                     ({'select_gate_sigmas': math.nan}, 'select_gate_sigmas')):
         with pytest.raises(ValueError, match=f'estimator.anisotropy.{name}'):
             AnisotropyPrior('selected', **kw).check()
+    AnisotropyPrior('selected', select_gate_sigmas=0.0).check()   # 0: no gate
+    with pytest.raises(ValueError, match='gate'):
+        ShapeSelection(None, None, 1.0, 1.0, gate_m=-1.0)
     with pytest.raises(ValueError, match='estimator.anisotropy.mode'):
         AnisotropyPrior('both').check()
     with pytest.raises(ValueError, match='estimator.anisotropy.prior_sd'):
@@ -147,6 +193,10 @@ def test_selected_builds_the_isotropic_and_the_shaped_filter_of_the_same_kind():
     assert isinstance(sel, ShapeSelection)
     assert isinstance(sel.isotropic, MotionModelBank) and isinstance(sel.shaped, MotionModelBank)
     assert (sel.tau, sel.nats) == (60.0, 2.0)
+    assert sel.gate_m == pytest.approx(28.0)    # 2 configured spreads (the prior mean)
+    known = EstimatorConfig(field_model=FieldModelConfig(
+        anisotropy=AnisotropyPrior('selected', select_gate_sigmas=2.0)))
+    assert make_estimator(GaussianField(sigma=9.0), known).gate_m == pytest.approx(18.0)
     assert sel.isotropic.config.field_model.anisotropy.mode == 'known'
     assert sel.shaped.config.field_model.anisotropy.mode == 'estimated'
     assert len(sel.shaped.state_mean()) == len(sel.isotropic.state_mean()) + 2

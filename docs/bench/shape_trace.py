@@ -5,7 +5,8 @@ Runs one part 6 cell with ``config/unknown_field.yaml`` and the shape selected (
 simulator's closed loop) and prints, every EVERY s of sim time, the published filter, the
 log-likelihood ratio, each filter's position and sigma, the shaped filter's amplitude and
 shape (e1, e2), and the agent; then the run's final distance, terminal error, the time the
-shaped filter was published and how often the choice changed.
+shaped filter was published, how often the choice changed and how often the gate restarted
+the shaped filter (``--gate SIGMAS`` sets ``select_gate_sigmas``; 0 = Session 23's runs).
 
     PYTHONPATH=. python docs/bench/shape_trace.py MOTION CELL SEED [--every 20] [--duration 600]
         # e.g. stationary amplitude_x1 18  (BENCHMARKS part 6, Session 23)
@@ -30,11 +31,15 @@ def main() -> None:
     ap.add_argument('seed', type=int)
     ap.add_argument('--every', type=float, default=20.0, help='sim s between rows')
     ap.add_argument('--duration', type=float, default=600.0)
+    ap.add_argument('--gate', type=float, default=None,
+                    help='select_gate_sigmas (default: the parameter default)')
     args = ap.parse_args()
     p = mismatch.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
                              args.motion, mismatch.select_cells([args.cell])[0], 'extended')
     p['estimator.anisotropy.mode'] = 'selected'
     p['sim.duration'] = args.duration
+    if args.gate is not None:
+        p['estimator.anisotropy.select_gate_sigmas'] = args.gate
     made, clock, next_row = [], [0.0], [0.0]
 
     def make(field, config, seed=None):
@@ -68,7 +73,7 @@ def main() -> None:
     sel = made[0]
     print(f'final distance {r["final_distance_m"]:.2f} m, terminal error '
           f'{r["terminal_error_m"]:.2f} m, shaped published {sel.shaped_time_s:.0f} s, '
-          f'{sel.selections} changes, now {sel.shape_model}')
+          f'{sel.selections} changes, {sel.gate_restarts} gate restarts, now {sel.shape_model}')
 
 
 if __name__ == '__main__':

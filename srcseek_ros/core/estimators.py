@@ -27,13 +27,18 @@ def make_estimator(field: GaussianField, config: EstimatorConfig = EstimatorConf
     Return the filter ``config`` asks for; ``seed`` overrides the particle filter's.
 
     ``estimator.anisotropy.mode: selected``: the filter with the shape known and the same
-    filter with it estimated, side by side (:class:`ShapeSelection`).
+    filter with it estimated, side by side (:class:`ShapeSelection`), the gate
+    ``select_gate_sigmas`` configured spreads (the spread prior's mean, or ``field.sigma``
+    where the spread is known).
     """
     shape = config.field_model.anisotropy
     if shape.selected:
+        prior = config.field_model.sigma
+        spread = prior.prior_mean if prior.estimated else field.sigma
         return ShapeSelection(make_estimator(field, with_shape_mode(config, 'known'), seed),
                               make_estimator(field, with_shape_mode(config, 'estimated'), seed),
-                              shape.select_tau, shape.select_nats)
+                              shape.select_tau, shape.select_nats,
+                              shape.select_gate_sigmas * spread)
     if config.model == 'bank':
         return MotionModelBank(field, config, seed)
     if config.filter_type == 'particle':

@@ -90,7 +90,9 @@ class AnisotropyPrior:
 
     ``selected`` runs the isotropic and the shaped estimator side by side on the same
     readings and publishes the one their forgotten log-likelihood ratio favours
-    (:mod:`.shape_selection`; ``select_tau`` s of memory, ``select_nats`` to change).
+    (:mod:`.shape_selection`; ``select_tau`` s of memory, ``select_nats`` to change; two
+    filters more than ``select_gate_sigmas`` configured spreads apart: the one farther from
+    the agent restarted on the other, 0 = never).
     """
 
     mode: str = 'known'
@@ -98,6 +100,7 @@ class AnisotropyPrior:
     process_noise: float = 1e-5
     select_tau: float = 120.0
     select_nats: float = 3.0
+    select_gate_sigmas: float = 2.0
 
     def check(self) -> None:
         """Raise ValueError naming ``estimator.anisotropy.<field>`` for a nonsense prior."""
@@ -112,6 +115,9 @@ class AnisotropyPrior:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'estimator.anisotropy.{name} must be finite and > 0, '
                                  f'got {value}')
+        if not (math.isfinite(self.select_gate_sigmas) and self.select_gate_sigmas >= 0.0):
+            raise ValueError('estimator.anisotropy.select_gate_sigmas must be finite and >= 0, '
+                             f'got {self.select_gate_sigmas}')
 
     @property
     def selected(self) -> bool:

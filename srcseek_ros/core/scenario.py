@@ -70,7 +70,8 @@ def field_model_from(p: Dict[str, Any]) -> FieldModelConfig:
                                             p['estimator.anisotropy.prior_sd'],
                                             p['estimator.anisotropy.process_noise'],
                                             p['estimator.anisotropy.select_tau'],
-                                            p['estimator.anisotropy.select_nats']))
+                                            p['estimator.anisotropy.select_nats'],
+                                            p['estimator.anisotropy.select_gate_sigmas']))
 
 
 def estimator_config_from(p: Dict[str, Any]) -> EstimatorConfig:

@@ -16,6 +16,18 @@ model, so it is not chosen; a field that is elongated is predicted better by the
 What it publishes is the chosen filter's, whole: position, covariance, field estimate
 (zero shape while the isotropic one is chosen), velocity, counters.  Each filter keeps its
 own position check and resets.
+
+The gate (``select_gate_sigmas``): the two filters see the same readings, so where both
+fit them their positions agree.  Two that lie farther apart than ``gate_m`` disagree on
+where the source is, and the agent, which the readings steer to it, is the judge: the
+filter farther from the agent is restarted on the other's position (its prior there,
+from the readings' level and floor, as the position check restarts a filter), the ratio
+is set to 0, and the other filter published; ``gate_restarts`` counts it.  Both ways were
+traced (Session 24): on the still source a shaped filter fits a ridge along the agent's
+path, which predicts the small loops' readings at the source as well as the peak does,
+and walks off along it while the agent sits on the source (Session 23: 3 of 100 runs
+ended 49-67 m off); on the elongated field it is the isotropic filter that walks off
+while the shaped one and the agent stay on the source.
 """
 
 import dataclasses
@@ -55,14 +67,18 @@ def log_predictive_density(estimator, result: UpdateResult) -> Optional[float]:
 class ShapeSelection:
     """Two estimators on the same readings; the one the readings favour is published."""
 
-    def __init__(self, isotropic, shaped, tau: float, nats: float):
+    def __init__(self, isotropic, shaped, tau: float, nats: float, gate_m: float = 0.0):
+        """``tau`` s of memory, ``nats`` to change; ``gate_m`` > 0: the gate (m)."""
         if not (math.isfinite(tau) and tau > 0.0 and math.isfinite(nats) and nats > 0.0):
             raise ValueError(f'shape selection needs tau > 0 and nats > 0, got {tau}, {nats}')
+        if not (math.isfinite(gate_m) and gate_m >= 0.0):
+            raise ValueError(f'shape selection needs a gate >= 0 m, got {gate_m}')
         self.isotropic, self.shaped = isotropic, shaped
-        self.tau, self.nats = tau, nats
+        self.tau, self.nats, self.gate_m = tau, nats, gate_m
         self.active = isotropic
         self.log_likelihood_ratio = 0.0
         self.selections = 0
+        self.gate_restarts = 0
         self.shaped_time_s = 0.0
 
     @property
@@ -88,8 +104,34 @@ class ShapeSelection:
         ls = log_predictive_density(self.shaped, rs)
         if li is not None and ls is not None:
             self.log_likelihood_ratio += ls - li
+        strayed = self._strayed(agent_xy)
+        if strayed is not None:
+            kept = self.isotropic if strayed is self.shaped else self.shaped
+            strayed.restart_at(kept.position_xy())
+            self.gate_restarts += 1
+            self.log_likelihood_ratio = 0.0
+            if self.active is strayed:
+                self.active = kept
+                self.selections += 1
         self._choose()
         return rs if self.active is self.shaped else ri
+
+    def _strayed(self, agent_xy):
+        """Return the filter farther from the agent if the two lie past the gate, else None."""
+        if self.gate_m <= 0.0:
+            return None
+        xi, xs = self.isotropic.position_xy(), self.shaped.position_xy()
+        # not d <= gate: a non-finite position has strayed too
+        if math.hypot(xs[0] - xi[0], xs[1] - xi[1]) <= self.gate_m:
+            return None
+        ax, ay = float(agent_xy[0]), float(agent_xy[1])
+        di = math.hypot(xi[0] - ax, xi[1] - ay)
+        ds = math.hypot(xs[0] - ax, xs[1] - ay)
+        if not math.isfinite(ds):
+            return self.shaped if math.isfinite(di) else None
+        if not math.isfinite(di):
+            return self.isotropic
+        return self.isotropic if di > ds else self.shaped
 
     def _choose(self) -> None:
         before = self.active
@@ -107,6 +149,7 @@ class ShapeSelection:
         self.active = self.isotropic
         self.log_likelihood_ratio = 0.0
         self.selections = 0
+        self.gate_restarts = 0
         self.shaped_time_s = 0.0
 
     def recentre(self, xy, level: Optional[float] = None,
