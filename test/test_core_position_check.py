@@ -145,31 +145,6 @@ def test_no_signal_no_restart_however_far_the_estimate(kind, model):
     assert est.position_resets == 0 and est.position[0] > 400.0
 
 
-@pytest.mark.parametrize('kind, model', KINDS)
-def test_restart_at_starts_from_the_readings_once_they_show_a_signal(kind, model):
-    """``restart_at`` (the shape selection's gate): the readings' level and floor, or the prior."""
-    est = make_estimator(FIELD, _config(kind, model, position_reset_sigmas=50.0), seed=2)
-    tol = 0.5 if kind == 'particle' else 1e-9
-    rel = 0.3 if kind == 'particle' else 1e-9
-    for _ in range(WINDOW):
-        est.update(FIELD.noise_bias + 0.3, (0.0, 0.0))   # the floor
-    est.restart_at((5.0, 6.0))                            # no signal yet: the prior's means
-    assert est.position == pytest.approx([5.0, 6.0], abs=tol * 4)
-    assert est.field_estimate().amplitude == pytest.approx(12.0, rel=rel)
-    for _ in range(WINDOW):
-        est.update(FIELD.noise_bias + 4.3, (0.0, 0.0))   # 4 above the floor: a signal
-    est.restart_at((-3.0, 2.0))
-    assert est.position == pytest.approx([-3.0, 2.0], abs=tol * 4)
-    fe = est.field_estimate()
-    assert math.log(fe.amplitude) == pytest.approx(math.log(4.0), abs=tol * 0.5)
-    assert fe.background == pytest.approx(0.3, abs=tol * 0.5)
-    assert est.position_resets == 0                       # not the check's own reset
-    bare = make_estimator(FIELD, _config(kind, model), seed=2)   # no check: the prior
-    bare.update(5.0, (0.0, 0.0))
-    bare.restart_at((1.0, 1.0))
-    assert bare.field_estimate().background == pytest.approx(0.0, abs=0.2 if rel > 1e-3 else 1e-9)
-
-
 # -- in the closed loop: the runaway of amplitude x 4 --------------------------------------
 def test_the_amplitude_x4_runaway_ends_at_the_source_with_the_check():
     """

@@ -35,7 +35,7 @@ class _Stub:
         self.name, self.densities = name, list(log_densities)
         self.predicted, self.updates, self.recentred, self.resets = 0.0, 0, None, 0
         self.rejected = 7 if name == 'iso' else 9
-        self.xy, self.restarted = ((1.0, 0.0) if name == 'iso' else (2.0, 0.0)), []
+        self.xy = (1.0, 0.0) if name == 'iso' else (2.0, 0.0)
 
     def predict(self, dt):
         self.predicted += dt
@@ -54,10 +54,6 @@ class _Stub:
 
     def recentre(self, xy, level=None, floor=None):
         self.recentred = (xy, level, floor)
-
-    def restart_at(self, xy):
-        self.restarted.append(xy)
-        self.xy = xy
 
     def position_xy(self):
         return self.xy
@@ -124,40 +120,41 @@ def test_the_ratio_sums_forgets_and_changes_filters_past_the_bar():
     assert sel.shape_model == 'isotropic' and sel.shaped_time_s == 0.0
 
 
-def test_past_the_gate_the_filter_farther_from_the_agent_is_restarted_on_the_other():
-    """Farther apart than ``gate_m``: the agent judges; restarted there, ratio 0, counted."""
-    iso = _Stub('iso', [0.0] * 8)
-    shaped = _Stub('shaped', [4.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 0.0])
+def test_past_the_gate_the_chosen_filter_farther_from_the_agent_is_withheld():
+    """Farther apart than ``gate_m``: the agent judges; the other published, nothing restarted."""
+    iso = _Stub('iso', [0.0] * 7)
+    shaped = _Stub('shaped', [4.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     sel = ShapeSelection(iso, shaped, tau=10.0, nats=3.0, gate_m=5.0)
+    read = estimator_reader(sel)
     sel.update(1.0, (0, 0))                 # 1 m apart: within the gate; 4 > 3: shaped
-    assert sel.shape_model == 'shaped' and shaped.restarted == [] and sel.gate_restarts == 0
-    shaped.xy = (1.0, 5.0)                  # exactly at the gate: kept
+    assert sel.shape_model == 'shaped' and not sel.gated and sel.gate_blocks == 0
+    shaped.xy = (1.0, 5.0)                  # exactly at the gate: published
     sel.update(1.0, (0, 0))
-    assert sel.shape_model == 'shaped' and sel.gate_restarts == 0
+    assert sel.shape_model == 'shaped' and sel.gate_blocks == 0
     shaped.xy = (1.0, 5.01)                 # past it, and farther from the agent at (0, 0)
     r = sel.update(1.0, (0, 0))
-    assert shaped.restarted == [(1.0, 0.0)] and iso.restarted == [] and sel.gate_restarts == 1
-    assert sel.log_likelihood_ratio == 0.0 and sel.shape_model == 'isotropic'
-    assert sel.selections == 2 and r.accepted and sel.position_xy() == (1.0, 0.0)
-    sel.update(1.0, (0, 0))                 # 4 > 3: shaped again
-    assert sel.shape_model == 'shaped'
-    iso.xy = (30.0, 0.0)                    # now the isotropic one strays from the agent
-    sel.update(1.0, (2.0, 0.0))
-    assert iso.restarted == [(1.0, 0.0)] and sel.gate_restarts == 2
-    assert sel.shape_model == 'shaped' and sel.log_likelihood_ratio == 0.0   # kept
+    assert sel.gated and sel.gate_blocks == 1 and sel.shape_model == 'isotropic'
+    assert sel.active is shaped and sel.selections == 1          # still the ratio's choice
+    assert sel.log_likelihood_ratio == pytest.approx(4.0)        # the ratio goes on
+    assert r.accepted and read()['position'] == (1.0, 0.0) and read()['field'] == 'iso'
+    assert sel.rejected == 7                # the rest of the API: the published filter's
+    sel.predict(1.0)
+    assert sel.shaped_time_s == 0.0         # the time the shaped filter was published
+    shaped.xy = (1.0, -6.0)
+    sel.update(1.0, (1.0, -5.0))            # now the agent is nearer the shaped filter
+    assert not sel.gated and sel.gate_blocks == 1 and read()['position'] == (1.0, -6.0)
+    iso.xy = (50.0, 0.0)                    # the isotropic one strays; it is not chosen
+    sel.update(1.0, (1.0, -5.0))
+    assert not sel.gated and sel.shape_model == 'shaped'
     shaped.xy = (math.nan, 0.0)             # a non-finite position has strayed, wherever
-    sel.update(1.0, (0, 0))
-    assert shaped.restarted[-1] == (1.0, 0.0) and sel.gate_restarts == 3
-    assert sel.shape_model == 'isotropic' and sel.selections == 4
-    iso.xy, shaped.xy = (math.inf, 0.0), (0.0, 0.0)
-    sel.update(1.0, (50.0, 0.0))            # the isotropic one, though the shaped is farther
-    assert iso.restarted[-1] == (0.0, 0.0) and sel.gate_restarts == 4
+    sel.update(1.0, (1.0, -5.0))
+    assert sel.gated and sel.gate_blocks == 2 and read()['position'] == (50.0, 0.0)
     sel.reset()
-    assert sel.gate_restarts == 0
-    free = ShapeSelection(_Stub('iso', [0.0]), _Stub('shaped', [0.0]), 10.0, 3.0)
-    free.shaped.xy = (1e6, 0.0)             # no gate: never restarted
+    assert sel.gate_blocks == 0 and not sel.gated
+    free = ShapeSelection(_Stub('iso', [4.0]), _Stub('shaped', [8.0]), 10.0, 3.0)
+    free.shaped.xy = (1e6, 0.0)             # no gate: the choice is published however far
     free.update(1.0, (0, 0))
-    assert free.gate_restarts == 0 and free.shaped.restarted == []
+    assert free.shape_model == 'shaped' and free.gate_blocks == 0
 
 
 def test_a_nonsense_memory_or_bar_is_refused():

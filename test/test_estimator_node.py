@@ -251,7 +251,7 @@ def test_estimator_selects_the_shape_by_the_readings(driver, ros_env, tmp_path):
         assert h.wait_diag({'estimates': len(want)}, proc), h.diag
         assert h.diag['shape_model'] == core.shape_model
         assert int(h.diag['shape_selections']) == core.selections
-        assert int(h.diag['shape_gate_restarts']) == core.gate_restarts
+        assert int(h.diag['shape_gate_blocks']) == core.gate_blocks
         assert float(h.diag['shape_log_likelihood_ratio']) == pytest.approx(
             core.log_likelihood_ratio, abs=1e-3)
     assert proc.returncode == 0

@@ -5,8 +5,8 @@ Runs one part 6 cell with ``config/unknown_field.yaml`` and the shape selected (
 simulator's closed loop) and prints, every EVERY s of sim time, the published filter, the
 log-likelihood ratio, each filter's position and sigma, the shaped filter's amplitude and
 shape (e1, e2), and the agent; then the run's final distance, terminal error, the time the
-shaped filter was published, how often the choice changed and how often the gate restarted
-the shaped filter (``--gate SIGMAS`` sets ``select_gate_sigmas``; 0 = Session 23's runs).
+shaped filter was published, how often the ratio's choice changed and on how many readings
+the gate withheld it (``--gate SIGMAS`` sets ``select_gate_sigmas``; 0 = Session 23's runs).
 
     PYTHONPATH=. python docs/bench/shape_trace.py MOTION CELL SEED [--every 20] [--duration 600]
         # e.g. stationary amplitude_x1 18  (BENCHMARKS part 6, Session 23)
@@ -73,7 +73,7 @@ def main() -> None:
     sel = made[0]
     print(f'final distance {r["final_distance_m"]:.2f} m, terminal error '
           f'{r["terminal_error_m"]:.2f} m, shaped published {sel.shaped_time_s:.0f} s, '
-          f'{sel.selections} changes, {sel.gate_restarts} gate restarts, now {sel.shape_model}')
+          f'{sel.selections} changes, {sel.gate_blocks} readings gated, now {sel.shape_model}')
 
 
 if __name__ == '__main__':

@@ -91,8 +91,8 @@ class AnisotropyPrior:
     ``selected`` runs the isotropic and the shaped estimator side by side on the same
     readings and publishes the one their forgotten log-likelihood ratio favours
     (:mod:`.shape_selection`; ``select_tau`` s of memory, ``select_nats`` to change; two
-    filters more than ``select_gate_sigmas`` configured spreads apart: the one farther from
-    the agent restarted on the other, 0 = never).
+    filters more than ``select_gate_sigmas`` configured spreads apart: the chosen one is
+    not published while it is the one farther from the agent, 0 = no gate).
     """
 
     mode: str = 'known'

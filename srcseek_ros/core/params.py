@@ -343,8 +343,8 @@ PARAMS: Dict[str, ParamSpec] = {p.name: p for p in [
        'isotropic one again once it falls below minus this.', minimum=1e-6, maximum=1e6),
     _p('estimator.anisotropy.select_gate_sigmas', 2.0,
        'selected: two filters farther apart than this many configured spreads (the spread '
-       "prior's mean, or field.sigma): the one farther from the agent is restarted on the "
-       'other, the ratio set to 0, the other published (0 = no gate).',
+       "prior's mean, or field.sigma) disagree; while the chosen one is the farther from the "
+       'agent, the other is published (0 = no gate).',
        minimum=0.0, maximum=1e3),
     # guidance
     _p('guidance.method', 'switched_turn',

@@ -64,11 +64,6 @@ class PositionCheck:
         if mean < self.lowest:
             self.lowest = mean
         self.level = mean - self.lowest
-        return self.signal
-
-    @property
-    def signal(self) -> bool:
-        """Whether the last full window of readings showed a signal."""
         return self.level > self._threshold
 
     def clear(self) -> None:
@@ -116,17 +111,3 @@ class PositionResets:
             self.position_resets += 1
             self.recentre(agent_xy, check.level, check.lowest)
         return result
-
-    def restart_at(self, xy) -> None:
-        """
-        Return to the prior centred on ``xy``, from the readings seen (counts kept).
-
-        As the position check's reset: where the readings show a signal, an estimated
-        amplitude starts from their level and an estimated background from their floor;
-        without the check or a signal, from the prior's means.
-        """
-        check = self._position_check
-        if check is not None and check.signal:
-            self.recentre(xy, check.level, check.lowest)
-        else:
-            self.recentre(xy)

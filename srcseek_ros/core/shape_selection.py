@@ -13,21 +13,21 @@ constant ``select_tau``; the shaped filter is published once the ratio exceeds
 the data only seem to show predicts the next readings no better than the isotropic
 model, so it is not chosen; a field that is elongated is predicted better by the shape.
 
-What it publishes is the chosen filter's, whole: position, covariance, field estimate
+What it publishes is one filter's, whole: position, covariance, field estimate
 (zero shape while the isotropic one is chosen), velocity, counters.  Each filter keeps its
 own position check and resets.
 
 The gate (``select_gate_sigmas``): the two filters see the same readings, so where both
 fit them their positions agree.  Two that lie farther apart than ``gate_m`` disagree on
-where the source is, and the agent, which the readings steer to it, is the judge: the
-filter farther from the agent is restarted on the other's position (its prior there,
-from the readings' level and floor, as the position check restarts a filter), the ratio
-is set to 0, and the other filter published; ``gate_restarts`` counts it.  Both ways were
-traced (Session 24): on the still source a shaped filter fits a ridge along the agent's
-path, which predicts the small loops' readings at the source as well as the peak does,
-and walks off along it while the agent sits on the source (Session 23: 3 of 100 runs
-ended 49-67 m off); on the elongated field it is the isotropic filter that walks off
-while the shaped one and the agent stay on the source.
+where the source is, and the agent, which the readings steer to it, judges: while the
+filter the ratio chose is the one farther from the agent, the other is published instead
+(``gate_blocks`` counts the readings it happened on).  Neither filter is restarted: each
+goes on with its own readings and position check, and the ratio with both.  Both ways
+were traced (BENCHMARKS part 6, Session 24): on the still source a shaped filter fits a
+ridge along the agent's path, which predicts the small loops' readings at the source as
+well as the peak does, and walks off along it while the agent sits on the source; on the
+elongated field it is the isotropic filter that walks off while the shaped one and the
+agent stay on the source.
 """
 
 import dataclasses
@@ -78,13 +78,14 @@ class ShapeSelection:
         self.active = isotropic
         self.log_likelihood_ratio = 0.0
         self.selections = 0
-        self.gate_restarts = 0
+        self.gated = False
+        self.gate_blocks = 0
         self.shaped_time_s = 0.0
 
     @property
     def shape_model(self) -> str:
         """Name the published filter: ``isotropic`` or ``shaped``."""
-        return 'shaped' if self.active is self.shaped else 'isotropic'
+        return 'shaped' if self.published is self.shaped else 'isotropic'
 
     # -- steps ---------------------------------------------------------------------------
     def predict(self, dt: float) -> None:
@@ -93,7 +94,7 @@ class ShapeSelection:
         self.shaped.predict(dt)
         if dt > 0.0:
             self.log_likelihood_ratio *= math.exp(-dt / self.tau)
-            if self.active is self.shaped:
+            if self.published is self.shaped:
                 self.shaped_time_s += dt
 
     def update(self, z: float, agent_xy, variance: Optional[float] = None) -> UpdateResult:
@@ -104,17 +105,18 @@ class ShapeSelection:
         ls = log_predictive_density(self.shaped, rs)
         if li is not None and ls is not None:
             self.log_likelihood_ratio += ls - li
-        strayed = self._strayed(agent_xy)
-        if strayed is not None:
-            kept = self.isotropic if strayed is self.shaped else self.shaped
-            strayed.restart_at(kept.position_xy())
-            self.gate_restarts += 1
-            self.log_likelihood_ratio = 0.0
-            if self.active is strayed:
-                self.active = kept
-                self.selections += 1
         self._choose()
-        return rs if self.active is self.shaped else ri
+        self.gated = self._strayed(agent_xy) is self.active
+        if self.gated:
+            self.gate_blocks += 1
+        return rs if self.published is self.shaped else ri
+
+    @property
+    def published(self):
+        """Return the filter read: the chosen one, or the other while the gate withholds it."""
+        if self.gated:
+            return self.isotropic if self.active is self.shaped else self.shaped
+        return self.active
 
     def _strayed(self, agent_xy):
         """Return the filter farther from the agent if the two lie past the gate, else None."""
@@ -149,7 +151,8 @@ class ShapeSelection:
         self.active = self.isotropic
         self.log_likelihood_ratio = 0.0
         self.selections = 0
-        self.gate_restarts = 0
+        self.gated = False
+        self.gate_blocks = 0
         self.shaped_time_s = 0.0
 
     def recentre(self, xy, level: Optional[float] = None,
@@ -158,60 +161,60 @@ class ShapeSelection:
         self.isotropic.recentre(xy, level, floor)
         self.shaped.recentre(xy, level, floor)
 
-    # -- what guidance and the nodes read: the chosen filter's, looked up at each call ---
+    # -- what guidance and the nodes read: the published filter's, looked up at each call ---
     @property
     def position(self):
-        """Return the chosen filter's position estimate."""
-        return self.active.position
+        """Return the published filter's position estimate."""
+        return self.published.position
 
     def position_xy(self) -> tuple:
-        """Return the chosen filter's position as floats."""
-        return self.active.position_xy()
+        """Return the published filter's position as floats."""
+        return self.published.position_xy()
 
     @property
     def position_covariance(self):
-        """Return the chosen filter's position covariance."""
-        return self.active.position_covariance
+        """Return the published filter's position covariance."""
+        return self.published.position_covariance
 
     @property
     def covariance(self):
-        """Return the chosen filter's full covariance."""
-        return self.active.covariance
+        """Return the published filter's full covariance."""
+        return self.published.covariance
 
     def state_mean(self):
-        """Return the chosen filter's state."""
-        return self.active.state_mean()
+        """Return the published filter's state."""
+        return self.published.state_mean()
 
     def trace_position_covariance(self) -> float:
-        """Return the chosen filter's tr P of the position."""
-        return self.active.trace_position_covariance()
+        """Return the published filter's tr P of the position."""
+        return self.published.trace_position_covariance()
 
     def velocity(self):
-        """Return the chosen filter's velocity estimate."""
-        return self.active.velocity()
+        """Return the published filter's velocity estimate."""
+        return self.published.velocity()
 
     def velocity_covariance(self):
-        """Return the chosen filter's velocity covariance."""
-        return self.active.velocity_covariance()
+        """Return the published filter's velocity covariance."""
+        return self.published.velocity_covariance()
 
     def field_estimate(self):
-        """Return the chosen filter's field estimate (zero shape from the isotropic one)."""
-        return self.active.field_estimate()
+        """Return the published filter's field estimate (zero shape from the isotropic one)."""
+        return self.published.field_estimate()
 
     def stationary_probability(self):
-        """Return the chosen filter's stationary probability (None without a bank)."""
-        return self.active.stationary_probability()
+        """Return the published filter's stationary probability (None without a bank)."""
+        return self.published.stationary_probability()
 
     def signal_state(self) -> str:
-        """Return the chosen filter's signal state."""
-        return self.active.signal_state()
+        """Return the published filter's signal state."""
+        return self.published.signal_state()
 
     def observability(self):
-        """Return the chosen filter's observability."""
-        return self.active.observability()
+        """Return the published filter's observability."""
+        return self.published.observability()
 
     def __getattr__(self, name: str):
-        # counters and the rest of a filter's API: the chosen filter's
-        if name in ('isotropic', 'shaped', 'active'):
+        # counters and the rest of a filter's API: the published filter's
+        if name in ('isotropic', 'shaped', 'active', 'gated'):
             raise AttributeError(name)
-        return getattr(self.active, name)
+        return getattr(self.published, name)

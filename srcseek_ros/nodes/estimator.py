@@ -452,7 +452,7 @@ class EstimatorNode(Node):
             values['shape_model'] = ekf.shape_model
             values['shape_log_likelihood_ratio'] = f'{ekf.log_likelihood_ratio:.3f}'
             values['shape_selections'] = ekf.selections
-            values['shape_gate_restarts'] = ekf.gate_restarts
+            values['shape_gate_blocks'] = ekf.gate_blocks
         if self._ekf.config.filter_type == 'particle':
             # A cloud that keeps collapsing (resampled on most updates, effective size far
             # below the count) needs more particles or more process noise.
