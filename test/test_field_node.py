@@ -28,6 +28,21 @@ FIELD = {'use_sim_time': True, 'field.amplitude': 12.0, 'field.sigma': 14.0,
          'source.heading': 0.3, 'sim.measurement_period': 0.1, 'sim.seed': 7}
 
 
+def _readings_lost_first(first: float, replay, most: int = 5) -> int:
+    """
+    Return how many readings the node made before the first one this test received.
+
+    The stream is reliable and volatile: a reading published before the node's writer has
+    matched this test's reader is lost to it, yet it took its random draws.  The draws do
+    not depend on where or when the reading was taken, so ``replay(k)``, the first
+    received reading replayed after ``k`` skipped ones, finds how many.
+    """
+    for k in range(most + 1):
+        if replay(k) == pytest.approx(first, abs=1e-9):
+            return k
+    raise AssertionError(f'the first reading {first} is no replay after 0-{most} lost ones')
+
+
 def _pose(t):
     """Agent on a circle of radius 6 about (4, -2), 0.3 rad/s."""
     a = 0.3 * t
@@ -59,7 +74,8 @@ def test_field_samples_the_core_field_at_odometry_stamps(driver, ros_env, tmp_pa
             odom.publish(odometry_msg(stamp_from_ns(ns), pose, 1.8, 0.3, 'odom', 'base_link'))
             clock.publish(clock_msg(ns))
             spin_for(ex, 0.01)
-        assert spin_until(ex, lambda: len(meas) >= 40 and len(truth) == len(meas), 10.0, proc)
+        assert spin_until(ex, lambda: len(meas) >= 40 and len(truth) >= len(meas) - 5, 10.0,
+                          proc)
         # Clock keeps running without odometry: no new stamps, so no duplicates.
         n = len(meas)
         last_ns = max(sent)
@@ -72,17 +88,28 @@ def test_field_samples_the_core_field_at_odometry_stamps(driver, ros_env, tmp_pa
 
     field = GaussianField(12.0, 14.0, 0.01, 0.2)
     source = SourceMotion('straight', (5.0, -3.0), 0.1, 0.3, 0.0)
-    rng = np.random.default_rng(7)
     stamps = [ns_from_stamp(m.header.stamp) for m in meas]
     assert stamps == sorted(set(stamps)), 'stamps must be unique and increasing'
+    assert all(ns in sent for ns in stamps), 'a measurement carries an odometry stamp'
+
+    def replay(lost):
+        rng = np.random.default_rng(7)
+        rng.standard_normal(lost)
+        return field.sample(sent[stamps[0]].xy, source.position(stamps[0] * 1e-9), rng)
+
+    rng = np.random.default_rng(7)
+    rng.standard_normal(_readings_lost_first(meas[0].temperature, replay))
+    truth_at = {ns_from_stamp(p.header.stamp): p for p in truth}
     residuals = []
-    for m, p in zip(meas, truth):
-        ns = ns_from_stamp(m.header.stamp)
-        assert ns in sent, 'a measurement must carry the stamp of an odometry pose'
-        assert ns_from_stamp(p.header.stamp) == ns
+    for m, ns in zip(meas, stamps):
         s = source.position(ns * 1e-9)
-        assert (p.point.x, p.point.y) == pytest.approx((s[0], s[1]), abs=1e-12)
-        assert p.header.frame_id == 'odom' and m.header.frame_id == 'base_link'
+        p = truth_at.get(ns)
+        if p is None:    # lost before the truth writer matched, as a reading can be
+            assert ns < min(truth_at), 'only leading truth samples may be lost'
+        else:
+            assert (p.point.x, p.point.y) == pytest.approx((s[0], s[1]), abs=1e-12)
+            assert p.header.frame_id == 'odom'
+        assert m.header.frame_id == 'base_link'
         assert m.variance == pytest.approx(0.01)
         pose = sent[ns]
         assert m.temperature == pytest.approx(field.sample(pose.xy, s, rng), abs=1e-9)
@@ -126,11 +153,23 @@ def test_field_measures_the_truth_not_the_model(driver, ros_env, tmp_path):  # n
     for name in ('amplitude', 'spread', 'background', 'second_source', 'noise_bias', 'drift',
                  'heavy_tails', 'outliers'):
         assert name in differs, name
-    sensor = truth_from(resolve(dict(FIELD, **TRUTH))).sensor(7)
+    world = truth_from(resolve(dict(FIELD, **TRUTH)))
     model = GaussianField(12.0, 14.0, 0.01, 0.2)
     source = SourceMotion('straight', (5.0, -3.0), 0.1, 0.3, 0.0)
     stamps = [ns_from_stamp(m.header.stamp) for m in meas]
     assert stamps == sorted(set(stamps)) and all(ns in sent for ns in stamps)
+
+    def after_lost(lost):
+        sensor = world.sensor(7)
+        for _ in range(lost):     # no drift walk here: a reading's draws are its own
+            sensor.measure((0.0, 0.0), (0.0, 0.0), 0.0)
+        return sensor
+
+    def replay(lost):
+        t = stamps[0] * 1e-9
+        return after_lost(lost).measure(sent[stamps[0]].xy, source.position(t), t)
+
+    sensor = after_lost(_readings_lost_first(meas[0].temperature, replay))
     off_model = []
     for m, ns in zip(meas, stamps):
         t = ns * 1e-9
