@@ -104,7 +104,10 @@
                                # side, the one the readings favour published; Session 23,
                                # 20 seeds a cell): 773 of 780 runs against 758, every cell
                                # at 95 % or more, but its shaped estimate can walk off
-                               # along a ridge through the path: a gate first
+                               # along a ridge through the path.  With the gate
+                               # (select_gate_sigmas 2, Session 24, 100 seeds): no walk-off,
+                               # elongated 98 / 97 %, weak circle 97 %; the other 32 cells
+                               # at 100 seeds first
         prior_sd: 0.5          # estimated: sd of e1, e2 (zero mean)
         process_noise: 1.0e-5  # (1/s)
       initial_estimate: [15.0, 15.0]  # paper: s_hat0 (m)
