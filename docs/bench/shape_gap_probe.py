@@ -18,13 +18,12 @@ import json
 import math
 from multiprocessing import Pool
 from pathlib import Path
+import sys
 
-from srcseek_ros.bench import mismatch
-from srcseek_ros.core import closed_loop
-from srcseek_ros.core.estimators import make_estimator
-from srcseek_ros.core.scenario import scenario_from
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parents[2]
+import shape_trace  # noqa: E402  (this folder's script: the cell and the traced loop)
+
 SPREAD_M = 14.0
 MARKS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 
@@ -32,43 +31,22 @@ MARKS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 def run_one(task: tuple) -> dict:
     """Run one seed of one cell; return its line."""
     motion, cell, seed, gate = task
-    p = mismatch.cell_params(ROOT / 'config', str(ROOT / 'config' / 'unknown_field.yaml'),
-                             motion, mismatch.select_cells([cell])[0], 'extended')
-    p['estimator.anisotropy.mode'] = 'selected'
-    p['estimator.anisotropy.select_gate_sigmas'] = gate
     line = {'motion': motion, 'cell': cell, 'seed': seed, 'max_d': 0.0, 'max_d_active': 0.0,
             'first': {}, 'first_active': {}}
-    clock, made = [0.0], []
 
-    def make(field, config, s=None):
-        sel = make_estimator(field, config, s)
-        predict, update = sel.predict, sel.update
+    def observe(sel, t, agent_xy):
+        d = math.dist(sel.isotropic.position_xy(), sel.shaped.position_xy()) / SPREAD_M
+        shaped = sel.shape_model == 'shaped'
+        line['max_d'] = max(line['max_d'], d)
+        if shaped:
+            line['max_d_active'] = max(line['max_d_active'], d)
+        for mark in MARKS:
+            if d > mark:
+                line['first'].setdefault(str(mark), round(t, 1))
+                if shaped:
+                    line['first_active'].setdefault(str(mark), round(t, 1))
 
-        def traced_predict(dt):
-            clock[0] += dt
-            predict(dt)
-
-        def traced_update(z, agent_xy, variance=None):
-            result = update(z, agent_xy, variance)
-            d = math.dist(sel.isotropic.position_xy(), sel.shaped.position_xy()) / SPREAD_M
-            shaped = sel.shape_model == 'shaped'
-            line['max_d'] = max(line['max_d'], d)
-            if shaped:
-                line['max_d_active'] = max(line['max_d_active'], d)
-            for mark in MARKS:
-                if d > mark:
-                    line['first'].setdefault(str(mark), round(clock[0], 1))
-                    if shaped:
-                        line['first_active'].setdefault(str(mark), round(clock[0], 1))
-            return result
-
-        sel.predict, sel.update = traced_predict, traced_update
-        made.append(sel)
-        return sel
-
-    closed_loop.make_estimator = make
-    r = closed_loop.run(scenario_from(p), seed=seed)
-    sel = made[0]
+    r, sel = shape_trace.run_traced(shape_trace.cell_params(motion, cell, gate), seed, observe)
     line.update(final_d=math.dist(sel.isotropic.position_xy(), sel.shaped.position_xy())
                 / SPREAD_M, final_model=sel.shape_model, shaped_s=round(sel.shaped_time_s),
                 final_distance_m=r['final_distance_m'], terminal_error_m=r['terminal_error_m'])
