@@ -33,8 +33,7 @@ def make_estimator(field: GaussianField, config: EstimatorConfig = EstimatorConf
     """
     shape = config.field_model.anisotropy
     if shape.selected:
-        prior = config.field_model.sigma
-        spread = prior.prior_mean if prior.estimated else field.sigma
+        spread = config.field_model.configured_spread(field.sigma)
         return ShapeSelection(make_estimator(field, with_shape_mode(config, 'known'), seed),
                               make_estimator(field, with_shape_mode(config, 'estimated'), seed),
                               shape.select_tau, shape.select_nats,

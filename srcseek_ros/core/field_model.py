@@ -147,6 +147,15 @@ class FieldModelConfig:
             raise ValueError('estimator.anisotropy must be an AnisotropyPrior')
         self.anisotropy.check()
 
+    def configured_spread(self, field_sigma: float) -> float:
+        """
+        Return the spread the configuration states (m): the prior's mean, or ``field_sigma``.
+
+        The scale of the rules that must not follow the estimated spread, which runs away
+        with the position (the position check, the shape selection's gate).
+        """
+        return self.sigma.prior_mean if self.sigma.estimated else field_sigma
+
     @property
     def any_estimated(self) -> bool:
         """Whether the filter state holds any field parameter."""

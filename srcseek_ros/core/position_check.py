@@ -86,8 +86,7 @@ def position_check_for(field, config) -> Optional[PositionCheck]:
     sigmas = config.position_reset_sigmas
     if sigmas <= 0.0:
         return None
-    prior = config.field_model.sigma
-    spread = prior.prior_mean if prior.estimated else field.sigma
+    spread = config.field_model.configured_spread(field.sigma)
     return PositionCheck(sigmas, spread, field.noise_variance)
 
 
